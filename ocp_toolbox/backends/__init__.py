@@ -1,0 +1,25 @@
+"""The backend registry: one line per backend.
+
+Each backend implements :class:`~ocp_toolbox.backends.base.Backend`.
+"""
+from __future__ import annotations
+
+from ..errors import ConfigError
+from .base import Backend, Option, clear_cache, transcription
+from .hermite_fe import CHFE, QHFE
+
+BACKENDS: dict[str, type[Backend]] = {
+    "chfe": CHFE,
+    "qhfe": QHFE,
+}
+
+
+def backend_class(name: str, source: str = "<python>", key: str = "solver.backend") -> type[Backend]:
+    """The backend class registered as ``name``, or a ConfigError naming the choices."""
+    if name not in BACKENDS:
+        raise ConfigError(f"unknown backend {name!r}; expected one of: {', '.join(BACKENDS)}",
+                          source, key)
+    return BACKENDS[name]
+
+
+__all__ = ["BACKENDS", "Backend", "Option", "backend_class", "transcription", "clear_cache"]

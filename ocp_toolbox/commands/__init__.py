@@ -1,0 +1,1 @@
+"""Subcommands of the ``ocp-toolbox`` CLI (see :mod:`ocp_toolbox.cli`)."""

@@ -1,0 +1,28 @@
+"""``ocp-toolbox backends``: the registered backends and their documented options."""
+from __future__ import annotations
+
+NAME = "backends"
+HELP = "list the backends and their options"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("name", nargs="?", help="show one backend only")
+
+
+def run(args) -> int:
+    from ..backends import BACKENDS, backend_class
+    names = [args.name] if args.name else list(BACKENDS)
+    for name in names:
+        cls = backend_class(name, "<command line>", "backend")
+        flags = []
+        if cls.supports_bounds:
+            flags.append("torque bounds")
+        if cls.supports_ivp:
+            flags.append("initial-value problems")
+        print(f"{cls.name}: {cls.summary}")
+        print(f"  nodes = {cls.nodes_meaning} (default {cls.default_nodes})"
+              + (f"; supports {', '.join(flags)}" if flags else ""))
+        for o in cls.options:
+            choices = f" {{{', '.join(o.choices)}}}" if o.choices else ""
+            print(f"  {o.name} = {o.default!r}{choices}: {o.doc}")
+    return 0

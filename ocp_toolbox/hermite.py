@@ -1,0 +1,167 @@
+"""Cubic and quintic Hermite time finite elements, eq. (11)–(13).
+
+The paper's basis functions on the reference interval |t| ≤ 1 are
+
+* cubic (CHFE):   φ(t) = (1 − |t|)² (1 + 2|t|),   ψ(t) = t (1 − |t|)²;
+* quintic (QHFE): φ(t) = (1 − |t|)³ (1 + 3|t| + 6t²),  ψ(t) = t (1 − |t|)³ (1 + 3|t|),
+  χ(t) = ½ t² (1 − |t|)³;
+
+and on a mesh t_p = p h they are shifted, φ_p(t) = φ(t/h − p) (eq. 11), so that
+
+    q_h(t) = Σ_p a_p φ_p(t) + h b_p ψ_p(t) [+ h² c_p χ_p(t)]          (eq. 12, 13)
+
+with a_p, b_p, c_p the values of q, q̇, q̈ at t_p. On one element [t_p, t_p+1] with local
+coordinate s = (t − t_p)/h ∈ [0, 1] the left node contributes f(s) and the right node f(s − 1);
+:func:`local_basis` returns those element shape functions and their derivatives.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from numpy.polynomial import Polynomial as P
+
+DEGREES = (3, 5)
+
+
+def _check_degree(degree: int) -> int:
+    if degree not in DEGREES:
+        raise ValueError(f"Hermite degree must be 3 (cubic) or 5 (quintic), got {degree}")
+    return degree
+
+
+def fields(degree: int) -> int:
+    """Nodal values per variable: 2 (value, first derivative) for cubic, 3 for quintic."""
+    return (_check_degree(degree) + 1) // 2
+
+
+def reference_basis(degree: int, t, deriv: int = 0) -> np.ndarray:
+    """The paper's φ, ψ[, χ] on the reference line, eq. (11) before shifting.
+
+    Returns an array (len(t), fields(degree)); zero for |t| > 1.
+    """
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    out = np.zeros((t.size, fields(degree)))
+    left = (t >= -1) & (t < 0)
+    right = (t >= 0) & (t <= 1)
+    shapes = _element_polynomials(degree)
+    # t in [0, 1] is the left node of an element at s = t; t in [-1, 0) the right node at s = 1 + t
+    for k in range(fields(degree)):
+        out[right, k] = shapes[0][k].deriv(deriv)(t[right]) if deriv else shapes[0][k](t[right])
+        out[left, k] = shapes[1][k].deriv(deriv)(1 + t[left]) if deriv else shapes[1][k](1 + t[left])
+    return out
+
+
+@lru_cache(maxsize=None)
+def _element_polynomials(degree: int):
+    """Element shape functions as polynomials in s: ``[side][field]``, side 0 = left node.
+
+    They are the paper's formulas with |t| = s, t = s for the left node and |t| = 1 − s,
+    t = s − 1 for the right node.
+    """
+    s = P([0.0, 1.0])
+    one = P([1.0])
+    if _check_degree(degree) == 3:
+        def basis(t, a):   # a = |t|
+            return [(one - a) ** 2 * (one + 2 * a), t * (one - a) ** 2]
+    else:
+        def basis(t, a):
+            return [(one - a) ** 3 * (one + 3 * a + 6 * t * t),
+                    t * (one - a) ** 3 * (one + 3 * a),
+                    0.5 * t * t * (one - a) ** 3]
+    return (tuple(basis(s, s)), tuple(basis(s - one, one - s)))
+
+
+def local_basis(degree: int, s, deriv: int = 0) -> np.ndarray:
+    """d^deriv/ds^deriv of the element shape functions at local points ``s`` ∈ [0, 1].
+
+    Returns an array (len(s), 2, fields): ``[point, side, field]``. The shape function of
+    field k (the k-th derivative nodal value) enters q_h multiplied by h^k, and a time
+    derivative of order ν divides by h^ν.
+    """
+    s = np.atleast_1d(np.asarray(s, dtype=float))
+    polys = _element_polynomials(degree)
+    nf = fields(degree)
+    out = np.empty((s.size, 2, nf))
+    for side in range(2):
+        for k in range(nf):
+            out[:, side, k] = polys[side][k].deriv(deriv)(s) if deriv else polys[side][k](s)
+    return out
+
+
+def time_basis(degree: int, s, h: float, max_deriv: int = 2) -> np.ndarray:
+    """Physical basis: B[point, ν, side, k] with q^(ν)(t) = Σ B · (k-th derivative nodal values).
+
+    Includes the h^k scaling of eq. (12)–(13) and the 1/h^ν of the time derivative.
+    """
+    nf = fields(degree)
+    scale_k = h ** np.arange(nf)
+    return np.stack([local_basis(degree, s, nu) * scale_k / h**nu
+                     for nu in range(max_deriv + 1)], axis=1)
+
+
+class HermiteInterpolant:
+    """The piecewise Hermite function (12) or (13) through given nodal data.
+
+    Parameters
+    ----------
+    degree : {3, 5}
+    t_nodes : array (N+1,)
+        Increasing node times.
+    nodal : array (fields, n, N+1)
+        ``nodal[k]`` holds the k-th time derivative at the nodes.
+
+    Calling it with ``(t, nu)`` returns d^ν/dt^ν at the times ``t``, shape (n, len(t)).
+    """
+
+    def __init__(self, degree: int, t_nodes, nodal):
+        self.degree = _check_degree(degree)
+        self.t_nodes = np.asarray(t_nodes, dtype=float)
+        self.nodal = np.asarray(nodal, dtype=float)
+        nf = fields(degree)
+        if self.nodal.ndim != 3 or self.nodal.shape[0] != nf or \
+                self.nodal.shape[2] != self.t_nodes.size:
+            raise ValueError(f"nodal data must have shape ({nf}, n, {self.t_nodes.size}), "
+                             f"got {self.nodal.shape}")
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        return self.t_nodes
+
+    def __call__(self, t, nu: int = 0) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        tn = self.t_nodes
+        e = np.clip(np.searchsorted(tn, t, side="right") - 1, 0, tn.size - 2)
+        h = tn[e + 1] - tn[e]
+        s = (t - tn[e]) / h
+        shape = local_basis(self.degree, s, nu)            # (P, 2, nf)
+        nf = shape.shape[2]
+        scale = h[:, None] ** (np.arange(nf)[None, :] - nu)  # (P, nf)
+        left = self.nodal[:, :, e]                           # (nf, n, P)
+        right = self.nodal[:, :, e + 1]
+        return (np.einsum("pk,knp->np", shape[:, 0, :] * scale, left)
+                + np.einsum("pk,knp->np", shape[:, 1, :] * scale, right))
+
+
+def hfe_norm(fun, t_breaks, degree: int, h: float, points: int = 8) -> float:
+    """The paper's ‖e‖₃ (cubic) or ‖e‖₅ (quintic) of Section III-B.
+
+    ‖e‖₃² = ∫ (e² + h² ė²) dt,  ‖e‖₅² = ∫ (e² + h² ė² + h⁴ ë²) dt, summed over the components.
+    ``fun(t, nu)`` returns the ν-th derivative of e, shape (n, len(t)); the integral is taken by
+    Gauss–Legendre quadrature with ``points`` nodes on every interval of ``t_breaks``.
+    """
+    t, w = gauss_points(t_breaks, points)
+    total = 0.0
+    for nu in range(fields(degree)):
+        total += h ** (2 * nu) * float(np.sum(w * np.sum(fun(t, nu) ** 2, axis=0)))
+    return float(np.sqrt(total))
+
+
+def gauss_points(t_breaks, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights with ``points`` nodes on each interval of ``t_breaks``."""
+    tb = np.asarray(t_breaks, dtype=float)
+    x, w = np.polynomial.legendre.leggauss(points)
+    a, b = tb[:-1, None], tb[1:, None]
+    t = 0.5 * (a + b) + 0.5 * (b - a) * x[None, :]
+    ww = 0.5 * (b - a) * w[None, :]
+    return t.ravel(), ww.ravel()

@@ -1,0 +1,103 @@
+"""Measures of a solution, computed the same way for every backend, from its callables.
+
+* ``pi`` — the performance index J = ∫ ½ u_i M^ij(q) u_j dt, eq. (6);
+* ``f_m`` — ‖fᵐ‖ = (∫ Σ_i (f^m_i)² dt)^½, eq. (18), the residual of the motion equations (10a);
+* ``f_c`` — ‖fᶜ‖, eq. (19), the residual of the control equations (10b);
+* ``boundary_error`` — max |q(0) − q0|, |q̇(0) − v0|, |q(T) − qT|, |q̇(T) − vT|;
+* ``rms_torque`` — (∫ |u|² dt / T)^½, as quoted in Section IV-B.
+
+Quadrature: the solution's breakpoints (its mesh) are subdivided until there are at least
+:data:`MIN_INTERVALS` intervals, and each interval gets a :data:`GAUSS_POINTS`-point
+Gauss–Legendre rule. Aligning with the breakpoints keeps the rule exact-order on piecewise
+polynomials; 6 points integrate degree 11 exactly, beyond what any backend's pieces need.
+
+The residuals use :func:`ocp_toolbox.equations.optimality_conditions` with ``form="auto"`` (the
+tensor form (10b) where it is used), whatever form a backend solved with.
+"""
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .equations import optimality_conditions
+from .hermite import gauss_points
+
+if TYPE_CHECKING:
+    from .solution import Solution
+
+MIN_INTERVALS = 200
+GAUSS_POINTS = 6
+
+
+def quadrature_grid(breakpoints, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss nodes and weights on the breakpoints, refined to >= MIN_INTERVALS intervals."""
+    bp = np.unique(np.clip(np.asarray(breakpoints, dtype=float), 0.0, T))
+    if bp[0] > 0:
+        bp = np.r_[0.0, bp]
+    if bp[-1] < T:
+        bp = np.r_[bp, T]
+    sub = max(1, math.ceil(MIN_INTERVALS / (bp.size - 1)))
+    fine = (bp[:-1, None] + (bp[1:] - bp[:-1])[:, None] * np.arange(sub)[None, :] / sub).ravel()
+    fine = np.r_[fine, T]
+    return gauss_points(fine, GAUSS_POINTS)
+
+
+def evaluate(solution: "Solution") -> dict:
+    """All measures of ``solution``; non-finite values come out as NaN, never as an error."""
+    problem = solution.problem
+    oc = optimality_conditions(problem.model)
+    T = problem.T
+    n = problem.n
+    t, w = quadrature_grid(solution.breakpoints, T)
+    out: dict = {}
+    with np.errstate(all="ignore"):
+        z = solution.jet(t)
+        if not np.all(np.isfinite(z)):
+            nan = float("nan")
+            return {"pi": nan, "f_m": nan, "f_c": None if problem.is_ivp else nan,
+                    "boundary_error": nan, "rms_torque": nan}
+        r = np.asarray(oc.mapped("residual", t.size)(z))
+        out["f_m"] = float(np.sqrt(np.sum(w * np.sum(r[:n] ** 2, axis=0))))
+        if problem.is_ivp:
+            out["f_c"] = None
+            out["pi"] = None
+        else:
+            out["f_c"] = float(np.sqrt(np.sum(w * np.sum(r[n:] ** 2, axis=0))))
+            gamma = np.asarray(oc.mapped("cost_integrand", t.size)(z[:n], z[3 * n:4 * n]))
+            out["pi"] = float(np.sum(w * gamma.ravel()))
+        u = z[3 * n:4 * n]
+        out["rms_torque"] = float(np.sqrt(np.sum(w * np.sum(u**2, axis=0)) / T))
+        out["boundary_error"] = boundary_error(solution)
+    return out
+
+
+def boundary_error(solution: "Solution") -> float:
+    """Largest violation of the prescribed boundary values."""
+    b = solution.problem.boundary
+    errs = [solution.q(0.0) - b.q0, solution.dq(0.0) - b.v0]
+    if not b.is_ivp:
+        errs += [solution.q(b.T) - b.qT, solution.dq(b.T) - b.vT]
+    return float(np.max(np.abs(np.concatenate(errs))))
+
+
+def oscillation_period(solution: "Solution", component: int = 0, center: float = 0.0) -> float:
+    """Period of a free oscillation from the crossings of q_component = center.
+
+    Crossings are bracketed on a grid of 50 points per mesh interval and refined with Brent's
+    method on the solution's own interpolant; the period is twice the mean spacing of
+    consecutive crossings (two are needed). Returns NaN if fewer than two crossings exist.
+    """
+    T = solution.T
+    grid = np.unique(np.concatenate([np.linspace(a, b, 50, endpoint=False) for a, b in
+                                     zip(solution.breakpoints[:-1], solution.breakpoints[1:])]
+                                    + [[T]]))
+    f = lambda s: float(solution.q(s)[component] - center)
+    vals = solution.q(grid)[component] - center
+    roots = [brentq(f, grid[i], grid[i + 1], xtol=1e-15, rtol=1e-15)
+             for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) < 0)[0]]
+    if len(roots) < 2:
+        return float("nan")
+    return float(2 * np.mean(np.diff(roots)))

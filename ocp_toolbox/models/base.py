@@ -1,0 +1,99 @@
+"""The robot-model interface: a configuration space, a mass tensor M(q) and a potential V(q).
+
+A model is the only place that knows a robot. Everything else (the covariant geometry, the
+optimality conditions, the backends) is derived from :meth:`RobotModel.mass_matrix` and
+:meth:`RobotModel.potential` by algorithmic differentiation, so a new robot is a new subclass and
+nothing more.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ModelError
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """Base class of robot models.
+
+    Subclasses set :attr:`name`, :attr:`dof`, :attr:`joint_names` and implement
+    :meth:`mass_matrix` and :meth:`potential` as CasADi ``SX`` expressions of ``q``.
+
+    Attributes
+    ----------
+    viscous_friction : tuple of float, optional
+        Viscous friction coefficients F_v, one per joint. When given, the motion equations gain the
+        non-conservative force F_v q̇ (see :mod:`ocp_toolbox.equations`).
+    """
+
+    viscous_friction: tuple[float, ...] | None = field(default=None, kw_only=True)
+
+    name = "model"
+    source = "<python>"
+
+    @property
+    def dof(self) -> int:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        return tuple(f"q{i + 1}" for i in range(self.dof))
+
+    def mass_matrix(self, q: ca.SX) -> ca.SX:  # pragma: no cover - abstract
+        """M_ij(q), the mass tensor of eq. (1): symmetric positive definite, n x n."""
+        raise NotImplementedError
+
+    def potential(self, q: ca.SX) -> ca.SX:  # pragma: no cover - abstract
+        """V(q), the gravitational potential (a scalar)."""
+        raise NotImplementedError
+
+    @property
+    def key(self) -> tuple:
+        """A hashable identity of the model's structure and parameters.
+
+        Two models with equal keys have the same equations, so the CasADi functions built for one
+        are reused for the other (see :func:`ocp_toolbox.equations.optimality_conditions`).
+        """
+        return (type(self).__name__, self.viscous_friction) + self._parameter_key()
+
+    def _parameter_key(self) -> tuple:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # -- checks -------------------------------------------------------------------------------
+    def check(self, samples: int = 64, seed: int = 0) -> None:
+        """Raise :class:`ModelError` unless M(q) is symmetric positive definite.
+
+        Analytic models override :meth:`_check_parameters` with exact conditions; every model is
+        also sampled at ``samples`` random configurations in [-pi, pi]^n.
+        """
+        self._check_parameters()
+        if self.viscous_friction is not None:
+            fv = np.asarray(self.viscous_friction, dtype=float)
+            if fv.shape != (self.dof,):
+                raise ModelError(
+                    f"expected {self.dof} viscous-friction coefficients, got {fv.size}",
+                    self.source, "robot.viscous_friction")
+            if not np.all(np.isfinite(fv)) or np.any(fv < 0):
+                raise ModelError("viscous-friction coefficients must be finite and >= 0, "
+                                 f"got {list(fv)}", self.source, "robot.viscous_friction")
+        q = ca.SX.sym("q", self.dof)
+        mfun = ca.Function("M", [q], [self.mass_matrix(q)])
+        rng = np.random.default_rng(seed)
+        configs = np.vstack([np.zeros(self.dof), rng.uniform(-np.pi, np.pi, (samples, self.dof))])
+        for qs in configs:
+            m = np.array(mfun(qs))
+            if not np.all(np.isfinite(m)):
+                raise ModelError(f"M(q) is not finite at q = {np.round(qs, 4).tolist()}",
+                                 self.source, "robot")
+            if not np.allclose(m, m.T, rtol=1e-12, atol=1e-12 * np.abs(m).max()):
+                raise ModelError("M(q) is not symmetric", self.source, "robot")
+            if np.linalg.eigvalsh(m).min() <= 1e-12 * max(1.0, np.abs(m).max()):
+                raise ModelError(
+                    "the parameters make the mass tensor M(q) not positive definite "
+                    f"(at q = {np.round(qs, 4).tolist()})", self.source, "robot")
+
+    def _check_parameters(self) -> None:
+        """Exact parameter conditions; the default has none beyond sampling."""

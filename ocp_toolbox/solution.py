@@ -1,0 +1,231 @@
+"""The solution object that every backend fills the same way.
+
+Modelled on ``scipy.integrate.solve_bvp``'s result: a ``status`` code with its ``message``,
+``niter``, callables for the trajectory, plus the measures of :mod:`ocp_toolbox.metrics`.
+
+Status codes (shared by all backends; a backend's own return code is kept in
+``info["return_status"]``):
+
+* 0 — converged: the backend's termination test was met.
+* 1 — the maximum number of iterations was reached.
+* 2 — the linear system (Newton matrix, KKT system) was singular.
+* 3 — the iteration diverged: non-finite values appeared.
+* 4 — the problem was found infeasible (e.g. torque bounds too tight to reach q(T)).
+* 5 — another failure of the underlying solver or integrator; ``message`` says which.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from .problem import Problem
+
+STATUS_NAMES = {
+    0: "converged",
+    1: "max_iterations",
+    2: "singular",
+    3: "diverged",
+    4: "infeasible",
+    5: "failed",
+}
+
+STATUS_MESSAGES = {
+    0: "The termination test was met.",
+    1: "The maximum number of iterations was reached.",
+    2: "A singular linear system was encountered.",
+    3: "The iteration diverged (non-finite values).",
+    4: "The problem is infeasible.",
+    5: "The solver or integrator failed.",
+}
+
+#: A trajectory: ``f(t, nu)`` returns the ν-th time derivative at times t, shape (n, len(t)).
+Trajectory = Callable[[np.ndarray, int], np.ndarray]
+
+
+@dataclass
+class Solution:
+    """Result of one backend run.
+
+    Attributes
+    ----------
+    backend : str
+        The backend's registry name.
+    problem : Problem
+        The problem that was solved.
+    status : int
+        See the module docstring; ``converged`` is ``status == 0``.
+    message : str
+        Human-readable reason for termination.
+    niter : int
+        Iterations performed (Newton/perturbation steps, IPOPT iterations, ...).
+    nodes : int
+        The resolution used (elements, intervals or segments, per backend).
+    t : ndarray
+        Node times of the backend's mesh.
+    nodal : dict of ndarray
+        Nodal data as the backend carries it (e.g. ``"q"``, ``"dq"``, ``"u"``), each (n, len(t)).
+    history : list of dict
+        One entry per iteration (e.g. ``step_norm``, ``residual_norm``).
+    build_time_s, solve_time_s : float
+        Time spent building the transcription (0 when it was reused) and solving.
+    info : dict
+        Backend-specific details.
+    pi, f_m, f_c : float or None
+        The performance index (6) and the error norms (18)–(19), computed by
+        :func:`ocp_toolbox.metrics.evaluate` from the callables; ``None`` when the run did not
+        converge (a PI is never reported for an unsolved problem) or when not applicable (an
+        initial-value problem has no cost and no control equations).
+    metrics : dict
+        Every measure computed by the metrics module (also ``boundary_error``, ``rms_torque``).
+        For a run that did not converge they describe the last iterate, for diagnosis only.
+    """
+
+    backend: str
+    problem: Problem
+    status: int
+    message: str
+    niter: int
+    nodes: int
+    t: np.ndarray
+    q_traj: Trajectory = field(repr=False)
+    u_traj: Trajectory | None = field(repr=False, default=None)
+    breakpoints: np.ndarray | None = field(repr=False, default=None)
+    nodal: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    history: list[dict] = field(default_factory=list, repr=False)
+    build_time_s: float = 0.0
+    solve_time_s: float = 0.0
+    info: dict[str, Any] = field(default_factory=dict, repr=False)
+    metrics: dict[str, Any] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        if self.status not in STATUS_NAMES:
+            raise ValueError(f"unknown status {self.status}")
+        if self.breakpoints is None:
+            self.breakpoints = np.asarray(self.t, dtype=float)
+        if not self.metrics:
+            from .metrics import evaluate
+            self.metrics = evaluate(self)
+
+    # -- status -------------------------------------------------------------------------------
+    @property
+    def converged(self) -> bool:
+        return self.status == 0
+
+    @property
+    def status_name(self) -> str:
+        return STATUS_NAMES[self.status]
+
+    @property
+    def T(self) -> float:
+        return self.problem.T
+
+    # -- measures (None unless converged) -----------------------------------------------------
+    def _measure(self, key):
+        return self.metrics.get(key) if self.converged else None
+
+    @property
+    def pi(self) -> float | None:
+        return self._measure("pi")
+
+    @property
+    def f_m(self) -> float | None:
+        return self._measure("f_m")
+
+    @property
+    def f_c(self) -> float | None:
+        return self._measure("f_c")
+
+    # -- callables ----------------------------------------------------------------------------
+    def q(self, t) -> np.ndarray:
+        """q(t), shape (n,) for a scalar t, (n, len(t)) for an array."""
+        return self._eval(self.q_traj, t, 0)
+
+    def dq(self, t) -> np.ndarray:
+        return self._eval(self.q_traj, t, 1)
+
+    def ddq(self, t) -> np.ndarray:
+        return self._eval(self.q_traj, t, 2)
+
+    def u(self, t) -> np.ndarray:
+        """The covariant torque u_i(t); zero for an initial-value problem."""
+        return self._eval(self.u_traj, t, 0)
+
+    def du(self, t) -> np.ndarray:
+        return self._eval(self.u_traj, t, 1)
+
+    def ddu(self, t) -> np.ndarray:
+        return self._eval(self.u_traj, t, 2)
+
+    def _eval(self, traj, t, nu):
+        scalar = np.ndim(t) == 0
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        if traj is None:
+            out = np.zeros((self.problem.n, tt.size))
+        else:
+            out = np.asarray(traj(tt, nu), dtype=float)
+        return out[:, 0] if scalar else out
+
+    def jet(self, t) -> np.ndarray:
+        """The stacked jet [q, q̇, q̈, u, u̇, ü] at times t, shape (6n, len(t))."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return np.vstack([self.q(t), self.dq(t), self.ddq(t), self.u(t), self.du(t), self.ddu(t)])
+
+    def sample(self, t) -> dict[str, np.ndarray]:
+        """Every trajectory quantity on the grid ``t`` (rockit's ``solution.sample``)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        return {"t": t, "q": self.q(t), "dq": self.dq(t), "ddq": self.ddq(t),
+                "u": self.u(t), "du": self.du(t), "ddu": self.ddu(t)}
+
+    def rescaled_jet(self, t_new, T_new: float) -> np.ndarray:
+        """The jet of this solution stretched to horizon ``T_new``, at times ``t_new``.
+
+        q̂(t) = q(t r), with r = T/T_new, so q̂' = r q'(t r) and q̂'' = r² q''(t r); u is stretched
+        the same way. This is the warm start of continuation in T.
+        """
+        r = self.T / float(T_new)
+        z = self.jet(np.asarray(t_new, dtype=float) * r)
+        n = self.problem.n
+        scale = np.repeat(np.array([1, r, r * r, 1, r, r * r]), n)[:, None]
+        return z * scale
+
+    # -- reporting ----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of ``ocp-toolbox solve --json``."""
+        def num(x):
+            if x is None:
+                return None
+            x = float(x)
+            return x if math.isfinite(x) else None
+        return {
+            "problem": self.problem.name,
+            "backend": self.backend,
+            "status": self.status_name,
+            "status_code": self.status,
+            "converged": self.converged,
+            "pi": num(self.pi),
+            "f_m": num(self.f_m),
+            "f_c": num(self.f_c),
+            "iterations": int(self.niter),
+            "nodes": int(self.nodes),
+            "T": float(self.T),
+            "build_time_s": float(self.build_time_s),
+            "solve_time_s": float(self.solve_time_s),
+            "boundary_error": num(self.metrics.get("boundary_error")),
+            "message": self.message,
+        }
+
+    def summary(self) -> str:
+        d = self.to_dict()
+        fmt = lambda x: "n/a" if x is None else f"{x:.10g}"
+        lines = [f"{self.problem.describe()}",
+                 f"backend {self.backend}, nodes {self.nodes}: {d['status']} after "
+                 f"{self.niter} iterations — {self.message}"]
+        if self.converged:
+            lines.append(f"PI = {fmt(d['pi'])}   ||f^m|| = {fmt(d['f_m'])}   "
+                         f"||f^c|| = {fmt(d['f_c'])}   boundary error = "
+                         f"{fmt(d['boundary_error'])}")
+        lines.append(f"build {self.build_time_s:.3f} s, solve {self.solve_time_s:.3f} s")
+        return "\n".join(lines)

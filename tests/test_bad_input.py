@@ -1,0 +1,148 @@
+"""Every kind of bad input gets one clear line naming the file and key, and exit status 2."""
+import json
+import textwrap
+
+import pytest
+
+import ocp_toolbox as ot
+from ocp_toolbox.cli import main
+
+GOOD = textwrap.dedent("""
+    [robot]
+    model = "two_link"
+    theta = [2.351, 0.084, 0.102, 38.465, 1.825]
+    [boundary]
+    T = 1.0
+    q0 = [0.0, 0.0]
+    v0 = [0.0, 0.0]
+    qT = [0.8, 1.0]
+    vT = [0.0, 0.0]
+    [solver]
+    backend = "chfe"
+    nodes = 20
+""")
+
+
+def write(tmp_path, text, name="p.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def run_cli(capsys, *args):
+    code = main(list(map(str, args)))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+CASES = {
+    # kind: (edit of the good file, extra CLI args, key expected in the message, words expected)
+    "missing key": (lambda s: s.replace("T = 1.0\n", ""), [], "[boundary.T]", "missing key"),
+    "missing table": (lambda s: s.split("[boundary]")[0], [], "[boundary]", "missing table"),
+    "wrong length": (lambda s: s.replace("qT = [0.8, 1.0]", "qT = [0.8]"), [], "[boundary.qT]",
+                     "length 2"),
+    "T not positive": (lambda s: s.replace("T = 1.0", "T = 0.0"), [], "[boundary.T]", "T > 0"),
+    "non-finite": (lambda s: s.replace("v0 = [0.0, 0.0]", "v0 = [nan, 0.0]"), [],
+                   "[boundary.v0]", "finite"),
+    "non-finite parameter": (lambda s: s.replace("38.465", "inf"), [], "[robot.theta]", "finite"),
+    "unknown backend": (lambda s: s.replace('"chfe"', '"magic"'), [], "[solver.backend]",
+                        "unknown backend 'magic'"),
+    "unknown model": (lambda s: s.replace('"two_link"', '"three_link"'), [], "[robot.model]",
+                      "unknown model 'three_link'"),
+    "not positive definite": (lambda s: s.replace("2.351, 0.084", "0.1, 0.084"), [],
+                              "[robot.theta]", "not positive definite"),
+    "wrong type": (lambda s: s.replace("nodes = 20", 'nodes = "twenty"'), [], "[solver.nodes]",
+                   "expected an integer"),
+    "unknown key": (lambda s: s.replace("T = 1.0", "T = 1.0\nqt = [1, 2]"), [], "[boundary.qt]",
+                    "unknown key"),
+    "unknown option": (lambda s: s.replace("nodes = 20", "nodes = 20\ntolerance = 1e-8"), [],
+                       "[solver.tolerance]", "unknown option"),
+    "bad option value": (lambda s: s.replace("nodes = 20", 'nodes = 20\nstart = "random"'), [],
+                         "[solver.start]", "expected one of"),
+    "qT without vT": (lambda s: s.replace("vT = [0.0, 0.0]\n", ""), [], "[boundary.vT]",
+                      "both qT and vT"),
+    "invalid TOML": (lambda s: s + "\n[robot\n", [], "", "not valid TOML"),
+    "bad --set value": (lambda s: s, ["--set", "boundary.T=-3"], "[boundary.T]", "--set"),
+    "bad --set syntax": (lambda s: s, ["--set", "boundary.T"], "", "KEY=VALUE"),
+    "--set wrong length": (lambda s: s, ["--set", "boundary.q0=[0, 0, 0]"], "[boundary.q0]",
+                           "length 2"),
+    "negative friction": (lambda s: s.replace('model = "two_link"',
+                                              'model = "two_link"\nviscous_friction = [-1, 0]'),
+                          [], "[robot.viscous_friction]", ">= 0"),
+}
+
+
+@pytest.mark.parametrize("kind", list(CASES))
+def test_bad_problem_file(kind, tmp_path, capsys):
+    edit, extra, key, words = CASES[kind]
+    path = write(tmp_path, edit(GOOD))
+    code, out, err = run_cli(capsys, "solve", path, *extra)
+    assert code == 2
+    assert out == ""
+    assert err.count("\n") == 1, err          # one line
+    assert "error" in err and words in err, err
+    if key:
+        assert key in err, err
+    if "--set" not in kind and "syntax" not in kind:
+        assert str(path) in err, err
+
+
+def test_missing_file(tmp_path, capsys):
+    code, out, err = run_cli(capsys, "solve", tmp_path / "absent.toml")
+    assert code == 2 and "absent.toml: file not found" in err
+
+
+def test_unknown_backend_on_command_line(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "solve", write(tmp_path, GOOD), "--backend", "nope")
+    assert code == 2 and "unknown backend 'nope'" in err
+
+
+def test_bad_nodes_on_command_line(tmp_path, capsys):
+    code, _, err = run_cli(capsys, "solve", write(tmp_path, GOOD), "--nodes", "0")
+    assert code == 2 and "--nodes" in err
+    code, _, err = run_cli(capsys, "solve", write(tmp_path, GOOD), "--nodes", "x")
+    assert code == 2 and "invalid int value" in err
+
+
+def test_one_link_inertia_must_be_positive(tmp_path, capsys):
+    text = GOOD.replace('model = "two_link"\ntheta = [2.351, 0.084, 0.102, 38.465, 1.825]',
+                        'model = "one_link"\ninertia = -1.0').replace("[0.0, 0.0]", "[0.0]") \
+        .replace("[0.8, 1.0]", "[1.0]")
+    code, _, err = run_cli(capsys, "solve", write(tmp_path, text))
+    assert code == 2 and "[robot.inertia]" in err and "positive definite" in err
+
+
+def test_python_api_errors_name_the_key(tmp_path):
+    path = write(tmp_path, GOOD)
+    with pytest.raises(ot.ConfigError, match=r"\[boundary.T\].*T > 0"):
+        ot.load_problem(path, overrides={"boundary.T": -1})
+    p = ot.load_problem(path)
+    with pytest.raises(ot.InputError, match="unknown option"):
+        ot.solve(p, backend="chfe", tolerance=1)
+    with pytest.raises(ot.InputError, match=r"\[boundary.qT\].*length 2"):
+        p.with_boundary(qT=[1.0, 2.0, 3.0])
+
+
+def test_non_convergence_exit_status_1(tmp_path, capsys):
+    code, out, err = run_cli(capsys, "solve", write(tmp_path, GOOD), "--json",
+                             "--set", "solver.max_iterations=1")
+    assert code == 1
+    d = json.loads(out)
+    assert d["converged"] is False and d["status"] == "max_iterations" and d["pi"] is None
+
+
+def test_json_keys(tmp_path, capsys):
+    code, out, _ = run_cli(capsys, "solve", write(tmp_path, GOOD), "--json")
+    assert code == 0
+    d = json.loads(out)
+    for key in ("backend", "status", "converged", "pi", "f_m", "f_c", "iterations", "nodes",
+                "build_time_s", "solve_time_s", "message"):
+        assert key in d
+    assert d["converged"] is True and d["nodes"] == 20
+
+
+def test_plot_is_written(tmp_path, capsys):
+    target = tmp_path / "fig.png"
+    code, _, _ = run_cli(capsys, "solve", write(tmp_path, GOOD), "--plot", target)
+    assert code == 0 and target.stat().st_size > 1000
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temp leftovers

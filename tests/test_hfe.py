@@ -1,0 +1,151 @@
+"""The HFE/perturbation backend (CHFE, QHFE) against the reference values.
+
+Reference values are from ``shared/reference/paper.toml`` ("independent": two other methods that
+agree to about 1e-6 or better). The acceptance tolerance 2e-5 (relative) is well above the
+discretization error measured at these resolutions (PI error ~ h^4: 3e-6 for CHFE at N = 60 on
+two_link, T = 1; h^6 for QHFE)."""
+import numpy as np
+import pytest
+
+import ocp_toolbox as ot
+from ocp_toolbox.metrics import oscillation_period
+
+PI_ONE_LINK_T1 = 8.34153491
+PI_TWO_LINK_T1 = 32.0009123
+PI_TWO_LINK_T3 = 16.86269
+EXACT_PERIOD = 2.0607891710026305
+
+
+@pytest.fixture(scope="module")
+def one_link(problems_dir=None):
+    from conftest import PROBLEMS
+    return ot.load_problem(PROBLEMS / "one_link.toml")
+
+
+@pytest.fixture(scope="module")
+def two_link():
+    from conftest import PROBLEMS
+    return ot.load_problem(PROBLEMS / "two_link.toml")
+
+
+@pytest.mark.parametrize("backend", ["chfe", "qhfe"])
+def test_one_link_table1(one_link, backend):
+    sol = ot.solve(one_link, backend=backend, nodes=50)
+    assert sol.converged, sol.message
+    assert abs(sol.pi / PI_ONE_LINK_T1 - 1) < 2e-5
+    assert sol.metrics["boundary_error"] < 1e-12
+    # residual norms (18)-(19) are small and QHFE's are smaller (Table 1's ordering)
+    assert sol.f_m < 1e-3 and sol.f_c < 1e-2
+
+
+def test_qhfe_residual_norms_below_chfe(one_link):
+    c = ot.solve(one_link, backend="chfe", nodes=50)
+    q = ot.solve(one_link, backend="qhfe", nodes=50)
+    assert q.f_m < c.f_m / 100 and q.f_c < c.f_c / 100
+
+
+@pytest.mark.parametrize("backend", ["chfe", "qhfe"])
+def test_two_link_T1(two_link, backend):
+    sol = ot.solve(two_link, backend=backend, nodes=60)
+    assert sol.converged, sol.message
+    assert abs(sol.pi / PI_TWO_LINK_T1 - 1) < 2e-5
+
+
+@pytest.mark.parametrize("backend", ["chfe", "qhfe"])
+def test_two_link_T3_experiment2(two_link, backend):
+    p = two_link.with_boundary(T=3.0, qT=[1.1, 1.2])
+    sol = ot.solve(p, backend=backend, nodes=60)
+    assert sol.converged, sol.message
+    assert abs(sol.pi / PI_TWO_LINK_T3 - 1) < 2e-5
+
+
+def test_pendulum_period():
+    from conftest import PROBLEMS
+    p = ot.load_problem(PROBLEMS / "pendulum.toml")
+    assert p.is_ivp
+    errors = {}
+    for backend in ("chfe", "qhfe"):
+        sol = ot.solve(p, backend=backend, nodes=100)
+        assert sol.converged, sol.message
+        assert sol.pi is None and sol.f_c is None
+        errors[backend] = abs(oscillation_period(sol) - EXACT_PERIOD)
+    assert errors["chfe"] <= 1e-6
+    assert errors["qhfe"] < errors["chfe"]
+
+
+def test_max_iterations_reports_non_convergence(two_link):
+    sol = ot.solve(two_link, backend="chfe", nodes=60, max_iterations=1)
+    assert not sol.converged
+    assert sol.status == 1 and sol.status_name == "max_iterations"
+    assert "maximum number of iterations" in sol.message
+    assert sol.niter == 1 and len(sol.history) == 1
+    assert sol.pi is None and sol.f_m is None
+    assert sol.to_dict()["pi"] is None
+
+
+def test_newton_converges_quadratically(two_link):
+    sol = ot.solve(two_link, backend="chfe", nodes=60)
+    steps = [h["step_norm"] for h in sol.history]
+    # from the third step on, each step is below a constant times the square of the previous
+    for a, b in zip(steps[1:-1], steps[2:]):
+        assert b < 10 * a**2 or b < 1e-13
+
+
+def test_start_strategies_agree(two_link):
+    base = ot.solve(two_link, backend="chfe", nodes=60)
+    straight = ot.solve(two_link, backend="chfe", nodes=60, start="straight")
+    armijo = ot.solve(two_link, backend="chfe", nodes=60, damping="armijo")
+    splu = ot.solve(two_link, backend="chfe", nodes=60, linear_solver="splu")
+    for other in (straight, armijo, splu):
+        assert other.converged, other.message
+        assert abs(other.pi - base.pi) < 1e-10 * base.pi
+    t = np.linspace(0, 1, 17)
+    np.testing.assert_allclose(splu.u(t), base.u(t), atol=1e-9)
+
+
+def test_warm_start_from_other_backend_and_continuation(two_link):
+    chfe = ot.solve(two_link, backend="chfe", nodes=60)
+    warm = ot.solve(two_link, backend="qhfe", nodes=60, start=chfe)
+    assert warm.converged and warm.niter <= 3
+    cold = ot.solve(two_link, backend="qhfe", nodes=60)
+    assert warm.niter < cold.niter
+    assert abs(warm.pi - cold.pi) < 1e-10 * cold.pi
+    # continuation in T: start T = 1.02 from the T = 1 solution, time-rescaled
+    nxt = ot.solve(two_link.with_horizon(1.02), backend="chfe", nodes=60, start=chfe)
+    assert nxt.converged and nxt.niter < cold.niter
+    assert "rescaled" in nxt.info["start"]
+
+
+def test_second_solve_reuses_the_transcription(two_link):
+    from ocp_toolbox.backends import clear_cache
+    clear_cache()
+    first = ot.solve(two_link, backend="chfe", nodes=60)
+    second = ot.solve(two_link.with_horizon(2.0), backend="chfe", nodes=60)
+    assert first.build_time_s > 0
+    assert second.build_time_s == 0 and second.info["reused_transcription"]
+
+
+def test_solution_callables_shapes(two_link):
+    sol = ot.solve(two_link, backend="qhfe", nodes=20)
+    assert sol.q(0.5).shape == (2,)
+    assert sol.ddu(np.linspace(0, 1, 7)).shape == (2, 7)
+    np.testing.assert_allclose(sol.q(1.0), [0.8, 1.0], atol=1e-14)
+    s = sol.sample([0.0, 0.5])
+    assert set(s) == {"t", "q", "dq", "ddq", "u", "du", "ddu"}
+    # QHFE carries q̈ at the nodes: the callable reproduces it
+    np.testing.assert_allclose(sol.ddq(sol.t), sol.nodal["ddq"], atol=1e-10)
+
+
+def test_euler_lagrange_form_gives_the_same_solution(two_link):
+    cov = ot.solve(two_link, backend="qhfe", nodes=40, control_form="covariant")
+    lag = ot.solve(two_link, backend="qhfe", nodes=40, control_form="euler_lagrange")
+    assert cov.converged and lag.converged
+    # both discretize the same continuous conditions: the difference is discretization error
+    assert abs(cov.pi - lag.pi) < 1e-7 * cov.pi
+
+
+def test_quintic_closure_end(two_link):
+    start = ot.solve(two_link, backend="qhfe", nodes=40)
+    end = ot.solve(two_link, backend="qhfe", nodes=40, quintic_closure="end")
+    assert end.converged
+    assert abs(end.pi - start.pi) < 1e-7 * start.pi
