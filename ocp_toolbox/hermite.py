@@ -72,6 +72,20 @@ def _element_polynomials(degree: int):
     return (tuple(basis(s, s)), tuple(basis(s - one, one - s)))
 
 
+@lru_cache(maxsize=None)
+def _coefficients(degree: int, deriv: int) -> np.ndarray:
+    """Monomial coefficients of the deriv-th derivative of every shape function: (degree+1, 2, nf)."""
+    polys = _element_polynomials(degree)
+    nf = fields(degree)
+    out = np.zeros((degree + 1, 2, nf))
+    for side in range(2):
+        for k in range(nf):
+            c = polys[side][k].deriv(deriv).coef if deriv else polys[side][k].coef
+            out[:c.size, side, k] = c
+    out.setflags(write=False)
+    return out
+
+
 def local_basis(degree: int, s, deriv: int = 0) -> np.ndarray:
     """d^deriv/ds^deriv of the element shape functions at local points ``s`` ∈ [0, 1].
 
@@ -80,13 +94,8 @@ def local_basis(degree: int, s, deriv: int = 0) -> np.ndarray:
     derivative of order ν divides by h^ν.
     """
     s = np.atleast_1d(np.asarray(s, dtype=float))
-    polys = _element_polynomials(degree)
-    nf = fields(degree)
-    out = np.empty((s.size, 2, nf))
-    for side in range(2):
-        for k in range(nf):
-            out[:, side, k] = polys[side][k].deriv(deriv)(s) if deriv else polys[side][k](s)
-    return out
+    coef = _coefficients(degree, deriv)
+    return np.tensordot(np.vander(s, degree + 1, increasing=True), coef, axes=1)
 
 
 def time_basis(degree: int, s, h: float, max_deriv: int = 2) -> np.ndarray:

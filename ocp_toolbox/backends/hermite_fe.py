@@ -67,10 +67,11 @@ import time
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 import scipy.sparse
 import scipy.sparse.linalg
 
-from .. import hermite
+from .. import codegen, hermite
 from ..equations import optimality_conditions
 from ..problem import Problem
 from ..solution import Solution
@@ -88,6 +89,9 @@ _COMMON_OPTIONS = (
            choices=("banded", "splu")),
     Option("control_form", "auto", "form of the control equations (10b)", str,
            choices=("auto", "covariant", "euler_lagrange"), structural=True),
+    Option("jit", "auto", "'auto': compile the point functions to C (cached on disk; falls back "
+           "to CasADi's interpreter without a compiler); 'off': interpret", str,
+           choices=("auto", "off"), structural=True),
 )
 
 
@@ -98,8 +102,22 @@ class _NewtonFailure(Exception):
         self.message = message
 
 
+def _coo(rows, cols, vals, shape) -> scipy.sparse.csr_matrix:
+    return scipy.sparse.csr_matrix((np.asarray(vals, dtype=float).ravel(),
+                                    (np.asarray(rows).ravel(), np.asarray(cols).ravel())),
+                                   shape=shape)
+
+
 class HermiteFE(Backend):
-    """Shared implementation of CHFE and QHFE (see the module docstring)."""
+    """Shared implementation of CHFE and QHFE (see the module docstring).
+
+    Internally the unknowns are the *scaled* nodal values x̃ = (a, h b, h² c, x, h y, h² z) of
+    eq. (12)–(13), which makes the element basis independent of h. Everything that depends only
+    on the structure (model, N, degree) is built once: the compiled point functions and linear
+    operators that map x̃ to the jets at the collocation points, and the nonzeros of the point
+    Jacobians to the LAPACK band storage of the Newton matrix. A Newton step is then one mapped
+    evaluation, two sparse products and one banded LU.
+    """
 
     degree = 3
     default_nodes = 50
@@ -111,9 +129,8 @@ class HermiteFE(Backend):
         n, N, deg = self.model.dof, self.nodes, self.degree
         self.oc = optimality_conditions(self.model, self.opts["control_form"])
         self.nf = nf = hermite.fields(deg)
-        self.qf = nf
         self.uf = 0 if self.is_ivp else nf
-        self.F = F = self.qf + self.uf
+        self.F = F = nf + self.uf
         self.m = m = n if self.is_ivp else 2 * n          # residual rows per point
         # collocation points: (element, local s)
         gauss = 0.5 * (np.polynomial.legendre.leggauss(2 if deg == 3 else 3)[0] + 1.0)
@@ -126,116 +143,151 @@ class HermiteFE(Backend):
                 elem, s = np.r_[elem, N - 1], np.r_[s, 1.0]
         self.elem, self.s = elem, s
         self.P = P = elem.size
-        self.s_unique, self.s_index = np.unique(s, return_inverse=True)
-        # pointwise functions, mapped over all points (built once)
-        if self.is_ivp:
-            self.fun_rj = self.oc.mapped("motion_jacobian", P)
-            self.fun_r = self.oc.mapped("motion_residual", P)
-            self.fun_r1 = self.oc.motion_jacobian
-        else:
-            self.fun_rj = self.oc.mapped("residual_jacobian", P)
-            self.fun_r = self.oc.mapped("residual", P)
-            self.fun_r1 = self.oc.residual_jacobian
-        # index arithmetic for the Jacobian blocks: [point, row, side, field, component]
-        n_dofs = (N + 1) * F * n
-        rows = (np.arange(P)[:, None] * m + np.arange(m)[None, :])
-        node = elem[:, None] + np.arange(2)[None, :]                      # (P, 2)
-        cols = ((node[:, :, None] * F + np.arange(F)[None, None, :])[..., None] * n
-                + np.arange(n)[None, None, None, :])                      # (P, 2, F, n)
-        rows_b = np.broadcast_to(rows[:, :, None, None, None], (P, m, 2, F, n))
-        cols_b = np.broadcast_to(cols[:, None], (P, m, 2, F, n))
+        s_unique, g = np.unique(s, return_inverse=True)
+        basis = np.stack([hermite.local_basis(deg, s_unique, nu) for nu in range(3)], axis=1)
+        bp = basis[g]                                                    # (P, ν, side, k)
+        # degrees of freedom: x̃[node, field, component], fields = q (nf) then u (uf)
+        self.n_dofs = n_dofs = (N + 1) * F * n
+        self.field_power = np.r_[np.arange(nf), np.arange(self.uf)]      # h-power of each field
         fixed = np.zeros((N + 1, F, n), dtype=bool)
         fixed[0, :2] = True
         if not self.is_ivp:
             fixed[N, :2] = True
         self.fixed = fixed
-        fixed_flat = fixed.ravel()
-        self.free_idx = np.nonzero(~fixed_flat)[0]
-        self.n_free = self.free_idx.size
+        self.free_idx = np.nonzero(~fixed.ravel())[0]
+        self.n_free = nfree = self.free_idx.size
         col_to_free = np.full(n_dofs, -1)
-        col_to_free[self.free_idx] = np.arange(self.n_free)
-        self.n_rows = P * m
-        if self.n_rows != self.n_free:   # pragma: no cover - guarded by the point choice
-            raise AssertionError(f"collocation system not square: {self.n_rows} x {self.n_free}")
-        fc = col_to_free[cols_b.ravel()]
-        self.keep = fc >= 0
-        r_k, c_k = rows_b.ravel()[self.keep], fc[self.keep]
-        self.lower = int(np.max(r_k - c_k))
-        self.upper = int(np.max(c_k - r_k))
-        self.band_flat = (self.upper + r_k - c_k) * self.n_free + c_k
-        csc = scipy.sparse.csc_matrix((np.arange(r_k.size, dtype=float) + 1, (r_k, c_k)),
-                                      shape=(self.n_rows, self.n_free))
-        csc.sort_indices()
-        self.csc_perm = csc.data.astype(np.int64) - 1
-        self.csc_indices, self.csc_indptr = csc.indices.copy(), csc.indptr.copy()
-        # quadrature for the stopping norm: 6 Gauss points per element integrate degree 10
-        xq, wq = np.polynomial.legendre.leggauss(6)
-        self.sq = 0.5 * (xq + 1.0)
-        self.wq = 0.5 * wq
+        col_to_free[self.free_idx] = np.arange(nfree)
+        if P * m != nfree:   # pragma: no cover - guaranteed by the choice of points
+            raise AssertionError(f"collocation system not square: {P * m} x {nfree}")
 
-    # -- basis at this T ----------------------------------------------------------------------
-    def _basis(self, h: float) -> np.ndarray:
-        """B[point, ν, side, k] at the collocation points."""
-        return hermite.time_basis(self.degree, self.s_unique, h)[self.s_index]
+        def dof(node, field, comp):
+            return (node * F + field) * n + comp
 
-    def _jet(self, X: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """Jet z (6n, P) at the collocation points from nodal values X (N+1, F, n)."""
-        n, nf = self.model.dof, self.nf
-        Xe = np.stack([X[self.elem], X[self.elem + 1]], axis=1)            # (P, 2, F, n)
-        zq = np.einsum("pvsk,pski->pvi", B, Xe[:, :, :nf])
-        if self.uf:
-            zu = np.einsum("pvsk,pski->pvi", B, Xe[:, :, nf:])
+        # jet operator: x̃ -> z̃ (P, 6n) with z = z̃ h^-ν; indices [p, qu, ν, side, k, i]
+        p_, qu, nu, side, k, i = np.meshgrid(np.arange(P), np.arange(2 if self.uf else 1),
+                                             np.arange(3), np.arange(2), np.arange(nf),
+                                             np.arange(n), indexing="ij")
+        self.jet_op = _coo(p_ * 6 * n + qu * 3 * n + nu * n + i,
+                           dof(elem[p_] + side, qu * nf + k, i),
+                           bp[p_, nu, side, k], (P * 6 * n, n_dofs))
+        self.jet_nu = np.tile(np.repeat(np.arange(3), n), 2)            # ν of each jet entry
+        # compiled point functions, mapped over all points, evaluated into fixed buffers
+        rj1 = self.oc.motion_jacobian if self.is_ivp else self.oc.residual_jacobian
+        r1 = self.oc.motion_residual if self.is_ivp else self.oc.residual
+        self.fun_rj1 = rj1
+        use_jit = self.opts.get("jit", "auto") == "auto"
+        self.jit_status = "off"
+        if use_jit:
+            rj1c, r1c = codegen.compiled(rj1), codegen.compiled(r1)
+            self.jit_status = codegen.last_status(rj1.name())
         else:
-            zu = np.zeros_like(zq)
-        return np.concatenate([zq, zu], axis=1).reshape(self.P, 6 * n).T
+            rj1c, r1c = rj1, r1
+        jr, jc = rj1.sparsity_out(1).get_triplet()
+        jr, jc = np.asarray(jr), np.asarray(jc)
+        if self.is_ivp:
+            keep = jc < 3 * n                      # u is not an unknown of the free motion
+        else:
+            keep = np.ones(jr.size, dtype=bool)
+        self.nnz_j = nnz = jr.size
+        self.z = np.zeros((P, 6 * n))
+        self.r = np.zeros((P, m))
+        self.jnz = np.zeros(P * nnz)
+        self.r_only = np.zeros((P, m))
+        self._fun_rj = rj1c.map(P)
+        self._fun_r = r1c.map(P)
+        self._buf_rj, self._eval_rj = self._fun_rj.buffer()
+        self._buf_rj.set_arg(0, memoryview(self.z))
+        self._buf_rj.set_res(0, memoryview(self.r))
+        self._buf_rj.set_res(1, memoryview(self.jnz))
+        self._buf_r, self._eval_r = self._fun_r.buffer()
+        self._buf_r.set_arg(0, memoryview(self.z))
+        self._buf_r.set_res(0, memoryview(self.r_only))
+        # assembly operator: Jacobian nonzeros (scaled by h^-ν) -> band storage of the matrix
+        j_qu, j_nu, j_i = jc // (3 * n), (jc // n) % 3, jc % n
+        self.j_nu = j_nu
+        pp, jj, ss, kk = np.meshgrid(np.arange(P), np.nonzero(keep)[0], np.arange(2),
+                                     np.arange(nf), indexing="ij")
+        rows = pp * m + jr[jj]
+        cols = col_to_free[dof(elem[pp] + ss, j_qu[jj] * nf + kk, j_i[jj])]
+        vals = bp[pp, j_nu[jj], ss, kk]
+        ok = cols >= 0
+        rows, cols, vals, src = rows[ok], cols[ok], vals[ok], (pp * nnz + jj)[ok]
+        self.kl = int(np.max(rows - cols))
+        self.ku = int(np.max(cols - rows))
+        self.ldab = 2 * self.kl + self.ku + 1
+        band_pos = (self.kl + self.ku + rows - cols) + cols * self.ldab
+        self.band_op = _coo(band_pos, src, vals, (self.ldab * nfree, P * nnz))
+        self._csc = (rows, cols, vals, src)      # SuperLU operator, built on first use
+        self._csc_op = None
+        # stopping norm: values of d^ν/ds^ν Δq at 6 Gauss points per element, ν < nf
+        xq, wq = np.polynomial.legendre.leggauss(6)
+        bq = np.stack([hermite.local_basis(deg, 0.5 * (xq + 1), nu) for nu in range(nf)], axis=1)
+        e_, g_, nu_, s_, k_, i_ = np.meshgrid(np.arange(N), np.arange(6), np.arange(nf),
+                                              np.arange(2), np.arange(nf), np.arange(n),
+                                              indexing="ij")
+        self.norm_op = _coo(((e_ * 6 + g_) * nf + nu_) * n + i_, dof(e_ + s_, k_, i_),
+                            bq[g_, nu_, s_, k_], (N * 6 * nf * n, n_dofs))
+        self.norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
 
-    def _blocks(self, J: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """∂(residual at point p)/∂(nodal values of its element): (P, m, 2, F, n)."""
-        n, m, P = self.model.dof, self.m, self.P
-        J = J.reshape(m, P, 6 * n).transpose(1, 0, 2).reshape(P, m, 2, 3, n)
-        bq = np.einsum("prvi,pvsk->prski", J[:, :, 0], B)
-        if not self.uf:
-            return bq
-        bu = np.einsum("prvi,pvsk->prski", J[:, :, 1], B)
-        return np.concatenate([bq, bu], axis=3)
+    # -- evaluation ---------------------------------------------------------------------------
+    def _scale(self, h: float) -> np.ndarray:
+        """h^k for every entry of x̃ (x̃ = X h^k)."""
+        return np.tile(np.repeat(h ** self.field_power, self.model.dof), self.nodes + 1)
 
-    def _residual_and_blocks(self, X, B):
-        z = self._jet(X, B)
-        r, J = self.fun_rj(z)
-        return np.asarray(r).T.ravel(), self._blocks(np.asarray(J), B)
+    def _set_jet(self, xs: np.ndarray, h: float) -> None:
+        self.z[:] = (self.jet_op @ xs).reshape(self.P, -1) * (h ** -self.jet_nu)
 
-    def _residual(self, X, B):
-        r = self.fun_r(self._jet(X, B))
-        return np.asarray(r).T.ravel()
+    def evaluate(self, xs: np.ndarray, h: float):
+        """Residual F and Newton matrix (LAPACK band storage) at scaled nodal values ``xs``."""
+        self._set_jet(xs, h)
+        self._eval_rj()
+        jsc = (self.jnz.reshape(self.P, self.nnz_j) * (h ** -self.j_nu)).ravel()
+        return self.r.ravel().copy(), jsc
 
-    def _solve_linear(self, blocks: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        vals = blocks.ravel()[self.keep]
+    def residual(self, xs: np.ndarray, h: float) -> np.ndarray:
+        self._set_jet(xs, h)
+        self._eval_r()
+        return self.r_only.ravel().copy()
+
+    def linear_solve(self, jsc: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """Assemble the Newton matrix from the scaled Jacobian nonzeros and solve it."""
         if self.opts["linear_solver"] == "banded":
-            ab = np.zeros((self.lower + self.upper + 1) * self.n_free)
-            ab[self.band_flat] = vals
-            ab = ab.reshape(self.lower + self.upper + 1, self.n_free)
-            try:
-                return scipy.linalg.solve_banded((self.lower, self.upper), ab, rhs,
-                                                 overwrite_ab=True, overwrite_b=False,
-                                                 check_finite=False)
-            except (np.linalg.LinAlgError, ValueError) as exc:
-                raise _NewtonFailure(2, f"singular Newton matrix ({exc})") from None
-        A = scipy.sparse.csc_matrix((vals[self.csc_perm], self.csc_indices, self.csc_indptr),
-                                    shape=(self.n_rows, self.n_free))
+            ab = (self.band_op @ jsc).reshape((self.ldab, self.n_free), order="F")
+            _, _, x, info = scipy.linalg.lapack.dgbsv(self.kl, self.ku, ab, rhs,
+                                                      overwrite_ab=1, overwrite_b=0)
+            if info > 0:
+                raise _NewtonFailure(2, f"singular Newton matrix (zero pivot {info} in the "
+                                        "banded LU)")
+            if info < 0:   # pragma: no cover - argument error
+                raise RuntimeError(f"dgbsv argument {-info} invalid")
+            return x
+        A = self._csc_matrix(jsc)
         try:
             return scipy.sparse.linalg.splu(A).solve(rhs)
         except RuntimeError as exc:
             raise _NewtonFailure(2, f"singular Newton matrix ({exc})") from None
 
-    def _step_norm(self, dX: np.ndarray, h: float) -> float:
-        """‖Δq‖₃ or ‖Δq‖₅ of the Hermite increment, by 6-point Gauss quadrature per element."""
-        nf = self.nf
-        B = hermite.time_basis(self.degree, self.sq, h, max_deriv=nf - 1)  # (6, ν, 2, nf)
-        d = np.stack([dX[:-1, :nf], dX[1:, :nf]], axis=1)                    # (N, 2, nf, n)
-        vals = np.einsum("gvsk,eski->egvi", B, d)                            # (N, 6, ν, n)
-        weights = h ** (2 * np.arange(nf))
-        total = np.einsum("g,egvi,v->", self.wq * h, vals**2, weights)
-        return float(np.sqrt(total))
+    def _csc_matrix(self, jsc):
+        if self._csc_op is None:
+            rows, cols, vals, src = self._csc
+            # sorted column-major keys are the CSC data order; several Jacobian entries may add
+            # to one matrix entry
+            uniq, pos = np.unique(cols.astype(np.int64) * self.n_free + rows, return_inverse=True)
+            indptr = np.r_[0, np.cumsum(np.bincount(uniq // self.n_free, minlength=self.n_free))]
+            self._csc_op = (_coo(pos, src, vals, (uniq.size, self.P * self.nnz_j)),
+                            (uniq % self.n_free).astype(np.int32), indptr.astype(np.int32))
+        op, indices, indptr = self._csc_op
+        return scipy.sparse.csc_matrix((op @ jsc, indices, indptr),
+                                       shape=(self.n_free, self.n_free))
+
+    def _step_norm(self, dxs: np.ndarray, h: float) -> float:
+        """‖Δq‖₃ or ‖Δq‖₅ of the Hermite increment, by 6-point Gauss quadrature per element.
+
+        With scaled unknowns h^ν d^ν/dt^ν Δq = d^ν/ds^ν Δq̃, so the norm is
+        (h Σ w (d^ν/ds^ν Δq̃)²)^½."""
+        vals = self.norm_op @ dxs
+        return float(np.sqrt(h * np.dot(self.norm_w, vals * vals)))
 
     # -- starts -------------------------------------------------------------------------------
     def _boundary_nodal(self, problem: Problem) -> np.ndarray:
@@ -251,17 +303,18 @@ class HermiteFE(Backend):
         X[self.fixed] = Xb[self.fixed]
         return X
 
-    def _start(self, problem: Problem, start, B, tn):
-        n, N = self.model.dof, self.nodes
+    def _start(self, problem: Problem, start, tn, h):
+        """Initial nodal values X (N+1, F, n), unscaled, and a description."""
+        n, N, nf = self.model.dof, self.nodes, self.nf
         Xb = self._boundary_nodal(problem)
         if isinstance(start, Solution):
             if start.problem.n != n:
                 raise ValueError(f"start solution has {start.problem.n} joints, problem has {n}")
             z = start.rescaled_jet(tn, problem.T).reshape(6, n, N + 1)   # (field6, n, nodes)
             X = np.zeros((N + 1, self.F, n))
-            X[:, :self.nf] = z[:self.nf].transpose(2, 0, 1)
+            X[:, :nf] = z[:nf].transpose(2, 0, 1)
             if self.uf:
-                X[:, self.nf:] = z[3:3 + self.nf].transpose(2, 0, 1)
+                X[:, nf:] = z[3:3 + nf].transpose(2, 0, 1)
             return self._impose(X, Xb), f"solution of {start.backend} (T = {start.T:g} s, rescaled)"
         kind = start or self.opts["start"]
         if kind == "straight":
@@ -276,26 +329,30 @@ class HermiteFE(Backend):
                 if self.uf:
                     u = self.oc.inverse_dynamics.map(N + 1)(X[:, 0].T, X[:, 1].T,
                                                            np.zeros((n, N + 1)))
-                    X[:, self.nf] = np.asarray(u).T
+                    X[:, nf] = np.asarray(u).T
             return self._impose(X, Xb), "straight line"
         if kind != "linearized":
             raise ValueError(f"unknown start {kind!r}")
-        # Algorithm 2, lines 2-3: solve the system linearized about the rest state
-        Xbar = np.zeros((N + 1, self.F, n))
-        zbar = np.zeros(6 * n)
-        r1, J1 = self.fun_r1(zbar)
-        r1 = np.asarray(r1).ravel()
-        J1 = np.asarray(J1)
-        J = np.tile(J1, (1, self.P))
-        blocks = self._blocks(J, B)
-        X0 = self._impose(Xbar, Xb)
-        d = X0 - Xbar
-        de = np.stack([d[self.elem], d[self.elem + 1]], axis=1)           # (P, 2, F, n)
-        lin_res = np.tile(r1, self.P) + np.einsum("prsfi,psfi->pr", blocks, de).ravel()
-        dx = self._solve_linear(blocks, -lin_res)
-        X = X0.copy().reshape(-1)
-        X[self.free_idx] += dx
-        return X.reshape(N + 1, self.F, n), "linearized system (about q = 0)"
+        # Algorithm 2, lines 2-3: solve the system linearized about the rest state z̄ = 0:
+        # r(z) ≈ r̄ + J̄ z at every point, with the boundary values imposed.
+        rbar, jbar = self.fun_rj1(np.zeros(6 * n))
+        rbar, jbar = np.asarray(rbar).ravel(), np.asarray(jbar)
+        X0 = self._impose(np.zeros((N + 1, self.F, n)), Xb)
+        scale = self._scale(h)
+        xs0 = X0.ravel() * scale
+        self._set_jet(xs0, h)
+        f_lin = (rbar[None, :] + (jbar @ self.z.T).T).ravel()
+        jnz = self._jbar_nonzeros(jbar)
+        jsc = (np.tile(jnz, self.P).reshape(self.P, self.nnz_j) * (h ** -self.j_nu)).ravel()
+        dx = self.linear_solve(jsc, -f_lin)
+        xs = xs0.copy()
+        xs[self.free_idx] += dx
+        return (xs / scale).reshape(N + 1, self.F, n), "linearized system (about q = 0)"
+
+    def _jbar_nonzeros(self, jbar: np.ndarray) -> np.ndarray:
+        """Entries of the dense single-point Jacobian at its structural nonzeros (CCS order)."""
+        jr, jc = self.fun_rj1.sparsity_out(1).get_triplet()
+        return jbar[np.asarray(jr), np.asarray(jc)]
 
     # -- Newton (perturbation) iteration --------------------------------------------------------
     def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
@@ -303,33 +360,33 @@ class HermiteFE(Backend):
         N, n, T = self.nodes, self.model.dof, problem.T
         h = T / N
         tn = np.linspace(0.0, T, N + 1)
-        B = self._basis(h)
+        scale = self._scale(h)
         tol, max_it = self.opts["tol"], self.opts["max_iterations"]
         history: list[dict] = []
         status, message, niter = 1, "", 0
-        X = None
+        xs = None
         start_kind = ""
         with np.errstate(all="ignore"):
             try:
-                X, start_kind = self._start(problem, start, B, tn)
-                if not np.all(np.isfinite(X)):
+                X, start_kind = self._start(problem, start, tn, h)
+                xs = X.ravel() * scale
+                if not np.all(np.isfinite(xs)):
                     raise _NewtonFailure(3, "the start contains non-finite values")
                 for it in range(1, max_it + 1):
-                    r, blocks = self._residual_and_blocks(X, B)
+                    r, jsc = self.evaluate(xs, h)
                     res_norm = float(np.max(np.abs(r)))
-                    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(blocks))):
+                    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jsc))):
                         raise _NewtonFailure(3, f"non-finite residual at iteration {it}")
-                    dx = self._solve_linear(blocks, -r)
+                    dx = self.linear_solve(jsc, -r)
                     if not np.all(np.isfinite(dx)):
                         raise _NewtonFailure(3, f"non-finite Newton step at iteration {it}")
                     alpha = 1.0
                     if self.opts["damping"] == "armijo":
-                        alpha = self._armijo(X, dx, r, B)
-                    dX = np.zeros((N + 1) * self.F * n)
-                    dX[self.free_idx] = alpha * dx
-                    dX = dX.reshape(N + 1, self.F, n)
-                    X = X + dX
-                    step = self._step_norm(dX, h)
+                        alpha = self._armijo(xs, dx, r, h)
+                    dxs = np.zeros(self.n_dofs)
+                    dxs[self.free_idx] = alpha * dx
+                    xs = xs + dxs
+                    step = self._step_norm(dxs, h)
                     niter = it
                     entry = {"iteration": it, "step_norm": step, "residual_norm": res_norm,
                              "alpha": alpha}
@@ -353,23 +410,22 @@ class HermiteFE(Backend):
                 status, message = fail.status, fail.message + (
                     f" (start: {start_kind})" if start_kind else "")
         final_res = float("nan")
-        if X is not None and np.all(np.isfinite(X)):
+        if xs is not None and np.all(np.isfinite(xs)):
             with np.errstate(all="ignore"):
-                final_res = float(np.max(np.abs(self._residual(X, B))))
+                final_res = float(np.max(np.abs(self.residual(xs, h))))
         solve_time = time.perf_counter() - t0
-        if X is None:
-            X = self._boundary_nodal(problem)
+        X = (xs / scale).reshape(N + 1, self.F, n) if xs is not None \
+            else self._boundary_nodal(problem)
         return self._solution(problem, X, tn, status, message, niter, history, solve_time,
                               final_res, start_kind)
 
-    def _armijo(self, X, dx, r, B) -> float:
+    def _armijo(self, xs, dx, r, h) -> float:
         f0 = float(r @ r)
         alpha = 1.0
-        N, n = self.nodes, self.model.dof
         for _ in range(30):
-            Xt = X.reshape(-1).copy()
-            Xt[self.free_idx] += alpha * dx
-            rt = self._residual(Xt.reshape(N + 1, self.F, n), B)
+            xt = xs.copy()
+            xt[self.free_idx] += alpha * dx
+            rt = self.residual(xt, h)
             ft = float(rt @ rt)
             if np.isfinite(ft) and ft <= (1 - 1e-4 * alpha) * f0:
                 return alpha
@@ -378,7 +434,7 @@ class HermiteFE(Backend):
 
     def _solution(self, problem, X, tn, status, message, niter, history, solve_time,
                   final_res, start_kind) -> Solution:
-        nf, n = self.nf, self.model.dof
+        nf = self.nf
         q_nodal = X[:, :nf].transpose(1, 2, 0)          # (nf, n, N+1)
         q_traj = hermite.HermiteInterpolant(self.degree, tn, q_nodal)
         nodal = {"q": q_nodal[0], "dq": q_nodal[1]}
@@ -398,10 +454,11 @@ class HermiteFE(Backend):
                             f"({self.opts.get('quintic_closure', 'start')})"),
             "control_form": self.oc.form,
             "linear_solver": self.opts["linear_solver"],
-            "bandwidth": (self.lower, self.upper),
+            "bandwidth": (self.kl, self.ku),
             "unknowns": self.n_free,
             "final_residual_max": final_res,
             "start": start_kind,
+            "jit": self.jit_status,
         }
         return Solution(backend=self.name, problem=problem, status=status, message=message,
                         niter=niter, nodes=self.nodes, t=tn, q_traj=q_traj, u_traj=u_traj,
