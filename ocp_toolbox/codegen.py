@@ -6,9 +6,13 @@ compiler and loads it back with ``casadi.external``. The shared library is cache
 and the CasADi version, so a later process reuses it without compiling. Compilation is written
 to a temporary file and renamed into place, so concurrent workers are safe.
 
-When no compiler is found, compilation fails, or ``OCP_TOOLBOX_JIT=0`` is set, the original
-(interpreted) function is returned; results are identical, only slower. ``last_status()`` says
-what happened.
+When no compiler is found, compilation fails, ``OCP_TOOLBOX_JIT=0`` is set, or the function is
+larger than ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (default 50 000) CasADi instructions, the
+original (interpreted) function is returned; results are identical, only slower.
+``last_status()`` says what happened. The size limit exists because gcc's time grows steeply
+with the generated source: the 2-link residual Jacobian (1.4 k instructions) compiles in 0.3 s,
+the UR5's Euler–Lagrange form (350 k instructions, 9 MB of C) took 39 s at -O0 and 225 s at
+-O1 on this 2-core machine.
 """
 from __future__ import annotations
 
@@ -46,48 +50,65 @@ def jit_enabled() -> bool:
 
 def compiled(fun: ca.Function) -> ca.Function:
     """``fun`` compiled to machine code (cached), or ``fun`` itself if that is not possible."""
-    name = fun.name()
+    return compiled_bundle([fun])[fun.name()]
+
+
+def compiled_bundle(funs: list[ca.Function]) -> dict[str, ca.Function]:
+    """Several functions compiled into one shared library (one compiler run).
+
+    Returns ``{name: function}``, each compiled, or the original functions if compilation is off,
+    impossible, or the bundle exceeds the instruction limit."""
+    names = [f.name() for f in funs]
+    interpreted = {f.name(): f for f in funs}
+
+    def fallback(reason: str):
+        for name in names:
+            _STATUS[name] = f"interpreted ({reason})"
+        return interpreted
+
     if not jit_enabled():
-        _STATUS[name] = "interpreted (OCP_TOOLBOX_JIT=0)"
-        return fun
+        return fallback("OCP_TOOLBOX_JIT=0")
+    limit = int(os.environ.get("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", "50000"))
+    size = sum(f.n_instructions() for f in funs)
+    if size > limit:
+        return fallback(f"{size} instructions > OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS = {limit}")
     cc = compiler()
     if cc is None:
-        _STATUS[name] = "interpreted (no C compiler found)"
-        return fun
+        return fallback("no C compiler found")
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            cname = f"{name}.c"
-            gen = ca.CodeGenerator(cname, {"with_header": False})
-            gen.add(fun)
+            gen = ca.CodeGenerator("bundle.c", {"with_header": False})
+            for f in funs:
+                gen.add(f)
             gen.generate(tmp + os.sep)
-            source = Path(tmp, cname).read_bytes()
+            source = Path(tmp, "bundle.c").read_bytes()
         digest = hashlib.sha256(source + ca.__version__.encode()).hexdigest()[:20]
         if digest in _LOADED:
             return _LOADED[digest]
-        target = cache_dir() / f"{name}_{digest}.so"
+        target = cache_dir() / f"{'+'.join(names)[:80]}_{digest}.so"
+        how = "compiled, cached"
         if not target.exists():
+            how = "compiled"
             target.parent.mkdir(parents=True, exist_ok=True)
             with tempfile.TemporaryDirectory() as tmp:
-                src = Path(tmp, f"{name}.c")
+                src = Path(tmp, "bundle.c")
                 src.write_bytes(source)
                 out = Path(tmp, "lib.so")
                 subprocess.run([cc, "-O2", "-fPIC", "-shared", str(src), "-o", str(out), "-lm"],
-                               check=True, capture_output=True, timeout=300)
+                               check=True, capture_output=True, timeout=600)
                 fd, partial = tempfile.mkstemp(dir=target.parent, suffix=".so.part")
                 os.close(fd)
                 shutil.copyfile(out, partial)
                 os.replace(partial, target)
-            _STATUS[name] = f"compiled ({target.name})"
-        else:
-            _STATUS[name] = f"compiled, cached ({target.name})"
-        ext = ca.external(name, str(target))
-        _LOADED[digest] = ext
-        return ext
+        result = {name: ca.external(name, str(target)) for name in names}
+        for name in names:
+            _STATUS[name] = f"{how} ({target.name})"
+        _LOADED[digest] = result
+        return result
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
-        _STATUS[name] = f"interpreted (compilation failed: {str(exc).splitlines()[0][:200]})"
-        return fun
+        return fallback(f"compilation failed: {str(exc).splitlines()[0][:200]}")
 
 
 def last_status(name: str) -> str:
     """How the function called ``name`` was last provided: compiled, cached or interpreted."""
-    return _STATUS.get(name, "interpreted")
+    return _STATUS.get(name, "interpreted (compilation pending)")

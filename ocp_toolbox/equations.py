@@ -201,6 +201,49 @@ class OptimalityConditions:
     def mass_matrix(self) -> ca.Function:
         return ca.Function("mass_matrix", [self.q_sym], [self.geometry.M], ["q"], ["M"])
 
+    #: the functions evaluated on hot paths, compiled together into one library
+    HOT = ("residual_jacobian", "residual", "motion_jacobian", "motion_residual",
+           "cost_integrand")
+
+    def hot(self, name: str) -> ca.Function:
+        """Function ``name`` as fast as it is available *now*, without waiting.
+
+        The first call starts compiling all :data:`HOT` functions to C in a background thread
+        (see :mod:`ocp_toolbox.codegen`); until that finishes, and whenever compilation is not
+        possible, the interpreted function is returned. Results are identical either way."""
+        compiled = self._compiled_bundle(wait=False)
+        return compiled.get(name) or getattr(self, name)
+
+    def compiled(self, name: str) -> ca.Function:
+        """Function ``name`` compiled (waiting for the compiler), or interpreted if impossible."""
+        return self._compiled_bundle(wait=True).get(name) or getattr(self, name)
+
+    def compile_seconds(self) -> float | None:
+        """Wall time the background compilation took (None while pending or never started)."""
+        return self.__dict__.get("_jit", {}).get("seconds")
+
+    def _compiled_bundle(self, wait: bool) -> dict:
+        import threading
+        from .codegen import compiled_bundle
+        state = self.__dict__.setdefault("_jit", {"lock": threading.Lock(), "thread": None,
+                                                  "result": None})
+        with state["lock"]:
+            if state["result"] is None and state["thread"] is None:
+                funs = [getattr(self, hot) for hot in self.HOT]
+
+                def work():
+                    import time
+                    t0 = time.perf_counter()
+                    state["result"] = compiled_bundle(funs)
+                    state["seconds"] = time.perf_counter() - t0
+
+                state["thread"] = threading.Thread(target=work, name="ocp-jit", daemon=True)
+                state["thread"].start()
+            thread = state["thread"]
+        if wait and state["result"] is None and thread is not None:
+            thread.join()
+        return state["result"] or {}
+
     def mapped(self, name: str, size: int) -> ca.Function:
         """``getattr(self, name).map(size)``, cached, for vectorized evaluation over points."""
         cache = self.__dict__.setdefault("_maps", {})

@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.optimize import brentq
 
-from .codegen import compiled
 from .equations import optimality_conditions
 from .hermite import gauss_points
 
@@ -79,11 +78,13 @@ _COMPILED: dict = {}
 
 
 def _mapped(oc, name: str, size: int):
-    """The compiled (when possible) function ``name`` of ``oc``, mapped over ``size`` points."""
+    """Function ``name`` of ``oc`` (compiled once available), mapped over ``size`` points."""
+    fun = oc.hot(name)
     key = (id(oc), name)
-    if key not in _COMPILED:
-        _COMPILED[key] = (oc, compiled(getattr(oc, name)), {})
-    _, fun, maps = _COMPILED[key]
+    entry = _COMPILED.get(key)
+    if entry is None or entry[1] is not fun:
+        entry = _COMPILED[key] = (oc, fun, {})
+    maps = entry[2]
     if size not in maps:
         if len(maps) > 32:
             maps.clear()

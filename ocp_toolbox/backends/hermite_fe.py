@@ -176,13 +176,7 @@ class HermiteFE(Backend):
         rj1 = self.oc.motion_jacobian if self.is_ivp else self.oc.residual_jacobian
         r1 = self.oc.motion_residual if self.is_ivp else self.oc.residual
         self.fun_rj1 = rj1
-        use_jit = self.opts.get("jit", "auto") == "auto"
-        self.jit_status = "off"
-        if use_jit:
-            rj1c, r1c = codegen.compiled(rj1), codegen.compiled(r1)
-            self.jit_status = codegen.last_status(rj1.name())
-        else:
-            rj1c, r1c = rj1, r1
+        self._rj_name, self._r_name = rj1.name(), r1.name()
         jr, jc = rj1.sparsity_out(1).get_triplet()
         jr, jc = np.asarray(jr), np.asarray(jc)
         if self.is_ivp:
@@ -194,15 +188,8 @@ class HermiteFE(Backend):
         self.r = np.zeros((P, m))
         self.jnz = np.zeros(P * nnz)
         self.r_only = np.zeros((P, m))
-        self._fun_rj = rj1c.map(P)
-        self._fun_r = r1c.map(P)
-        self._buf_rj, self._eval_rj = self._fun_rj.buffer()
-        self._buf_rj.set_arg(0, memoryview(self.z))
-        self._buf_rj.set_res(0, memoryview(self.r))
-        self._buf_rj.set_res(1, memoryview(self.jnz))
-        self._buf_r, self._eval_r = self._fun_r.buffer()
-        self._buf_r.set_arg(0, memoryview(self.z))
-        self._buf_r.set_res(0, memoryview(self.r_only))
+        self._evaluators = None
+        self._setup_evaluators()
         # assembly operator: Jacobian nonzeros (scaled by h^-ν) -> band storage of the matrix
         j_qu, j_nu, j_i = jc // (3 * n), (jc // n) % 3, jc % n
         self.j_nu = j_nu
@@ -231,6 +218,29 @@ class HermiteFE(Backend):
         self.norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
 
     # -- evaluation ---------------------------------------------------------------------------
+    def _setup_evaluators(self) -> None:
+        """Map the point functions over all points, evaluating into the fixed buffers.
+
+        Uses the compiled functions as soon as they are ready (option ``jit``); until then the
+        interpreted ones, with identical results."""
+        if self.opts.get("jit", "auto") == "auto":
+            rj, r = self.oc.hot(self._rj_name), self.oc.hot(self._r_name)
+            self.jit_status = codegen.last_status(self._rj_name)
+        else:
+            rj, r = getattr(self.oc, self._rj_name), getattr(self.oc, self._r_name)
+            self.jit_status = "off"
+        if self._evaluators is not None and self._evaluators[0] is rj:
+            return
+        buf_rj, eval_rj = rj.map(self.P).buffer()
+        buf_rj.set_arg(0, memoryview(self.z))
+        buf_rj.set_res(0, memoryview(self.r))
+        buf_rj.set_res(1, memoryview(self.jnz))
+        buf_r, eval_r = r.map(self.P).buffer()
+        buf_r.set_arg(0, memoryview(self.z))
+        buf_r.set_res(0, memoryview(self.r_only))
+        self._evaluators = (rj, buf_rj, buf_r)     # the buffers must outlive their evaluators
+        self._eval_rj, self._eval_r = eval_rj, eval_r
+
     def _scale(self, h: float) -> np.ndarray:
         """h^k for every entry of x̃ (x̃ = X h^k)."""
         return np.tile(np.repeat(h ** self.field_power, self.model.dof), self.nodes + 1)
@@ -357,6 +367,7 @@ class HermiteFE(Backend):
     # -- Newton (perturbation) iteration --------------------------------------------------------
     def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
         t0 = time.perf_counter()
+        self._setup_evaluators()
         N, n, T = self.nodes, self.model.dof, problem.T
         h = T / N
         tn = np.linspace(0.0, T, N + 1)
@@ -373,23 +384,9 @@ class HermiteFE(Backend):
                 if not np.all(np.isfinite(xs)):
                     raise _NewtonFailure(3, "the start contains non-finite values")
                 for it in range(1, max_it + 1):
-                    r, jsc = self.evaluate(xs, h)
-                    res_norm = float(np.max(np.abs(r)))
-                    if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jsc))):
-                        raise _NewtonFailure(3, f"non-finite residual at iteration {it}")
-                    dx = self.linear_solve(jsc, -r)
-                    if not np.all(np.isfinite(dx)):
-                        raise _NewtonFailure(3, f"non-finite Newton step at iteration {it}")
-                    alpha = 1.0
-                    if self.opts["damping"] == "armijo":
-                        alpha = self._armijo(xs, dx, r, h)
-                    dxs = np.zeros(self.n_dofs)
-                    dxs[self.free_idx] = alpha * dx
-                    xs = xs + dxs
-                    step = self._step_norm(dxs, h)
+                    xs, entry = self.newton_step(xs, h, it)
+                    step = entry["step_norm"]
                     niter = it
-                    entry = {"iteration": it, "step_norm": step, "residual_norm": res_norm,
-                             "alpha": alpha}
                     history.append(entry)
                     if callback is not None:
                         callback(dict(entry, backend=self.name))
@@ -418,6 +415,25 @@ class HermiteFE(Backend):
             else self._boundary_nodal(problem)
         return self._solution(problem, X, tn, status, message, niter, history, solve_time,
                               final_res, start_kind)
+
+    def newton_step(self, xs: np.ndarray, h: float, it: int = 1):
+        """One perturbation step, eq. (14)-(15): evaluate, assemble, factorize, solve, update.
+
+        Returns the new scaled nodal values and the iteration record; raises _NewtonFailure."""
+        r, jsc = self.evaluate(xs, h)
+        res_norm = float(np.max(np.abs(r)))
+        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jsc))):
+            raise _NewtonFailure(3, f"non-finite residual at iteration {it}")
+        dx = self.linear_solve(jsc, -r)
+        if not np.all(np.isfinite(dx)):
+            raise _NewtonFailure(3, f"non-finite Newton step at iteration {it}")
+        alpha = 1.0
+        if self.opts["damping"] == "armijo":
+            alpha = self._armijo(xs, dx, r, h)
+        dxs = np.zeros(self.n_dofs)
+        dxs[self.free_idx] = alpha * dx
+        return xs + dxs, {"iteration": it, "step_norm": self._step_norm(dxs, h),
+                          "residual_norm": res_norm, "alpha": alpha}
 
     def _armijo(self, xs, dx, r, h) -> float:
         f0 = float(r @ r)

@@ -1,0 +1,367 @@
+"""Benchmarks: work-precision, scaling in nodes and DOF, and the cost of a Newton step.
+
+Run ``ocp-toolbox bench [--quick] [--out results/bench]`` or ``python -m ocp_toolbox.bench``.
+Every headline figure is a ratio or a slope measured side by side in one run (these machines
+are noisy); absolute times are context only. Timings are medians of repeats and use
+``Solution.solve_time_s`` (the solve alone: no build, no metrics).
+
+Outputs (written atomically into ``--out``):
+
+* ``work_precision.csv`` / ``.png`` — |PI − PI_ref| / PI_ref against solve time, every backend, on
+  one_link T = 1 and two_link T = 1 and 5, over a ladder of resolutions. PI_ref is QHFE at a fine
+  mesh (its error is below 1e-11 at the meshes used).
+* ``scaling_nodes.csv`` / ``.png`` — CHFE and QHFE at N = 50…6400: total solve time and time per
+  Newton iteration, with the fitted log-log slope.
+* ``newton_limit.csv`` — at each N, one full Newton step (evaluation, assembly, factorization,
+  solve, update) beside the factorization and solve of the same matrix alone, banded (LAPACK
+  dgbsv) and sparse (SuperLU).
+* ``scaling_dof.csv`` — build and solve time against n (1, 2, 3, 6) where URDF robots exist.
+* ``summary.json`` — the targets with their measured values.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import codegen
+from .api import resolve, solve
+from .backends import BACKENDS, clear_cache, transcription
+from .config import load_problem
+from .io import save_figure, write_json, write_text
+
+ROOT = Path(__file__).resolve().parent.parent
+PROBLEMS = ROOT / "studies" / "problems"
+
+#: resolutions per backend and per second of horizon, coarse to fine
+LADDERS = {
+    "chfe": [10, 20, 40, 80, 160, 320],
+    "qhfe": [5, 10, 20, 40, 80],
+    "collocation": [5, 10, 20, 40, 80],
+    "direct-shooting": [10, 20, 40, 80],
+    "indirect-shooting": [20, 50, 100],
+}
+QUICK_LADDERS = {name: ladder[:2] for name, ladder in LADDERS.items()}
+
+
+def _median_solve(problem, backend, nodes, repeats, **kw):
+    """Solve ``repeats`` times (after one untimed warm-up that builds); median solve time."""
+    sol = solve(problem, backend=backend, nodes=nodes, **kw)
+    times = [sol.solve_time_s]
+    for _ in range(repeats - 1):
+        sol = solve(problem, backend=backend, nodes=nodes, **kw)
+        times.append(sol.solve_time_s)
+    return sol, float(np.median(times))
+
+
+def work_precision(quick: bool, repeats: int) -> list[dict]:
+    one = load_problem(PROBLEMS / "one_link.toml")
+    two = load_problem(PROBLEMS / "two_link.toml")
+    cases = [("one_link", one), ("two_link", two), ("two_link", two.with_horizon(5.0))]
+    if quick:
+        cases = cases[1:2]
+    ladders = QUICK_LADDERS if quick else LADDERS
+    rows = []
+    for name, problem in cases:
+        T = problem.T
+        ref = solve(problem, backend="qhfe", nodes=int(200 * T))
+        if not ref.converged:
+            raise RuntimeError(f"reference QHFE solve failed for {name} T={T}: {ref.message}")
+        for backend in BACKENDS:
+            for per_s in ladders.get(backend, [10, 20, 40]):
+                nodes = max(1, int(round(per_s * T)))
+                sol, t = _median_solve(problem, backend, nodes, repeats)
+                err = abs(sol.pi - ref.pi) / ref.pi if sol.converged else None
+                rows.append({"problem": name, "T": T, "backend": backend, "nodes": nodes,
+                             "converged": sol.converged, "status": sol.status_name,
+                             "pi": sol.pi, "pi_ref": ref.pi, "pi_rel_error": err,
+                             "iterations": sol.niter, "solve_time_s": t})
+    return rows
+
+
+def scaling_nodes(quick: bool, repeats: int) -> list[dict]:
+    two = load_problem(PROBLEMS / "two_link.toml")
+    Ns = [50, 100, 200] if quick else [50, 100, 200, 400, 800, 1600, 3200, 6400]
+    rows = []
+    for backend in ("chfe", "qhfe"):
+        for N in Ns:
+            sol, t = _median_solve(two, backend, N, repeats)
+            # iterations + the start's linear solve
+            rows.append({"backend": backend, "N": N, "converged": sol.converged,
+                         "iterations": sol.niter, "solve_time_s": t,
+                         "time_per_iteration_s": t / (sol.niter + 1)})
+    return rows
+
+
+def newton_limit(quick: bool, repeats: int) -> list[dict]:
+    import scipy.linalg.lapack as lapack
+    import scipy.sparse.linalg as spla
+    two = load_problem(PROBLEMS / "two_link.toml")
+    Ns = [100, 200] if quick else [100, 400, 1600, 3200, 6400]
+    reps = max(3, repeats)
+    rows = []
+    for backend in ("chfe", "qhfe"):
+        for N in Ns:
+            cls, nodes, opts = resolve(two, backend, N)
+            tr = transcription(cls, two, nodes, opts)
+            sol = tr.solve(two)
+            h = two.T / N
+            fields = [sol.nodal[k] for k in ("q", "dq", "ddq") if k in sol.nodal] + \
+                     [sol.nodal[k] for k in ("u", "du", "ddu") if k in sol.nodal]
+            X = np.stack(fields).transpose(2, 0, 1)
+            xs = X.ravel() * tr._scale(h)
+
+            def best(fn):
+                ts = []
+                for _ in range(reps):
+                    t0 = time.perf_counter()
+                    fn()
+                    ts.append(time.perf_counter() - t0)
+                return float(np.median(ts))
+
+            t_step = best(lambda: tr.newton_step(xs, h))
+            t_eval = best(lambda: tr.evaluate(xs, h))
+            r, jsc = tr.evaluate(xs, h)
+            t_assemble = best(lambda: tr.band_op @ jsc)
+            ab = (tr.band_op @ jsc).reshape((tr.ldab, tr.n_free), order="F")
+            copies = [np.array(ab, order="F") for _ in range(reps)]
+            it = iter(copies)
+            t_banded = best(lambda: lapack.dgbsv(tr.kl, tr.ku, next(it), r, overwrite_ab=1))
+            A = tr._csc_matrix(jsc)
+            t_splu = best(lambda: spla.splu(A).solve(r))
+            bare = min(t_banded, t_splu)
+            rows.append({"backend": backend, "N": N, "unknowns": tr.n_free,
+                         "bandwidth": f"{tr.kl}+{tr.ku}", "newton_step_s": t_step,
+                         "evaluation_s": t_eval, "assembly_s": t_assemble,
+                         "factor_solve_banded_s": t_banded, "factor_solve_splu_s": t_splu,
+                         "step_over_bare": t_step / bare, "jit": tr.jit_status})
+    return rows
+
+
+def scaling_dof(quick: bool, repeats: int) -> list[dict]:
+    """Build and CHFE solve time against n, for the problems that exist."""
+    cases = [("one_link", PROBLEMS / "one_link.toml", {}),
+             ("two_link", PROBLEMS / "two_link.toml", {}),
+             ("double_pendulum", PROBLEMS / "double_pendulum.toml", {}),
+             ("ur5", PROBLEMS / "ur5.toml", {})]
+    if quick:
+        cases = cases[:2]
+    rows = []
+    for name, path, over in cases:
+        if not path.exists():
+            continue
+        try:
+            problem = load_problem(path, overrides=over)
+        except Exception as exc:  # a robot family that is not installed: say so, go on
+            rows.append({"problem": name, "n": None, "error": str(exc)})
+            continue
+        with tempfile.TemporaryDirectory() as tmp:
+            old = os.environ.get("OCP_TOOLBOX_CACHE")
+            os.environ["OCP_TOOLBOX_CACHE"] = tmp
+            try:
+                _clear_all()
+                sol = solve(problem, backend="chfe")
+            finally:
+                if old is None:
+                    os.environ.pop("OCP_TOOLBOX_CACHE")
+                else:
+                    os.environ["OCP_TOOLBOX_CACHE"] = old
+        _, t = _median_solve(problem, "chfe", sol.nodes, repeats)
+        rows.append({"problem": name, "n": problem.n, "nodes": sol.nodes,
+                     "converged": sol.converged, "build_time_s": sol.build_time_s,
+                     "solve_time_s": t, "control_form": sol.info.get("control_form")})
+    return rows
+
+
+def _clear_all():
+    from . import equations, metrics
+    clear_cache()
+    equations._CACHE.clear()
+    metrics._COMPILED.clear()
+    codegen._LOADED.clear()
+
+
+def build_times() -> dict:
+    """two_link: cold build (empty compile cache) and a second solve in the same process."""
+    two = load_problem(PROBLEMS / "two_link.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        old = os.environ.get("OCP_TOOLBOX_CACHE")
+        os.environ["OCP_TOOLBOX_CACHE"] = tmp
+        try:
+            _clear_all()
+            first = solve(two, backend="chfe", nodes=60)
+            from .equations import optimality_conditions
+            oc = optimality_conditions(two.model)
+            oc.compiled("residual")                      # wait for the background compiler
+            compile_s = oc.compile_seconds()
+            second = solve(two.with_horizon(2.0), backend="chfe", nodes=60)
+            _clear_all()
+            warm_disk = solve(two, backend="chfe", nodes=60)
+        finally:
+            if old is None:
+                os.environ.pop("OCP_TOOLBOX_CACHE")
+            else:
+                os.environ["OCP_TOOLBOX_CACHE"] = old
+    return {"build_cold_s": first.build_time_s, "background_compile_s": compile_s,
+            "jit_second_solve": second.info.get("jit"),
+            "build_second_solve_s": second.build_time_s,
+            "second_solve_reused": bool(second.info.get("reused_transcription")),
+            "build_with_disk_cache_s": warm_disk.build_time_s, "jit": first.info.get("jit")}
+
+
+def fit_slope(x, y) -> float:
+    return float(np.polyfit(np.log(x), np.log(y), 1)[0])
+
+
+def targets(wp, sn, nl, bt) -> list[dict]:
+    out = []
+
+    def fastest(backend, problem="two_link", T=1.0, tol=1e-6):
+        ok = [r["solve_time_s"] for r in wp if r["backend"] == backend and r["problem"] == problem
+              and r["T"] == T and r["pi_rel_error"] is not None and r["pi_rel_error"] <= tol]
+        return min(ok) if ok else None
+
+    t_chfe, t_col = fastest("chfe"), fastest("collocation")
+    ratio = t_chfe / t_col if (t_chfe and t_col) else None
+    out.append({"target": "CHFE time / collocation time to PI error <= 1e-6 (two_link, T = 1)",
+                "goal": "<= 0.1", "measured": ratio,
+                "met": None if ratio is None else ratio <= 0.1})
+    chfe = {r["N"]: r["solve_time_s"] for r in sn if r["backend"] == "chfe"}
+    if 3200 in chfe and 100 in chfe:
+        lin = chfe[3200] / chfe[100]
+        out.append({"target": "CHFE t(3200) / t(100)", "goal": "<= 40", "measured": lin,
+                    "met": lin <= 40})
+    for r in nl:
+        if r["backend"] == "chfe" and r["N"] == 3200:
+            out.append({"target": "CHFE Newton step / bare factorization+solve at N = 3200",
+                        "goal": "<= 3", "measured": r["step_over_bare"],
+                        "met": r["step_over_bare"] <= 3})
+    out.append({"target": "two_link build time, empty compile cache [s]", "goal": "< 1",
+                "measured": bt["build_cold_s"], "met": bt["build_cold_s"] < 1})
+    out.append({"target": "second solve in the same process rebuilds nothing",
+                "goal": "build 0 s", "measured": bt["build_second_solve_s"],
+                "met": bt["second_solve_reused"] and bt["build_second_solve_s"] == 0})
+    return out
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    if not rows:
+        return
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys)
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
+    write_text(path, buf.getvalue())
+
+
+def _figures(out: Path, wp, sn) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    cases = sorted({(r["problem"], r["T"]) for r in wp})
+    fig, axes = plt.subplots(1, len(cases), figsize=(5 * len(cases), 4), squeeze=False)
+    for ax, (name, T) in zip(axes[0], cases):
+        for backend in dict.fromkeys(r["backend"] for r in wp):
+            pts = [(r["solve_time_s"], r["pi_rel_error"]) for r in wp
+                   if r["problem"] == name and r["T"] == T and r["backend"] == backend
+                   and r["pi_rel_error"] is not None]
+            if pts:
+                x, y = zip(*pts)
+                ax.loglog(x, np.maximum(y, 1e-16), "o-", label=backend)
+        ax.set_title(f"{name}, T = {T:g} s")
+        ax.set_xlabel("solve time [s]")
+        ax.set_ylabel("relative PI error")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, out / "work_precision.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for backend in ("chfe", "qhfe"):
+        pts = [(r["N"], r["solve_time_s"], r["time_per_iteration_s"]) for r in sn
+               if r["backend"] == backend]
+        if pts:
+            N, t, ti = map(np.array, zip(*pts))
+            ax.loglog(N, t, "o-", label=f"{backend} total (slope {fit_slope(N, t):.2f})")
+            ax.loglog(N, ti, "s--", label=f"{backend} per iteration (slope {fit_slope(N, ti):.2f})")
+    ax.set_xlabel("N (elements)")
+    ax.set_ylabel("time [s]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, out / "scaling_nodes.png", dpi=110)
+    plt.close(fig)
+
+
+def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -> dict:
+    repeats = repeats or (1 if quick else 5)
+    out = Path(out)
+    t0 = time.perf_counter()
+    log("build times ...")
+    bt = build_times()
+    log("work-precision ...")
+    wp = work_precision(quick, repeats)
+    log("scaling in nodes ...")
+    sn = scaling_nodes(quick, repeats)
+    log("Newton step against bare factorization ...")
+    nl = newton_limit(quick, repeats)
+    log("scaling in DOF ...")
+    sd = scaling_dof(quick, repeats)
+    _write_csv(out / "work_precision.csv", wp)
+    _write_csv(out / "scaling_nodes.csv", sn)
+    _write_csv(out / "newton_limit.csv", nl)
+    _write_csv(out / "scaling_dof.csv", sd)
+    _figures(out, wp, sn)
+    slopes = {b: fit_slope([r["N"] for r in sn if r["backend"] == b],
+                           [r["solve_time_s"] for r in sn if r["backend"] == b])
+              for b in ("chfe", "qhfe")}
+    summary = {"quick": quick, "repeats": repeats, "build": bt, "node_slopes": slopes,
+               "targets": targets(wp, sn, nl, bt), "wall_time_s": time.perf_counter() - t0,
+               "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
+    write_json(out / "summary.json", summary)
+    return summary
+
+
+def format_summary(summary: dict) -> str:
+    lines = ["target                                                         goal      measured   met"]
+    for t in summary["targets"]:
+        m = t["measured"]
+        ms = "n/a" if m is None else (f"{m:.3g}" if isinstance(m, float) else str(m))
+        met = {True: "yes", False: "NO", None: "n/a"}[t["met"]]
+        lines.append(f"{t['target']:<62} {t['goal']:<9} {ms:<10} {met}")
+    lines.append("log-log slope of total solve time in N: " +
+                 ", ".join(f"{b} {s:.2f}" for b, s in summary["node_slopes"].items()))
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ocp_toolbox.bench", description=__doc__.split("\n")[0])
+    add_arguments(p)
+    return run_args(p.parse_args(argv))
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--quick", action="store_true", help="small meshes, one repeat (smoke test)")
+    p.add_argument("--out", default="results/bench", help="output directory")
+    p.add_argument("--repeats", type=int, help="timing repeats (median); default 5, quick 1")
+
+
+def run_args(args) -> int:
+    summary = run(Path(args.out), quick=args.quick, repeats=args.repeats,
+                  log=lambda m: print(m, file=sys.stderr))
+    print(format_summary(summary))
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
