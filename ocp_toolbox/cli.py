@@ -21,6 +21,7 @@ COMMANDS = [
     "ocp_toolbox.commands.solve",
     "ocp_toolbox.commands.backends",
     "ocp_toolbox.commands.bench",
+    "ocp_toolbox.commands.track",
 ]
 
 
