@@ -68,8 +68,11 @@ class SolverSettings:
         return dict(self.options.get(backend, {}))
 
     def nodes_for(self, backend: str) -> int | None:
-        """``[solver.<backend>] nodes``, else ``[solver] nodes``, else None."""
-        return self.backend_nodes.get(backend, self.nodes)
+        """``[solver.<backend>] nodes``; else ``[solver] nodes`` if ``backend`` is the file's
+        ``solver.backend`` (top-level keys belong to it, as its options do); else None."""
+        if backend in self.backend_nodes:
+            return self.backend_nodes[backend]
+        return self.nodes if backend == self.backend else None
 
 
 @dataclass(frozen=True)

@@ -6,11 +6,15 @@ from __future__ import annotations
 
 from ..errors import ConfigError
 from .base import Backend, Option, clear_cache, transcription
+from .collocation import Collocation
+from .direct_shooting import DirectShooting
 from .hermite_fe import CHFE, QHFE
 
 BACKENDS: dict[str, type[Backend]] = {
     "chfe": CHFE,
     "qhfe": QHFE,
+    "collocation": Collocation,
+    "direct-shooting": DirectShooting,
 }
 
 

@@ -1,0 +1,274 @@
+"""Shared plumbing of the direct backends that solve an NLP with IPOPT through CasADi.
+
+:class:`IpoptBackend` holds everything the direct transcriptions (``collocation``,
+``direct-shooting``) have in common; a subclass only builds its NLP and turns the optimal
+decision vector back into trajectories.
+
+The NLP
+    A subclass's :meth:`IpoptBackend.build` calls :meth:`IpoptBackend.set_nlp` with the CasADi
+    expressions of its decision vector ``x``, the cost ``f`` and the constraints ``g`` in terms of
+    the parameter vector ``p = [T, q0, v0, qT, vT]`` (:meth:`IpoptBackend.parameter_symbols`).
+    The horizon and the boundary values are therefore NLP *parameters*: a sweep over T or over
+    boundary values reuses one ``nlpsol`` (``Solution.build_time_s == 0``). The torque bounds
+    ``|u_i| <= torque_max_i`` are run-time inputs too: simple bounds ``lbx``/``ubx`` on the
+    decision variables that *are* torques, or ``lbg``/``ubg`` of linear constraints on torques
+    interpolated from them, so that IPOPT's barrier treats them directly and a change of
+    ``torque_max`` does not rebuild either. Derivatives (constraint Jacobian and the exact Hessian
+    of the Lagrangian) are CasADi's AD of that graph.
+
+Solver creation
+    One ``nlpsol("ipopt")`` per transcription and per set of IPOPT settings (tol, max_iterations,
+    verbose, acceptable): IPOPT options are fixed when CasADi creates the solver, so changing
+    ``tol`` creates (and caches) a second solver; everything else is reused. Output is quiet
+    (``print_level 0``, ``print_time false``, ``sb yes``) unless ``verbose = true``.
+
+Status (``Solution.status``) from IPOPT's ``return_status`` (``solver.stats()``, kept verbatim in
+``info["return_status"]`` and quoted in ``message``):
+
+=========================================================  =====================================
+``Solve_Succeeded``                                        0 converged
+``Solved_To_Acceptable_Level``                             0 if ``acceptable = true`` (default),
+                                                           else 5
+``Infeasible_Problem_Detected``                            4 infeasible
+``Maximum_Iterations_Exceeded``, ``Maximum_CpuTime_...``   1 maximum iterations
+``Error_In_Step_Computation``                              2 singular KKT system
+``Diverging_Iterates``, ``Invalid_Number_Detected``        3 diverged
+anything else (``Restoration_Failed``, ...)                5 other failure
+=========================================================  =====================================
+
+"Acceptable" counts as converged by default because IPOPT returns it only when its acceptable
+tolerances held for 15 consecutive iterations (typically the requested ``tol`` is below the
+round-off floor); the acceptable constraint violation is tightened from IPOPT's 1e-2 to
+:data:`ACCEPTABLE_CONSTR_VIOL` (1e-6, absolute), so such a point still satisfies the motion
+equations and boundary values to 1e-6 before a PI is reported.
+
+Starts
+    ``start`` may be a :class:`~ocp_toolbox.solution.Solution` of any backend at any T: its
+    time-rescaled jet :meth:`~ocp_toolbox.solution.Solution.rescaled_jet` is sampled on the
+    backend's grid (primal warm start; IPOPT estimates the multipliers). Otherwise the ``start``
+    option: ``"cubic"`` (default) is the cubic polynomial q(t) matching q0, v0, qT, vT, with u
+    from the inverse dynamics (2) along it; ``"straight"`` is the straight line from q0 to qT at
+    constant speed, u again from (2).
+
+The callback, if given, is called after the solve with one dict per IPOPT iteration (from
+``solver.stats()["iterations"]``: objective, primal and dual infeasibility, barrier parameter).
+"""
+from __future__ import annotations
+
+import time
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from .. import hermite
+from ..equations import optimality_conditions
+from ..errors import InputError
+from ..problem import Problem
+from ..solution import Solution
+from .base import Backend, Callback, Option
+
+#: absolute constraint violation allowed at an IPOPT "acceptable" point (IPOPT's default is 1e-2)
+ACCEPTABLE_CONSTR_VIOL = 1e-6
+
+IPOPT_OPTIONS = (
+    Option("tol", 1e-10, "IPOPT's convergence tolerance (tol) on the scaled NLP error", float,
+           positive=True),
+    Option("max_iterations", 500, "IPOPT's maximum number of iterations (max_iter)", int,
+           minimum=1),
+    Option("acceptable", True, "count IPOPT's Solved_To_Acceptable_Level as converged", bool),
+    Option("verbose", False, "print IPOPT's iteration log (print_level 5) and timings", bool),
+    Option("start", "cubic", "initial guess without a start solution: the cubic q(t) through "
+           "the boundary values or the straight line, u from the inverse dynamics (2)", str,
+           choices=("cubic", "straight")),
+)
+
+_STATUS = {
+    "Solve_Succeeded": 0,
+    "Infeasible_Problem_Detected": 4,
+    "Maximum_Iterations_Exceeded": 1,
+    "Maximum_CpuTime_Exceeded": 1,
+    "Maximum_WallTime_Exceeded": 1,
+    "Error_In_Step_Computation": 2,
+    "Diverging_Iterates": 3,
+    "Invalid_Number_Detected": 3,
+}
+
+
+def map_status(return_status: str, acceptable: bool = True) -> int:
+    """The :class:`~ocp_toolbox.solution.Solution` status code of an IPOPT return_status."""
+    if return_status == "Solved_To_Acceptable_Level":
+        return 0 if acceptable else 5
+    return _STATUS.get(return_status, 5)
+
+
+def ipopt_options(opts: dict) -> dict:
+    """The ``nlpsol`` options dict for the shared IPOPT settings in ``opts``."""
+    verbose = bool(opts["verbose"])
+    return {
+        "ipopt.tol": float(opts["tol"]),
+        "ipopt.max_iter": int(opts["max_iterations"]),
+        "ipopt.acceptable_constr_viol_tol": ACCEPTABLE_CONSTR_VIOL,
+        "ipopt.print_level": 5 if verbose else 0,
+        "ipopt.sb": "yes",
+        "print_time": verbose,
+        "show_eval_warnings": verbose,
+        # a failed solve is a result, not an exception (see the status table)
+        "error_on_fail": False,
+    }
+
+
+@lru_cache(maxsize=None)
+def _guess_function(oc) -> ca.Function:
+    """(q, q̇, q̈, q⃛) -> (u, u̇) from the inverse dynamics (2) and its time derivative by AD."""
+    n = oc.n
+    q, dq, ddq, dddq = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "dddq"))
+    u = oc.inverse_dynamics(q, dq, ddq)
+    du = ca.jtimes(u, ca.vertcat(q, dq, ddq), ca.vertcat(dq, ddq, dddq))
+    return ca.Function("guess_u", [q, dq, ddq, dddq], [u, du])
+
+
+def guess_jet(problem: Problem, start, t: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
+    """(q, q̇, q̈, u, u̇), each (n, len t), of the initial guess at times ``t``; and its label."""
+    n, b, T = problem.n, problem.boundary, problem.T
+    t = np.asarray(t, dtype=float)
+    if isinstance(start, Solution):
+        if start.problem.n != n:
+            raise InputError(f"the start solution has {start.problem.n} joints, the problem {n}",
+                             "<python>", "start")
+        z = start.rescaled_jet(t, T).reshape(6, n, t.size)
+        return z[[0, 1, 2, 3, 4]], f"solution of {start.backend} (T = {start.T:g} s, rescaled)"
+    kind = start or kind
+    s = t / T
+    if kind == "cubic":
+        # one cubic Hermite element (eq. 12's basis) on [0, T] through (q0, v0) and (qT, vT)
+        B = hermite.time_basis(3, s, T, max_deriv=3)                 # (point, ν, side, field)
+        nodal = np.array([[b.q0, b.v0], [b.qT, b.vT]])               # (side, field, n)
+        q, dq, ddq, dddq = np.einsum("pvsk,ski->vip", B, nodal)
+        label = "cubic through the boundary values"
+    elif kind == "straight":
+        q = b.q0[:, None] + np.outer(b.qT - b.q0, s)
+        dq = np.repeat(((b.qT - b.q0) / T)[:, None], t.size, axis=1)
+        ddq = dddq = np.zeros_like(q)
+        label = "straight line"
+    else:
+        raise InputError(f"expected a Solution, 'cubic' or 'straight', got {kind!r}", "<python>",
+                         "start")
+    oc = optimality_conditions(problem.model)
+    u, du = _guess_function(oc).map(t.size)(q, dq, ddq, dddq)
+    return np.stack([q, dq, ddq, np.asarray(u), np.asarray(du)]), label
+
+
+class IpoptBackend(Backend):
+    """Base class of the IPOPT backends (see the module docstring).
+
+    Subclasses implement :meth:`build` (ending with :meth:`set_nlp`), :meth:`initial_guess`,
+    :meth:`torque_bounds` and :meth:`trajectories`.
+    """
+
+    supports_bounds = True
+    supports_ivp = False
+
+    # -- NLP ----------------------------------------------------------------------------------
+    def parameter_symbols(self):
+        """MX symbols (p, T, q0, v0, qT, vT) of the parameter vector p = [T, q0, v0, qT, vT]."""
+        n = self.model.dof
+        p = ca.MX.sym("p", 1 + 4 * n)
+        return (p, p[0], p[1:1 + n], p[1 + n:1 + 2 * n], p[1 + 2 * n:1 + 3 * n],
+                p[1 + 3 * n:1 + 4 * n])
+
+    @staticmethod
+    def parameter_values(problem: Problem) -> np.ndarray:
+        b = problem.boundary
+        return np.concatenate([[b.T], b.q0, b.v0, b.qT, b.vT])
+
+    def set_nlp(self, x, p, f, g, lbg, ubg) -> None:
+        """Register the NLP; ``lbg``/``ubg`` are the constant constraint bounds."""
+        self.nlp = {"x": x, "p": p, "f": f, "g": g}
+        self.nx, self.ng = x.numel(), g.numel()
+        self.lbg0, self.ubg0 = np.asarray(lbg, float), np.asarray(ubg, float)
+        self._solvers: dict = {}
+
+    def solver(self) -> tuple[ca.Function, float]:
+        """The cached ``nlpsol`` for the current IPOPT settings, and its creation time."""
+        key = tuple(self.opts[o.name] for o in IPOPT_OPTIONS if o.name != "start")
+        if key not in self._solvers:
+            t0 = time.perf_counter()
+            name = self.name.replace("-", "_") + "_ipopt"       # a valid CasADi name
+            solver = ca.nlpsol(name, "ipopt", self.nlp, ipopt_options(self.opts))
+            self._solvers[key] = (solver, time.perf_counter() - t0)
+            return self._solvers[key]
+        return self._solvers[key][0], 0.0
+
+    def build(self, problem: Problem) -> None:   # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def finish_build(self) -> None:
+        """Create the default solver during the build, so that its cost counts as build time."""
+        self.solver()
+
+    # -- subclass hooks -----------------------------------------------------------------------
+    def initial_guess(self, problem: Problem, start) -> tuple[np.ndarray, str]:
+        """The decision vector x0 and a label of where it came from."""
+        raise NotImplementedError
+
+    def torque_bounds(self, problem: Problem):
+        """(lbx, ubx, lbg, ubg) for the current ``problem.torque_max`` (None: unbounded)."""
+        raise NotImplementedError
+
+    def trajectories(self, problem: Problem, x: np.ndarray) -> dict:
+        """Solution fields (t, q_traj, u_traj, breakpoints, nodal, info) from the optimum x."""
+        raise NotImplementedError
+
+    # -- solve --------------------------------------------------------------------------------
+    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+        t0 = time.perf_counter()
+        solver, setup = self.solver()
+        x0, start_kind = self.initial_guess(problem, start)
+        lbx, ubx, lbg, ubg = self.torque_bounds(problem)
+        p = self.parameter_values(problem)
+        info: dict = {"start": start_kind, "unknowns": self.nx, "constraints": self.ng,
+                      "solver_setup_s": setup}
+        history: list[dict] = []
+        try:
+            res = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+            stats = solver.stats()
+            x = np.asarray(res["x"]).ravel()
+            return_status = str(stats.get("return_status", "unknown"))
+            niter = int(stats.get("iter_count", 0))
+            info["nlp_cost"] = float(res["f"])
+            g = np.asarray(res["g"]).ravel()
+            viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
+            info["constraint_violation"] = float(np.max(viol)) if viol.size else 0.0
+            history = _history(stats)
+        except RuntimeError as exc:   # an evaluation error inside CasADi/IPOPT
+            x, return_status, niter = x0, f"exception: {exc}".splitlines()[0], 0
+        info["return_status"] = return_status
+        status = map_status(return_status, self.opts["acceptable"])
+        if status == 0 and not np.all(np.isfinite(x)):
+            status = 3
+        if callback is not None:
+            for entry in history:
+                callback(dict(entry, backend=self.name))
+        message = (f"IPOPT: {return_status} after {niter} iterations"
+                   f" (tol = {self.opts['tol']:g}; start: {start_kind})")
+        if "constraint_violation" in info:
+            message += f", max constraint violation {info['constraint_violation']:.1e}"
+        fields = self.trajectories(problem, x)
+        info.update(fields.pop("info", {}))
+        solve_time = time.perf_counter() - t0
+        return Solution(backend=self.name, problem=problem, status=status, message=message,
+                        niter=niter, nodes=self.nodes, history=history,
+                        solve_time_s=solve_time, info=info, **fields)
+
+
+def _history(stats: dict) -> list[dict]:
+    it = stats.get("iterations") or {}
+    keys = [k for k in ("obj", "inf_pr", "inf_du", "mu", "alpha_pr", "alpha_du") if k in it]
+    if not keys:
+        return []
+    names = {"obj": "objective", "inf_pr": "primal_infeasibility",
+             "inf_du": "dual_infeasibility", "mu": "barrier", "alpha_pr": "alpha",
+             "alpha_du": "alpha_dual"}
+    return [dict({"iteration": i}, **{names[k]: float(it[k][i]) for k in keys})
+            for i in range(len(it[keys[0]]))]

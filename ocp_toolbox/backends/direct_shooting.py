@@ -1,0 +1,219 @@
+"""Direct multiple shooting of the minimum-effort problem, solved by IPOPT.
+
+Problem (transcribed, not its optimality conditions)
+    minimize J = ∫₀ᵀ ½ u_i M^ij(q) u_j dt (eq. 6) subject to the motion equations (2) as
+    x' = (q̇, q̈(q, q̇, u)) with x = (q, q̇) and q̈ from
+    :attr:`~ocp_toolbox.equations.OptimalityConditions.forward_dynamics` (which includes viscous
+    friction when the model has it), the boundary values, and optionally |u_i| ≤ torque_max_i.
+
+Control parametrization
+    ``nodes`` = N uniform shooting intervals, h = T/N. The control is a C¹ piecewise-cubic
+    Hermite spline: its unknowns are u_k and the derivative u'_k = du/d(t/T) = T u̇ at the N + 1
+    nodes. So u̇ is continuous and ü is piecewise linear (both exist for the metrics and the
+    control equations (10b)); the derivative unknowns are scaled by T so that they do not depend
+    on the horizon.
+
+Integration
+    On every interval the state and the cost are integrated together, x̃ = (q, q̇, J) with
+    J' = γ(q, u) = ½ uᵀM⁻¹u, by M = ``substeps`` steps of the classical 4th-order Runge–Kutta
+    method, written as CasADi expressions (one function of one interval, mapped over the N
+    intervals with ``Function.map``). IPOPT thus gets the exact first and second derivatives of
+    the discretized problem by AD; an adaptive integrator (CVODES) would give sensitivities that are
+    only as accurate as its tolerance, at the price of second-order sensitivity sweeps for the
+    exact Hessian. RK4 samples u at the step ends and midpoints, 2M + 1 points per interval; M = 1
+    is refused because then the samples (2N + 1) do not determine the spline's 2N + 2
+    coefficients: one spline mode is invisible to the integrator and the cost, and the u between
+    the samples is arbitrary.
+
+    The nodal states x_1 … x_{N−1} are unknowns; x_0 = (q0, v0) is substituted and the last
+    continuity condition reads x̃_N(h) = (qT, vT). T and the boundary values are NLP parameters,
+    so continuation in T reuses the solver (``Solution.build_time_s == 0``).
+
+Torque bounds
+    |u_i| ≤ torque_max_i is imposed where the integrator samples u: at the nodes (simple bounds on
+    u_k) and at the interior Runge–Kutta stage times of every interval, t_k + (j / 2M) h,
+    j = 1 … 2M − 1 (linear constraints on the spline coefficients), M = ``substeps``. The cubic
+    may overshoot slightly between these points.
+
+Trajectories (``Solution.q_traj``, ``u_traj``)
+    q is the quintic Hermite interpolant (eq. 13's basis) of (q, q̇, q̈) at the Runge–Kutta
+    step points, q̈ being the forward dynamics there; u is the control spline itself, so u̇ and ü
+    are its exact derivatives. ``breakpoints`` are the step points (a refinement of the shooting
+    intervals). ``info["nlp_cost"]`` is the integrated J of the NLP.
+
+Accuracy (measured; ``tests/test_direct_backends.py``, README "Backends")
+    The PI error decays as (h/M)^4 (RK4). The defaults N = 40, M = 4 give the reference PIs of
+    the shipped problems at T = 1 s to 1e-9 (one_link) and 1.4e-8 (two_link); N · M ≥ 80 reaches
+    1e-6. IPOPT returns a local minimum, and the shooting NLP has more of them than the
+    collocation NLP: from the cubic start, N = 20 at T = 3 s, q(T) = (1.1, 1.2) ends at PI 17.309
+    instead of 16.863 (README); start from a neighbouring solution when in doubt.
+
+Options
+    substeps : int, default 4
+        Runge–Kutta steps M per shooting interval, M >= 2.
+    tol : float, default 1e-10
+        IPOPT's ``tol``.
+    max_iterations : int, default 500
+        IPOPT's ``max_iter``.
+    acceptable : bool, default True
+        Whether IPOPT's ``Solved_To_Acceptable_Level`` counts as converged.
+    verbose : bool, default False
+        IPOPT's iteration log.
+    start : {"cubic", "straight"}, default "cubic"
+        Initial guess when no start solution is given (:mod:`ocp_toolbox.backends._ipopt`).
+
+Status codes: as for ``collocation`` (:mod:`ocp_toolbox.backends._ipopt`): 0 converged,
+1 maximum iterations, 2 error in step computation, 3 diverging iterates, 4 infeasible problem
+detected, 5 other IPOPT failure; ``info["return_status"]`` is IPOPT's return_status.
+
+References
+    H. G. Bock, K. J. Plitt, "A multiple shooting algorithm for direct solution of optimal control
+    problems," IFAC Proc. 17(2), 1984; J. A. E. Andersson et al., "CasADi," Math. Prog. Comp. 11,
+    2019; A. Wächter, L. T. Biegler, Math. Prog. 106, 2006 (IPOPT).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .. import hermite
+from ..equations import optimality_conditions
+from ..problem import Problem
+from .base import Option
+from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
+
+
+def _cubic_weights(s: np.ndarray, nodes: int) -> np.ndarray:
+    """Weights of (u_k, u'_k, u_{k+1}, u'_{k+1}) in u(t_k + s h), u' = du/d(t/T), h = T/N."""
+    B = hermite.local_basis(3, s)                          # (len s, side, field)
+    return np.stack([B[:, 0, 0], B[:, 0, 1] / nodes, B[:, 1, 0], B[:, 1, 1] / nodes], axis=1)
+
+
+class DirectShooting(IpoptBackend):
+    """Direct multiple shooting + IPOPT (see the module docstring)."""
+
+    name = "direct-shooting"
+    summary = ("direct multiple shooting of min ∫½uᵀM⁻¹u, C¹ cubic-spline control, RK4 by AD, "
+               "IPOPT with exact Hessian")
+    default_nodes = 40
+    nodes_meaning = "shooting intervals N (h = T/N), each with `substeps` RK4 steps"
+    options = (
+        Option("substeps", 4, "RK4 steps per shooting interval (>= 2, see the docstring)", int,
+               minimum=2, structural=True),
+    ) + IPOPT_OPTIONS
+
+    def build(self, problem: Problem) -> None:
+        n, N, M = self.model.dof, self.nodes, self.opts["substeps"]
+        self.oc = optimality_conditions(self.model)
+        self.interval, self.interval_states = self._rk4_interval()
+        cvec = ca.SX.sym("c", 4 * n)
+        # decision vector: controls (u_k, u'_k) per node, then the interior node states
+        nc = 2 * n * (N + 1)
+        w = ca.MX.sym("w", nc + 2 * n * (N - 1))
+        Uc = ca.reshape(w[:nc], 2 * n, N + 1)                # column k = [u_k; u'_k]
+        X = ca.reshape(w[nc:], 2 * n, N - 1)
+        p, T, q0, v0, qT, vT = self.parameter_symbols()
+        XK = ca.horzcat(ca.vertcat(q0, v0), X)
+        XN = ca.horzcat(X, ca.vertcat(qT, vT))
+        C = ca.vertcat(Uc[:, :N], Uc[:, 1:])                 # [u_k; u'_k; u_{k+1}; u'_{k+1}]
+        xend, costs = self.interval.map(N)(XK, C, T / N)
+        g = [ca.vec(xend - XN)]
+        # interior RK4 stage times, where the torque bounds are imposed (see the docstring)
+        self.s_bound = np.arange(1, 2 * M) / (2 * M)
+        if self.has_bounds:
+            Wb = _cubic_weights(self.s_bound, N)             # (S, 4)
+            c = ca.reshape(cvec, n, 4)
+            ub = ca.Function("u_samples", [cvec], [c @ ca.DM(Wb.T)]).map(N)(C)   # (n, S N)
+            g.append(ca.vec(ub))
+        g = ca.vertcat(*g)
+        self.n_gap = 2 * n * N
+        self.nc = nc
+        # the bound rows get their values per solve (torque_bounds); the gaps are equalities
+        self.set_nlp(w, p, ca.sum2(costs), g, np.zeros(g.numel()), np.zeros(g.numel()))
+        self.finish_build()
+
+    # -- one shooting interval: (x_k, spline coefficients, h) -> (x(t_k+1), ∫γ), step states --
+    def _symbols(self):
+        n = self.model.dof
+        return ca.SX.sym("xk", 2 * n), ca.SX.sym("c", n, 4), ca.SX.sym("h")
+
+    def _rhs(self, x, u, h):
+        """d(q, q̇, J)/ds with s = (t − t_k)/h: h (q̇, forward dynamics (2), γ of eq. (6))."""
+        n, oc = self.model.dof, self.oc
+        q, v = x[:n], x[n:2 * n]
+        return h * ca.vertcat(v, oc.forward_dynamics(q, v, u), oc.cost_integrand(q, u))
+
+    def _rk4_interval(self):
+        n, N, M = self.model.dof, self.nodes, self.opts["substeps"]
+        xk, c, h = self._symbols()
+
+        def u_at(s):
+            return c @ ca.DM(_cubic_weights(np.array([s]), N).T)
+
+        x = ca.vertcat(xk, 0)
+        ds = 1.0 / M
+        states = [xk]
+        for i in range(M):
+            s0 = i * ds
+            ua, um, ub = u_at(s0), u_at(s0 + ds / 2), u_at(s0 + ds)
+            k1 = self._rhs(x, ua, h)
+            k2 = self._rhs(x + ds / 2 * k1, um, h)
+            k3 = self._rhs(x + ds / 2 * k2, um, h)
+            k4 = self._rhs(x + ds * k3, ub, h)
+            x = x + ds / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            states.append(x[:2 * n])
+        args = [xk, ca.vec(c), h]
+        return (ca.Function("shooting_interval", args, [x[:2 * n], x[2 * n]]),
+                ca.Function("shooting_states", args, [ca.horzcat(*states)]))
+
+    def initial_guess(self, problem: Problem, start):
+        n, N, T = self.model.dof, self.nodes, problem.T
+        tk = np.linspace(0.0, T, N + 1)
+        z, label = guess_jet(problem, start, tk, self.opts["start"])
+        Uc = np.concatenate([z[3], T * z[4]])                  # (2n, N+1)
+        X = np.concatenate([z[0], z[1]])[:, 1:N]               # (2n, N-1)
+        return np.concatenate([Uc.T.ravel(), X.T.ravel()]), label
+
+    def torque_bounds(self, problem: Problem):
+        n, N = self.model.dof, self.nodes
+        lbx = np.full(self.nx, -np.inf)
+        ubx = np.full(self.nx, np.inf)
+        lbg, ubg = self.lbg0.copy(), self.ubg0.copy()
+        if problem.torque_max is not None:
+            tm = np.asarray(problem.torque_max, float)
+            u_idx = (np.arange(N + 1)[:, None] * 2 * n + np.arange(n)[None, :])   # u_k entries
+            lbx[u_idx] = -tm
+            ubx[u_idx] = tm
+            tb = np.tile(tm, self.s_bound.size * N)
+            lbg[self.n_gap:], ubg[self.n_gap:] = -tb, tb
+        else:
+            lbg[self.n_gap:], ubg[self.n_gap:] = -np.inf, np.inf
+        return lbx, ubx, lbg, ubg
+
+    def trajectories(self, problem: Problem, x: np.ndarray) -> dict:
+        n, N, M, T = self.model.dof, self.nodes, self.opts["substeps"], problem.T
+        b = problem.boundary
+        Uc = x[:self.nc].reshape(N + 1, 2 * n).T               # (2n, N+1)
+        X = x[self.nc:].reshape(N - 1, 2 * n).T
+        XK = np.hstack([np.concatenate([b.q0, b.v0])[:, None], X])
+        tk = np.linspace(0.0, T, N + 1)
+        u_nodal = np.stack([Uc[:n], Uc[n:] / T])              # (2, n, N+1): u, u̇
+        u_traj = hermite.HermiteInterpolant(3, tk, u_nodal)
+        C = np.vstack([Uc[:, :N], Uc[:, 1:]])
+        S = np.asarray(self.interval_states.map(N)(XK, C, T / N))      # (2n, N (M+1))
+        S = S.reshape(2 * n, N, M + 1)
+        xs = np.concatenate([S[:, :, :M].reshape(2 * n, N * M),
+                             np.concatenate([b.qT, b.vT])[:, None]], axis=1)
+        tf = np.linspace(0.0, T, N * M + 1)
+        with np.errstate(all="ignore"):
+            a = np.asarray(self.oc.forward_dynamics.map(tf.size)(xs[:n], xs[n:], u_traj(tf, 0)))
+        q_traj = hermite.HermiteInterpolant(5, tf, np.stack([xs[:n], xs[n:], a]))
+        nodal = {"q": np.hstack([XK[:n], b.qT[:, None]]), "dq": np.hstack([XK[n:], b.vT[:, None]]),
+                 "u": u_nodal[0], "du": u_nodal[1]}
+        gaps = np.asarray(self.interval.map(N)(XK, C, T / N)[0]) - np.hstack(
+            [X, np.concatenate([b.qT, b.vT])[:, None]])
+        info = {"substeps": M, "integrator": "rk4",
+                "control": "C1 cubic Hermite spline (u, du/dt at the nodes)",
+                "max_continuity_gap": float(np.max(np.abs(gaps))) if gaps.size else 0.0}
+        return {"t": tk, "q_traj": q_traj, "u_traj": u_traj, "breakpoints": tf, "nodal": nodal,
+                "info": info}

@@ -1,0 +1,254 @@
+"""The direct backends (collocation, direct-shooting): reference values, rates, bounds, failures.
+
+Reference values are from ``shared/reference/paper.toml`` ("independent"). They are rounded to
+9 (one_link: 8.34153491, ±6e-10 relative), 9 (two_link T = 1) and 7 (two_link T = 3:
+16.86269, ±3e-7 relative) significant digits. The tolerances below are set from the errors measured
+at each setting (quoted next to each test), with a margin, not from the 1e-4 acceptance level.
+"""
+import dataclasses
+
+import numpy as np
+import pytest
+
+import ocp_toolbox as ot
+from ocp_toolbox.backends import BACKENDS, clear_cache
+from ocp_toolbox.backends._ipopt import map_status
+from ocp_toolbox.equations import optimality_conditions
+from ocp_toolbox.errors import InputError
+
+PI_ONE_LINK_T1 = 8.34153491
+PI_TWO_LINK_T1 = 32.0009123
+PI_TWO_LINK_T3 = 16.86269
+DIRECT = ("collocation", "direct-shooting")
+
+
+@pytest.fixture(scope="module")
+def one_link():
+    from conftest import PROBLEMS
+    return ot.load_problem(PROBLEMS / "one_link.toml")
+
+
+@pytest.fixture(scope="module")
+def two_link():
+    from conftest import PROBLEMS
+    return ot.load_problem(PROBLEMS / "two_link.toml")
+
+
+def defaults(backend):
+    # the shipped files set [solver] nodes for chfe; "defaults" means the backend's own
+    return BACKENDS[backend].default_nodes
+
+
+def rel(pi, ref):
+    return abs(pi / ref - 1)
+
+
+# -- reference values at the defaults -------------------------------------------------------------
+@pytest.mark.parametrize("backend", DIRECT)
+def test_reference_pi_at_defaults(one_link, two_link, backend):
+    # measured at the defaults: collocation 6e-10 and 4e-10 (the references' rounding),
+    # direct-shooting 1.0e-9 and 1.4e-8
+    for problem, ref in ((one_link, PI_ONE_LINK_T1), (two_link, PI_TWO_LINK_T1)):
+        sol = ot.solve(problem, backend=backend, nodes=defaults(backend))
+        assert sol.converged, sol.message
+        assert sol.info["return_status"] == "Solve_Succeeded"
+        assert rel(sol.pi, ref) < 1e-7
+        assert rel(sol.info["nlp_cost"], ref) < 1e-7
+        assert sol.metrics["boundary_error"] < 1e-12
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_two_link_T3_experiment2(two_link, backend):
+    # measured: collocation -1.6e-7, direct-shooting +1.0e-6 (RK4 error grows with T at fixed N)
+    p = two_link.with_boundary(T=3.0, qT=[1.1, 1.2])
+    sol = ot.solve(p, backend=backend, nodes=defaults(backend))
+    assert sol.converged, sol.message
+    assert rel(sol.pi, PI_TWO_LINK_T3) < 5e-6
+
+
+# -- the settings table of the README (PI within 1e-6 of the reference) ----------------------------
+SETTINGS_1E6 = [
+    ("collocation", 40, {"scheme": "legendre", "degree": 2}),
+    ("collocation", 10, {"scheme": "legendre", "degree": 3}),
+    ("collocation", 10, {"scheme": "legendre", "degree": 4}),
+    ("collocation", 20, {"scheme": "radau", "degree": 3}),
+    ("collocation", 10, {"scheme": "radau", "degree": 4}),
+    ("direct-shooting", 20, {"substeps": 4}),
+    ("direct-shooting", 40, {"substeps": 2}),
+]
+
+
+@pytest.mark.parametrize("backend,nodes,options", SETTINGS_1E6)
+def test_settings_reaching_1e6(one_link, two_link, backend, nodes, options):
+    for problem, ref in ((one_link, PI_ONE_LINK_T1), (two_link, PI_TWO_LINK_T1)):
+        sol = ot.solve(problem, backend=backend, nodes=nodes, **options)
+        assert sol.converged, sol.message
+        assert rel(sol.pi, ref) < 1e-6, (problem.name, sol.pi)
+
+
+@pytest.mark.parametrize("backend,options,order", [
+    ("collocation", {"scheme": "legendre", "degree": 2}, 4.0),   # h^(2d)   (measured 4.0)
+    ("collocation", {"scheme": "radau", "degree": 2}, 3.0),      # h^(2d-1) (measured 3.0-3.1)
+    ("direct-shooting", {"substeps": 2}, 4.0),                   # RK4      (measured 4.0)
+])
+def test_pi_convergence_order(two_link, backend, options, order):
+    errs = [rel(ot.solve(two_link, backend=backend, nodes=N, **options).pi, PI_TWO_LINK_T1)
+            for N in (10, 20)]
+    assert abs(np.log2(errs[0] / errs[1]) - order) < 0.3, errs
+
+
+def test_viscous_friction_agrees_with_optimality_conditions():
+    """With friction the direct backends (forward dynamics with F_v q̇) and QHFE on the
+    Euler–Lagrange form of (10b) solve the same problem; measured PI 37.2562641 with relative
+    differences 5e-11 (collocation) and 9e-9 (direct-shooting) to QHFE, N = 60."""
+    from conftest import PROBLEMS
+    p = ot.load_problem(PROBLEMS / "two_link.toml",
+                        overrides={"robot.viscous_friction": [0.5, 0.3]})
+    ref = ot.solve(p, backend="qhfe", nodes=60)
+    assert ref.converged
+    for backend in DIRECT:
+        sol = ot.solve(p, backend=backend, nodes=defaults(backend))
+        assert sol.converged, sol.message
+        assert rel(sol.pi, ref.pi) < 1e-7
+    assert rel(ref.pi, PI_TWO_LINK_T1) > 0.1          # friction changes the problem
+
+
+# -- the trajectories ------------------------------------------------------------------------------
+def test_collocation_trajectories(two_link):
+    N = 20
+    sol = ot.solve(two_link, backend="collocation", nodes=N)
+    assert sol.converged
+    np.testing.assert_allclose(sol.breakpoints, np.linspace(0, 1, N + 1), atol=1e-15)
+    # at the collocation points the polynomials satisfy the motion equations (2) exactly
+    tc = sol.info["t_collocation"]
+    oc = optimality_conditions(two_link.model)
+    r = np.asarray(oc.mapped("motion_residual", tc.size)(sol.jet(tc)))
+    assert np.max(np.abs(r)) < 1e-9
+    np.testing.assert_allclose(sol.u(tc), sol.info["u_collocation"], atol=1e-10)
+    # u̇ is the derivative of u (a polynomial per interval): check by a central difference
+    t, e = np.array([0.123, 0.517]), 1e-6
+    np.testing.assert_allclose(sol.du(t), (sol.u(t + e) - sol.u(t - e)) / (2 * e), atol=1e-5)
+
+
+def test_shooting_control_is_c1(two_link):
+    sol = ot.solve(two_link, backend="direct-shooting", nodes=10)
+    assert sol.converged
+    tk, e = sol.t[1:-1], 1e-9
+    np.testing.assert_allclose(sol.u(tk - e), sol.u(tk + e), atol=1e-6)
+    np.testing.assert_allclose(sol.du(tk - e), sol.du(tk + e), atol=1e-5)
+    # the interpolated state follows the integrated one: small motion residual everywhere
+    assert sol.f_m < 1e-3
+
+
+# -- torque bounds ---------------------------------------------------------------------------------
+def _bounded(problem, tmax):
+    return dataclasses.replace(problem, torque_max=np.asarray(tmax, dtype=float))
+
+
+def _u_where_bounded(sol):
+    """u at the points where the backend imposes the bounds (see the module docstrings)."""
+    if sol.backend == "collocation":
+        return sol.info["u_collocation"]
+    N, M = sol.nodes, sol.info["substeps"]
+    return sol.u(np.linspace(0.0, sol.T, 2 * M * N + 1))   # nodes and RK4 stage times
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_active_torque_bounds(two_link, backend):
+    free = ot.solve(two_link, backend=backend, nodes=20)
+    # unconstrained max |u| is 18.6 and 2.1 N m; [10, 10] makes the first bound active
+    sol = ot.solve(_bounded(two_link, [10.0, 10.0]), backend=backend, nodes=20)
+    assert sol.converged, sol.message
+    umax = np.max(np.abs(_u_where_bounded(sol)), axis=1)
+    # IPOPT relaxes bounds by bound_relax_factor = 1e-8 (relative)
+    assert np.all(umax <= 10.0 * (1 + 1e-7)), umax
+    assert umax[0] > 10.0 * (1 - 1e-6)                  # the bound is active
+    assert sol.pi > free.pi * 1.5                       # measured 128.2 against 32.0
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_infeasible_bounds_reported(two_link, backend):
+    sol = ot.solve(_bounded(two_link, [1.0, 1.0]), backend=backend, nodes=10)
+    assert not sol.converged
+    assert sol.status == 4 and sol.status_name == "infeasible"
+    assert sol.info["return_status"] == "Infeasible_Problem_Detected"
+    assert "Infeasible_Problem_Detected" in sol.message
+    assert sol.pi is None
+
+
+def test_hfe_refuses_torque_bounds(two_link):
+    with pytest.raises(InputError, match="torque_max"):
+        ot.solve(_bounded(two_link, [10.0, 10.0]), backend="chfe")
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_ivp_refused(backend):
+    from conftest import PROBLEMS
+    with pytest.raises(InputError, match="qT"):
+        ot.solve(ot.load_problem(PROBLEMS / "pendulum.toml"), backend=backend)
+
+
+# -- starts, reuse, iterations ---------------------------------------------------------------------
+@pytest.mark.parametrize("backend", DIRECT)
+def test_warm_start_from_chfe(two_link, backend):
+    p = two_link.with_boundary(T=3.0, qT=[1.1, 1.2])
+    N = defaults(backend)
+    cold = ot.solve(p, backend=backend, nodes=N)
+    chfe = ot.solve(p, backend="chfe", nodes=60)
+    warm = ot.solve(p, backend=backend, nodes=N, start=chfe)
+    assert cold.converged and chfe.converged and warm.converged
+    assert "chfe" in warm.message
+    # the same minimum (measured cold 16-18 iterations, warm 2-3)
+    assert abs(warm.pi - cold.pi) < 1e-9 * cold.pi
+    assert warm.niter < cold.niter / 2
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_continuation_in_T_reuses_the_solver(two_link, backend):
+    clear_cache()
+    first = ot.solve(two_link, backend=backend, nodes=12)
+    second = ot.solve(two_link.with_horizon(1.3), backend=backend, nodes=12, start=first)
+    assert first.build_time_s > 0
+    assert second.build_time_s == 0 and second.info["reused_transcription"]
+    assert second.converged and second.T == 1.3
+    assert "T = 1 s, rescaled" in second.info["start"]
+    # the rescaled start is already close: fewer iterations than from the cubic
+    assert second.niter <= ot.solve(two_link.with_horizon(1.3), backend=backend, nodes=12).niter
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_max_iterations_reported(two_link, backend):
+    sol = ot.solve(two_link.with_horizon(3.0), backend=backend, nodes=10, max_iterations=2)
+    assert not sol.converged and sol.status == 1
+    assert "Maximum_Iterations_Exceeded" in sol.message and sol.niter == 2
+    assert sol.pi is None
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_callback_and_history(two_link, backend):
+    seen = []
+    sol = ot.solve(two_link, backend=backend, nodes=10, callback=seen.append)
+    assert sol.converged
+    assert len(seen) == len(sol.history) == sol.niter + 1      # IPOPT's iteration 0 included
+    assert seen[-1]["backend"] == backend and seen[-1]["iteration"] == sol.niter
+    assert abs(seen[-1]["objective"] - sol.info["nlp_cost"]) < 1e-9 * sol.pi
+
+
+def test_status_mapping():
+    assert map_status("Solve_Succeeded") == 0
+    assert map_status("Solved_To_Acceptable_Level") == 0
+    assert map_status("Solved_To_Acceptable_Level", acceptable=False) == 5
+    assert map_status("Infeasible_Problem_Detected") == 4
+    assert map_status("Maximum_Iterations_Exceeded") == 1
+    assert map_status("Error_In_Step_Computation") == 2
+    assert map_status("Diverging_Iterates") == 3
+    assert map_status("Restoration_Failed") == 5
+
+
+def test_bad_options(two_link):
+    with pytest.raises(InputError, match="substeps"):
+        ot.solve(two_link, backend="direct-shooting", substeps=1)
+    with pytest.raises(InputError, match="scheme"):
+        ot.solve(two_link, backend="collocation", scheme="lobatto")
+    with pytest.raises(InputError, match="start"):
+        ot.solve(two_link, backend="collocation", start="linearized")
