@@ -20,6 +20,7 @@ from .errors import InputError
 COMMANDS = [
     "ocp_toolbox.commands.solve",
     "ocp_toolbox.commands.backends",
+    "ocp_toolbox.commands.compare",
     "ocp_toolbox.commands.bench",
     "ocp_toolbox.commands.track",
 ]
