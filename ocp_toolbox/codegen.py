@@ -10,9 +10,9 @@ When no compiler is found, compilation fails, ``OCP_TOOLBOX_JIT=0`` is set, or t
 larger than ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (default 50 000) CasADi instructions, the
 original (interpreted) function is returned; results are identical, only slower.
 ``last_status()`` says what happened. The size limit exists because gcc's time grows steeply
-with the generated source: the 2-link residual Jacobian (1.4 k instructions) compiles in 0.3 s,
-the UR5's Euler–Lagrange form (350 k instructions, 9 MB of C) took 39 s at -O0 and 225 s at
--O1 on this 2-core machine.
+with the generated source: the 2-link bundle (a few thousand instructions) compiles in well under
+a second, while the 6-joint UR5's (over 10⁵ instructions) would take minutes, longer than the
+interpreter needs for a whole solve; ``ocp-toolbox bench`` reports the compile time it measures.
 """
 from __future__ import annotations
 

@@ -299,7 +299,7 @@ def test_plan_round_trip(tmp_path, capsys, problems_dir, two_link, plan1):
     for ext in ("csv", "npz"):
         path = tmp_path / f"plan.{ext}"
         code, _, err = cli(capsys, "solve", problems_dir / "two_link.toml", "--backend", "qhfe",
-                           "--save", path)
+                           "--nodes", "60", "--save", path)
         assert code == 0, err
         loaded = tr.load_plan(path, n=2)
         t = np.arange(401) * 0.0025

@@ -12,6 +12,7 @@ from ..errors import ConfigError
 from ..validate import as_float, as_str, as_vector, check_keys
 from .analytic import OneLink, TwoLink
 from .base import RobotModel
+from .urdf import urdf_from_config
 
 __all__ = ["RobotModel", "OneLink", "TwoLink", "MODELS", "model_from_config"]
 
@@ -43,6 +44,7 @@ def _two_link(table: Mapping, source: str, base_dir: Path) -> RobotModel:
 MODELS: dict[str, Callable[[Mapping, str, Path], RobotModel]] = {
     "one_link": _one_link,
     "two_link": _two_link,
+    "urdf": urdf_from_config,
 }
 
 
