@@ -9,12 +9,14 @@ from .base import Backend, Option, clear_cache, transcription
 from .collocation import Collocation
 from .direct_shooting import DirectShooting
 from .hermite_fe import CHFE, QHFE
+from .indirect_shooting import IndirectShooting
 
 BACKENDS: dict[str, type[Backend]] = {
     "chfe": CHFE,
     "qhfe": QHFE,
     "collocation": Collocation,
     "direct-shooting": DirectShooting,
+    "indirect-shooting": IndirectShooting,
 }
 
 

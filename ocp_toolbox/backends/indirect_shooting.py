@@ -1,0 +1,685 @@
+"""Indirect (multiple) shooting on the two-point boundary-value problem (10).
+
+The analogue of the paper's "NDSolve (Shooting)" reference solver (Rojas-Quintero et al. 2021,
+Section IV, Table 1 and Fig. 4), with multiple shooting as an option.
+
+Method
+    The optimality conditions (10) are written as a first-order system in the state
+    x = (q, q̇, u, u̇) (4n values):
+
+    * (10a), the motion equations (2), give q̈ = ``forward_dynamics(q, q̇, u)``;
+    * (10b), the control equations, are linear in ü with unit coefficient (f^c = ü + ...,
+      checked symbolically at build time), so ü = −f^c(q, q̇, q̈, u, u̇, ü = 0).
+
+    Both come from :func:`ocp_toolbox.equations.optimality_conditions` (nothing is derived by
+    hand). The horizon is normalized: on segment k of K, τ = (t − t_k) K / T ∈ [0, 1] and
+    dx/dτ = (T/K) f(x), so T is a *parameter* of the integrator and a sweep over T or over the
+    boundary values reuses the same CasADi functions (``Solution.build_time_s == 0``).
+
+    Unknowns: for K = 1 (single shooting) u(0) and u̇(0) (2n values; q(0), q̇(0) are given);
+    for K > 1 also the full state x(t_k) at the start of segments k = 1 … K−1, 2n + 4n(K−1) in
+    all. Equations: continuity x(t_k⁻) = x(t_k) at the K−1 interior segment starts, and the
+    terminal conditions q(T) = qT, q̇(T) = vT. The system is square and is solved by Newton's
+    method (dense LU; the block structure is assembled from the segment sensitivities).
+
+Sensitivities
+    S_k = ∂x(t_{k+1}⁻)/∂x(t_k) comes from the variational equations S' = (∂f/∂x) S (∂f/∂x by
+    CasADi's AD), integrated together with x; all K segments are integrated in one mapped
+    CasADi call. For RK4 this is exactly the derivative of the discrete RK4 map (explicit
+    Runge–Kutta methods commute with linearization), so Newton converges quadratically to
+    max|R| ~ 1e-14. With CVODES the same augmented system is integrated (in development this
+    was several times cheaper than CasADi's own CVODES forward sensitivities).
+
+Integrators (option ``integrator``)
+    ``"rk4"`` (default): the classical 4th-order Runge–Kutta method with fixed steps, written
+    as CasADi expressions: ``steps`` (default 1000) steps over [0, T], rounded up to a whole
+    number per output interval, so the accuracy does not depend on ``nodes``.
+    ``"cvodes"``: SUNDIALS CVODES (BDF) with ``abstol`` = ``reltol`` = 1e-12 on the state and
+    its sensitivities. Measured on two_link: RK4's PI differs from CVODES's by 2e-11 at T = 1,
+    and in a scan of T = 1 … 5.8 s single shooting converged and failed at the same T with both,
+    after nearly the same numbers of iterations (33 against 34 at 4.8 s).
+    CVODES is as fast as RK4 for K = 1 at T = 1 (about 30 ms per Newton iteration), but its
+    cost grows with T, K and with poor iterates that make (10) stiff (T = 5: 386 against 51 ms
+    for K = 1, 237 against 44 ms for K = 16; ``python tests/test_indirect_shooting.py bench``),
+    while RK4's is fixed; hence RK4 is the default.
+    CVODES failures are reported with its own diagnosis and the time it reached.
+
+Meaning of ``nodes``
+    The number of uniform output intervals over [0, T] (default 100), rounded up to a multiple
+    of ``segments``. It sets the output resolution only; the integration error is set by
+    ``steps`` (RK4, decaying as (T/steps)⁴) or by ``abstol``/``reltol`` (CVODES).
+
+Trajectory callables
+    At every output sample the integrated (q, q̇, u, u̇) are completed by q̈ and ü from the
+    right-hand side above (the exact derivatives of the integrated trajectory), and q_traj,
+    u_traj are the quintic Hermite interpolants (:class:`ocp_toolbox.hermite.HermiteInterpolant`,
+    degree 5) of (q, q̇, q̈) and (u, u̇, ü). Their error is O(h⁶) in q, u and O(h⁴) in q̈, ü,
+    h = T/nodes: :mod:`ocp_toolbox.metrics` then measures PI, ‖fᵐ‖ and ‖fᶜ‖ of the shooting
+    solution, with ‖fᵐ‖, ‖fᶜ‖ being the interpolation error (two_link, T = 1, defaults:
+    3.8e-8 and 5.5e-7, falling as h⁴). At interior segment starts the samples are the
+    unknowns x(t_k), which match the integrated x(t_k⁻) to ``tol``.
+
+Starts (option ``start``)
+    ``"cubic"`` (default): u(0), u̇(0) from ``inverse_dynamics`` along the cubic q_c(t) that
+    meets the four boundary values (u̇ is the exact time derivative, by AD). For the double
+    integrator q̈ = u with the cost ∫ u² this *is* the solution; the HFE "linearized" start has
+    no shooting analogue. For K > 1 the states at t_1 … t_K−1 are then obtained by integrating
+    (10) from x(0) through the segments, so that the first iterate is the single-shooting
+    trajectory; where that integration fails, the cubic's state (q_c, q̇_c, u and u̇ from the
+    inverse dynamics) is used and the propagation restarts there. ``"cubic_states"``: the
+    cubic's state at every segment start, without propagation (measured on two_link with
+    K = 4: fails at T = 1.6 s and converges to non-minimal extremals at 2.2 and 3.6 s, PI 70.2
+    and 52.0 against 12.5 and 8.15; ``scan_failure_horizon(segments=(4,),
+    start="cubic_states")`` in the test module). ``"zero"``: u(0) = u̇(0) = 0, propagated.
+    A :class:`~ocp_toolbox.solution.Solution` of any backend may be passed instead: it is
+    time-rescaled to this T (:meth:`Solution.rescaled_jet`) and sampled at the segment starts.
+
+Newton iteration
+    Stops when max|R| ≤ ``tol``, R the stacked continuity defects and terminal errors (rad,
+    rad/s, N m, N m/s). Damping (option ``damping``):
+
+    * ``"armijo"`` (default): halve the step until ½‖R‖² decreases by the Armijo factor
+      (at most 30 halvings; a failed trial integration counts as no decrease);
+    * ``"natural"``: Deuflhard's restricted natural monotonicity test on the simplified Newton
+      correction (invariant to the scaling of the equations);
+    * ``"none"``: full steps, as a plain shooting code does.
+
+    Measured on two_link, qT = (0.8, 1.0), cold start, defaults otherwise, T = 1.0, 1.2, … 10 s
+    refined by 0.05 s before the first failure (``python tests/test_indirect_shooting.py scan
+    [armijo|natural|none]``), the first T that fails is, for K = 1, 4, 16 segments:
+
+    ========  =======  =======  =======
+    damping    K = 1    K = 4   K = 16
+    ========  =======  =======  =======
+    armijo     4.2 s    6.4 s    6.8 s
+    natural    4.9 s    4.8 s   6.25 s
+    none      2.95 s   4.45 s   4.65 s
+    ========  =======  =======  =======
+
+    (the paper's NDSolve shooting failed beyond 2.8 s). Past the edge a few isolated T still
+    converge (armijo: K = 1 at 4.4–4.8 s, K = 16 at 7.0–7.4 s); nothing converges beyond
+    7.4 s. Every run that converged with armijo or without damping reached the minimum (the PI
+    of CHFE at N = 60 T where CHFE converged, and of collocation at 7.4 s); natural damping
+    also converged once to another extremal (K = 1, T = 8.8 s: PI 6.22 against 3.33).
+
+Initial-value problems
+    Without qT, vT the free motion (10a) with u = 0 is integrated from (q(0), q̇(0)) (no Newton
+    iteration; ``segments`` is ignored).
+
+Options
+    segments : int, default 1
+        Number of shooting segments K (1 = single shooting).
+    integrator : {"rk4", "cvodes"}, default "rk4"
+    steps : int, default 1000
+        RK4 steps over [0, T] (at least this many: ⌈steps / intervals⌉ per output interval).
+    abstol, reltol : float, default 1e-12
+        CVODES tolerances (state and sensitivities).
+    max_num_steps : int, default 10000
+        CVODES steps allowed per output interval.
+    tol : float, default 1e-9
+        Termination threshold on max|R|.
+    max_iterations : int, default 50
+        Newton iterations.
+    damping : {"armijo", "natural", "none"}, default "armijo"
+    start : {"cubic", "cubic_states", "zero"}, default "cubic"
+        Initial guess when no start Solution is given.
+    control_form : {"auto", "covariant", "euler_lagrange"}, default "auto"
+        Form of (10b) (see :mod:`ocp_toolbox.equations`).
+
+Status codes: 0 terminal conditions met; 1 maximum number of Newton iterations; 2 singular
+Newton matrix; 3 non-finite values (the integration blew up; the message gives the time);
+5 CVODES failed, or the damping found no acceptable step. See :mod:`ocp_toolbox.solution`.
+A failed run still returns the trajectory of its last accepted iterate (for diagnosis).
+
+Indirect shooting has a small region of convergence for long horizons (the state transition
+of (10) grows exponentially in T), and it may converge to an extremal of (10) that is not the
+minimum. ``info`` records u(0), u̇(0) of the last accepted iterate (they identify the
+extremal), the terminal and continuity errors, and ``history`` the residual norm, step, damping
+factor and condition estimate of every iteration, so that a study can compare branches.
+
+References
+    J. A. Rojas-Quintero, J. Villalobos-Chin, V. Santibañez, "Optimal control of robotic systems
+    using finite elements for time integration of covariant control equations," IEEE Access 9,
+    104980–105001, 2021.
+    J. Stoer, R. Bulirsch, *Introduction to Numerical Analysis*, 3rd ed., Springer 2002, §7.3
+    (shooting and multiple shooting).
+    P. Deuflhard, *Newton Methods for Nonlinear Problems*, Springer 2004, §3.3 (natural
+    monotonicity) and §7.1 (multiple shooting).
+"""
+from __future__ import annotations
+
+import io
+import math
+import os
+import re
+import sys
+import tempfile
+import time
+import warnings
+from contextlib import contextmanager
+
+import casadi as ca
+import numpy as np
+import scipy.linalg
+
+from .. import hermite
+from ..equations import optimality_conditions
+from ..errors import InputError
+from ..problem import Problem
+from ..solution import Solution
+from .base import Backend, Callback, Option
+
+
+class _IntegrationFailure(Exception):
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+        self.message = message
+
+
+class IndirectShooting(Backend):
+    """Indirect single/multiple shooting on (10) (see the module docstring)."""
+
+    name = "indirect-shooting"
+    summary = "indirect single/multiple shooting on the optimality conditions (10), Newton"
+    default_nodes = 100
+    nodes_meaning = ("output intervals over [0, T] (rounded up to a multiple of segments); "
+                     "the RK4 steps are set by the option steps")
+    supports_bounds = False
+    supports_ivp = True
+    options = (
+        Option("segments", 1, "number of shooting segments K (1 = single shooting)", int,
+               minimum=1, structural=True),
+        Option("integrator", "rk4", "fixed-step RK4 or CVODES (adaptive BDF)", str,
+               choices=("cvodes", "rk4"), structural=True),
+        Option("abstol", 1e-12, "CVODES absolute tolerance", float, positive=True,
+               structural=True),
+        Option("reltol", 1e-12, "CVODES relative tolerance", float, positive=True,
+               structural=True),
+        Option("max_num_steps", 10000, "CVODES steps allowed per output interval", int,
+               minimum=1, structural=True),
+        Option("steps", 1000, "RK4 steps over [0, T], rounded up to a whole number per output "
+               "interval", int, minimum=1, structural=True),
+        Option("tol", 1e-9, "stop when max|continuity defects, q(T) − qT, q̇(T) − vT| ≤ tol",
+               float, positive=True),
+        Option("max_iterations", 50, "maximum number of Newton iterations", int, minimum=1),
+        Option("damping", "armijo", "'armijo': backtracking on ½‖R‖²; 'natural': Deuflhard's "
+               "natural monotonicity test; 'none': full steps", str,
+               choices=("armijo", "natural", "none")),
+        Option("start", "cubic", "initial guess: u(0), u̇(0) from the inverse dynamics along the "
+               "boundary cubic, propagated through the segments; 'cubic_states': the cubic at "
+               "every segment start; 'zero': u(0) = u̇(0) = 0, propagated", str,
+               choices=("cubic", "cubic_states", "zero")),
+        Option("control_form", "auto", "form of the control equations (10b)", str,
+               choices=("auto", "covariant", "euler_lagrange"), structural=True),
+    )
+
+    # -- structure ----------------------------------------------------------------------------
+    def build(self, problem: Problem) -> None:
+        n = self.model.dof
+        self.oc = oc = optimality_conditions(self.model, self.opts["control_form"])
+        K = 1 if self.is_ivp else self.opts["segments"]
+        self.K = K
+        self.m = m = max(1, math.ceil(self.nodes / K))     # output intervals per segment
+        self.intervals = K * m
+        self.substeps = max(1, math.ceil(self.opts["steps"] / self.intervals))   # RK4 only
+        q, dq, u, du = (ca.SX.sym(s, n) for s in ("q", "dq", "u", "du"))
+        if self.is_ivp:
+            x = ca.vertcat(q, dq)
+            ddq = oc.forward_dynamics(q, dq, ca.SX.zeros(n))
+            rhs = ca.vertcat(dq, ddq)
+            acc = ddq
+        else:
+            x = ca.vertcat(q, dq, u, du)
+            ddq = oc.forward_dynamics(q, dq, u)
+            ddu_sym = ca.SX.sym("ddu", n)
+            fc = oc.control_residual(ca.vertcat(q, dq, ddq, u, du, ddu_sym))
+            self._check_unit_coefficient(fc, ddu_sym, x)
+            ddu = -ca.substitute(fc, ddu_sym, ca.SX.zeros(n))
+            rhs = ca.vertcat(dq, ddq, du, ddu)
+            acc = ca.vertcat(ddq, ddu)
+        self.nx = nx = x.numel()
+        self.fun_acc = ca.Function("acceleration", [x], [acc])    # (q̈[, ü]) at a state
+        Tp = ca.SX.sym("T")
+        ode = (Tp / K) * rhs                                      # d x / d τ on one segment
+        self.integrator_name = self.opts["integrator"]
+        self.seg = seg = self._segment_function(x, Tp, ode, m)    # (x0, T) -> x at m samples
+        # shooting unknowns: u(0), u̇(0), then the full state at the start of segments 1 … K−1
+        self.nw = 0 if self.is_ivp else 2 * n + 4 * n * (K - 1)
+        if self.is_ivp:
+            self.fun_shoot = seg.map(K)
+            return
+        # variational equations S' = (∂ode/∂x) S (Jacobian by AD), integrated with the state:
+        # cheaper here than CasADi's CVODES forward sensitivities, and for RK4 exactly the
+        # derivative of the discrete RK4 map (RK methods commute with linearization)
+        S = ca.SX.sym("S", nx, nx)
+        xa = ca.vertcat(x, ca.vec(S))
+        ode_aug = ca.vertcat(ode, ca.vec(ca.mtimes(ca.jacobian(ode, x), S)))
+        seg_aug = self._segment_function(xa, Tp, ode_aug, m)
+        xm, Tm = ca.MX.sym("x0", nx), ca.MX.sym("T")
+        XA = seg_aug(ca.vertcat(xm, ca.vec(ca.DM.eye(nx))), Tm)   # (nx + nx², m)
+        XS, S_end = XA[:nx, :], ca.reshape(XA[nx:, -1], nx, nx)
+        self.fun_shoot_sens = ca.Function("segment_sensitivity", [xm, Tm],
+                                          [XS, S_end]).map(K)     # (X0, T) -> samples, S_k
+        if self.integrator_name == "rk4":
+            self.fun_shoot = seg.map(K)                           # the same x, without S
+        else:
+            # CVODES controls the error of S too, so its x differs from a plain run at the
+            # tolerance level: use the augmented run everywhere, for one consistent R(w)
+            self.fun_shoot = ca.Function("segment_states", [xm, Tm], [XS]).map(K)
+        # the cubic start: u = ID(q_c, q̇_c, q̈_c) and u̇ = d/dt ID along q_c, by AD
+        ddq_s, dddq_s = ca.SX.sym("ddq", n), ca.SX.sym("dddq", n)
+        u_id = oc.inverse_dynamics(q, dq, ddq_s)
+        du_id = ca.jtimes(u_id, ca.vertcat(q, dq, ddq_s), ca.vertcat(dq, ddq_s, dddq_s))
+        self.fun_id_jet = ca.Function("inverse_dynamics_jet", [q, dq, ddq_s, dddq_s],
+                                      [u_id, du_id])
+
+    @staticmethod
+    def _check_unit_coefficient(fc, ddu, x) -> None:
+        """(10b) must be f^c = ü + g(q, q̇, q̈, u, u̇) for the explicit form ü = −g to hold."""
+        J = ca.jacobian(fc, ddu)
+        if ca.depends_on(J, ca.vertcat(x, ddu)) or \
+                not np.allclose(np.asarray(ca.DM(ca.evalf(J))), np.eye(ddu.numel())):
+            raise AssertionError("control equations are not of the form ü + g(...)")
+
+    def _segment_function(self, x, Tp, ode, m) -> ca.Function:
+        """(x0, T) -> states at the m output samples τ_j = j/m, j = 1 … m, of one segment."""
+        grid = np.linspace(0.0, 1.0, m + 1)[1:]
+        if self.opts["integrator"] == "cvodes":
+            opts = {"abstol": self.opts["abstol"], "reltol": self.opts["reltol"],
+                    "max_num_steps": self.opts["max_num_steps"], "show_eval_warnings": False}
+            F = ca.integrator("cvodes_segment", "cvodes", {"x": x, "p": Tp, "ode": ode}, 0.0,
+                              grid, opts)
+            xm, Tm = ca.MX.sym("x", x.numel()), ca.MX.sym("T")
+            return ca.Function("segment", [xm, Tm], [F(x0=xm, p=Tm)["xf"]], ["x0", "p"], ["xf"])
+        s = self.substeps
+        h = 1.0 / (m * s)
+        f = ca.Function("ode", [x, Tp], [ode])
+        k1 = f(x, Tp)
+        k2 = f(x + 0.5 * h * k1, Tp)
+        k3 = f(x + 0.5 * h * k2, Tp)
+        k4 = f(x + h * k3, Tp)
+        step = ca.Function("rk4_step", [x, Tp], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        interval = step.fold(s)                                   # s steps, T repeated
+        xm, Tm = ca.MX.sym("x", x.numel()), ca.MX.sym("T")
+        one = ca.Function("rk4_interval", [xm, Tm], [interval(xm, ca.repmat(Tm, 1, s))])
+        acc = one.mapaccum("rk4_segment", m)                      # all m output samples
+        return ca.Function("segment", [xm, Tm], [acc(xm, ca.repmat(Tm, 1, m))],
+                           ["x0", "p"], ["xf"])
+
+    # -- helpers ------------------------------------------------------------------------------
+    @staticmethod
+    def _params(problem: Problem) -> np.ndarray:
+        b = problem.boundary
+        n = problem.n
+        qT = b.qT if b.qT is not None else np.zeros(n)
+        vT = b.vT if b.vT is not None else np.zeros(n)
+        return np.concatenate([[b.T], b.q0, b.v0, qT, vT])
+
+    def _segment_times(self, T: float) -> np.ndarray:
+        return T * np.arange(self.K) / self.K
+
+    def _cubic_jet(self, problem: Problem, t: np.ndarray):
+        """q, q̇, q̈, q⃛ of the cubic meeting q(0), q̇(0), q(T), q̇(T), each (n, len t)."""
+        b, T = problem.boundary, problem.T
+        tt = np.asarray(t, dtype=float)
+        dqn = b.qT - b.q0
+        # Hermite cubic: q = q0 + v0 t + c2 t² + c3 t³
+        c2 = (3 * dqn - (2 * b.v0 + b.vT) * T) / T**2
+        c3 = (-2 * dqn + (b.v0 + b.vT) * T) / T**3
+        q = b.q0[:, None] + np.outer(b.v0, tt) + np.outer(c2, tt**2) + np.outer(c3, tt**3)
+        dq = b.v0[:, None] + np.outer(2 * c2, tt) + np.outer(3 * c3, tt**2)
+        ddq = np.outer(2 * c2, np.ones_like(tt)) + np.outer(6 * c3, tt)
+        dddq = np.outer(6 * c3, np.ones_like(tt))
+        return q, dq, ddq, dddq
+
+    def _start(self, problem: Problem, start) -> tuple[np.ndarray, str]:
+        """The unknowns w from a Solution or a named start."""
+        n, K = problem.n, self.K
+        tk = self._segment_times(problem.T)
+        if isinstance(start, Solution):
+            if start.problem.n != n:
+                raise InputError(f"the start solution has {start.problem.n} joints, the problem "
+                                 f"has {n}", problem.source, "start")
+            z = start.rescaled_jet(tk, problem.T).reshape(6, n, K)
+            q, dq, u, du = z[0], z[1], z[3], z[4]
+            kind = f"solution of {start.backend} (T = {start.T:g} s, rescaled)"
+        else:
+            kind = start or self.opts["start"]
+            if kind not in ("cubic", "cubic_states", "zero"):
+                raise InputError("expected a Solution or one of 'cubic', 'cubic_states', "
+                                 f"'zero', got {kind!r}", problem.source, "solver.start")
+            q, dq, ddq, dddq = self._cubic_jet(problem, tk)
+            u, du = (np.asarray(a) for a in self.fun_id_jet.map(K)(q, dq, ddq, dddq))
+            if kind == "zero":
+                u[:, 0], du[:, 0] = 0.0, 0.0
+            X = np.vstack([q, dq, u, du])                           # (4n, K)
+            label = {"cubic": "inverse dynamics along the boundary cubic",
+                     "cubic_states": "the boundary cubic and its inverse dynamics at every "
+                                     "segment start",
+                     "zero": "u(0) = u̇(0) = 0"}[kind]
+            if kind != "cubic_states" and K > 1:
+                X, restarts = self._propagate(X, problem.T)
+                label += (", propagated through the segments"
+                          + (f" (restarted from the cubic at {restarts} segment starts)"
+                             if restarts else ""))
+            return self._unknowns(X), label
+        X = np.vstack([q, dq, u, du])
+        return self._unknowns(X), kind
+
+    def _unknowns(self, X: np.ndarray) -> np.ndarray:
+        """w from the segment-start states X (4n, K): u(0), u̇(0), then x(t_1), …, x(t_K−1)."""
+        n = self.model.dof
+        return np.concatenate([X[2 * n:, 0], X[:, 1:].T.ravel()])
+
+    def _propagate(self, X: np.ndarray, T: float) -> tuple[np.ndarray, int]:
+        """Replace the states at t_1 … t_K−1 by the integration of (10) from the previous
+        segment start, so that the first iterate is the single-shooting trajectory (zero
+        continuity defects). Where that integration fails, the given state is kept."""
+        X = X.copy()
+        restarts = 0
+        for k in range(1, self.K):
+            try:
+                if self.integrator_name == "cvodes":
+                    with _captured_stderr():
+                        xe = np.asarray(self.seg(X[:, k - 1], T), dtype=float)[:, -1]
+                else:
+                    xe = np.asarray(self.seg(X[:, k - 1], T), dtype=float)[:, -1]
+            except RuntimeError:
+                xe = np.full(self.nx, np.nan)
+            if np.all(np.isfinite(xe)):
+                X[:, k] = xe
+            else:
+                restarts += 1
+        return X, restarts
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def _segment_starts(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """X0 (nx, K): the state at every segment start, from the unknowns and q(0), q̇(0)."""
+        n = self.model.dof
+        first = np.concatenate([p[1:1 + 2 * n], w[:2 * n]])
+        if self.is_ivp:
+            return p[1:1 + 2 * n].reshape(-1, 1)
+        return np.column_stack([first] + list(w[2 * n:].reshape(self.K - 1, self.nx)))
+
+    def _integrate(self, w, p, what: str, sensitivities: bool):
+        """Integrate all segments: (X0, XS[, S]); raises _IntegrationFailure."""
+        X0 = self._segment_starts(w, p)
+        Trow = np.full((1, self.K), p[0])
+        fun = self.fun_shoot_sens if sensitivities else self.fun_shoot
+        log: list[str] = []
+        try:
+            if self.integrator_name == "cvodes":
+                with _captured_stderr() as log:
+                    out = fun(X0, Trow)
+            else:
+                out = fun(X0, Trow)
+        except RuntimeError as exc:
+            raise _IntegrationFailure(5, f"{self._integrator_label()} failed while {what}: "
+                                      f"{self._cvodes_reason(exc, log, p[0])}") from None
+        out = [np.asarray(o, dtype=float) for o in (out if isinstance(out, tuple) else (out,))]
+        if not all(np.all(np.isfinite(o)) for o in out):
+            raise _IntegrationFailure(3, f"non-finite values while {what} (the integration of "
+                                      f"(10) blew up{self._blowup_time(out[0], p[0])})")
+        return [X0] + out
+
+    def _blowup_time(self, XS, T) -> str:
+        bad = ~np.all(np.isfinite(XS), axis=0)
+        if not np.any(bad):
+            return ""
+        j = int(np.argmax(bad)) + 1                    # samples start at t_1
+        return f" before t = {T * j / self.intervals:.4g} s"
+
+    def _residual(self, X0, XS, p) -> np.ndarray:
+        """Continuity defects (segment-major) and the terminal errors q(T) − qT, q̇(T) − vT."""
+        n, K, m = self.model.dof, self.K, self.m
+        ends = XS[:, m - 1::m]
+        target = p[1 + 2 * n:1 + 4 * n]
+        return np.concatenate([(ends[:, :K - 1] - X0[:, 1:]).T.ravel(),
+                               ends[:2 * n, K - 1] - target])
+
+    def _jacobian(self, S) -> np.ndarray:
+        """∂R/∂w, assembled from the segment sensitivities S_k = ∂x_k(end)/∂x_k(start)."""
+        n, K, nx = self.model.dof, self.K, self.nx
+        S = S.reshape(nx, K, nx).transpose(1, 0, 2)                    # (K, nx, nx)
+        J = np.zeros((nx * (K - 1) + 2 * n, self.nw))
+
+        def cols(k):
+            return slice(0, 2 * n) if k == 0 else slice(2 * n + nx * (k - 1), 2 * n + nx * k)
+
+        def block(k):
+            return S[0][:, 2 * n:] if k == 0 else S[k]
+        for k in range(K - 1):
+            rows = slice(nx * k, nx * (k + 1))
+            J[rows, cols(k)] = block(k)
+            J[rows, cols(k + 1)] -= np.eye(nx)
+        J[-2 * n:, cols(K - 1)] = block(K - 1)[:2 * n]
+        return J
+
+    def _integrator_label(self) -> str:
+        if self.integrator_name == "cvodes":
+            return f"CVODES (abstol {self.opts['abstol']:g}, reltol {self.opts['reltol']:g})"
+        return f"RK4 ({self.intervals * self.substeps} steps)"
+
+    # -- Newton -------------------------------------------------------------------------------
+    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+        t0 = time.perf_counter()
+        p = self._params(problem)
+        if self.is_ivp:
+            status, traj = 0, None
+            message = ("free motion (10a) with u = 0 integrated (initial-value problem; "
+                       f"{self._integrator_label()})")
+            try:
+                traj = self._integrate(np.zeros(0), p, "integrating the free motion", False)
+            except _IntegrationFailure as fail:
+                status, message = fail.status, fail.message
+            return self._finish(problem, traj, np.zeros(0), status, message, 0, [], t0, {})
+        n = problem.n
+        tol, max_it = self.opts["tol"], self.opts["max_iterations"]
+        w, start_kind = self._start(problem, start)
+        history: list[dict] = []
+        status, message, niter = 1, "", 0
+        R = None
+        traj, w_good = None, w.copy()
+        extra: dict = {"start": start_kind}
+        with np.errstate(all="ignore"):
+            try:
+                if not np.all(np.isfinite(w)):
+                    raise _IntegrationFailure(3, "the start contains non-finite values")
+                X0, XS, S = traj = self._integrate(w, p, "integrating from the start", True)
+                R, J = self._residual(X0, XS, p), self._jacobian(S)
+                extra["initial_residual"] = float(np.max(np.abs(R)))
+                while True:
+                    rn = float(np.max(np.abs(R)))
+                    if rn <= tol:
+                        status = 0
+                        message = (f"terminal conditions met: max|R| = {rn:.3e} <= tol = "
+                                   f"{tol:g} after {_iterations(niter)}")
+                        break
+                    if niter >= max_it:
+                        status = 1
+                        message = (f"terminal conditions not met after {_iterations(niter)} "
+                                   f"(the maximum): {self._defects(R)}")
+                        break
+                    with warnings.catch_warnings():
+                        warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+                        lu = scipy.linalg.lu_factor(J, check_finite=False)
+                    if np.any(np.diag(lu[0]) == 0.0):
+                        raise _IntegrationFailure(2, f"singular Newton matrix at iteration "
+                                                  f"{niter + 1}")
+                    dw = scipy.linalg.lu_solve(lu, -R, check_finite=False)
+                    if not np.all(np.isfinite(dw)):
+                        raise _IntegrationFailure(3, f"non-finite Newton step at iteration "
+                                                  f"{niter + 1}")
+                    # LAPACK's 1-norm estimate from the LU factors (an SVD costs more than
+                    # the Newton step)
+                    rcond, _ = scipy.linalg.lapack.dgecon(lu[0], np.linalg.norm(J, 1), norm="1")
+                    cond = float(1.0 / rcond) if rcond > 0 else float("inf")
+                    alpha = 1.0
+                    if self.opts["damping"] == "armijo":
+                        alpha = self._armijo(w, dw, R, p)
+                        if alpha is None:
+                            raise _IntegrationFailure(5, "line search failed (no decrease of "
+                                                      "½‖R‖² along the Newton direction in 30 "
+                                                      f"halvings) at iteration {niter + 1}")
+                    elif self.opts["damping"] == "natural":
+                        alpha = self._natural(w, dw, lu, p)
+                        if alpha is None:
+                            raise _IntegrationFailure(5, "damping failed (the natural "
+                                                      "monotonicity test was not met in 30 "
+                                                      f"halvings) at iteration {niter + 1}")
+                    w = w + alpha * dw
+                    X0, XS, S = traj = self._integrate(w, p, "integrating at iteration "
+                                                       f"{niter + 1}", True)
+                    niter += 1                         # counts accepted iterates only
+                    w_good = w.copy()
+                    R, J = self._residual(X0, XS, p), self._jacobian(S)
+                    entry = {"iteration": niter, "residual_norm": float(np.max(np.abs(R))),
+                             "step_norm": float(np.max(np.abs(alpha * dw))), "alpha": alpha,
+                             "jacobian_condition": cond}
+                    history.append(entry)
+                    if callback is not None:
+                        callback(dict(entry, backend=self.name))
+            except _IntegrationFailure as fail:
+                status = fail.status
+                last = f"; last accepted iterate: {self._defects(R)}" if R is not None else ""
+                message = (f"terminal conditions not met: {fail.message}, after "
+                           f"{_iterations(niter)}{last}")
+        message += (f" (start: {start_kind}; {self.K} segment{'s' if self.K > 1 else ''}, "
+                    f"{self._integrator_label()})")
+        if R is not None:
+            extra.update(self._defect_values(R))
+        return self._finish(problem, traj, w_good, status, message, niter, history, t0, extra)
+
+    def _armijo(self, w, dw, R, p) -> float | None:
+        f0 = 0.5 * float(R @ R)
+        alpha = 1.0
+        for _ in range(31):
+            try:
+                X0, XS = self._integrate(w + alpha * dw, p, "line search", False)
+                Rt = self._residual(X0, XS, p)
+                if 0.5 * float(Rt @ Rt) <= (1 - 1e-4 * alpha) * f0:
+                    return alpha
+            except _IntegrationFailure:
+                pass
+            alpha *= 0.5
+        return None
+
+    def _natural(self, w, dw, lu, p) -> float | None:
+        """Deuflhard's restricted natural monotonicity test: accept α when the simplified
+        Newton correction J(w)⁻¹ R(w + α Δw) is shorter than (1 − α/2) ‖Δw‖; it does not
+        depend on the scaling of the equations (N m next to rad)."""
+        norm0 = float(np.linalg.norm(dw))
+        alpha = 1.0
+        for _ in range(31):
+            try:
+                X0, XS = self._integrate(w + alpha * dw, p, "line search", False)
+                bar = scipy.linalg.lu_solve(lu, -self._residual(X0, XS, p), check_finite=False)
+                if float(np.linalg.norm(bar)) <= (1 - 0.5 * alpha) * norm0:
+                    return alpha
+            except _IntegrationFailure:
+                pass
+            alpha *= 0.5
+        return None
+
+    def _defect_values(self, R) -> dict:
+        n = self.model.dof
+        term, cont = R[-2 * n:], R[:-2 * n]
+        return {"terminal_q_error": float(np.max(np.abs(term[:n]))),
+                "terminal_dq_error": float(np.max(np.abs(term[n:]))),
+                "continuity_defect": float(np.max(np.abs(cont))) if cont.size else 0.0}
+
+    def _defects(self, R) -> str:
+        d = self._defect_values(R)
+        out = (f"max|q(T) − qT| = {d['terminal_q_error']:.3e}, max|q̇(T) − vT| = "
+               f"{d['terminal_dq_error']:.3e}")
+        if self.K > 1:
+            out += f", max continuity defect = {d['continuity_defect']:.3e}"
+        return out
+
+    # -- the Solution -------------------------------------------------------------------------
+    def _finish(self, problem, traj, w, status, message, niter, history, t0, extra) -> Solution:
+        n, K, m, T = problem.n, self.K, self.m, problem.T
+        Ns = K * m
+        t = np.linspace(0.0, T, Ns + 1)
+        if traj is not None:
+            X0, XS = traj[0], traj[1].reshape(self.nx, K, m)
+            # segment starts (the unknowns) at t_k, then the integrated samples
+            X = np.empty((self.nx, Ns + 1))
+            for k in range(K):
+                X[:, k * m] = X0[:, k]
+                X[:, k * m + 1:(k + 1) * m + 1] = XS[:, k]
+            A = np.asarray(self.fun_acc.map(Ns + 1)(X), dtype=float)
+        else:   # nothing was integrated: no trajectory to report
+            X = np.full((self.nx, Ns + 1), np.nan)
+            A = np.full((self.nx // 2, Ns + 1), np.nan)
+        q_nodal = np.stack([X[:n], X[n:2 * n], A[:n]])
+        q_traj = hermite.HermiteInterpolant(5, t, q_nodal)
+        nodal = {"q": X[:n], "dq": X[n:2 * n], "ddq": A[:n]}
+        u_traj = None
+        info = {"segments": K, "integrator": self.integrator_name,
+                "control_form": self.oc.form, "output_intervals": Ns, "unknowns": self.nw}
+        if self.integrator_name == "rk4":
+            info["rk4_steps"] = Ns * self.substeps
+        if not self.is_ivp:
+            u_nodal = np.stack([X[2 * n:3 * n], X[3 * n:], A[n:]])
+            u_traj = hermite.HermiteInterpolant(5, t, u_nodal)
+            nodal.update(u=u_nodal[0], du=u_nodal[1], ddu=u_nodal[2])
+            # u(0), u̇(0) of the last accepted iterate identify the extremal of (10) found
+            info["u0"] = w[:n].tolist()
+            info["du0"] = w[n:2 * n].tolist()
+        info.update(extra)
+        return Solution(backend=self.name, problem=problem, status=status, message=message,
+                        niter=niter, nodes=self.nodes, t=t, q_traj=q_traj, u_traj=u_traj,
+                        nodal=nodal, history=history,
+                        solve_time_s=time.perf_counter() - t0, info=info)
+
+
+    def _cvodes_reason(self, exc: Exception, log: list, T: float) -> str:
+        """CVODES's own diagnosis ("At t = τ, ...") in physical time, else CasADi's error."""
+        text = "".join(log)
+        match = re.search(r"At t = ([-+0-9.eE]+),? (.*)", text)
+        flag = re.search(r'returned "(\w+)"', str(exc))
+        flag = flag.group(1) if flag else _first_line(exc)
+        if not match:
+            return flag
+        tau = float(match.group(1))
+        where = (f"t = {tau * T:.4g} s" if self.K == 1 else
+                 f"τ = {tau:.4g} of a segment (t = t_k + {tau * T / self.K:.4g} s)")
+        return f"{flag} at {where}: {match.group(2).strip()}"
+
+
+def _iterations(k: int) -> str:
+    return f"{k} Newton iteration{'' if k == 1 else 's'}"
+
+
+def _first_line(exc: Exception) -> str:
+    text = str(exc).strip().splitlines()
+    return text[-1] if text else type(exc).__name__
+
+
+@contextmanager
+def _captured_stderr():
+    """Collect what CasADi and SUNDIALS write on stderr during a call (SUNDIALS' error report,
+    CasADi's dump of the inputs of a failed call) instead of printing it; yields a list that
+    receives the text on exit. CasADi's Python bindings write through ``sys.stderr``, C code
+    writes on file descriptor 2: both are redirected."""
+    log: list[str] = []
+    buffer = io.StringIO()
+    try:
+        sys.stderr.flush()
+    except (AttributeError, ValueError):   # pragma: no cover - no usable sys.stderr
+        pass
+    saved_fd, saved_py = os.dup(2), sys.stderr
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        sys.stderr = buffer
+        try:
+            yield log
+        finally:
+            sys.stderr = saved_py
+            os.dup2(saved_fd, 2)
+            os.close(saved_fd)
+            tmp.seek(0)
+            log.append(buffer.getvalue())
+            log.append(tmp.read().decode(errors="replace"))

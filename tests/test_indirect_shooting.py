@@ -1,0 +1,350 @@
+"""The indirect-shooting backend: shooting on the boundary-value problem (10).
+
+Reference PIs are those of ``shared/reference/paper.toml`` (see test_hfe.py). The tolerances are
+set from measured errors at the defaults (nodes = 100 output intervals, RK4 with 10 steps each,
+i.e. 1000 steps on [0, 1]): the PI differs from CVODES at 1e-12 by 2e-11 (two_link, T = 1) and
+from the references by 3e-10 and 6e-10, below their printed precision (32.0009123 is ±1.6e-9
+relative); ‖fᵐ‖, ‖fᶜ‖ are the O(h⁴) error of the quintic Hermite output interpolant
+(two_link: 3.8e-8 and 5.5e-7 at h = 1/100 s).
+
+Regenerate the failure-horizon scan of the issue's closing note with::
+
+    python tests/test_indirect_shooting.py scan [DAMPING]   # the table (10-20 min per damping)
+    python -m pytest -m slow tests/test_indirect_shooting.py
+
+and the integrator timings of the module docstring with
+``python tests/test_indirect_shooting.py bench``.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+import ocp_toolbox as ot
+from ocp_toolbox import cli
+from ocp_toolbox.backends import clear_cache
+from ocp_toolbox.equations import optimality_conditions
+from ocp_toolbox.metrics import oscillation_period
+
+from conftest import PROBLEMS
+
+PI_ONE_LINK_T1 = 8.34153491
+PI_TWO_LINK_T1 = 32.0009123
+EXACT_PERIOD = 2.0607891710026305
+BACKEND = "indirect-shooting"
+#: two_link (qT = (0.8, 1.0)): single shooting from the cold start fails here with every
+#: damping (scan_failure_horizon; with the default armijo damping every T from 5.0 to 10 s
+#: fails), while CHFE and 16-segment shooting reach the minimum 5.6953 (reference README)
+T_SINGLE_FAILS = 5.0
+
+
+@pytest.fixture(scope="module")
+def one_link():
+    return ot.load_problem(PROBLEMS / "one_link.toml")
+
+
+@pytest.fixture(scope="module")
+def two_link():
+    return ot.load_problem(PROBLEMS / "two_link.toml")
+
+
+@pytest.fixture(scope="module")
+def two_link_T1(two_link):
+    return ot.solve(two_link, backend=BACKEND)
+
+
+@pytest.fixture(scope="module")
+def chfe_long(two_link):
+    """CHFE at N = 60 T where single shooting fails: the minimum, PI 5.6953."""
+    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend="chfe",
+                   nodes=int(60 * T_SINGLE_FAILS))
+    assert sol.converged, sol.message
+    return sol
+
+
+# -- reference values -----------------------------------------------------------------------------
+def test_one_link_reference(one_link):
+    sol = ot.solve(one_link, backend=BACKEND)
+    assert sol.converged, sol.message
+    assert abs(sol.pi / PI_ONE_LINK_T1 - 1) < 1e-8
+    assert sol.f_m < 1e-7 and sol.f_c < 1e-6          # measured 2.7e-9, 2.5e-8 (h = 1/100 s)
+    assert sol.metrics["boundary_error"] <= 1e-9      # the Newton tolerance on q(T), q̇(T)
+
+
+def test_two_link_reference(two_link_T1):
+    sol = two_link_T1
+    assert sol.converged, sol.message
+    assert abs(sol.pi / PI_TWO_LINK_T1 - 1) < 1e-8
+    assert sol.f_m < 1e-6 and sol.f_c < 1e-5          # measured 3.8e-8, 5.5e-7 (h = 1/100 s)
+    assert sol.metrics["boundary_error"] <= 1e-9
+    assert sol.info["integrator"] == "rk4" and sol.info["segments"] == 1
+    assert len(sol.info["u0"]) == 2 and len(sol.info["du0"]) == 2
+    # q(0), q̇(0) are exact: they are not unknowns
+    np.testing.assert_array_equal(sol.q(0.0), two_link_T1.problem.boundary.q0)
+
+
+def test_newton_converges_quadratically(two_link_T1):
+    res = [h["residual_norm"] for h in two_link_T1.history]
+    assert len(res) == two_link_T1.niter
+    # exact Jacobian (AD of the RK4 map): the last steps square the residual
+    for a, b in zip(res[1:-1], res[2:]):
+        assert b < 10 * a**2 or b < 1e-12
+
+
+def test_cvodes_agrees_with_rk4(two_link, two_link_T1):
+    cv = ot.solve(two_link, backend=BACKEND, integrator="cvodes")
+    assert cv.converged, cv.message
+    # RK4's PI error at 1000 steps: measured 2e-11 against CVODES at 1e-12
+    assert abs(cv.pi / two_link_T1.pi - 1) < 1e-9
+    np.testing.assert_allclose(cv.info["u0"], two_link_T1.info["u0"], rtol=1e-7)
+
+
+def test_output_interpolant_is_fourth_order_in_the_accelerations(two_link, two_link_T1):
+    """‖fᵐ‖ and ‖fᶜ‖ measure the quintic interpolant's q̈, ü: O(h⁴), so halving h divides them
+    by ~16 (measured 15.8 and 15.9 from 50 to 100 intervals; the integrated samples are exact
+    to the RK4 error)."""
+    coarse = ot.solve(two_link, backend=BACKEND, nodes=50)
+    assert coarse.converged and two_link_T1.nodes == 100
+    assert coarse.f_m / two_link_T1.f_m > 12 and coarse.f_c / two_link_T1.f_c > 12
+    assert abs(coarse.pi / two_link_T1.pi - 1) < 1e-9
+
+
+def test_explicit_right_hand_side_solves_the_optimality_conditions(two_link):
+    """q̈ and ü from the backend's ODE make the residuals of (10) vanish at any state."""
+    from ocp_toolbox.backends import transcription
+    from ocp_toolbox.api import resolve
+    cls, nodes, opts = resolve(two_link, BACKEND)
+    tr = transcription(cls, two_link, nodes, opts)
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(8, 20)) * np.array([1, 1, 1, 1, 20, 20, 20, 20])[:, None]
+    acc = np.asarray(tr.fun_acc.map(20)(x))
+    z = np.vstack([x[:4], acc[:2], x[4:], acc[2:]])
+    r = np.asarray(optimality_conditions(two_link.model).mapped("residual", 20)(z))
+    assert np.max(np.abs(r)) < 1e-9 * max(1.0, np.max(np.abs(z)))
+
+
+def test_euler_lagrange_form_gives_the_same_solution(two_link, two_link_T1):
+    el = ot.solve(two_link, backend=BACKEND, control_form="euler_lagrange")
+    assert el.converged and el.info["control_form"] == "euler_lagrange"
+    assert abs(el.pi / two_link_T1.pi - 1) < 1e-10
+
+
+# -- structure reuse, warm starts -----------------------------------------------------------------
+def test_sweep_in_T_reuses_the_transcription(two_link):
+    clear_cache()
+    first = ot.solve(two_link, backend=BACKEND)
+    second = ot.solve(two_link.with_horizon(1.2), backend=BACKEND)
+    assert first.build_time_s > 0
+    assert second.build_time_s == 0 and second.info["reused_transcription"]
+    assert second.converged
+
+
+def test_warm_start_from_chfe_where_the_cold_start_fails(two_link, chfe_long):
+    p, chfe = two_link.with_horizon(T_SINGLE_FAILS), chfe_long
+    warm = ot.solve(p, backend=BACKEND, start=chfe)
+    assert warm.converged, warm.message
+    assert warm.niter <= 3 and "chfe" in warm.info["start"]
+    # the same extremal (the minimum): CHFE's PI error at N = 60 T is ~1e-8 (h^4)
+    assert abs(warm.pi / chfe.pi - 1) < 1e-6
+
+
+def test_warm_start_at_T1_needs_fewer_iterations(two_link, two_link_T1):
+    chfe = ot.solve(two_link, backend="chfe", nodes=60)
+    warm = ot.solve(two_link, backend=BACKEND, start=chfe)
+    assert warm.converged and warm.niter < two_link_T1.niter
+    assert abs(warm.pi / two_link_T1.pi - 1) < 1e-10
+
+
+# -- failures are results -------------------------------------------------------------------------
+def test_single_shooting_fails_honestly_through_the_cli(capsys):
+    code = cli.main(["solve", str(PROBLEMS / "two_link.toml"), "--backend", BACKEND,
+                     "--set", f"boundary.T={T_SINGLE_FAILS}", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 1
+    assert out["converged"] is False and out["pi"] is None and out["status_code"] != 0
+    assert "terminal conditions not met" in out["message"]
+    assert "q(T)" in out["message"]
+
+
+def test_non_convergence_is_reported_with_history(two_link):
+    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, max_iterations=5)
+    assert sol.status == 1 and not sol.converged
+    assert sol.niter == 5 and len(sol.history) == 5
+    assert "after 5 Newton iterations" in sol.message
+    assert sol.pi is None and sol.f_m is None
+    assert sol.info["terminal_q_error"] > 1e-9 or sol.info["terminal_dq_error"] > 1e-9
+
+
+def test_full_newton_steps_blow_up_and_say_so(two_link):
+    # measured: undamped single shooting first fails at T = 2.95 s (the paper's NDSolve: 2.8 s)
+    # by blowing up; 3.4 s is past the edge (3.2 s converges again, 3.4 … 10 s all fail)
+    sol = ot.solve(two_link.with_horizon(3.4), backend=BACKEND, damping="none")
+    assert sol.status == 3, sol.message
+    assert "blew up" in sol.message and sol.pi is None
+
+
+def test_multiple_shooting_reaches_the_minimum_where_single_shooting_fails(two_link, chfe_long):
+    multi = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, segments=16)
+    assert multi.converged, multi.message
+    assert multi.info["unknowns"] == 4 + 8 * 15 and multi.info["output_intervals"] == 112
+    assert "propagated" in multi.info["start"]
+    # the same extremal as CHFE (the minimum); CHFE's h^4 error at N = 60 T is ~1e-7
+    assert abs(multi.pi / chfe_long.pi - 1) < 1e-6
+    assert multi.metrics["boundary_error"] <= 1e-9
+
+
+def test_cvodes_failure_is_reported_with_its_diagnosis(two_link, capfd):
+    # full steps from the cold start: the second iterate is violent enough that CVODES gives
+    # up (max_num_steps lowered from 10000 to keep the test short: same failure, earlier t)
+    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, integrator="cvodes",
+                   damping="none", max_num_steps=1000)
+    assert sol.status == 5 and sol.pi is None
+    assert "CVODES" in sol.message and " at t = " in sol.message
+    # SUNDIALS' report and CasADi's input dump are captured, not printed
+    assert "Input 0" not in capfd.readouterr().err
+
+
+# -- input checks ---------------------------------------------------------------------------------
+def test_torque_bounds_are_refused():
+    p = ot.load_problem(PROBLEMS / "two_link.toml",
+                        overrides={"constraints.torque_max": [50.0, 50.0]})
+    with pytest.raises(ot.InputError, match="torque_max"):
+        ot.solve(p, backend=BACKEND)
+
+
+def test_bad_options_are_refused(two_link):
+    with pytest.raises(ot.InputError, match="integrator"):
+        ot.solve(two_link, backend=BACKEND, integrator="euler")
+    with pytest.raises(ot.InputError, match="segments"):
+        ot.solve(two_link, backend=BACKEND, segments=0)
+    with pytest.raises(ot.InputError, match="start"):
+        ot.solve(two_link, backend=BACKEND, start="linearized")
+
+
+# -- initial-value problem ------------------------------------------------------------------------
+def test_pendulum_free_motion():
+    p = ot.load_problem(PROBLEMS / "pendulum.toml")
+    sol = ot.solve(p, backend=BACKEND)
+    assert sol.converged and sol.niter == 0
+    assert sol.pi is None and sol.f_c is None
+    # RK4 with 1000 steps on 2.5 s: measured period error 6e-11
+    assert abs(oscillation_period(sol) - EXACT_PERIOD) < 1e-9
+
+
+# -- the failure-horizon scan (slow) -------------------------------------------------------------
+def _chfe_minimum(problem, previous=None):
+    """CHFE at N = 60 T from its linearized start, else continued from ``previous``."""
+    N = int(round(60 * problem.T))
+    sol = ot.solve(problem, backend="chfe", nodes=N)
+    if not sol.converged and previous is not None:
+        sol = ot.solve(problem, backend="chfe", nodes=N, start=previous)
+    return sol if sol.converged else None
+
+
+def scan_failure_horizon(segments=(1, 4, 16), T_values=None, refine=0.05, stop_after=3,
+                         problem=None, verbose=True, nodes=None, **options):
+    """Scan T for two_link (qT = (0.8, 1.0), cold default start) and find where shooting fails.
+
+    For each K in ``segments``, T runs over ``T_values`` (default 1.0, 1.2, …, 10.0) until
+    ``stop_after`` consecutive failures; the interval before the first failure is then refined
+    with step ``refine``. Every converged PI is compared with CHFE at N = 60 T (cold, else
+    continued along the scan) to tell the minimum from another extremal. ``nodes`` and
+    ``options`` go to the backend (default: its defaults).
+
+    Returns ``{K: {"first_failure": T or None, "rows": [...]}}``, each row a dict with T,
+    status, niter, pi, chfe_pi, same_as_chfe, time_s, message. ``same_as_chfe`` uses
+    |ΔPI| < 1e-4 PI: the discretization errors of both are below 1e-6 (CHFE: h⁴ at 60 elements
+    per second; shooting: the output interpolant at long T), while distinct extremals differ by
+    O(1) (e.g. 6.22 against 3.33 at T = 8.8 s).
+    """
+    problem = problem or ot.load_problem(PROBLEMS / "two_link.toml")
+    if T_values is None:
+        T_values = np.round(np.arange(1.0, 10.0 + 1e-9, 0.2), 6)
+    chfe_cache: dict[float, object] = {}
+
+    def chfe(T):
+        if T not in chfe_cache:
+            prev = [s for t, s in sorted(chfe_cache.items()) if t < T and s is not None]
+            chfe_cache[T] = _chfe_minimum(problem.with_horizon(T), prev[-1] if prev else None)
+        return chfe_cache[T]
+
+    def run(K, T):
+        t0 = time.perf_counter()
+        sol = ot.solve(problem.with_horizon(float(T)), backend=BACKEND, segments=K,
+                       nodes=nodes, **options)
+        ref = chfe(float(T))
+        row = {"K": K, "T": float(T), "status": sol.status, "niter": sol.niter, "pi": sol.pi,
+               "chfe_pi": ref.pi if ref is not None else None,
+               "u0": sol.info.get("u0"), "time_s": time.perf_counter() - t0,
+               "message": sol.message}
+        row["same_as_chfe"] = (None if sol.pi is None or row["chfe_pi"] is None
+                               else abs(sol.pi - row["chfe_pi"]) < 1e-4 * row["chfe_pi"])
+        if verbose:
+            pi = "-" if sol.pi is None else f"{sol.pi:.8g}"
+            ref_pi = "-" if row["chfe_pi"] is None else f"{row['chfe_pi']:.8g}"
+            print(f"K={K:2d} T={T:5.2f} status={sol.status} it={sol.niter:2d} PI={pi:>12} "
+                  f"CHFE={ref_pi:>12} same={row['same_as_chfe']} {row['time_s']:.1f}s | "
+                  f"{sol.message[:90]}", flush=True)
+        return row
+
+    out = {}
+    for K in segments:
+        rows, misses = [], 0
+        for T in T_values:
+            rows.append(run(K, T))
+            misses = misses + 1 if rows[-1]["status"] != 0 else 0
+            if misses >= stop_after:
+                break
+        failed = [r["T"] for r in rows if r["status"] != 0]
+        first = failed[0] if failed else None
+        if first is not None and refine and first > T_values[0]:
+            prev = max(r["T"] for r in rows if r["T"] < first)
+            for T in np.round(np.arange(prev + refine, first - 1e-9, refine), 6):
+                rows.append(run(K, T))
+            failed = sorted(r["T"] for r in rows if r["status"] != 0)
+            first = failed[0]
+        out[K] = {"first_failure": first, "rows": sorted(rows, key=lambda r: r["T"])}
+        if verbose:
+            print(f"K={K}: first failure at T = {first}", flush=True)
+    return out
+
+
+@pytest.mark.slow
+def test_failure_horizon_scan():
+    result = scan_failure_horizon()
+    for K, res in result.items():
+        for row in res["rows"]:
+            assert (row["pi"] is None) == (row["status"] != 0)
+    first = {K: res["first_failure"] or np.inf for K, res in result.items()}
+    # multiple shooting reaches at least as far as single shooting
+    assert first[16] >= first[1]
+
+
+def benchmark_integrators(T_values=(1.0, 5.0), segments=(1, 16), repeats=3):
+    """Solve time per Newton iteration (best of ``repeats``) for RK4 and CVODES, two_link."""
+    problem = ot.load_problem(PROBLEMS / "two_link.toml")
+    for T in T_values:
+        for K in segments:
+            for integrator in ("rk4", "cvodes"):
+                p = problem.with_horizon(T)
+                ot.solve(p, backend=BACKEND, segments=K, integrator=integrator)   # build
+                sols = [ot.solve(p, backend=BACKEND, segments=K, integrator=integrator)
+                        for _ in range(repeats)]
+                best = min(s.solve_time_s for s in sols)
+                s = sols[0]
+                print(f"T = {T:g} s, K = {K:2d}, {integrator:6s}: status {s.status}, "
+                      f"{s.niter} iterations, {best:.3f} s, "
+                      f"{1e3 * best / max(1, s.niter):.1f} ms per iteration, PI {s.pi}")
+
+
+if __name__ == "__main__":
+    import sys
+    if sys.argv[1:2] == ["bench"]:
+        benchmark_integrators()
+    else:
+        # the whole range (no early stop), to see recoveries and other extremals past the edge
+        scan_failure_horizon(stop_after=10**6,
+                             **({"damping": sys.argv[2]} if len(sys.argv) > 2 else {}))
