@@ -28,6 +28,7 @@ import os
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -163,22 +164,30 @@ def scaling_dof(quick: bool, repeats: int) -> list[dict]:
         except Exception as exc:  # a robot family that is not installed: say so, go on
             rows.append({"problem": name, "n": None, "error": str(exc)})
             continue
-        with tempfile.TemporaryDirectory() as tmp:
-            old = os.environ.get("OCP_TOOLBOX_CACHE")
-            os.environ["OCP_TOOLBOX_CACHE"] = tmp
-            try:
-                _clear_all()
-                sol = solve(problem, backend="chfe")
-            finally:
-                if old is None:
-                    os.environ.pop("OCP_TOOLBOX_CACHE")
-                else:
-                    os.environ["OCP_TOOLBOX_CACHE"] = old
+        with _empty_compile_cache():
+            sol = solve(problem, backend="chfe")
         _, t = _median_solve(problem, "chfe", sol.nodes, repeats)
         rows.append({"problem": name, "n": problem.n, "nodes": sol.nodes,
                      "converged": sol.converged, "build_time_s": sol.build_time_s,
                      "solve_time_s": t, "control_form": sol.info.get("control_form")})
     return rows
+
+
+@contextmanager
+def _empty_compile_cache():
+    """Cold conditions: no cached equations or transcriptions, an empty compile cache."""
+    with tempfile.TemporaryDirectory() as tmp:
+        old = os.environ.get("OCP_TOOLBOX_CACHE")
+        os.environ["OCP_TOOLBOX_CACHE"] = tmp
+        try:
+            _clear_all()
+            yield
+        finally:
+            if old is None:
+                os.environ.pop("OCP_TOOLBOX_CACHE")
+            else:
+                os.environ["OCP_TOOLBOX_CACHE"] = old
+            _clear_all()
 
 
 def _clear_all():
@@ -192,24 +201,15 @@ def _clear_all():
 def build_times() -> dict:
     """two_link: cold build (empty compile cache) and a second solve in the same process."""
     two = load_problem(PROBLEMS / "two_link.toml")
-    with tempfile.TemporaryDirectory() as tmp:
-        old = os.environ.get("OCP_TOOLBOX_CACHE")
-        os.environ["OCP_TOOLBOX_CACHE"] = tmp
-        try:
-            _clear_all()
-            first = solve(two, backend="chfe", nodes=60)
-            from .equations import optimality_conditions
-            oc = optimality_conditions(two.model)
-            oc.compiled("residual")                      # wait for the background compiler
-            compile_s = oc.compile_seconds()
-            second = solve(two.with_horizon(2.0), backend="chfe", nodes=60)
-            _clear_all()
-            warm_disk = solve(two, backend="chfe", nodes=60)
-        finally:
-            if old is None:
-                os.environ.pop("OCP_TOOLBOX_CACHE")
-            else:
-                os.environ["OCP_TOOLBOX_CACHE"] = old
+    from .equations import optimality_conditions
+    with _empty_compile_cache():
+        first = solve(two, backend="chfe", nodes=60)
+        oc = optimality_conditions(two.model)
+        oc.compiled("residual")                      # wait for the background compiler
+        compile_s = oc.compile_seconds()
+        second = solve(two.with_horizon(2.0), backend="chfe", nodes=60)
+        _clear_all()
+        warm_disk = solve(two, backend="chfe", nodes=60)
     return {"build_cold_s": first.build_time_s, "background_compile_s": compile_s,
             "jit_second_solve": second.info.get("jit"),
             "build_second_solve_s": second.build_time_s,
