@@ -54,8 +54,12 @@ QUICK_LADDERS = {name: ladder[:2] for name, ladder in LADDERS.items()}
 
 
 def _median_solve(problem, backend, nodes, repeats, **kw):
-    """Solve ``repeats`` times (after one untimed warm-up that builds); median solve time."""
+    """Solve ``repeats`` times after an untimed warm-up that builds and waits for the compiled
+    functions; the median solve time."""
     sol = solve(problem, backend=backend, nodes=nodes, **kw)
+    from .equations import optimality_conditions
+    optimality_conditions(problem.model, kw.get("control_form", "auto")).compiled("residual")
+    sol = solve(problem, backend=backend, nodes=nodes, **kw)   # compiled code, if any, in use
     times = [sol.solve_time_s]
     for _ in range(repeats - 1):
         sol = solve(problem, backend=backend, nodes=nodes, **kw)
