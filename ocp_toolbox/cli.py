@@ -23,6 +23,9 @@ COMMANDS = [
     "ocp_toolbox.commands.compare",
     "ocp_toolbox.commands.bench",
     "ocp_toolbox.commands.track",
+    "ocp_toolbox.commands.study",
+    "ocp_toolbox.commands.regress",
+    "ocp_toolbox.commands.report",
 ]
 
 

@@ -1,0 +1,45 @@
+"""``ocp-toolbox regress``: check (or deliberately update) the golden PI values."""
+from __future__ import annotations
+
+import sys
+
+NAME = "regress"
+HELP = "recompute the golden PI values (results/reference_pi.csv); --update rewrites them"
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--file", default="results/reference_pi.csv", metavar="CSV",
+                   help="golden file (default: results/reference_pi.csv)")
+    p.add_argument("--update", action="store_true",
+                   help="recompute the golden file from the regression spec and rewrite it "
+                        "(atomically), printing what changed")
+    p.add_argument("--spec", metavar="TOML",
+                   help="regression spec for --update (default: studies/regression.toml beside "
+                        "the results directory)")
+    p.add_argument("--problems", metavar="DIR",
+                   help="directory of the problem files named in the golden file (default: "
+                        "studies/problems beside the results directory)")
+    p.add_argument("--quiet", "-q", action="store_true", help="print failures only")
+
+
+def run(args) -> int:
+    """Exit 0 when every golden PI is reproduced within its rtol, 1 on drift or a failed solve,
+    2 on bad input."""
+    from ..studies import regression
+    if args.update:
+        rows, lines = regression.update(args.file, args.spec, args.problems)
+        for line in lines:
+            print(line)
+        print(f"wrote {args.file}: {len(rows)} golden PI values "
+              f"({sum(1 for x in lines if x.startswith(('added', 'changed', 'removed')))} "
+              f"changes)")
+        return 0
+
+    def show(c):
+        if not args.quiet or not c.ok:
+            print(c.text(), flush=True)
+    checks = regression.check(args.file, args.problems, progress=show)
+    bad = [c for c in checks if not c.ok]
+    print(f"{len(checks) - len(bad)}/{len(checks)} golden PI values reproduced"
+          + (f"; {len(bad)} failed" if bad else ""), file=sys.stderr if bad else sys.stdout)
+    return 1 if bad else 0

@@ -1,0 +1,215 @@
+"""Where the tasks of a study run: one small interface, three implementations.
+
+An :class:`Executor` accepts tasks with :meth:`~Executor.submit` (a function and one argument,
+both picklable) and hands back finished ones with :meth:`~Executor.wait`, in any order, as
+``(key, result)`` pairs; when a task raised, or its worker died, ``result`` is the exception, so
+that the runner can record it and go on. Tasks can be submitted while others run (the runner
+submits a warm-started case when its source has finished).
+
+* :class:`SerialExecutor` — in this process, one task per :meth:`wait` (``--jobs 1``; easiest
+  to debug).
+* :class:`LocalProcessExecutor` — a ``concurrent.futures.ProcessPoolExecutor`` with the
+  ``spawn`` start method (safe with CasADi and threads; the same on Linux, macOS and Windows).
+  Default, with ``--jobs`` workers (default: the number of CPUs).
+* :class:`DaskExecutor` — a ``dask.distributed`` cluster at ``--scheduler ADDRESS`` (extra
+  ``[distributed]``). The workers must have ``ocp_toolbox`` installed and see the problem files
+  at the same paths.
+"""
+from __future__ import annotations
+
+import multiprocessing
+import os
+from abc import ABC, abstractmethod
+from collections import deque
+from collections.abc import Callable, Hashable, Iterator, Sequence
+from typing import Any
+
+from ..errors import InputError
+
+
+class Executor(ABC):
+    """Runs ``fn(arg)`` for submitted tasks; see the module docstring."""
+
+    name = "executor"
+    workers = 1
+
+    @abstractmethod
+    def submit(self, key: Hashable, fn: Callable[[Any], Any], arg: Any) -> None:
+        """Queue ``fn(arg)``; its result comes back from :meth:`wait` under ``key``."""
+
+    @abstractmethod
+    def wait(self) -> list[tuple[Hashable, Any]]:
+        """Block until at least one submitted task has finished; return the finished ones as
+        ``(key, result or exception)``. Returns [] when nothing is pending."""
+
+    @property
+    @abstractmethod
+    def pending(self) -> int:
+        """Tasks submitted and not yet returned by :meth:`wait`."""
+
+    def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
+        """Submit every task and yield ``(index, result)`` as they finish."""
+        for i, t in enumerate(tasks):
+            self.submit(i, fn, t)
+        while self.pending:
+            yield from self.wait()
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class SerialExecutor(Executor):
+    name = "serial"
+
+    def __init__(self):
+        self._queue: deque = deque()
+
+    def submit(self, key, fn, arg):
+        self._queue.append((key, fn, arg))
+
+    def wait(self):
+        if not self._queue:
+            return []
+        key, fn, arg = self._queue.popleft()
+        try:
+            result = fn(arg)
+        except Exception as exc:   # noqa: BLE001 - handed to the runner
+            result = exc
+        return [(key, result)]
+
+    @property
+    def pending(self):
+        return len(self._queue)
+
+
+def _init_worker(log_dir: str | None) -> None:
+    """Send a worker's C-level stdout/stderr (CVODES and IPOPT print there) to a log file, so
+    that they do not garble the progress line; the messages that matter are in the results."""
+    if not log_dir:
+        return
+    os.makedirs(log_dir, exist_ok=True)
+    fd = os.open(os.path.join(log_dir, f"worker-{os.getpid()}.log"),
+                 os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+
+
+class LocalProcessExecutor(Executor):
+    """``ProcessPoolExecutor(max_workers=jobs, mp_context=spawn)``.
+
+    If a worker process dies (e.g. killed for memory), its task and every task still queued get
+    the ``BrokenProcessPool`` exception; the runner records them as errors and a rerun retries
+    them. Workers' C-level output goes to ``log_dir/worker-PID.log`` when ``log_dir`` is given.
+    """
+
+    name = "processes"
+
+    def __init__(self, jobs: int | None = None, log_dir: str | os.PathLike | None = None):
+        self.workers = max(1, int(jobs or os.cpu_count() or 1))
+        self.log_dir = log_dir
+        self._pool = None
+        self._futures: dict = {}
+
+    def submit(self, key, fn, arg):
+        if self._pool is None:
+            from concurrent.futures import ProcessPoolExecutor
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_init_worker,
+                initargs=(str(self.log_dir) if self.log_dir else None,))
+        try:
+            fut = self._pool.submit(fn, arg)
+        except Exception as exc:   # noqa: BLE001 - a broken pool refuses new work
+            from concurrent.futures import Future
+            fut = Future()
+            fut.set_exception(exc)
+        self._futures[fut] = key
+
+    def wait(self):
+        from concurrent.futures import FIRST_COMPLETED, wait
+        if not self._futures:
+            return []
+        done, _ = wait(list(self._futures), return_when=FIRST_COMPLETED)
+        out = []
+        for fut in done:
+            key = self._futures.pop(fut)
+            try:
+                out.append((key, fut.result()))
+            except Exception as exc:   # noqa: BLE001
+                out.append((key, exc))
+        return out
+
+    @property
+    def pending(self):
+        return len(self._futures)
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class DaskExecutor(Executor):
+    """Submit tasks to a ``distributed.Client(address)`` and collect them as they complete."""
+
+    name = "dask"
+
+    def __init__(self, address: str):
+        try:
+            from distributed import Client
+        except ImportError:
+            raise InputError("--scheduler needs dask.distributed: pip install "
+                             "'ocp-toolbox[distributed]'", "--scheduler") from None
+        try:
+            self.client = Client(address, timeout="10s")
+        except Exception as exc:   # noqa: BLE001 - any connection failure is bad input
+            raise InputError(f"cannot connect to the dask scheduler at {address!r}: {exc}",
+                             "--scheduler") from None
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in
+                                  self.client.scheduler_info().get("workers", {}).values()))
+        self._futures: dict = {}
+
+    def submit(self, key, fn, arg):
+        self._futures[self.client.submit(fn, arg, pure=False)] = key
+
+    def wait(self):
+        from distributed import wait
+        if not self._futures:
+            return []
+        done, _ = wait(list(self._futures), return_when="FIRST_COMPLETED")
+        out = []
+        for fut in done:
+            key = self._futures.pop(fut)
+            try:
+                out.append((key, fut.result()))
+            except Exception as exc:   # noqa: BLE001
+                out.append((key, exc))
+        return out
+
+    @property
+    def pending(self):
+        return len(self._futures)
+
+    def close(self) -> None:
+        self.client.close()
+
+
+def make_executor(jobs: int | None = None, scheduler: str | None = None,
+                  log_dir: str | os.PathLike | None = None) -> Executor:
+    """The executor for ``--jobs`` / ``--scheduler``: dask if a scheduler is given, serial for
+    ``jobs == 1``, else local processes (their C-level output goes to ``log_dir``)."""
+    if scheduler:
+        return DaskExecutor(scheduler)
+    if jobs is not None and jobs < 1:
+        raise InputError(f"expected an integer >= 1, got {jobs}", "--jobs")
+    if jobs == 1:
+        return SerialExecutor()
+    return LocalProcessExecutor(jobs, log_dir)

@@ -1,0 +1,343 @@
+"""The study runner: resumable, --fresh, failures and exceptions recorded, atomic outputs, bad
+study files -> exit 2 naming file and key, executors (serial, processes, dask)."""
+import csv
+import json
+import textwrap
+
+import pytest
+
+from ocp_toolbox.cli import main
+from ocp_toolbox.studies import load_study, run_study
+from ocp_toolbox.studies.executors import SerialExecutor
+from ocp_toolbox.studies.results import COLUMNS, flag_extremals
+
+REQUIRED = ["problem", "backend", "T", "nodes", "start", "status", "converged", "pi", "f_m",
+            "f_c", "iterations", "solve_time_s"]
+
+
+def study_file(tmp_path, body, name="tiny"):
+    from conftest import PROBLEMS
+    text = textwrap.dedent(body).replace("@PROBLEMS@", str(PROBLEMS).replace("\\", "/"))
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+# two_link at 20 elements per second: T = 1 s converges cold in 5 steps, T = 7 s does not
+# (max_iterations, ~0.1 s), so the study has a success and a failure and runs in ~1 s.
+TINY = """
+    name = "tiny"
+    backends = ["chfe"]
+    starts = ["cold"]
+    [[problem]]
+    file = "@PROBLEMS@/two_link.toml"
+    T = [1.0, 7.0]
+    nodes = { per_second = 20, min = 20 }
+"""
+
+
+def read_csv(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def test_runner_records_failures_writes_outputs_and_resumes(tmp_path, capsys):
+    spec = study_file(tmp_path, TINY)
+    out = tmp_path / "res"
+    assert main(["study", str(spec), "--out", str(out), "--jobs", "1", "-q"]) == 0
+    d = out / "tiny"
+    rows = read_csv(d / "cases.csv")
+    with open(d / "cases.csv") as fh:
+        header = fh.readline().strip().split(",")
+    assert header[:len(REQUIRED)] == REQUIRED
+    assert [r["status"] for r in rows] == ["converged", "max_iterations"]
+    ok, bad = rows
+    assert ok["converged"] == "true" and abs(float(ok["pi"]) / 32.0009123 - 1) < 1e-4
+    assert bad["converged"] == "false" and bad["pi"] == "" and "maximum number" in bad["message"]
+    summary = json.loads((d / "summary.json").read_text())
+    assert summary["cases"] == 2 and summary["status_counts"] == {"converged": 1,
+                                                                   "max_iterations": 1}
+    assert (d / "pi_vs_T.png").stat().st_size > 1000 and (d / "table.md").is_file()
+    assert not [p for p in d.iterdir() if p.name.startswith(".")]      # no temporary files
+    before = (d / "cases.csv").read_text()
+    capsys.readouterr()
+    # rerun: everything is reused, nothing recomputed, same table
+    res = run_study(spec, out=out, jobs=1, progress=False)
+    assert (res.run, res.reused) == (0, 2)
+    assert (d / "cases.csv").read_text() == before
+    # --fresh recomputes everything
+    res = run_study(spec, out=out, jobs=1, fresh=True, progress=False)
+    assert (res.run, res.reused) == (2, 0)
+    # a longer sweep reuses the cases already done (ids are stable) and runs only the new one
+    spec.write_text(spec.read_text().replace("T = [1.0, 7.0]", "T = [1.0, 2.0, 7.0]"))
+    res = run_study(spec, out=out, jobs=1, progress=False)
+    assert (res.run, res.reused) == (1, 2)
+
+
+def test_exception_in_a_case_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch, capsys):
+    from ocp_toolbox.studies import worker
+    spec = study_file(tmp_path, TINY.replace('["chfe"]', '["chfe", "qhfe"]'))
+    real = worker._solve
+
+    def boom(case, T, start):
+        if case.backend == "qhfe":
+            raise RuntimeError("injected failure")
+        return real(case, T, start)
+    monkeypatch.setattr(worker, "_solve", boom)
+    code = main(["study", str(spec), "--out", str(tmp_path / "res"), "--jobs", "1", "-q"])
+    assert code == 1                       # an error (exception) makes the exit status 1
+    rows = read_csv(tmp_path / "res" / "tiny" / "cases.csv")
+    by = {(r["backend"], r["T"]): r for r in rows}
+    assert by["chfe", "1.0"]["status"] == "converged"
+    assert by["qhfe", "1.0"]["status"] == "error"
+    assert "RuntimeError: injected failure" in by["qhfe", "1.0"]["message"]
+    # errors are retried on the next run (they are not results)
+    monkeypatch.setattr(worker, "_solve", real)
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    assert res.run == 2 and res.errors == 0
+
+
+class _DyingExecutor(SerialExecutor):
+    """Every task's worker 'dies' (as a BrokenProcessPool would report)."""
+
+    def wait(self):
+        key, _, _ = self._queue.popleft()
+        return [(key, RuntimeError("worker process died"))]
+
+
+def test_worker_failure_is_recorded_as_error(tmp_path):
+    spec = study_file(tmp_path, TINY)
+    res = run_study(spec, out=tmp_path / "res", executor=_DyingExecutor(), progress=False)
+    assert [r["status"] for r in res.rows] == ["error", "error"]
+    assert all("worker failed: RuntimeError: worker process died" in r["message"]
+               for r in res.rows)
+
+
+class _InterruptedExecutor(SerialExecutor):
+    """Runs the first task, then the study is interrupted (Ctrl-C)."""
+
+    calls = 0
+
+    def wait(self):
+        self.calls += 1
+        if self.calls > 1:
+            raise KeyboardInterrupt
+        return super().wait()
+
+
+def test_interrupted_study_keeps_finished_cases_and_resumes(tmp_path):
+    spec = study_file(tmp_path, TINY)
+    out = tmp_path / "res"
+    with pytest.raises(KeyboardInterrupt):
+        run_study(spec, out=out, executor=_InterruptedExecutor(), progress=False)
+    rows = read_csv(out / "tiny" / "cases.csv")
+    assert len(rows) == 1                     # the finished task was written (atomically)
+    assert not [p for p in (out / "tiny").iterdir() if p.name.startswith(".")]
+    res = run_study(spec, out=out, jobs=1, progress=False)
+    assert (res.run, res.reused) == (1, 1)
+
+
+def test_unregistered_backend_is_unavailable_and_retried(tmp_path, capsys):
+    spec = study_file(tmp_path, TINY.replace('["chfe"]', '["chfe", "not-yet"]'))
+    assert main(["study", str(spec), "--out", str(tmp_path / "res"), "--jobs", "1", "-q"]) == 0
+    assert "backend 'not-yet' is not registered" in capsys.readouterr().err
+    rows = read_csv(tmp_path / "res" / "tiny" / "cases.csv")
+    assert [r["status"] for r in rows if r["backend"] == "not-yet"] == ["unavailable"] * 2
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    assert res.reused == 2 and res.run == 0     # unavailable rows are re-derived, not reused
+    assert sum(1 for r in res.rows if r["status"] == "unavailable") == 2
+
+
+def test_continuation_halves_failed_steps_and_warm_start_adds_its_source(tmp_path):
+    # A 1 s continuation step of two_link from T = 1 to 2 fails; halving gets there.
+    spec = study_file(tmp_path, """
+        name = "warm"
+        backends = ["qhfe"]
+        starts = ["continuation", "warm:chfe"]
+        [continuation]
+        min_step = 0.05
+        [[problem]]
+        file = "@PROBLEMS@/two_link.toml"
+        T = [1.0, 2.0]
+        nodes = { per_second = 20, min = 20 }
+    """)
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    by = {(r["backend"], r["start"], r["T"]): r for r in res.rows}
+    cont = by["qhfe", "continuation", 2.0]
+    assert cont["converged"] and cont["substeps"] >= 1 and cont["reached_T"] == 2.0
+    assert cont["start_from"] == "T=1 (continuation)"
+    src = by["chfe", "cold", 2.0]
+    assert src["role"] == "warm-source" and src["converged"]
+    warm = by["qhfe", "warm:chfe", 2.0]
+    assert warm["converged"] and warm["iterations"] < by["qhfe", "continuation", 1.0][
+        "iterations"] + 2
+    assert abs(warm["pi"] / cont["pi"] - 1) < 1e-9 and warm["extremal"] == "min"
+    # interrupted after the source finished: the rerun takes the source's cached start data
+    from ocp_toolbox.studies.results import read_cases, write_cases
+    from ocp_toolbox.studies.runner import plan
+    d = tmp_path / "res" / "warm"
+    cache = d / "starts"
+    assert (cache / ".gitignore").is_file() and (cache / f"{src['case_id']}.npz").is_file()
+    path = d / "cases.csv"
+    kept = [r for r in read_cases(path) if r["case_id"] != warm["case_id"]]
+    write_cases(path, kept)
+    pl = plan(load_study(spec), read_cases(path), d)
+    assert [[c.case_id for c in t.cases] for t in pl.tasks] == [[warm["case_id"]]]
+    assert pl.cached[src["case_id"]] is not None
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    again = next(r for r in res.rows if r["case_id"] == warm["case_id"])
+    assert res.run == 1 and abs(again["pi"] / warm["pi"] - 1) < 1e-12
+
+
+def test_stop_after_failures_skips_the_rest_of_a_series(tmp_path):
+    spec = study_file(tmp_path, TINY.replace('T = [1.0, 7.0]', 'T = [1.0, 7.0, 8.0, 9.0]')
+                      .replace('starts = ["cold"]', 'starts = ["cold"]\nstop_after_failures = 2'))
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    assert [r["status"] for r in res.rows] == ["converged", "max_iterations", "max_iterations",
+                                               "skipped"]
+    assert "2 consecutive failures" in res.rows[-1]["message"]
+
+
+def test_process_pool_gives_the_serial_results(tmp_path):
+    spec = study_file(tmp_path, TINY.replace('["chfe"]', '["chfe", "qhfe"]'))
+    serial = run_study(spec, out=tmp_path / "a", jobs=1, progress=False)
+    pool = run_study(spec, out=tmp_path / "b", jobs=2, progress=False)
+    assert pool.spec.run_info["workers"] == 2
+    key = lambda rows: [(r["case_id"], r["status"], r["pi"]) for r in rows]
+    assert key(serial.rows) == key(pool.rows)
+
+
+def test_dask_executor(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec = study_file(tmp_path, TINY)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        res = run_study(spec, out=tmp_path / "res", scheduler=cluster.scheduler_address,
+                        progress=False)
+    assert [r["status"] for r in res.rows] == ["converged", "max_iterations"]
+    assert json.loads((tmp_path / "res" / "tiny" / "summary.json").read_text())[
+        "executor"] == "dask"
+
+
+def test_extremal_flag():
+    rows = [{"problem": "p", "T": 5.0, "qT": None, "converged": True, "pi": 5.0},
+            {"problem": "p", "T": 5.0, "qT": None, "converged": True, "pi": 5.0 * 1.0004},
+            {"problem": "p", "T": 5.0, "qT": None, "converged": True, "pi": 5.0 * 1.02},
+            {"problem": "p", "T": 5.0, "qT": None, "converged": False, "pi": None},
+            {"problem": "p", "T": 6.0, "qT": None, "converged": True, "pi": 9.0}]
+    flag_extremals(rows, 1e-3)
+    assert [r["extremal"] for r in rows] == ["min", "min", "non-min", "", "min"]
+    assert abs(rows[2]["pi_excess"] - 0.02) < 1e-12 and rows[3]["pi_excess"] is None
+
+
+def test_case_ids_are_stable_and_follow_their_starts(tmp_path):
+    body = TINY.replace('starts = ["cold"]', 'starts = ["cold", "continuation"]')
+    a = {(c.start, c.T): c.case_id for c in load_study(study_file(tmp_path, body)).cases()}
+    b = {(c.start, c.T): c.case_id for c in load_study(study_file(tmp_path, body)).cases()}
+    assert a == b
+    c = {(c.start, c.T): c.case_id for c in load_study(study_file(
+        tmp_path, body.replace("T = [1.0, 7.0]", "T = [2.0, 7.0]"))).cases()}
+    assert c["cold", 7.0] == a["cold", 7.0]                  # cold: independent of the sweep
+    assert c["continuation", 7.0] != a["continuation", 7.0]  # continuation: another path
+
+
+def test_convergence_and_period_kinds(tmp_path):
+    conv = study_file(tmp_path, """
+        name = "conv"
+        kind = "convergence"
+        backends = ["chfe"]
+        [reference]
+        backend = "qhfe"
+        nodes = 200
+        [[problem]]
+        file = "@PROBLEMS@/one_link.toml"
+        nodes = [10, 20, 40]
+    """, "conv")
+    res = run_study(conv, out=tmp_path / "res", jobs=1, progress=False)
+    fit = res.spec.run_info and json.loads(
+        (tmp_path / "res" / "conv" / "summary.json").read_text())["analysis"]["one_link/chfe"]
+    assert abs(fit["rates"]["q"] - 4) < 0.25 and abs(fit["rates"]["f_m"] - 2) < 0.25
+    assert (tmp_path / "res" / "conv" / "convergence.png").is_file()
+    per = study_file(tmp_path, """
+        name = "per"
+        kind = "period"
+        backends = ["chfe"]
+        [[problem]]
+        file = "@PROBLEMS@/pendulum.toml"
+        nodes = [50, 100]
+    """, "per")
+    res = run_study(per, out=tmp_path / "res", jobs=1, progress=False)
+    exact = res.rows[0]["period_exact"]
+    assert abs(exact - 2.0607891710026305) < 1e-13      # 4/omega K(sin^2(pi/12))
+    assert abs(res.rows[1]["period_error"]) < 1e-7       # CHFE N = 100: 1.3e-8
+
+
+BAD = {
+    # edit of a good study file: (old, new, key expected in the message, words expected)
+    "unknown top key": ('starts = ["cold"]', 'starts = ["cold"]\nbackend = "chfe"', "[backend]",
+                        "unknown key"),
+    "unknown problem key": ("T = [1.0, 7.0]", "T = [1.0, 7.0]\nhorizon = 3", "[problem[0].horizon]",
+                            "unknown key"),
+    "bad start": ('["cold"]', '["hot"]', "[starts[0]]", "warm:BACKEND"),
+    "range without step": ("T = [1.0, 7.0]", "T = { start = 1, stop = 3 }",
+                           "[problem[0].T.step]", "missing key"),
+    "T not positive": ("T = [1.0, 7.0]", "T = [0.0]", "[problem[0].T]", "T > 0"),
+    "problem not found": ("two_link.toml", "nope.toml", "[problem[0].file]", "not found"),
+    "nodes rule": ("per_second = 20", "per_secnd = 20", "[problem[0].nodes.per_secnd]",
+                   "unknown key"),
+    "bad kind": ('name = "tiny"', 'name = "tiny"\nkind = "plot"', "[kind]", "expected one of"),
+    "bad option": ('starts = ["cold"]', 'starts = ["cold"]\n[options.chfe]\ntol = -1',
+                   "[options.chfe.tol]", "> 0"),
+    "no problems": ("[[problem]]", "[[problemz]]", "[problemz]", "unknown key"),
+    "warm with nodes sweep": ('starts = ["cold"]', 'starts = ["warm:qhfe"]',
+                              "[problem[0].nodes]", "not a sweep"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_study_file_exit_2_names_file_and_key(tmp_path, capsys, case):
+    old, new, key, words = BAD[case]
+    body = TINY
+    if case == "warm with nodes sweep":
+        body = body.replace("nodes = { per_second = 20, min = 20 }",
+                            "nodes = [10, 20]")
+    assert old in body
+    spec = study_file(tmp_path, body.replace(old, new))
+    code = main(["study", str(spec), "--out", str(tmp_path / "res"), "--jobs", "1"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert str(spec) in err and key in err and words in err, err
+    assert not (tmp_path / "res").exists()          # nothing ran, nothing was written
+
+
+def test_results_readme_tables_are_generated():
+    """Every table of results/README.md is a copy of a committed table.md (ocp-toolbox report)."""
+    from conftest import ROOT
+    from ocp_toolbox.studies import report
+    readme = ROOT / "results" / "README.md"
+    if not readme.is_file():
+        pytest.skip("no results/README.md")
+    assert report.blocks(readme), "results/README.md has no generated blocks"
+    assert report.stale_blocks(readme) == [], "run: ocp-toolbox report"
+
+
+def test_report_copies_tables_into_blocks(tmp_path, capsys):
+    (tmp_path / "results" / "s").mkdir(parents=True)
+    table = tmp_path / "results" / "s" / "table.md"
+    table.write_text("| a |\n|---|\n| 1 |\n")
+    readme = tmp_path / "results" / "README.md"
+    readme.write_text("intro\n<!-- BEGIN results/s/table.md -->\nold\n"
+                      "<!-- END results/s/table.md -->\nend\n")
+    assert main(["report", "--readme", str(readme), "--check"]) == 1
+    assert main(["report", "--readme", str(readme)]) == 0
+    assert readme.read_text() == ("intro\n<!-- BEGIN results/s/table.md -->\n| a |\n|---|\n"
+                                  "| 1 |\n<!-- END results/s/table.md -->\nend\n")
+    assert main(["report", "--readme", str(readme), "--check"]) == 0
+    table.write_text("| a |\n|---|\n| 2 |\n")
+    assert main(["report", "--readme", str(readme), "--check"]) == 1
+    capsys.readouterr()
+
+
+def test_columns_start_with_the_documented_ones():
+    assert [c for c, _ in COLUMNS][:len(REQUIRED)] == REQUIRED
