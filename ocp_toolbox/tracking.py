@@ -89,7 +89,7 @@ Plans on file (:func:`save_plan`, :func:`load_plan`)
     the 2-link plan by 1.5e-5 relative, the cubic spline by < 1e-10
     (``tests/test_tracking.py::test_plan_round_trip``). q̈ is stored for the hardware only.
 
-Studies (``ocp-toolbox track --study FILE``): :func:`run_experiments` (Table 3 in simulation,
+Studies (``ocp-toolbox study FILE`` or ``ocp-toolbox track --study FILE``): :func:`run_experiments` (Table 3 in simulation,
 ``studies/experiments.toml``), :func:`run_disturbance_study` (Section V-B, ultimate bound against
 δ_d, ``studies/disturbance.toml``) and :func:`run_friction_model_study` (friction in the plan's
 model against online compensation, ``studies/friction_model.toml``).

@@ -341,3 +341,14 @@ def test_report_copies_tables_into_blocks(tmp_path, capsys):
 
 def test_columns_start_with_the_documented_ones():
     assert [c for c, _ in COLUMNS][:len(REQUIRED)] == REQUIRED
+
+
+def test_study_command_runs_a_tracking_study(tmp_path, capsys):
+    """`ocp-toolbox study` dispatches the closed-loop kinds to the tracking runner."""
+    from conftest import ROOT
+    from ocp_toolbox.cli import main
+    code = main(["study", str(ROOT / "studies" / "disturbance.toml"), "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert (tmp_path / "disturbance" / "bound.csv").stat().st_size > 0
+    assert "7 rows" in out

@@ -23,8 +23,22 @@ def run(args) -> int:
     """Exit 0 when every case ran (converged or not: a failure is a result), 1 when some case
     raised an error, 2 on bad input."""
     import sys
+    from pathlib import Path
+    from .. import tracking
+    from ..config import read_toml
     from ..studies import run_study
     from ..studies.spec import load_study
+    if read_toml(args.study).get("kind") in tracking.STUDY_KINDS:
+        # closed-loop studies (Section V) have their own runner: one plan per experiment
+        ignored = [flag for flag, value in (("--jobs", args.jobs), ("--fresh", args.fresh),
+                                            ("--scheduler", args.scheduler)) if value]
+        if ignored:
+            print(f"ocp-toolbox: note: {', '.join(ignored)} do not apply to a tracking study",
+                  file=sys.stderr)
+        out_dir = None if args.out == "results" else Path(args.out) / Path(args.study).stem
+        out = tracking.run_study(args.study, out_dir=out_dir)
+        print(f"{Path(args.study).stem}: {len(out['rows'])} rows; wrote {', '.join(out['files'])}")
+        return 0 if out["converged"] else 1
     spec = load_study(args.study)
     for b in spec.unregistered:
         print(f"ocp-toolbox: warning: {args.study}: backend {b!r} is not registered; its cases "

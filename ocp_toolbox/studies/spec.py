@@ -239,8 +239,9 @@ def study_from_dict(data: Mapping, path: Path) -> StudySpec:
     src = str(path)
     kind = data.get("kind", "sweep")
     if isinstance(kind, str) and kind not in KINDS:
-        raise ConfigError(f"expected one of {', '.join(map(repr, KINDS))}, got {kind!r} (a "
-                          f"tracking study runs with 'ocp-toolbox track --study')", src, "kind")
+        raise ConfigError(f"expected one of {', '.join(map(repr, KINDS))}, got {kind!r} (the "
+                          f"tracking kinds experiments, disturbance and friction_model run from "
+                          f"'ocp-toolbox study' and 'ocp-toolbox track --study' too)", src, "kind")
     check_keys(data, _TOP_KEYS, src, "")
     name = as_str(data.get("name", path.stem), src, "name")
     if not _NAME_RE.match(name):
