@@ -134,13 +134,14 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
 
             t_step = best(lambda: tr.newton_step(xs, h))
             t_eval = best(lambda: tr.evaluate(xs, h))
-            r, jsc = tr.evaluate(xs, h)
-            t_assemble = best(lambda: tr.band_op @ jsc)
-            ab = (tr.band_op @ jsc).reshape((tr.ldab, tr.n_free), order="F")
+            r, jnz = (a.copy() for a in tr.evaluate(xs, h))
+            band = tr._operators(h)[2]
+            t_assemble = best(lambda: band @ jnz)
+            ab = (band @ jnz).reshape((tr.ldab, tr.n_free), order="F")
             copies = [np.array(ab, order="F") for _ in range(reps)]
             it = iter(copies)
             t_banded = best(lambda: lapack.dgbsv(tr.kl, tr.ku, next(it), r, overwrite_ab=1))
-            A = tr._csc_matrix(jsc)
+            A = tr._csc_matrix(jnz * tr._operators(h)[3])
             t_splu = best(lambda: spla.splu(A).solve(r))
             bare = min(t_banded, t_splu)
             rows.append({"backend": backend, "N": N, "unknowns": tr.n_free,

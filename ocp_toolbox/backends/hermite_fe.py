@@ -190,6 +190,8 @@ class HermiteFE(Backend):
         self.r_only = np.zeros((P, m))
         self._evaluators = None
         self._setup_evaluators()
+        self._ops = None          # per-h operators, see _operators
+        self._lin = None          # the rest-state linearization, see _linearization
         # assembly operator: Jacobian nonzeros (scaled by h^-ν) -> band storage of the matrix
         j_qu, j_nu, j_i = jc // (3 * n), (jc // n) % 3, jc % n
         self.j_nu = j_nu
@@ -213,8 +215,9 @@ class HermiteFE(Backend):
         e_, g_, nu_, s_, k_, i_ = np.meshgrid(np.arange(N), np.arange(6), np.arange(nf),
                                               np.arange(2), np.arange(nf), np.arange(n),
                                               indexing="ij")
+        # acting on the free unknowns (the fixed ones never change)
         self.norm_op = _coo(((e_ * 6 + g_) * nf + nu_) * n + i_, dof(e_ + s_, k_, i_),
-                            bq[g_, nu_, s_, k_], (N * 6 * nf * n, n_dofs))
+                            bq[g_, nu_, s_, k_], (N * 6 * nf * n, n_dofs))[:, self.free_idx]
         self.norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
 
     # -- evaluation ---------------------------------------------------------------------------
@@ -243,36 +246,50 @@ class HermiteFE(Backend):
 
     def _scale(self, h: float) -> np.ndarray:
         """h^k for every entry of x̃ (x̃ = X h^k)."""
-        return np.tile(np.repeat(h ** self.field_power, self.model.dof), self.nodes + 1)
+        return np.tile(np.repeat(h ** self.field_power.astype(float), self.model.dof),
+                       self.nodes + 1)
+
+    def _operators(self, h: float):
+        """The jet and assembly operators with the time scaling h^-ν folded in (cached per h)."""
+        if self._ops is None or self._ops[0] != h:
+            jet_scale = np.tile(h ** -self.jet_nu.astype(float), self.P)
+            jac_scale = np.tile(h ** -self.j_nu.astype(float), self.P)
+            self._ops = (h, scipy.sparse.diags(jet_scale) @ self.jet_op,
+                         (self.band_op @ scipy.sparse.diags(jac_scale)).tocsr(), jac_scale)
+        return self._ops
 
     def _set_jet(self, xs: np.ndarray, h: float) -> None:
-        self.z[:] = (self.jet_op @ xs).reshape(self.P, -1) * (h ** -self.jet_nu)
+        self.z.reshape(-1)[:] = self._operators(h)[1] @ xs
 
     def evaluate(self, xs: np.ndarray, h: float):
-        """Residual F and Newton matrix (LAPACK band storage) at scaled nodal values ``xs``."""
+        """Residual F and the Jacobian nonzeros at scaled nodal values ``xs``.
+
+        Both are views of the evaluation buffers, valid until the next evaluation;
+        :meth:`linear_solve` assembles the Newton matrix from the nonzeros."""
         self._set_jet(xs, h)
         self._eval_rj()
-        jsc = (self.jnz.reshape(self.P, self.nnz_j) * (h ** -self.j_nu)).ravel()
-        return self.r.ravel().copy(), jsc
+        return self.r.reshape(-1), self.jnz
 
     def residual(self, xs: np.ndarray, h: float) -> np.ndarray:
         self._set_jet(xs, h)
         self._eval_r()
         return self.r_only.ravel().copy()
 
-    def linear_solve(self, jsc: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """Assemble the Newton matrix from the scaled Jacobian nonzeros and solve it."""
+    def linear_solve(self, jnz: np.ndarray, rhs: np.ndarray, h: float) -> np.ndarray:
+        """Assemble the Newton matrix from the point-Jacobian nonzeros and solve it.
+
+        ``rhs`` is overwritten."""
         if self.opts["linear_solver"] == "banded":
-            ab = (self.band_op @ jsc).reshape((self.ldab, self.n_free), order="F")
+            ab = (self._operators(h)[2] @ jnz).reshape((self.ldab, self.n_free), order="F")
             _, _, x, info = scipy.linalg.lapack.dgbsv(self.kl, self.ku, ab, rhs,
-                                                      overwrite_ab=1, overwrite_b=0)
+                                                      overwrite_ab=1, overwrite_b=1)
             if info > 0:
                 raise _NewtonFailure(2, f"singular Newton matrix (zero pivot {info} in the "
                                         "banded LU)")
             if info < 0:   # pragma: no cover - argument error
                 raise RuntimeError(f"dgbsv argument {-info} invalid")
             return x
-        A = self._csc_matrix(jsc)
+        A = self._csc_matrix(jnz * self._operators(h)[3])
         try:
             return scipy.sparse.linalg.splu(A).solve(rhs)
         except RuntimeError as exc:
@@ -291,12 +308,13 @@ class HermiteFE(Backend):
         return scipy.sparse.csc_matrix((op @ jsc, indices, indptr),
                                        shape=(self.n_free, self.n_free))
 
-    def _step_norm(self, dxs: np.ndarray, h: float) -> float:
-        """‖Δq‖₃ or ‖Δq‖₅ of the Hermite increment, by 6-point Gauss quadrature per element.
+    def _step_norm(self, dx: np.ndarray, h: float) -> float:
+        """‖Δq‖₃ or ‖Δq‖₅ of the Hermite increment (free unknowns ``dx``), by 6-point Gauss
+        quadrature per element.
 
         With scaled unknowns h^ν d^ν/dt^ν Δq = d^ν/ds^ν Δq̃, so the norm is
         (h Σ w (d^ν/ds^ν Δq̃)²)^½."""
-        vals = self.norm_op @ dxs
+        vals = self.norm_op @ dx
         return float(np.sqrt(h * np.dot(self.norm_w, vals * vals)))
 
     # -- starts -------------------------------------------------------------------------------
@@ -345,24 +363,26 @@ class HermiteFE(Backend):
             raise ValueError(f"unknown start {kind!r}")
         # Algorithm 2, lines 2-3: solve the system linearized about the rest state z̄ = 0:
         # r(z) ≈ r̄ + J̄ z at every point, with the boundary values imposed.
-        rbar, jbar = self.fun_rj1(np.zeros(6 * n))
-        rbar, jbar = np.asarray(rbar).ravel(), np.asarray(jbar)
+        rbar, jbar, jnz = self._linearization
         X0 = self._impose(np.zeros((N + 1, self.F, n)), Xb)
         scale = self._scale(h)
         xs0 = X0.ravel() * scale
         self._set_jet(xs0, h)
-        f_lin = (rbar[None, :] + (jbar @ self.z.T).T).ravel()
-        jnz = self._jbar_nonzeros(jbar)
-        jsc = (np.tile(jnz, self.P).reshape(self.P, self.nnz_j) * (h ** -self.j_nu)).ravel()
-        dx = self.linear_solve(jsc, -f_lin)
+        f_lin = (rbar[None, :] + self.z @ jbar.T).ravel()
+        dx = self.linear_solve(jnz, -f_lin, h)
         xs = xs0.copy()
         xs[self.free_idx] += dx
         return (xs / scale).reshape(N + 1, self.F, n), "linearized system (about q = 0)"
 
-    def _jbar_nonzeros(self, jbar: np.ndarray) -> np.ndarray:
-        """Entries of the dense single-point Jacobian at its structural nonzeros (CCS order)."""
-        jr, jc = self.fun_rj1.sparsity_out(1).get_triplet()
-        return jbar[np.asarray(jr), np.asarray(jc)]
+    @property
+    def _linearization(self):
+        """r̄, dense J̄ and J̄'s nonzeros tiled over the points, at the rest state (cached)."""
+        if self._lin is None:
+            rbar, jbar = self.fun_rj1(np.zeros(6 * self.model.dof))
+            rbar, jbar = np.asarray(rbar).ravel(), np.asarray(jbar)
+            jr, jc = self.fun_rj1.sparsity_out(1).get_triplet()
+            self._lin = (rbar, jbar, np.tile(jbar[np.asarray(jr), np.asarray(jc)], self.P))
+        return self._lin
 
     # -- Newton (perturbation) iteration --------------------------------------------------------
     def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
@@ -420,20 +440,21 @@ class HermiteFE(Backend):
         """One perturbation step, eq. (14)-(15): evaluate, assemble, factorize, solve, update.
 
         Returns the new scaled nodal values and the iteration record; raises _NewtonFailure."""
-        r, jsc = self.evaluate(xs, h)
-        res_norm = float(np.max(np.abs(r)))
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jsc))):
+        r, jnz = self.evaluate(xs, h)
+        res_norm = float(np.abs(r).max())
+        if not (np.isfinite(res_norm) and np.isfinite(jnz).all()):
             raise _NewtonFailure(3, f"non-finite residual at iteration {it}")
-        dx = self.linear_solve(jsc, -r)
+        dx = self.linear_solve(jnz, -r, h)
         if not np.all(np.isfinite(dx)):
             raise _NewtonFailure(3, f"non-finite Newton step at iteration {it}")
         alpha = 1.0
         if self.opts["damping"] == "armijo":
             alpha = self._armijo(xs, dx, r, h)
-        dxs = np.zeros(self.n_dofs)
-        dxs[self.free_idx] = alpha * dx
-        return xs + dxs, {"iteration": it, "step_norm": self._step_norm(dxs, h),
-                          "residual_norm": res_norm, "alpha": alpha}
+            dx *= alpha
+        xs = xs.copy()
+        xs[self.free_idx] += dx
+        return xs, {"iteration": it, "step_norm": self._step_norm(dx, h),
+                    "residual_norm": res_norm, "alpha": alpha}
 
     def _armijo(self, xs, dx, r, h) -> float:
         f0 = float(r @ r)
