@@ -42,15 +42,18 @@ from .io import save_figure, write_json, write_text
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = ROOT / "studies" / "problems"
 
-#: resolutions per backend and per second of horizon, coarse to fine
+#: resolutions per backend and per second of horizon, coarse to fine, in steps of about 1.25
+#: so that "the fastest run reaching an accuracy" is resolved equally finely for every backend
 LADDERS = {
-    "chfe": [10, 20, 40, 80, 160, 320],
-    "qhfe": [5, 10, 20, 40, 80],
-    "collocation": [5, 10, 20, 40, 80],
-    "direct-shooting": [10, 20, 40, 80],
-    "indirect-shooting": [20, 50, 100],
+    "chfe": [10, 13, 16, 20, 25, 32, 40, 50, 64, 80, 100, 128, 160, 200, 256, 320],
+    "qhfe": [4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 40, 50, 64, 80],
+    "collocation": [4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 40, 50, 64, 80],
+    "direct-shooting": [8, 10, 13, 16, 20, 25, 32, 40, 50, 64, 80],
+    # indirect shooting's accuracy is set by its RK4 steps (nodes only sample the output)
+    "indirect-shooting": [{"nodes": 10, "steps": k} for k in (20, 40, 80, 160, 320, 640)],
 }
 QUICK_LADDERS = {name: ladder[:2] for name, ladder in LADDERS.items()}
+#: timing repeats (median) per point of the work-precision ladders; the full run uses 5
 
 
 def _median_solve(problem, backend, nodes, repeats, **kw):
@@ -81,11 +84,15 @@ def work_precision(quick: bool, repeats: int) -> list[dict]:
         if not ref.converged:
             raise RuntimeError(f"reference QHFE solve failed for {name} T={T}: {ref.message}")
         for backend in BACKENDS:
-            for per_s in ladders.get(backend, [10, 20, 40]):
-                nodes = max(1, int(round(per_s * T)))
-                sol, t = _median_solve(problem, backend, nodes, repeats)
+            for rung in ladders.get(backend, [10, 20, 40]):
+                # a rung is nodes per second, or a dict of per-second nodes and options
+                rung = dict(rung) if isinstance(rung, dict) else {"nodes": rung}
+                per_s = {k: max(1, int(round(v * T))) for k, v in rung.items()}
+                nodes = per_s.pop("nodes")
+                sol, t = _median_solve(problem, backend, nodes, repeats, **per_s)
                 err = abs(sol.pi - ref.pi) / ref.pi if sol.converged else None
                 rows.append({"problem": name, "T": T, "backend": backend, "nodes": nodes,
+                             "options": " ".join(f"{k}={v}" for k, v in per_s.items()),
                              "converged": sol.converged, "status": sol.status_name,
                              "pi": sol.pi, "pi_ref": ref.pi, "pi_rel_error": err,
                              "iterations": sol.niter, "solve_time_s": t})
@@ -334,6 +341,9 @@ def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -
                "targets": targets(wp, sn, nl, bt), "wall_time_s": time.perf_counter() - t0,
                "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
     write_json(out / "summary.json", summary)
+    write_text(out / "summary.md", "Measured by `ocp-toolbox bench" + (" --quick" if quick else "")
+               + f"` ({repeats} repeats, median; {summary['machine']['cpus']} CPUs):\n\n```\n"
+               + format_summary(summary) + "\n```\n")
     return summary
 
 
