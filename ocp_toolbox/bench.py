@@ -49,8 +49,9 @@ LADDERS = {
     "qhfe": [4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 40, 50, 64, 80],
     "collocation": [4, 5, 6, 8, 10, 13, 16, 20, 25, 32, 40, 50, 64, 80],
     "direct-shooting": [8, 10, 13, 16, 20, 25, 32, 40, 50, 64, 80],
-    # indirect shooting's accuracy is set by its RK4 steps (nodes only sample the output)
-    "indirect-shooting": [{"nodes": 10, "steps": k} for k in (20, 40, 80, 160, 320, 640)],
+    # indirect shooting's accuracy is set by its RK4 steps; its output samples (nodes), through
+    # which the metrics see the solution, grow with them so they do not limit the PI
+    "indirect-shooting": [{"nodes": k // 4, "steps": k} for k in (20, 40, 80, 160, 320, 640)],
 }
 QUICK_LADDERS = {name: ladder[:2] for name, ladder in LADDERS.items()}
 #: timing repeats (median) per point of the work-precision ladders; the full run uses 5
