@@ -102,7 +102,32 @@ def _init_worker(log_dir: str | None) -> None:
     os.close(fd)
 
 
-class LocalProcessExecutor(Executor):
+class _FutureExecutor(Executor):
+    """An executor whose tasks are futures in ``self._futures`` ({future: key})."""
+
+    _futures: dict
+
+    def _wait_first(self, futures):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def wait(self):
+        if not self._futures:
+            return []
+        out = []
+        for fut in self._wait_first(list(self._futures)):
+            key = self._futures.pop(fut)
+            try:
+                out.append((key, fut.result()))
+            except Exception as exc:   # noqa: BLE001 - a task's failure is its result
+                out.append((key, exc))
+        return out
+
+    @property
+    def pending(self):
+        return len(self._futures)
+
+
+class LocalProcessExecutor(_FutureExecutor):
     """``ProcessPoolExecutor(max_workers=jobs, mp_context=spawn)``.
 
     If a worker process dies (e.g. killed for memory), its task and every task still queued get
@@ -133,23 +158,9 @@ class LocalProcessExecutor(Executor):
             fut.set_exception(exc)
         self._futures[fut] = key
 
-    def wait(self):
+    def _wait_first(self, futures):
         from concurrent.futures import FIRST_COMPLETED, wait
-        if not self._futures:
-            return []
-        done, _ = wait(list(self._futures), return_when=FIRST_COMPLETED)
-        out = []
-        for fut in done:
-            key = self._futures.pop(fut)
-            try:
-                out.append((key, fut.result()))
-            except Exception as exc:   # noqa: BLE001
-                out.append((key, exc))
-        return out
-
-    @property
-    def pending(self):
-        return len(self._futures)
+        return wait(futures, return_when=FIRST_COMPLETED)[0]
 
     def close(self) -> None:
         if self._pool is not None:
@@ -157,7 +168,7 @@ class LocalProcessExecutor(Executor):
             self._pool = None
 
 
-class DaskExecutor(Executor):
+class DaskExecutor(_FutureExecutor):
     """Submit tasks to a ``distributed.Client(address)`` and collect them as they complete."""
 
     name = "dask"
@@ -180,23 +191,9 @@ class DaskExecutor(Executor):
     def submit(self, key, fn, arg):
         self._futures[self.client.submit(fn, arg, pure=False)] = key
 
-    def wait(self):
+    def _wait_first(self, futures):
         from distributed import wait
-        if not self._futures:
-            return []
-        done, _ = wait(list(self._futures), return_when="FIRST_COMPLETED")
-        out = []
-        for fut in done:
-            key = self._futures.pop(fut)
-            try:
-                out.append((key, fut.result()))
-            except Exception as exc:   # noqa: BLE001
-                out.append((key, exc))
-        return out
-
-    @property
-    def pending(self):
-        return len(self._futures)
+        return wait(futures, return_when="FIRST_COMPLETED")[0]
 
     def close(self) -> None:
         self.client.close()
