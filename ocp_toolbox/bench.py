@@ -143,13 +143,13 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
             t_step = best(lambda: tr.newton_step(xs, h))
             t_eval = best(lambda: tr.evaluate(xs, h))
             r, jnz = (a.copy() for a in tr.evaluate(xs, h))
-            band = tr._operators(h)[2]
+            band = tr._operators(h).band
             t_assemble = best(lambda: band @ jnz)
             ab = (band @ jnz).reshape((tr.ldab, tr.n_free), order="F")
             copies = [np.array(ab, order="F") for _ in range(reps)]
             it = iter(copies)
             t_banded = best(lambda: lapack.dgbsv(tr.kl, tr.ku, next(it), r, overwrite_ab=1))
-            A = tr._csc_matrix(jnz * tr._operators(h)[3])
+            A = tr._csc_matrix(jnz * tr._operators(h).jac_scale)
             t_splu = best(lambda: spla.splu(A).solve(r))
             bare = min(t_banded, t_splu)
             rows.append({"backend": backend, "N": N, "unknowns": tr.n_free,

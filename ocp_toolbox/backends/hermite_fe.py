@@ -102,10 +102,58 @@ class _NewtonFailure(Exception):
         self.message = message
 
 
+try:   # SciPy's kernel y += A x: A @ x adds ~5 µs of dispatch per call, a third of a small step
+    from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
+except ImportError:   # pragma: no cover - private module moved; the public product is used
+    _csr_matvec = None
+
+
+class _MatVec:
+    """y = A x for a CSR matrix fixed at build time, written into a fixed buffer ``out``."""
+
+    def __init__(self, A, out: np.ndarray | None = None):
+        A = scipy.sparse.csr_matrix(A, dtype=float)
+        A.sum_duplicates()
+        self.A = A
+        self.shape = A.shape
+        self.out = np.zeros(A.shape[0]) if out is None else out
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        out, A = self.out, self.A
+        if _csr_matvec is None:   # pragma: no cover
+            out[...] = (A @ x).reshape(out.shape)
+            return out
+        out.fill(0.0)
+        _csr_matvec(self.shape[0], self.shape[1], A.indptr, A.indices, A.data,
+                    np.ascontiguousarray(x, dtype=float), out.reshape(-1))
+        return out
+
+
 def _coo(rows, cols, vals, shape) -> scipy.sparse.csr_matrix:
     return scipy.sparse.csr_matrix((np.asarray(vals, dtype=float).ravel(),
                                     (np.asarray(rows).ravel(), np.asarray(cols).ravel())),
                                    shape=shape)
+
+
+class _StepOperators:
+    """Everything of a Newton step that depends on h: the scaling of x̃, the jet operator
+    x̃ -> z and the assembly operator (Jacobian nonzeros -> band storage), with the h^-ν of
+    each derivative folded in, writing into fixed buffers."""
+
+    def __init__(self, fe: "HermiteFE", h: float):
+        self.h = h
+        self.scale = np.tile(np.repeat(h ** fe.field_power.astype(float), fe.model.dof),
+                             fe.nodes + 1)
+        jet_scale = np.tile(h ** -fe.jet_nu.astype(float), fe.P)
+        self.jac_scale = np.tile(h ** -fe.j_nu.astype(float), fe.P)
+        self.jet = (scipy.sparse.diags(jet_scale) @ fe.jet_op).tocsr()
+        self.band = (fe.band_op @ scipy.sparse.diags(self.jac_scale)).tocsr()
+        self.jet_mv = _MatVec(self.jet, fe.z)
+        # LAPACK band storage, Fortran order; the flat view is what the assembly writes
+        self.ab = np.zeros((fe.ldab, fe.n_free), order="F")
+        self.band_mv = _MatVec(self.band, self.ab.reshape(-1, order="F"))
+        assert np.shares_memory(self.band_mv.out, self.ab)
+        self.start_lu = None      # LU of the rest-state linearization, see _linearized_solve
 
 
 class HermiteFE(Backend):
@@ -219,6 +267,7 @@ class HermiteFE(Backend):
         self.norm_op = _coo(((e_ * 6 + g_) * nf + nu_) * n + i_, dof(e_ + s_, k_, i_),
                             bq[g_, nu_, s_, k_], (N * 6 * nf * n, n_dofs))[:, self.free_idx]
         self.norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
+        self._norm_mv = None
 
     # -- evaluation ---------------------------------------------------------------------------
     def _setup_evaluators(self) -> None:
@@ -246,20 +295,16 @@ class HermiteFE(Backend):
 
     def _scale(self, h: float) -> np.ndarray:
         """h^k for every entry of x̃ (x̃ = X h^k)."""
-        return np.tile(np.repeat(h ** self.field_power.astype(float), self.model.dof),
-                       self.nodes + 1)
+        return self._operators(h).scale
 
-    def _operators(self, h: float):
+    def _operators(self, h: float) -> "_StepOperators":
         """The jet and assembly operators with the time scaling h^-ν folded in (cached per h)."""
-        if self._ops is None or self._ops[0] != h:
-            jet_scale = np.tile(h ** -self.jet_nu.astype(float), self.P)
-            jac_scale = np.tile(h ** -self.j_nu.astype(float), self.P)
-            self._ops = (h, scipy.sparse.diags(jet_scale) @ self.jet_op,
-                         (self.band_op @ scipy.sparse.diags(jac_scale)).tocsr(), jac_scale)
+        if self._ops is None or self._ops.h != h:
+            self._ops = _StepOperators(self, h)
         return self._ops
 
     def _set_jet(self, xs: np.ndarray, h: float) -> None:
-        self.z.reshape(-1)[:] = self._operators(h)[1] @ xs
+        self._operators(h).jet_mv(xs)          # into self.z
 
     def evaluate(self, xs: np.ndarray, h: float):
         """Residual F and the Jacobian nonzeros at scaled nodal values ``xs``.
@@ -280,7 +325,9 @@ class HermiteFE(Backend):
 
         ``rhs`` is overwritten."""
         if self.opts["linear_solver"] == "banded":
-            ab = (self._operators(h)[2] @ jnz).reshape((self.ldab, self.n_free), order="F")
+            ops = self._operators(h)
+            ops.band_mv(jnz)                   # into ops.ab, which the LU overwrites
+            ab = ops.ab
             _, _, x, info = scipy.linalg.lapack.dgbsv(self.kl, self.ku, ab, rhs,
                                                       overwrite_ab=1, overwrite_b=1)
             if info > 0:
@@ -289,7 +336,7 @@ class HermiteFE(Backend):
             if info < 0:   # pragma: no cover - argument error
                 raise RuntimeError(f"dgbsv argument {-info} invalid")
             return x
-        A = self._csc_matrix(jnz * self._operators(h)[3])
+        A = self._csc_matrix(jnz * self._operators(h).jac_scale)
         try:
             return scipy.sparse.linalg.splu(A).solve(rhs)
         except RuntimeError as exc:
@@ -314,8 +361,10 @@ class HermiteFE(Backend):
 
         With scaled unknowns h^ν d^ν/dt^ν Δq = d^ν/ds^ν Δq̃, so the norm is
         (h Σ w (d^ν/ds^ν Δq̃)²)^½."""
-        vals = self.norm_op @ dx
-        return float(np.sqrt(h * np.dot(self.norm_w, vals * vals)))
+        if self._norm_mv is None:
+            self._norm_mv = _MatVec(self.norm_op)
+        vals = self._norm_mv(dx)
+        return float(np.sqrt(h * np.dot(self.norm_w * vals, vals)))
 
     # -- starts -------------------------------------------------------------------------------
     def _boundary_nodal(self, problem: Problem) -> np.ndarray:
@@ -369,10 +418,30 @@ class HermiteFE(Backend):
         xs0 = X0.ravel() * scale
         self._set_jet(xs0, h)
         f_lin = (rbar[None, :] + self.z @ jbar.T).ravel()
-        dx = self.linear_solve(jnz, -f_lin, h)
+        dx = self._linearized_solve(jnz, -f_lin, h)
         xs = xs0.copy()
         xs[self.free_idx] += dx
         return (xs / scale).reshape(N + 1, self.F, n), "linearized system (about q = 0)"
+
+    def _linearized_solve(self, jnz: np.ndarray, rhs: np.ndarray, h: float) -> np.ndarray:
+        """Solve with the Newton matrix of the rest-state linearization. It depends on h only,
+        so its banded LU is kept with the per-h operators: a sweep over boundary values pays
+        one triangular solve for the start, not a factorization."""
+        if self.opts["linear_solver"] != "banded":
+            return self.linear_solve(jnz, rhs, h)
+        ops = self._operators(h)
+        if ops.start_lu is None:
+            lu, piv, info = scipy.linalg.lapack.dgbtrf(np.array(ops.band @ jnz).reshape(
+                (self.ldab, self.n_free), order="F"), self.kl, self.ku)
+            ops.start_lu = (lu, piv, info)
+        lu, piv, info = ops.start_lu
+        if info > 0:
+            raise _NewtonFailure(2, f"singular linearized system (zero pivot {info} in the "
+                                    "banded LU)")
+        x, info = scipy.linalg.lapack.dgbtrs(lu, self.kl, self.ku, rhs, piv, overwrite_b=1)
+        if info != 0:   # pragma: no cover - argument error
+            raise RuntimeError(f"dgbtrs argument {-info} invalid")
+        return x
 
     @property
     def _linearization(self):
