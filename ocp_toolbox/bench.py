@@ -16,6 +16,9 @@ Outputs (written atomically into ``--out``):
   solve, update) beside the factorization and solve of the same matrix alone, banded (LAPACK
   dgbsv) and sparse (SuperLU).
 * ``scaling_dof.csv`` — build and solve time against n (1, 2, 3, 6) where URDF robots exist.
+* ``head_to_head.csv`` — the fastest CHFE and collocation settings that reach a PI error of 1e-6
+  on two_link, T = 1 (read off the work-precision ladders), timed again in alternation, 41 solves
+  each; the CHFE/collocation target is the ratio of these medians.
 * ``summary.json`` — the targets with their measured values.
 """
 from __future__ import annotations
@@ -234,16 +237,42 @@ def fit_slope(x, y) -> float:
     return float(np.polyfit(np.log(x), np.log(y), 1)[0])
 
 
-def targets(wp, sn, nl, bt) -> list[dict]:
+def _fastest(wp, backend, problem="two_link", T=1.0, tol=1e-6):
+    """The work-precision row of ``backend`` that reaches ``tol`` in the least time."""
+    ok = [r for r in wp if r["backend"] == backend and r["problem"] == problem and r["T"] == T
+          and r["pi_rel_error"] is not None and r["pi_rel_error"] <= tol]
+    return min(ok, key=lambda r: r["solve_time_s"]) if ok else None
+
+
+def head_to_head(wp, quick: bool, backends=("chfe", "collocation")) -> list[dict]:
+    """The fastest setting of each backend that reaches PI error <= 1e-6 (two_link, T = 1),
+    timed in alternation, solve for solve, so that a slow phase of the machine hits both."""
+    best = {b: _fastest(wp, b) for b in backends}
+    if any(r is None for r in best.values()):
+        return []
+    two = load_problem(PROBLEMS / "two_link.toml")
+
+    def kw(b):
+        opts = dict(o.split("=") for o in best[b]["options"].split()) if best[b]["options"] else {}
+        return {k: int(v) for k, v in opts.items()}
+
+    for b in backends:
+        _median_solve(two, b, best[b]["nodes"], 1, **kw(b))     # warm-up, compiled code
+    times = {b: [] for b in backends}
+    for _ in range(3 if quick else 41):
+        for b in backends:
+            times[b].append(solve(two, backend=b, nodes=best[b]["nodes"], **kw(b)).solve_time_s)
+    return [{"backend": b, "nodes": best[b]["nodes"], "options": best[b]["options"],
+             "pi_rel_error": best[b]["pi_rel_error"], "solves": len(times[b]),
+             "median_solve_time_s": float(np.median(times[b])),
+             "q1_solve_time_s": float(np.percentile(times[b], 25)),
+             "q3_solve_time_s": float(np.percentile(times[b], 75))} for b in backends]
+
+
+def targets(wp, sn, nl, bt, hh) -> list[dict]:
     out = []
-
-    def fastest(backend, problem="two_link", T=1.0, tol=1e-6):
-        ok = [r["solve_time_s"] for r in wp if r["backend"] == backend and r["problem"] == problem
-              and r["T"] == T and r["pi_rel_error"] is not None and r["pi_rel_error"] <= tol]
-        return min(ok) if ok else None
-
-    t_chfe, t_col = fastest("chfe"), fastest("collocation")
-    ratio = t_chfe / t_col if (t_chfe and t_col) else None
+    med = {r["backend"]: r["median_solve_time_s"] for r in hh}
+    ratio = med["chfe"] / med["collocation"] if {"chfe", "collocation"} <= med.keys() else None
     out.append({"target": "CHFE time / collocation time to PI error <= 1e-6 (two_link, T = 1)",
                 "goal": "<= 0.1", "measured": ratio,
                 "met": None if ratio is None else ratio <= 0.1})
@@ -328,18 +357,21 @@ def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -
     sn = scaling_nodes(quick, repeats)
     log("Newton step against bare factorization ...")
     nl = newton_limit(quick, repeats)
+    log("head to head at PI error <= 1e-6 ...")
+    hh = head_to_head(wp, quick)
     log("scaling in DOF ...")
     sd = scaling_dof(quick, repeats)
     _write_csv(out / "work_precision.csv", wp)
     _write_csv(out / "scaling_nodes.csv", sn)
     _write_csv(out / "newton_limit.csv", nl)
     _write_csv(out / "scaling_dof.csv", sd)
+    _write_csv(out / "head_to_head.csv", hh)
     _figures(out, wp, sn)
     slopes = {b: fit_slope([r["N"] for r in sn if r["backend"] == b],
                            [r["solve_time_s"] for r in sn if r["backend"] == b])
               for b in ("chfe", "qhfe")}
     summary = {"quick": quick, "repeats": repeats, "build": bt, "node_slopes": slopes,
-               "targets": targets(wp, sn, nl, bt), "wall_time_s": time.perf_counter() - t0,
+               "targets": targets(wp, sn, nl, bt, hh), "wall_time_s": time.perf_counter() - t0,
                "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
     write_json(out / "summary.json", summary)
     write_text(out / "summary.md", "Measured by `ocp-toolbox bench" + (" --quick" if quick else "")

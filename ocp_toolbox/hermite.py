@@ -138,18 +138,29 @@ class HermiteInterpolant:
         return self.t_nodes
 
     def __call__(self, t, nu: int = 0) -> np.ndarray:
+        return self.derivatives(t, (nu,))[0]
+
+    def derivatives(self, t, nus=(0, 1, 2)) -> np.ndarray:
+        """d^ν/dt^ν at the times ``t`` for every ν in ``nus``, shape (len(nus), n, len(t)).
+
+        One element search and one power basis serve every ν (the metrics need ν = 0, 1, 2
+        at ~10³ points after every solve)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         tn = self.t_nodes
         e = np.clip(np.searchsorted(tn, t, side="right") - 1, 0, tn.size - 2)
         h = tn[e + 1] - tn[e]
         s = (t - tn[e]) / h
-        shape = local_basis(self.degree, s, nu)            # (P, 2, nf)
-        nf = shape.shape[2]
-        scale = h[:, None] ** (np.arange(nf)[None, :] - nu)  # (P, nf)
-        left = self.nodal[:, :, e]                           # (nf, n, P)
+        powers = np.vander(s, self.degree + 1, increasing=True)          # (P, degree+1)
+        nf = fields(self.degree)
+        left = self.nodal[:, :, e]                                       # (nf, n, P)
         right = self.nodal[:, :, e + 1]
-        return (np.einsum("pk,knp->np", shape[:, 0, :] * scale, left)
-                + np.einsum("pk,knp->np", shape[:, 1, :] * scale, right))
+        out = np.empty((len(nus), self.nodal.shape[1], t.size))
+        for j, nu in enumerate(nus):
+            shape = powers @ _coefficients(self.degree, nu).reshape(self.degree + 1, 2 * nf)
+            scale = h[:, None] ** (np.arange(nf)[None, :] - nu)          # (P, nf)
+            out[j] = (np.einsum("pk,knp->np", shape[:, :nf] * scale, left)
+                      + np.einsum("pk,knp->np", shape[:, nf:] * scale, right))
+        return out
 
 
 def hfe_norm(fun, t_breaks, degree: int, h: float, points: int = 8) -> float:

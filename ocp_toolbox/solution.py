@@ -171,7 +171,16 @@ class Solution:
     def jet(self, t) -> np.ndarray:
         """The stacked jet [q, q̇, q̈, u, u̇, ü] at times t, shape (6n, len(t))."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return np.vstack([self.q(t), self.dq(t), self.ddq(t), self.u(t), self.du(t), self.ddu(t)])
+        n = self.problem.n
+        parts = []
+        for traj in (self.q_traj, self.u_traj):
+            if traj is None:
+                parts.append(np.zeros((3 * n, t.size)))
+            elif hasattr(traj, "derivatives"):      # all three at once (HermiteInterpolant)
+                parts.append(np.asarray(traj.derivatives(t, (0, 1, 2))).reshape(3 * n, t.size))
+            else:
+                parts += [np.asarray(traj(t, nu), dtype=float) for nu in range(3)]
+        return np.vstack(parts)
 
     def sample(self, t) -> dict[str, np.ndarray]:
         """Every trajectory quantity on the grid ``t`` (rockit's ``solution.sample``)."""

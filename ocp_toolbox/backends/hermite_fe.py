@@ -511,7 +511,7 @@ class HermiteFE(Backend):
         Returns the new scaled nodal values and the iteration record; raises _NewtonFailure."""
         r, jnz = self.evaluate(xs, h)
         res_norm = float(np.abs(r).max())
-        if not (np.isfinite(res_norm) and np.isfinite(jnz).all()):
+        if not np.isfinite(res_norm):      # a non-finite Jacobian shows in dx below
             raise _NewtonFailure(3, f"non-finite residual at iteration {it}")
         dx = self.linear_solve(jnz, -r, h)
         if not np.all(np.isfinite(dx)):
