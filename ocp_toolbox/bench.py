@@ -244,6 +244,12 @@ def _fastest(wp, backend, problem="two_link", T=1.0, tol=1e-6):
     return min(ok, key=lambda r: r["solve_time_s"]) if ok else None
 
 
+def _speedup(wp, backend, tol) -> float | None:
+    """Collocation's least time to a PI error <= tol over ``backend``'s (two_link, T = 1)."""
+    a, b = _fastest(wp, backend, tol=tol), _fastest(wp, "collocation", tol=tol)
+    return b["solve_time_s"] / a["solve_time_s"] if (a and b) else None
+
+
 def head_to_head(wp, quick: bool, backends=("chfe", "collocation")) -> list[dict]:
     """The fastest setting of each backend that reaches PI error <= 1e-6 (two_link, T = 1),
     timed in alternation, solve for solve, so that a slow phase of the machine hits both."""
@@ -370,7 +376,10 @@ def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -
     slopes = {b: fit_slope([r["N"] for r in sn if r["backend"] == b],
                            [r["solve_time_s"] for r in sn if r["backend"] == b])
               for b in ("chfe", "qhfe")}
+    speedups = {b: {f"{tol:g}": _speedup(wp, b, tol) for tol in (1e-6, 1e-8, 1e-10)}
+                for b in ("chfe", "qhfe")}
     summary = {"quick": quick, "repeats": repeats, "build": bt, "node_slopes": slopes,
+               "head_to_head": hh, "speedup_over_collocation": speedups,
                "targets": targets(wp, sn, nl, bt, hh), "wall_time_s": time.perf_counter() - t0,
                "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
     write_json(out / "summary.json", summary)
@@ -389,6 +398,15 @@ def format_summary(summary: dict) -> str:
         lines.append(f"{t['target']:<62} {t['goal']:<9} {ms:<10} {met}")
     lines.append("log-log slope of total solve time in N: " +
                  ", ".join(f"{b} {s:.2f}" for b, s in summary["node_slopes"].items()))
+    for r in summary.get("head_to_head", []):
+        lines.append(f"head to head: {r['backend']} N = {r['nodes']} {r['options']}".rstrip()
+                     + f", PI error {r['pi_rel_error']:.2g}: median {r['median_solve_time_s'] * 1e3:.3g} ms"
+                     f" (quartiles {r['q1_solve_time_s'] * 1e3:.3g}-{r['q3_solve_time_s'] * 1e3:.3g} ms,"
+                     f" {r['solves']} solves)")
+    for b, sp in summary.get("speedup_over_collocation", {}).items():
+        lines.append(f"{b}: collocation time / {b} time to PI error " + ", ".join(
+            f"{tol}: {'n/a' if v is None else f'{v:.3g}'}" for tol, v in sp.items())
+            + " (two_link, T = 1, work-precision ladders)")
     return "\n".join(lines)
 
 
