@@ -352,3 +352,29 @@ def test_study_command_runs_a_tracking_study(tmp_path, capsys):
     assert code == 0, out
     assert (tmp_path / "disturbance" / "bound.csv").stat().st_size > 0
     assert "7 rows" in out
+
+
+def test_committed_results_are_complete():
+    """Each committed cases.csv holds the rows its summary.json counts, with the same statuses.
+
+    cases.csv is rewritten after every finished case (resume), so an interrupted regeneration
+    leaves a partial table beside an older summary; this catches committing one."""
+    import collections
+    import csv
+    import json
+    from conftest import ROOT
+    checked = 0
+    for summary_path in sorted((ROOT / "results").glob("*/summary.json")):
+        summary = json.loads(summary_path.read_text())
+        cases = summary_path.parent / "cases.csv"
+        if "cases" not in summary or not cases.is_file():
+            continue
+        with open(cases, newline="") as f:
+            rows = list(csv.DictReader(f))
+        assert len(rows) == summary["cases"], f"{cases}: {len(rows)} rows, summary counts " \
+                                              f"{summary['cases']}"
+        counts = collections.Counter(r["status"] for r in rows)
+        assert dict(counts) == summary["status_counts"], cases
+        checked += 1
+    if checked == 0:
+        pytest.skip("no committed study results")
