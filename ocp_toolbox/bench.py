@@ -121,11 +121,11 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
     import scipy.linalg.lapack as lapack
     import scipy.sparse.linalg as spla
     two = load_problem(PROBLEMS / "two_link.toml")
-    Ns = [100, 200] if quick else [100, 400, 1600, 3200, 6400]
-    reps = max(3, repeats)
+    Ns = [100, 200] if quick else [25, 100, 400, 1600, 3200, 6400]
     rows = []
     for backend in ("chfe", "qhfe"):
         for N in Ns:
+            reps = max(3, repeats) if N > 100 else max(101, repeats)   # small steps are noisy
             cls, nodes, opts = resolve(two, backend, N)
             tr = transcription(cls, two, nodes, opts)
             sol = tr.solve(two)
@@ -147,7 +147,7 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
             t_eval = best(lambda: tr.evaluate(xs, h))
             r, jnz = (a.copy() for a in tr.evaluate(xs, h))
             band = tr._operators(h).band
-            t_assemble = best(lambda: band @ jnz)
+            t_assemble = best(lambda: tr._operators(h).band_mv(jnz))   # as the step does it
             ab = (band @ jnz).reshape((tr.ldab, tr.n_free), order="F")
             copies = [np.array(ab, order="F") for _ in range(reps)]
             it = iter(copies)
