@@ -18,7 +18,8 @@ Outputs (written atomically into ``--out``):
 * ``scaling_dof.csv`` — build and solve time against n (1, 2, 3, 6) where URDF robots exist.
 * ``head_to_head.csv`` — the fastest CHFE and collocation settings that reach a PI error of 1e-6
   on two_link, T = 1 (read off the work-precision ladders), timed again in alternation, 41 solves
-  each; the CHFE/collocation target is the ratio of these medians.
+  each; the CHFE/collocation target is the ratio of these medians (default tolerances). A third,
+  context row: CHFE at the same N stopped at ‖Δq‖ < 1e-8.
 * ``summary.json`` — the targets with their measured values.
 """
 from __future__ import annotations
@@ -250,10 +251,17 @@ def _speedup(wp, backend, tol) -> float | None:
     return b["solve_time_s"] / a["solve_time_s"] if (a and b) else None
 
 
-def head_to_head(wp, quick: bool, backends=("chfe", "collocation")) -> list[dict]:
-    """The fastest setting of each backend that reaches PI error <= 1e-6 (two_link, T = 1),
-    timed in alternation, solve for solve, so that a slow phase of the machine hits both."""
-    best = {b: _fastest(wp, b) for b in backends}
+#: a context row of the head-to-head run, not part of the target: CHFE stopped at ‖Δq‖ < 1e-8
+#: (IPOPT's default tol is 1e-8 too). Newton converges quadratically, so this drops the last,
+#: confirming step; the PI error is measured again
+LOOSE_CHFE = ("chfe", {"tol": 1e-8})
+
+
+def head_to_head(wp, quick: bool) -> list[dict]:
+    """The fastest setting of CHFE and of collocation that reaches PI error <= 1e-6 (two_link,
+    T = 1), each at its default tolerances, timed in alternation, solve for solve, so that a slow
+    phase of the machine hits both; plus CHFE at the same N with ``LOOSE_CHFE``'s tolerance."""
+    best = {b: _fastest(wp, b) for b in ("chfe", "collocation")}
     if any(r is None for r in best.values()):
         return []
     two = load_problem(PROBLEMS / "two_link.toml")
@@ -262,17 +270,27 @@ def head_to_head(wp, quick: bool, backends=("chfe", "collocation")) -> list[dict
         opts = dict(o.split("=") for o in best[b]["options"].split()) if best[b]["options"] else {}
         return {k: int(v) for k, v in opts.items()}
 
-    for b in backends:
-        _median_solve(two, b, best[b]["nodes"], 1, **kw(b))     # warm-up, compiled code
-    times = {b: [] for b in backends}
+    runs = [("chfe", "chfe", kw("chfe")), ("collocation", "collocation", kw("collocation")),
+            ("chfe tol=1e-8", LOOSE_CHFE[0], dict(kw(LOOSE_CHFE[0]), **LOOSE_CHFE[1]))]
+    for _, b, opts in runs:
+        _median_solve(two, b, best[b]["nodes"], 1, **opts)     # warm-up, compiled code
+    times = {label: [] for label, _, _ in runs}
+    last = {}
     for _ in range(3 if quick else 41):
-        for b in backends:
-            times[b].append(solve(two, backend=b, nodes=best[b]["nodes"], **kw(b)).solve_time_s)
-    return [{"backend": b, "nodes": best[b]["nodes"], "options": best[b]["options"],
-             "pi_rel_error": best[b]["pi_rel_error"], "solves": len(times[b]),
-             "median_solve_time_s": float(np.median(times[b])),
-             "q1_solve_time_s": float(np.percentile(times[b], 25)),
-             "q3_solve_time_s": float(np.percentile(times[b], 75))} for b in backends]
+        for label, b, opts in runs:
+            last[label] = sol = solve(two, backend=b, nodes=best[b]["nodes"], **opts)
+            times[label].append(sol.solve_time_s)
+    pi_ref = best["chfe"]["pi_ref"]
+    return [{"backend": label, "nodes": best[b]["nodes"],
+             "options": " ".join(f"{k}={v:g}" for k, v in opts.items()),
+             "converged": last[label].converged, "iterations": last[label].niter,
+             "pi_rel_error": (abs(last[label].pi - pi_ref) / pi_ref
+                              if last[label].converged else None),
+             "solves": len(times[label]),
+             "median_solve_time_s": float(np.median(times[label])),
+             "q1_solve_time_s": float(np.percentile(times[label], 25)),
+             "q3_solve_time_s": float(np.percentile(times[label], 75))}
+            for label, b, opts in runs]
 
 
 def targets(wp, sn, nl, bt, hh) -> list[dict]:
@@ -282,6 +300,10 @@ def targets(wp, sn, nl, bt, hh) -> list[dict]:
     out.append({"target": "CHFE time / collocation time to PI error <= 1e-6 (two_link, T = 1)",
                 "goal": "<= 0.1", "measured": ratio,
                 "met": None if ratio is None else ratio <= 0.1})
+    if "chfe tol=1e-8" in med and "collocation" in med:
+        out.append({"target": "(context) CHFE with tol = 1e-8 / collocation, same N",
+                    "goal": "-", "measured": med["chfe tol=1e-8"] / med["collocation"],
+                    "met": None})
     chfe = {r["N"]: r["solve_time_s"] for r in sn if r["backend"] == "chfe"}
     if 3200 in chfe and 100 in chfe:
         lin = chfe[3200] / chfe[100]
@@ -399,8 +421,9 @@ def format_summary(summary: dict) -> str:
     lines.append("log-log slope of total solve time in N: " +
                  ", ".join(f"{b} {s:.2f}" for b, s in summary["node_slopes"].items()))
     for r in summary.get("head_to_head", []):
+        err = "n/a" if r["pi_rel_error"] is None else f"{r['pi_rel_error']:.2g}"
         lines.append(f"head to head: {r['backend']} N = {r['nodes']} {r['options']}".rstrip()
-                     + f", PI error {r['pi_rel_error']:.2g}: median {r['median_solve_time_s'] * 1e3:.3g} ms"
+                     + f", {r['iterations']} iterations, PI error {err}: median {r['median_solve_time_s'] * 1e3:.3g} ms"
                      f" (quartiles {r['q1_solve_time_s'] * 1e3:.3g}-{r['q3_solve_time_s'] * 1e3:.3g} ms,"
                      f" {r['solves']} solves)")
     for b, sp in summary.get("speedup_over_collocation", {}).items():
