@@ -270,18 +270,22 @@ def head_to_head(wp, quick: bool) -> list[dict]:
         opts = dict(o.split("=") for o in best[b]["options"].split()) if best[b]["options"] else {}
         return {k: int(v) for k, v in opts.items()}
 
-    runs = [("chfe", "chfe", kw("chfe")), ("collocation", "collocation", kw("collocation")),
-            ("chfe tol=1e-8", LOOSE_CHFE[0], dict(kw(LOOSE_CHFE[0]), **LOOSE_CHFE[1]))]
-    for _, b, opts in runs:
+    runs = {"chfe": ("chfe", kw("chfe")), "collocation": ("collocation", kw("collocation")),
+            "chfe tol=1e-8": (LOOSE_CHFE[0], dict(kw(LOOSE_CHFE[0]), **LOOSE_CHFE[1]))}
+    for b, opts in runs.values():
         _median_solve(two, b, best[b]["nodes"], 1, **opts)     # warm-up, compiled code
-    times = {label: [] for label, _, _ in runs}
+    times = {label: [] for label in runs}
     last = {}
+    # every CHFE solve follows a collocation solve (and each collocation solve a CHFE one), so
+    # the context row does not warm the caches for the target's row
+    order = ["chfe", "collocation", "chfe tol=1e-8", "collocation"]
     for _ in range(3 if quick else 41):
-        for label, b, opts in runs:
+        for label in order:
+            b, opts = runs[label]
             last[label] = sol = solve(two, backend=b, nodes=best[b]["nodes"], **opts)
             times[label].append(sol.solve_time_s)
     pi_ref = best["chfe"]["pi_ref"]
-    return [{"backend": label, "nodes": best[b]["nodes"],
+    return [{"backend": b, "label": label, "nodes": best[b]["nodes"],
              "options": " ".join(f"{k}={v:g}" for k, v in opts.items()),
              "converged": last[label].converged, "iterations": last[label].niter,
              "pi_rel_error": (abs(last[label].pi - pi_ref) / pi_ref
@@ -290,12 +294,12 @@ def head_to_head(wp, quick: bool) -> list[dict]:
              "median_solve_time_s": float(np.median(times[label])),
              "q1_solve_time_s": float(np.percentile(times[label], 25)),
              "q3_solve_time_s": float(np.percentile(times[label], 75))}
-            for label, b, opts in runs]
+            for label, (b, opts) in runs.items()]
 
 
 def targets(wp, sn, nl, bt, hh) -> list[dict]:
     out = []
-    med = {r["backend"]: r["median_solve_time_s"] for r in hh}
+    med = {r["label"]: r["median_solve_time_s"] for r in hh}
     ratio = med["chfe"] / med["collocation"] if {"chfe", "collocation"} <= med.keys() else None
     out.append({"target": "CHFE time / collocation time to PI error <= 1e-6 (two_link, T = 1)",
                 "goal": "<= 0.1", "measured": ratio,

@@ -25,10 +25,11 @@ def test_head_to_head_times_the_fastest_settings_in_alternation():
           dict(row, backend="chfe", nodes=10, pi_rel_error=2e-5, solve_time_s=5e-4),
           dict(row, backend="collocation", nodes=10, pi_rel_error=3e-7, solve_time_s=7e-3)]
     hh = head_to_head(wp, quick=True)
-    by = {r["backend"]: r for r in hh}
+    by = {r["label"]: r for r in hh}
     assert set(by) == {"chfe", "collocation", "chfe tol=1e-8"}
     assert by["chfe"]["nodes"] == 25                  # the fastest row that reaches 1e-6
-    assert all(r["converged"] and r["pi_rel_error"] < 1e-6 and r["solves"] == 3 for r in hh)
+    assert all(r["converged"] and r["pi_rel_error"] < 1e-6 for r in hh)
+    assert (by["chfe"]["solves"], by["collocation"]["solves"]) == (3, 6)   # one before each CHFE
     # the looser tolerance stops one confirming Newton step earlier at the same PI
     assert by["chfe tol=1e-8"]["iterations"] == by["chfe"]["iterations"] - 1
     t = {x["target"]: x for x in targets([], [], [], {"build_cold_s": 0.1,
