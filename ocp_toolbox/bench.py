@@ -18,7 +18,9 @@ Outputs (written atomically into ``--out``):
 * ``scaling_dof.csv`` — build and solve time against n (1, 2, 3, 6) where URDF robots exist.
 * ``head_to_head.csv`` — the fastest CHFE and collocation settings that reach a PI error of 1e-6
   on two_link, T = 1 (read off the work-precision ladders), timed again in alternation, 41 solves
-  each; the CHFE/collocation target is the ratio of these medians (default tolerances). A third,
+  each; the CHFE/collocation target is the ratio of these medians (default tolerances).
+  Likewise the linearity target t(3200)/t(100) comes from 21 pairs of CHFE solves in alternation
+  (``summary.json``, ``linear_scaling``). A third,
   context row: CHFE at the same N stopped at ‖Δq‖ < 1e-8.
 * ``summary.json`` — the targets with their measured values.
 """
@@ -297,7 +299,25 @@ def head_to_head(wp, quick: bool) -> list[dict]:
             for label, (b, opts) in runs.items()]
 
 
-def targets(wp, sn, nl, bt, hh) -> list[dict]:
+def linear_scaling(quick: bool, small: int = 100, large: int = 3200) -> dict:
+    """CHFE total solve time at N = ``small`` and ``large``, timed in alternation (21 pairs),
+    for the linearity target; the scaling_nodes sweep times each N in its own block."""
+    two = load_problem(PROBLEMS / "two_link.toml")
+    if quick:
+        small, large = 50, 200
+    for N in (small, large):
+        _median_solve(two, "chfe", N, 1)                  # warm-up: build, compiled code
+    times = {small: [], large: []}
+    for _ in range(3 if quick else 21):
+        for N in (small, large):
+            times[N].append(solve(two, backend="chfe", nodes=N).solve_time_s)
+    return {"small": small, "large": large, "pairs": len(times[small]),
+            "small_median_s": float(np.median(times[small])),
+            "large_median_s": float(np.median(times[large])),
+            "ratio": float(np.median(times[large]) / np.median(times[small]))}
+
+
+def targets(wp, sn, nl, bt, hh, ls=None) -> list[dict]:
     out = []
     med = {r["label"]: r["median_solve_time_s"] for r in hh}
     ratio = med["chfe"] / med["collocation"] if {"chfe", "collocation"} <= med.keys() else None
@@ -308,11 +328,10 @@ def targets(wp, sn, nl, bt, hh) -> list[dict]:
         out.append({"target": "(context) CHFE with tol = 1e-8 / collocation, same N",
                     "goal": "-", "measured": med["chfe tol=1e-8"] / med["collocation"],
                     "met": None})
-    chfe = {r["N"]: r["solve_time_s"] for r in sn if r["backend"] == "chfe"}
-    if 3200 in chfe and 100 in chfe:
-        lin = chfe[3200] / chfe[100]
-        out.append({"target": "CHFE t(3200) / t(100)", "goal": "<= 40", "measured": lin,
-                    "met": lin <= 40})
+    if ls is not None and (ls["small"], ls["large"]) == (100, 3200):
+        lin = ls["ratio"]
+        out.append({"target": "CHFE t(3200) / t(100), in alternation", "goal": "<= 40",
+                    "measured": lin, "met": lin <= 40})
     for r in nl:
         if r["backend"] == "chfe" and r["N"] == 3200:
             out.append({"target": "CHFE Newton step / bare factorization+solve at N = 3200",
@@ -391,6 +410,8 @@ def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -
     nl = newton_limit(quick, repeats)
     log("head to head at PI error <= 1e-6 ...")
     hh = head_to_head(wp, quick)
+    log("linear scaling, N = 100 against 3200 in alternation ...")
+    ls = linear_scaling(quick)
     log("scaling in DOF ...")
     sd = scaling_dof(quick, repeats)
     _write_csv(out / "work_precision.csv", wp)
@@ -406,7 +427,7 @@ def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -
                 for b in ("chfe", "qhfe")}
     summary = {"quick": quick, "repeats": repeats, "build": bt, "node_slopes": slopes,
                "head_to_head": hh, "speedup_over_collocation": speedups,
-               "targets": targets(wp, sn, nl, bt, hh), "wall_time_s": time.perf_counter() - t0,
+               "linear_scaling": ls, "targets": targets(wp, sn, nl, bt, hh, ls), "wall_time_s": time.perf_counter() - t0,
                "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
     write_json(out / "summary.json", summary)
     write_text(out / "summary.md", "Measured by `ocp-toolbox bench" + (" --quick" if quick else "")
