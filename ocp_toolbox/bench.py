@@ -17,8 +17,8 @@ Outputs (written atomically into ``--out``):
   dgbsv) and sparse (SuperLU).
 * ``scaling_dof.csv`` — build and solve time against n (1, 2, 3, 6) where URDF robots exist.
 * ``head_to_head.csv`` — the fastest CHFE and collocation settings that reach a PI error of 1e-6
-  on two_link, T = 1 (read off the work-precision ladders), timed again in alternation, 41 solves
-  each; the CHFE/collocation target is the ratio of these medians (default tolerances).
+  on two_link, T = 1 (read off the work-precision ladders), timed again in alternation (41 CHFE
+  solves, each after a collocation solve: 82 of those); the CHFE/collocation target is the ratio of these medians (default tolerances).
   Likewise the linearity target t(3200)/t(100) comes from 21 pairs of CHFE solves in alternation
   (``summary.json``, ``linear_scaling``). A third,
   context row: CHFE at the same N stopped at ‖Δq‖ < 1e-8.
@@ -60,7 +60,6 @@ LADDERS = {
     "indirect-shooting": [{"nodes": k // 4, "steps": k} for k in (20, 40, 80, 160, 320, 640)],
 }
 QUICK_LADDERS = {name: ladder[:2] for name, ladder in LADDERS.items()}
-#: timing repeats (median) per point of the work-precision ladders; the full run uses 5
 
 
 def _median_solve(problem, backend, nodes, repeats, **kw):
@@ -210,10 +209,9 @@ def _empty_compile_cache():
 
 
 def _clear_all():
-    from . import equations, metrics
+    from . import equations
     clear_cache()
     equations._CACHE.clear()
-    metrics._COMPILED.clear()
     codegen._LOADED.clear()
 
 
@@ -259,58 +257,62 @@ def _speedup(wp, backend, tol) -> float | None:
 LOOSE_CHFE = ("chfe", {"tol": 1e-8})
 
 
+def _alternate(problem, runs: dict, order: list, rounds: int) -> tuple[dict, dict]:
+    """Solve ``runs[label] = (backend, nodes, options)`` in the repeated ``order``, after an
+    untimed warm-up of each; the solve times per label and the last solution of each."""
+    for backend, nodes, opts in runs.values():
+        _median_solve(problem, backend, nodes, 1, **opts)     # build, compiled code in use
+    times = {label: [] for label in runs}
+    last = {}
+    for _ in range(rounds):
+        for label in order:
+            backend, nodes, opts = runs[label]
+            last[label] = sol = solve(problem, backend=backend, nodes=nodes, **opts)
+            times[label].append(sol.solve_time_s)
+    return times, last
+
+
+def _quartiles(times) -> dict:
+    return {"solves": len(times), "median_solve_time_s": float(np.median(times)),
+            "q1_solve_time_s": float(np.percentile(times, 25)),
+            "q3_solve_time_s": float(np.percentile(times, 75))}
+
+
 def head_to_head(wp, quick: bool) -> list[dict]:
     """The fastest setting of CHFE and of collocation that reaches PI error <= 1e-6 (two_link,
     T = 1), each at its default tolerances, timed in alternation, solve for solve, so that a slow
-    phase of the machine hits both; plus CHFE at the same N with ``LOOSE_CHFE``'s tolerance."""
+    phase of the machine hits both; plus CHFE at the same N with ``LOOSE_CHFE``'s tolerance.
+
+    Their ladders are plain resolutions (no per-rung options)."""
     best = {b: _fastest(wp, b) for b in ("chfe", "collocation")}
     if any(r is None for r in best.values()):
         return []
-    two = load_problem(PROBLEMS / "two_link.toml")
-
-    def kw(b):
-        opts = dict(o.split("=") for o in best[b]["options"].split()) if best[b]["options"] else {}
-        return {k: int(v) for k, v in opts.items()}
-
-    runs = {"chfe": ("chfe", kw("chfe")), "collocation": ("collocation", kw("collocation")),
-            "chfe tol=1e-8": (LOOSE_CHFE[0], dict(kw(LOOSE_CHFE[0]), **LOOSE_CHFE[1]))}
-    for b, opts in runs.values():
-        _median_solve(two, b, best[b]["nodes"], 1, **opts)     # warm-up, compiled code
-    times = {label: [] for label in runs}
-    last = {}
+    runs = {"chfe": ("chfe", best["chfe"]["nodes"], {}),
+            "collocation": ("collocation", best["collocation"]["nodes"], {}),
+            "chfe tol=1e-8": (LOOSE_CHFE[0], best["chfe"]["nodes"], LOOSE_CHFE[1])}
     # every CHFE solve follows a collocation solve (and each collocation solve a CHFE one), so
     # the context row does not warm the caches for the target's row
     order = ["chfe", "collocation", "chfe tol=1e-8", "collocation"]
-    for _ in range(3 if quick else 41):
-        for label in order:
-            b, opts = runs[label]
-            last[label] = sol = solve(two, backend=b, nodes=best[b]["nodes"], **opts)
-            times[label].append(sol.solve_time_s)
+    times, last = _alternate(load_problem(PROBLEMS / "two_link.toml"), runs, order,
+                             3 if quick else 41)
     pi_ref = best["chfe"]["pi_ref"]
-    return [{"backend": b, "label": label, "nodes": best[b]["nodes"],
+    return [{"backend": b, "label": label, "nodes": nodes,
              "options": " ".join(f"{k}={v:g}" for k, v in opts.items()),
              "converged": last[label].converged, "iterations": last[label].niter,
              "pi_rel_error": (abs(last[label].pi - pi_ref) / pi_ref
                               if last[label].converged else None),
-             "solves": len(times[label]),
-             "median_solve_time_s": float(np.median(times[label])),
-             "q1_solve_time_s": float(np.percentile(times[label], 25)),
-             "q3_solve_time_s": float(np.percentile(times[label], 75))}
-            for label, (b, opts) in runs.items()]
+             **_quartiles(times[label])}
+            for label, (b, nodes, opts) in runs.items()]
 
 
 def linear_scaling(quick: bool, small: int = 100, large: int = 3200) -> dict:
     """CHFE total solve time at N = ``small`` and ``large``, timed in alternation (21 pairs),
     for the linearity target; the scaling_nodes sweep times each N in its own block."""
-    two = load_problem(PROBLEMS / "two_link.toml")
     if quick:
         small, large = 50, 200
-    for N in (small, large):
-        _median_solve(two, "chfe", N, 1)                  # warm-up: build, compiled code
-    times = {small: [], large: []}
-    for _ in range(3 if quick else 21):
-        for N in (small, large):
-            times[N].append(solve(two, backend="chfe", nodes=N).solve_time_s)
+    runs = {N: ("chfe", N, {}) for N in (small, large)}
+    times, _ = _alternate(load_problem(PROBLEMS / "two_link.toml"), runs, [small, large],
+                          3 if quick else 21)
     return {"small": small, "large": large, "pairs": len(times[small]),
             "small_median_s": float(np.median(times[small])),
             "large_median_s": float(np.median(times[large])),

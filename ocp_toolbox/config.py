@@ -30,7 +30,7 @@ from .problem import Boundary, Problem, SolverSettings
 from .validate import as_int, as_str, as_vector, check_keys, require_table
 
 #: name -> validator(table, source) -> validated value, for tables owned by other modules
-EXTRA_SECTIONS: dict[str, Callable[[Mapping, str], Any]] = {}
+EXTRA_SECTIONS: dict[str, Callable[[Mapping, str, Path], Any]] = {}
 
 _TOP_KEYS = ("name", "description", "robot", "boundary", "solver", "constraints")
 
@@ -129,7 +129,7 @@ def _build(data: dict, source: str, base_dir: Path, name: str | None) -> Problem
     tables = {}
     for key, validate in EXTRA_SECTIONS.items():
         if key in data:
-            tables[key] = validate(require_table(data[key], source, key), source)
+            tables[key] = validate(require_table(data[key], source, key), source, base_dir)
     label = data.get("name", name or "problem")
     as_str(label, source, "name")
     if "description" in data:

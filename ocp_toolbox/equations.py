@@ -245,12 +245,18 @@ class OptimalityConditions:
         return state["result"] or {}
 
     def mapped(self, name: str, size: int) -> ca.Function:
-        """``getattr(self, name).map(size)``, cached, for vectorized evaluation over points."""
+        """Function ``name`` mapped over ``size`` points, cached, for vectorized evaluation.
+
+        A :data:`HOT` function is mapped from its compiled version once that is ready (see
+        :meth:`hot`); the map is rebuilt once when it becomes available."""
+        fun = self.hot(name) if name in self.HOT else getattr(self, name)
         cache = self.__dict__.setdefault("_maps", {})
         key = (name, size)
-        if key not in cache:
-            cache[key] = getattr(self, name).map(size)
-        return cache[key]
+        if key not in cache or cache[key][0] is not fun:
+            if len(cache) > 64:
+                cache.clear()
+            cache[key] = (fun, fun.map(size))
+        return cache[key][1]
 
 
 _CACHE: dict[tuple, OptimalityConditions] = {}

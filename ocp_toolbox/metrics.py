@@ -59,37 +59,19 @@ def evaluate(solution: "Solution") -> dict:
             nan = float("nan")
             return {"pi": nan, "f_m": nan, "f_c": None if problem.is_ivp else nan,
                     "boundary_error": nan, "rms_torque": nan}
-        r = np.asarray(_mapped(oc, "residual", t.size)(z))
+        r = np.asarray(oc.mapped("residual", t.size)(z))
         out["f_m"] = float(np.sqrt(np.sum(w * np.sum(r[:n] ** 2, axis=0))))
         if problem.is_ivp:
             out["f_c"] = None
             out["pi"] = None
         else:
             out["f_c"] = float(np.sqrt(np.sum(w * np.sum(r[n:] ** 2, axis=0))))
-            gamma = np.asarray(_mapped(oc, "cost_integrand", t.size)(z[:n], z[3 * n:4 * n]))
+            gamma = np.asarray(oc.mapped("cost_integrand", t.size)(z[:n], z[3 * n:4 * n]))
             out["pi"] = float(np.sum(w * gamma.ravel()))
         u = z[3 * n:4 * n]
         out["rms_torque"] = float(np.sqrt(np.sum(w * np.sum(u**2, axis=0)) / T))
         out["boundary_error"] = boundary_error(solution)
     return out
-
-
-_COMPILED: dict = {}
-
-
-def _mapped(oc, name: str, size: int):
-    """Function ``name`` of ``oc`` (compiled once available), mapped over ``size`` points."""
-    fun = oc.hot(name)
-    key = (id(oc), name)
-    entry = _COMPILED.get(key)
-    if entry is None or entry[1] is not fun:
-        entry = _COMPILED[key] = (oc, fun, {})
-    maps = entry[2]
-    if size not in maps:
-        if len(maps) > 32:
-            maps.clear()
-        maps[size] = fun.map(size)
-    return maps[size]
 
 
 def boundary_error(solution: "Solution") -> float:

@@ -76,7 +76,7 @@ Measures (:meth:`TrackingResult.to_dict`, ``ocp-toolbox track --json``)
     Why [0, T] for the Table-3 columns: the PI of u_h (column 5) is over [0, T], and the paper's
     column 4 (PI without compensation: 53.9, 75.1, 70.5) is smaller than the holding cost
     ½ g(qT)ᵀ M⁻¹ g(qT) of even a fraction of a second at qT (``pi_applied_hold`` / t_hold
-    measures it: ≈ 176 per second at qT = (0.8, 1.0)), so the paper's figures cannot include
+    measures it; ``results/experiments/table3.csv``), so the paper's figures cannot include
     the holding phase.
 
 Plans on file (:func:`save_plan`, :func:`load_plan`)
@@ -85,9 +85,8 @@ Plans on file (:func:`save_plan`, :func:`load_plan`)
     t = 0, Δ, 2Δ, … and T. A plan read back is interpolated by cubic Hermite splines from
     (q, q̇) at the samples (error O(Δ⁴)), q̇ and q̈ by differentiating that spline, and u by a
     not-a-knot cubic spline through the samples (error O(Δ⁴) where u is smooth; the samples
-    carry no u̇). Linear interpolation of u would be O(Δ²): at Δ = 2.5 ms it shifts the PI of
-    the 2-link plan by 1.5e-5 relative, the cubic spline by < 1e-10
-    (``tests/test_tracking.py::test_plan_round_trip``). q̈ is stored for the hardware only.
+    carry no u̇). Linear interpolation of u would be O(Δ²); with the cubic spline the PI of the
+    2-link plan read back agrees to 1e-9 relative (``tests/test_tracking.py::test_plan_round_trip``). q̈ is stored for the hardware only.
 
 Studies (``ocp-toolbox study FILE`` or ``ocp-toolbox track --study FILE``): :func:`run_experiments` (Table 3 in simulation,
 ``studies/experiments.toml``), :func:`run_disturbance_study` (Section V-B, ultimate bound against
@@ -171,12 +170,7 @@ def _resize(value: np.ndarray | None, n: int, source: str, key: str,
     return arr.copy()
 
 
-def _base_dir(source: str) -> Path:
-    path = Path(str(source).split(" (")[0])
-    return path.parent if path.is_file() else Path(".")
-
-
-def validate_plant_table(table: Mapping, source: str) -> dict:
+def validate_plant_table(table: Mapping, source: str, base_dir: Path = Path(".")) -> dict:
     """Validate ``[plant]`` (registered in :data:`ocp_toolbox.config.EXTRA_SECTIONS`).
 
     Keys (all optional)
@@ -214,7 +208,7 @@ def validate_plant_table(table: Mapping, source: str) -> dict:
         from .models import model_from_config
         robot = require_table(table["robot"], source, "plant.robot")
         try:
-            out["robot"] = model_from_config(robot, source, _base_dir(source))
+            out["robot"] = model_from_config(robot, source, Path(base_dir))
         except InputError as exc:
             key = exc.key if (exc.key or "").startswith("plant.") else \
                 f"plant.{exc.key}" if exc.key else "plant.robot"
@@ -270,7 +264,7 @@ def _validate_disturbance(table: Mapping, source: str) -> dict:
     return out
 
 
-def validate_controller_table(table: Mapping, source: str) -> dict:
+def validate_controller_table(table: Mapping, source: str, base_dir: Path = Path(".")) -> dict:
     """Validate ``[controller]`` (registered in :data:`ocp_toolbox.config.EXTRA_SECTIONS`).
 
     Keys
@@ -677,13 +671,12 @@ def load_plan(path, n: int | None = None) -> Plan:
         k = m // 4
         t, q, dq, ddq, u = (data[:, 0], data[:, 1:1 + k].T, data[:, 1 + k:1 + 2 * k].T,
                             data[:, 1 + 2 * k:1 + 3 * k].T, data[:, 1 + 3 * k:].T)
-        pi, label = None, path.stem
+        label = path.stem
     else:
         try:
             with np.load(path, allow_pickle=False) as z:
                 t, q, dq, ddq, u = (np.asarray(z[key], dtype=float)
                                     for key in ("t", "q", "dq", "ddq", "u"))
-                pi = float(z["pi"]) if "pi" in z and np.isfinite(z["pi"]) else None
                 label = str(z["label"]) if "label" in z else path.stem
         except (OSError, ValueError, KeyError) as exc:
             raise InputError(f"not a plan file (arrays t, q, dq, ddq, u): {exc}", src,
@@ -712,10 +705,8 @@ def load_plan(path, n: int | None = None) -> Plan:
             return np.vstack([np.interp(tt, t, ui) for ui in u])
         return u_spline(tt).T
 
-    plan = Plan(t[-1], q.shape[0], q_fun, u_fun, pi=None, source=src, label=label,
+    return Plan(t[-1], q.shape[0], q_fun, u_fun, pi=None, source=src, label=label,
                 breakpoints=t)
-    plan.file_pi = pi
-    return plan
 
 
 # =============================================================================================
@@ -893,8 +884,7 @@ class TrackingResult:
             f"{fmt(m['max_torque'])} N m"])
 
 
-def simulate(plan: Plan, model: RobotModel, plant: Plant, controller: Controller,
-             pi_input: float | None = None) -> TrackingResult:
+def simulate(plan: Plan, model: RobotModel, plant: Plant, controller: Controller) -> TrackingResult:
     """Simulate the closed loop of Section V-A on [0, T + t_hold].
 
     Parameters
@@ -905,9 +895,8 @@ def simulate(plan: Plan, model: RobotModel, plant: Plant, controller: Controller
         The controller's model: g(q) of the holding phase, and the M of the PIs.
     plant : Plant
     controller : Controller
-    pi_input : float, optional
-        The plan's PI; default ``plan.pi``, else computed by :meth:`Plan.performance_index`.
 
+    The plan's PI (``pi_input`` of the result) is ``plan.pi``, else :meth:`Plan.performance_index`.
     Returns a :class:`TrackingResult`; an integrator failure gives status 5 (never raises).
     """
     n = model.dof
@@ -923,8 +912,7 @@ def simulate(plan: Plan, model: RobotModel, plant: Plant, controller: Controller
         grid[near] = T
     starts, h = grid[:-1], np.diff(grid)
     on_sample = np.abs(starts / dt - np.round(starts / dt)) < 1e-9
-    update = on_sample.astype(float)
-    update[0] = 1.0
+    update = on_sample.astype(float)          # starts[0] = 0 is a sample
     # the torque of sample t_k acts on [t_k, t_k + Δ): the reaching law while that interval
     # lies in [0, T] (t_k < T), the holding law from t_k = T on — the switch of the
     # continuous-time law at T, sampled. (Holding u_h(T) over [T, T + Δ] would apply the
@@ -972,8 +960,7 @@ def simulate(plan: Plan, model: RobotModel, plant: Plant, controller: Controller
     dqh_all = np.hstack([dqh[:, :m], np.zeros((n, 1)) if m == steps else dqh[:, m:m + 1]])
     if m == steps and T + t_hold == T:  # no holding phase: the last point is q_h(T)
         dqh_all[:, -1] = plan.q(T, 1)[:, 0]
-    if pi_input is None:
-        pi_input = plan.pi if plan.pi is not None else plan.performance_index(model)
+    pi_input = plan.pi if plan.pi is not None else plan.performance_index(model)
     return TrackingResult(t=grid[:m + 1], q=xs[:n], dq=xs[n:], q_ref=qh_all, dq_ref=dqh_all,
                           tau_exp=accs[2 * n:3 * n], tau=accs[3 * n:], u_ff=uff[:, :m],
                           quad=quads, T=T, t_hold=t_hold, sample_time=dt, status=status,
@@ -1087,6 +1074,11 @@ def load_study(path) -> dict:
         raise ConfigError("missing key: the problem file of the study", src, "problem")
     study = dict(data)
     study["source"] = src
+    robot = data.get("plant", {}).get("robot") if isinstance(data.get("plant"), Mapping) else None
+    if isinstance(robot, Mapping) and isinstance(robot.get("path"), str):
+        # relative to the study file, also once merged into the problem file's [plant]
+        study["plant"] = dict(data["plant"], robot=dict(
+            robot, path=str((path.parent / robot["path"]).resolve())))
     study["problem"] = (path.parent / as_str(data["problem"], src, "problem")).resolve()
     if not study["problem"].is_file():
         raise ConfigError(f"problem file {study['problem']} not found", src, "problem")
@@ -1102,7 +1094,7 @@ def load_study(path) -> dict:
             as_float(data[key], src, key, positive=True)
     for key, fn in (("plant", validate_plant_table), ("controller", validate_controller_table)):
         if key in data:
-            fn(require_table(data[key], src, key), src)     # errors name the study file
+            fn(require_table(data[key], src, key), src, path.parent)   # errors name the study
     if kind in ("experiments", "friction_model"):
         exps = data.get("experiment")
         if not isinstance(exps, list) or not exps:
@@ -1301,11 +1293,11 @@ def run_experiments(study, out_dir=None, plot: bool = True) -> dict:
                                       "pi_applied_hold", "max_tracking_error",
                                       "rms_tracking_error", "final_error", "max_torque")})
         if study.get("compare_without_compensation", True):
-            off = simulate(plan, prob.model, plant,
-                           dataclasses.replace(ctrl, friction_compensation=False))
-            row["max_tracking_error_no_compensation"] = off.metrics["max_tracking_error"]
-            row["final_error_no_compensation"] = off.metrics["final_error"]
-            row["pi_applied_no_compensation"] = off.metrics["pi_applied"]
+            # with compensation already off, the comparison run is this one
+            off = simulate(plan, prob.model, plant, dataclasses.replace(
+                ctrl, friction_compensation=False)) if ctrl.friction_compensation else res
+            for k in ("max_tracking_error", "final_error", "pi_applied"):
+                row[f"{k}_no_compensation"] = off.metrics[k]
         row["message"] = res.message
         rows.append(row)
         results.append(res)

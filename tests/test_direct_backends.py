@@ -89,6 +89,7 @@ def test_settings_reaching_1e6(one_link, two_link, backend, nodes, options):
 @pytest.mark.parametrize("backend,options,order", [
     ("collocation", {"scheme": "legendre", "degree": 2}, 4.0),   # h^(2d)   (measured 4.0)
     ("collocation", {"scheme": "radau", "degree": 2}, 3.0),      # h^(2d-1) (measured 3.0-3.1)
+    ("collocation", {"scheme": "legendre", "degree": 1}, 2.0),   # midpoint (measured 1.99)
     ("direct-shooting", {"substeps": 2}, 4.0),                   # RK4      (measured 4.0)
 ])
 def test_pi_convergence_order(two_link, backend, options, order):

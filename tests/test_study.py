@@ -254,7 +254,8 @@ def test_convergence_and_period_kinds(tmp_path):
         nodes = [10, 20, 40]
     """, "conv")
     res = run_study(conv, out=tmp_path / "res", jobs=1, progress=False)
-    fit = res.spec.run_info and json.loads(
+    assert res.run > 0
+    fit = json.loads(
         (tmp_path / "res" / "conv" / "summary.json").read_text())["analysis"]["one_link/chfe"]
     assert abs(fit["rates"]["q"] - 4) < 0.25 and abs(fit["rates"]["f_m"] - 2) < 0.25
     assert (tmp_path / "res" / "conv" / "convergence.png").is_file()

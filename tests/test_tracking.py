@@ -402,3 +402,30 @@ def test_bad_study_file(tmp_path, capsys, problems_dir, text, key, words):
     path.write_text(text.replace("PROBLEM", (problems_dir / "two_link.toml").as_posix()))
     code, _, err = cli(capsys, "track", "--study", path)
     assert code == 2 and str(path) in err and key in err and words in err, err
+
+
+def test_study_plant_robot_path_is_relative_to_the_study(tmp_path, problems_dir):
+    """A study's [plant.robot] path is resolved against the study file's directory, both when
+    the study is checked and when its plant is built over the problem file's tables."""
+    import shutil
+    (tmp_path / "robots2").mkdir()
+    shutil.copy(problems_dir.parent / "robots" / "two_link_arm.urdf", tmp_path / "robots2")
+    (tmp_path / "sub").mkdir()
+    study = tmp_path / "sub" / "exp.toml"
+    study.write_text(textwrap.dedent(f"""
+        kind = "experiments"
+        problem = "{(problems_dir / 'two_link.toml').as_posix()}"
+        [plant.robot]
+        model = "urdf"
+        path = "../robots2/two_link_arm.urdf"
+        [controller]
+        kp = [30.0, 30.0]
+        kv = [7.0, 3.0]
+        [[experiment]]
+        T = 1.0
+    """))
+    loaded = tr.load_study(study)
+    problem = tr._study_problem(loaded)
+    plant = tr.Plant.from_problem(problem)
+    assert problem.tables["plant"]["robot"].dof == 2
+    assert plant is not None

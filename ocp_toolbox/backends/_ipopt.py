@@ -18,7 +18,7 @@ The NLP
 
 Solver creation
     One ``nlpsol("ipopt")`` per transcription and per set of IPOPT settings (tol, max_iterations,
-    verbose, acceptable): IPOPT options are fixed when CasADi creates the solver, so changing
+    verbose): IPOPT options are fixed when CasADi creates the solver, so changing
     ``tol`` creates (and caches) a second solver; everything else is reused. Output is quiet
     (``print_level 0``, ``print_time false``, ``sb yes``) unless ``verbose = true``.
 
@@ -191,7 +191,7 @@ class IpoptBackend(Backend):
 
     def solver(self) -> tuple[ca.Function, float]:
         """The cached ``nlpsol`` for the current IPOPT settings, and its creation time."""
-        key = tuple(self.opts[o.name] for o in IPOPT_OPTIONS if o.name != "start")
+        key = tuple(sorted(ipopt_options(self.opts).items()))    # what IPOPT is created with
         if key not in self._solvers:
             t0 = time.perf_counter()
             name = self.name.replace("-", "_") + "_ipopt"       # a valid CasADi name
@@ -199,9 +199,6 @@ class IpoptBackend(Backend):
             self._solvers[key] = (solver, time.perf_counter() - t0)
             return self._solvers[key]
         return self._solvers[key][0], 0.0
-
-    def build(self, problem: Problem) -> None:   # pragma: no cover - abstract
-        raise NotImplementedError
 
     def finish_build(self) -> None:
         """Create the default solver during the build, so that its cost counts as build time."""

@@ -102,6 +102,8 @@ def collocation_coefficients(degree: int, scheme: str):
 
 def _lagrange(points, r) -> Polynomial:
     others = np.delete(points, r)
+    if others.size == 0:          # one point: the constant 1 (degree = 1)
+        return Polynomial([1.0])
     return Polynomial.fromroots(others) / np.prod(points[r] - others)
 
 

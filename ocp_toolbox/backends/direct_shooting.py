@@ -186,8 +186,7 @@ class DirectShooting(IpoptBackend):
             ubx[u_idx] = tm
             tb = np.tile(tm, self.s_bound.size * N)
             lbg[self.n_gap:], ubg[self.n_gap:] = -tb, tb
-        else:
-            lbg[self.n_gap:], ubg[self.n_gap:] = -np.inf, np.inf
+        # without torque_max the NLP has no bound rows (torque_max is structural)
         return lbx, ubx, lbg, ubg
 
     def trajectories(self, problem: Problem, x: np.ndarray) -> dict:
@@ -210,8 +209,8 @@ class DirectShooting(IpoptBackend):
         q_traj = hermite.HermiteInterpolant(5, tf, np.stack([xs[:n], xs[n:], a]))
         nodal = {"q": np.hstack([XK[:n], b.qT[:, None]]), "dq": np.hstack([XK[n:], b.vT[:, None]]),
                  "u": u_nodal[0], "du": u_nodal[1]}
-        gaps = np.asarray(self.interval.map(N)(XK, C, T / N)[0]) - np.hstack(
-            [X, np.concatenate([b.qT, b.vT])[:, None]])
+        # each interval's end state is the last of its RK4 samples
+        gaps = S[:, :, M] - np.hstack([X, np.concatenate([b.qT, b.vT])[:, None]])
         info = {"substeps": M, "integrator": "rk4",
                 "control": "C1 cubic Hermite spline (u, du/dt at the nodes)",
                 "max_continuity_gap": float(np.max(np.abs(gaps))) if gaps.size else 0.0}

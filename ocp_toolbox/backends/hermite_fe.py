@@ -20,8 +20,8 @@ rectangular system by generalized inversion)
 
     Gauss collocation of a second-order system with s points per element is superconvergent: the
     measured errors of q and u decay as h^4 (CHFE) and h^6 (QHFE), against the paper's h^3.5 and
-    h^4 (Table 2); over-determined least-squares variants lose orders (``tests/test_convergence.py``
-    and ``studies/convergence.toml`` measure the rates).
+    h^4 (Table 2) with its over-determined, generalized-inverse system (``tests/test_convergence.py``
+    and ``studies/convergence.toml`` measure our rates; no least-squares variant is implemented).
 
 Iteration (Algorithm 2)
     The first iterate solves the system linearized about the rest state q = 0, q̇ = q̈ = 0,
@@ -102,7 +102,7 @@ class _NewtonFailure(Exception):
         self.message = message
 
 
-try:   # SciPy's kernel y += A x: A @ x adds ~5 µs of dispatch per call, a third of a small step
+try:   # SciPy's kernel y += A x, into a fixed buffer, without A @ x's dispatch and allocation
     from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
 except ImportError:   # pragma: no cover - private module moved; the public product is used
     _csr_matvec = None
@@ -267,7 +267,7 @@ class HermiteFE(Backend):
         self.norm_op = _coo(((e_ * 6 + g_) * nf + nu_) * n + i_, dof(e_ + s_, k_, i_),
                             bq[g_, nu_, s_, k_], (N * 6 * nf * n, n_dofs))[:, self.free_idx]
         self.norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
-        self._norm_mv = None
+        self._norm_mv = _MatVec(self.norm_op)
 
     # -- evaluation ---------------------------------------------------------------------------
     def _setup_evaluators(self) -> None:
@@ -361,8 +361,6 @@ class HermiteFE(Backend):
 
         With scaled unknowns h^ν d^ν/dt^ν Δq = d^ν/ds^ν Δq̃, so the norm is
         (h Σ w (d^ν/ds^ν Δq̃)²)^½."""
-        if self._norm_mv is None:
-            self._norm_mv = _MatVec(self.norm_op)
         vals = self._norm_mv(dx)
         return float(np.sqrt(h * np.dot(self.norm_w * vals, vals)))
 
@@ -404,8 +402,8 @@ class HermiteFE(Backend):
                 X[:, 0] = b.q0 + np.outer(tn / problem.T, b.qT - b.q0)
                 X[:, 1] = (b.qT - b.q0) / problem.T
                 if self.uf:
-                    u = self.oc.inverse_dynamics.map(N + 1)(X[:, 0].T, X[:, 1].T,
-                                                           np.zeros((n, N + 1)))
+                    u = self.oc.mapped("inverse_dynamics", N + 1)(X[:, 0].T, X[:, 1].T,
+                                                                  np.zeros((n, N + 1)))
                     X[:, nf] = np.asarray(u).T
             return self._impose(X, Xb), "straight line"
         if kind != "linearized":

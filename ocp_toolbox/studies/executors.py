@@ -21,7 +21,7 @@ import multiprocessing
 import os
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Callable, Hashable, Iterator, Sequence
+from collections.abc import Callable, Hashable
 from typing import Any
 
 from ..errors import InputError
@@ -47,22 +47,9 @@ class Executor(ABC):
     def pending(self) -> int:
         """Tasks submitted and not yet returned by :meth:`wait`."""
 
-    def run(self, fn: Callable[[Any], Any], tasks: Sequence[Any]) -> Iterator[tuple[int, Any]]:
-        """Submit every task and yield ``(index, result)`` as they finish."""
-        for i, t in enumerate(tasks):
-            self.submit(i, fn, t)
-        while self.pending:
-            yield from self.wait()
-
     def close(self) -> None:
         pass
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
 
 
 class SerialExecutor(Executor):

@@ -152,10 +152,9 @@ def validate_spec(spec) -> None:
             raise ConfigError(f"expected one of the study's backends ({', '.join(spec.backends)})"
                               f", got {b!r}", src, "analysis.backend")
     if spec.kind == "period":
-        from .spec import _cached_problem
-        import json
+        from .spec import entry_problem
         for e in spec.problems:
-            p = _cached_problem(str(e.file), json.dumps(e.overrides, sort_keys=True))
+            p = entry_problem(e)
             if not p.is_ivp:
                 raise ConfigError("kind = 'period' needs an initial-value problem (no qT, vT)",
                                   src, f"problem[{e.index}].file")
@@ -557,9 +556,8 @@ def _report_trajectories(spec, rows, outdir, samples_dir) -> dict:
     out = [_header(spec, f"{spec.name}: trajectories ({backend}, lowest PI found per T)")]
     summary = {}
     for e in spec.problems:
-        from .spec import _cached_problem
-        import json
-        problem = _cached_problem(str(e.file), json.dumps(e.overrides, sort_keys=True))
+        from .spec import entry_problem
+        problem = entry_problem(e)
         curves, body = [], []
         for T in e.T:
             cand = [r for r in rows if r["group"] == e.label and r["backend"] == backend and

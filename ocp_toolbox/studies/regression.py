@@ -186,18 +186,13 @@ class RegressionSpec:
 
 def load_spec(path: Path | str) -> RegressionSpec:
     """``studies/regression.toml``: points, nodes rules and rtol per backend."""
-    from ..backends import BACKENDS
     from ..config import read_toml
-    from .spec import _nodes
+    from .spec import _backends, _nodes
     path = Path(path)
     src = str(path)
     data = read_toml(path)
     check_keys(data, ["description", "backends", "nodes", "rtol", "point"], src, "")
-    backends = data.get("backends", "all")
-    if backends == "all":
-        backends = list(BACKENDS)
-    elif not isinstance(backends, list):
-        raise ConfigError('expected "all" or a list of backend names', src, "backends")
+    backends = _backends(data.get("backends", "all"), src)
     nodes = {}
     for b, v in require_table(data.get("nodes", {}), src, "nodes").items():
         rule = _nodes(v, src, f"nodes.{b}")

@@ -51,8 +51,6 @@ from ..io import write_text
 #: status values that are a final outcome (a rerun would give the same)
 SOLVER_STATUSES = ("converged", "max_iterations", "singular", "diverged", "infeasible", "failed")
 FINAL_STATUSES = SOLVER_STATUSES + ("skipped", "unsupported")
-#: recomputed on every run (``unavailable`` backends may have been registered since)
-RETRY_STATUSES = ("error", "unavailable")
 
 _F, _I, _S, _B, _V = "float", "int", "str", "bool", "vector"
 COLUMNS: list[tuple[str, str]] = [

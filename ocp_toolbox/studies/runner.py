@@ -310,7 +310,7 @@ def run_study(study: Path | str | StudySpec, out: Path | str = "results", jobs: 
         except (OSError, ValueError):
             pass
     analysis = kinds.report(spec, ordered, outdir, samples_dir)
-    write_json(outdir / "summary.json", _summary(spec, result, ex, jobs, fresh, analysis))
+    write_json(outdir / "summary.json", _summary(spec, result, ex, fresh, analysis))
     return result
 
 
@@ -351,12 +351,9 @@ def _prune(directory: Path, keep: set[str]) -> None:
             p.unlink()
 
 
-def _summary(spec, result: StudyResult, ex, jobs, fresh, analysis) -> dict:
+def _summary(spec, result: StudyResult, ex, fresh, analysis) -> dict:
     from ..backends import BACKENDS
-    try:
-        source = kinds.study_path(spec)
-    except ValueError:
-        source = str(spec.source)
+    source = kinds.study_path(spec)
     return {
         "study": spec.name,
         "kind": spec.kind,

@@ -220,9 +220,6 @@ class StudySpec:
             self._cases = _expand(self)
         return self._cases
 
-    def problem_entry(self, label: str) -> ProblemEntry:
-        return next(p for p in self.problems if p.label == label)
-
 
 # -- parsing -------------------------------------------------------------------------------------
 def load_study(path: Path | str) -> StudySpec:
@@ -470,8 +467,12 @@ def _problem_entry(table, i, src, base, cont_default, backends, starts) -> Probl
     if not _NAME_RE.match(label):
         raise ConfigError(f"expected a label of letters, digits, '_', '-', '.', got {label!r}",
                           src, f"{pre}.label")
+    _PROBLEMS[_problem_key(file, overrides)] = problem
     digest = hashlib.sha1(file.read_bytes())
     digest.update(json.dumps(overrides, sort_keys=True).encode())
+    from ..models.urdf import UrdfModel
+    if isinstance(problem.model, UrdfModel):     # the robot's files are part of the problem
+        digest.update(repr(problem.model.key).encode())
     T = _values(table["T"], src, f"{pre}.T") if "T" in table else (problem.T,)
     qT: tuple = (None,)
     if "qT" in table:
@@ -520,24 +521,35 @@ def _default_nodes(entry: ProblemEntry, backend: str) -> int | None:
     from ..backends import BACKENDS
     if backend not in BACKENDS:
         return None
-    problem = _cached_problem(str(entry.file), json.dumps(entry.overrides, sort_keys=True))
-    return problem.solver.nodes_for(backend) or BACKENDS[backend].default_nodes
+    return entry_problem(entry).solver.nodes_for(backend) or BACKENDS[backend].default_nodes
 
 
+#: loaded problems, keyed by file, overrides and the file's content (an edited file reloads)
 _PROBLEMS: dict = {}
 
 
-def _cached_problem(file: str, overrides_json: str):
+def _problem_key(file, overrides: dict) -> tuple:
+    file = Path(file)
+    return (str(file), json.dumps(overrides, sort_keys=True),
+            hashlib.sha1(file.read_bytes()).hexdigest())
+
+
+def _cached_problem(file, overrides: dict):
     from ..config import load_problem
-    key = (file, overrides_json)
+    key = _problem_key(file, overrides)
     if key not in _PROBLEMS:
-        _PROBLEMS[key] = load_problem(file, overrides=json.loads(overrides_json or "{}"))
+        _PROBLEMS[key] = load_problem(file, overrides=overrides)
     return _PROBLEMS[key]
+
+
+def entry_problem(entry: ProblemEntry):
+    """The :class:`~ocp_toolbox.problem.Problem` of a study's ``[[problem]]`` entry."""
+    return _cached_problem(entry.file, entry.overrides)
 
 
 def case_problem(case: Case):
     """The :class:`~ocp_toolbox.problem.Problem` of a case (T and q(T) applied)."""
-    p = _cached_problem(case.problem_file, case.overrides or "{}")
+    p = _cached_problem(case.problem_file, json.loads(case.overrides or "{}"))
     changes = {"T": case.T}
     if case.qT is not None:
         changes["qT"] = list(case.qT)
@@ -580,9 +592,7 @@ def _expand(spec: StudySpec) -> list[Case]:
                    f"(registered: {', '.join(BACKENDS)})")
         else:
             try:
-                problem = _cached_problem(str(entry.file), json.dumps(entry.overrides,
-                                                                      sort_keys=True))
-                BACKENDS[backend].check_problem(problem)
+                BACKENDS[backend].check_problem(entry_problem(entry))
             except InputError as exc:
                 static, msg = "unsupported", exc.detail
         return Case(case_id=_hash(ident), order=0, group=entry.label, problem=entry.name,
