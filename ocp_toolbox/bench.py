@@ -251,10 +251,11 @@ def _speedup(wp, backend, tol) -> float | None:
     return b["solve_time_s"] / a["solve_time_s"] if (a and b) else None
 
 
-#: a context row of the head-to-head run, not part of the target: CHFE stopped at ‖Δq‖ < 1e-8
-#: (IPOPT's default tol is 1e-8 too). Newton converges quadratically, so this drops the last,
-#: confirming step; the PI error is measured again
-LOOSE_CHFE = ("chfe", {"tol": 1e-8})
+#: a context row of the head-to-head run, not part of the target: CHFE with every perturbation
+#: step exact (``last_step = "newton"``, the paper's loop as written), against the default, whose
+#: confirming last step reuses the factorized Newton matrix; same N, same tol, same PI
+EXACT_LOOP_CHFE = ("chfe", {"last_step": "newton"})
+EXACT_LOOP_LABEL = "chfe last_step=newton"
 
 
 def _alternate(problem, runs: dict, order: list, rounds: int) -> tuple[dict, dict]:
@@ -281,7 +282,7 @@ def _quartiles(times) -> dict:
 def head_to_head(wp, quick: bool) -> list[dict]:
     """The fastest setting of CHFE and of collocation that reaches PI error <= 1e-6 (two_link,
     T = 1), each at its default tolerances, timed in alternation, solve for solve, so that a slow
-    phase of the machine hits both; plus CHFE at the same N with ``LOOSE_CHFE``'s tolerance.
+    phase of the machine hits both; plus CHFE at the same N with ``EXACT_LOOP_CHFE``.
 
     Their ladders are plain resolutions (no per-rung options)."""
     best = {b: _fastest(wp, b) for b in ("chfe", "collocation")}
@@ -289,15 +290,15 @@ def head_to_head(wp, quick: bool) -> list[dict]:
         return []
     runs = {"chfe": ("chfe", best["chfe"]["nodes"], {}),
             "collocation": ("collocation", best["collocation"]["nodes"], {}),
-            "chfe tol=1e-8": (LOOSE_CHFE[0], best["chfe"]["nodes"], LOOSE_CHFE[1])}
+            EXACT_LOOP_LABEL: (EXACT_LOOP_CHFE[0], best["chfe"]["nodes"], EXACT_LOOP_CHFE[1])}
     # every CHFE solve follows a collocation solve (and each collocation solve a CHFE one), so
     # the context row does not warm the caches for the target's row
-    order = ["chfe", "collocation", "chfe tol=1e-8", "collocation"]
+    order = ["chfe", "collocation", EXACT_LOOP_LABEL, "collocation"]
     times, last = _alternate(load_problem(PROBLEMS / "two_link.toml"), runs, order,
                              3 if quick else 41)
     pi_ref = best["chfe"]["pi_ref"]
     return [{"backend": b, "label": label, "nodes": nodes,
-             "options": " ".join(f"{k}={v:g}" for k, v in opts.items()),
+             "options": " ".join(f"{k}={v}" for k, v in opts.items()),
              "converged": last[label].converged, "iterations": last[label].niter,
              "pi_rel_error": (abs(last[label].pi - pi_ref) / pi_ref
                               if last[label].converged else None),
@@ -326,9 +327,9 @@ def targets(wp, sn, nl, bt, hh, ls=None) -> list[dict]:
     out.append({"target": "CHFE time / collocation time to PI error <= 1e-6 (two_link, T = 1)",
                 "goal": "<= 0.1", "measured": ratio,
                 "met": None if ratio is None else ratio <= 0.1})
-    if "chfe tol=1e-8" in med and "collocation" in med:
-        out.append({"target": "(context) CHFE with tol = 1e-8 / collocation, same N",
-                    "goal": "-", "measured": med["chfe tol=1e-8"] / med["collocation"],
+    if EXACT_LOOP_LABEL in med and "collocation" in med:
+        out.append({"target": "(context) the same with every CHFE step exact (last_step = newton)",
+                    "goal": "-", "measured": med[EXACT_LOOP_LABEL] / med["collocation"],
                     "met": None})
     if ls is not None and (ls["small"], ls["large"]) == (100, 3200):
         lin = ls["ratio"]

@@ -26,12 +26,15 @@ def test_head_to_head_times_the_fastest_settings_in_alternation():
           dict(row, backend="collocation", nodes=10, pi_rel_error=3e-7, solve_time_s=7e-3)]
     hh = head_to_head(wp, quick=True)
     by = {r["label"]: r for r in hh}
-    assert set(by) == {"chfe", "collocation", "chfe tol=1e-8"}
+    assert set(by) == {"chfe", "collocation", "chfe last_step=newton"}
     assert by["chfe"]["nodes"] == 25                  # the fastest row that reaches 1e-6
     assert all(r["converged"] and r["pi_rel_error"] < 1e-6 for r in hh)
     assert (by["chfe"]["solves"], by["collocation"]["solves"]) == (3, 6)   # one before each CHFE
-    # the looser tolerance stops one confirming Newton step earlier at the same PI
-    assert by["chfe tol=1e-8"]["iterations"] == by["chfe"]["iterations"] - 1
+    # the exact loop takes as many steps, the last one exact instead of simplified, same PI
+    exact = by["chfe last_step=newton"]
+    assert exact["options"] == "last_step=newton"
+    assert exact["iterations"] == by["chfe"]["iterations"]
+    assert abs(exact["pi_rel_error"] - by["chfe"]["pi_rel_error"]) < 1e-12
     t = {x["target"]: x for x in targets([], [], [], {"build_cold_s": 0.1,
                                                     "build_second_solve_s": 0.0,
                                                     "second_solve_reused": True}, hh)}

@@ -33,6 +33,15 @@ Iteration (Algorithm 2)
     is factorized once per step. Iteration stops when ‖Δq‖ < ``tol`` in the paper's norm ‖·‖₃
     (CHFE) or ‖·‖₅ (QHFE) of Section III-B.
 
+    The last perturbation (``last_step = "simplified"``, default): once the contraction of the
+    last two steps, Θ = ‖Δq_k‖ / ‖Δq_k-1‖, predicts the next step below ``tol`` (Θ ‖Δq_k‖ < tol),
+    that step is computed with the Newton matrix already factorized, J(x_k-1), instead of a new
+    one: Δ̄ = -J(x_k-1)⁻¹ F(x_k), Deuflhard's simplified Newton correction. It differs from the
+    exact step by a relative O(‖Δq_k‖) (about 1e-8 where it is taken), so the test ‖Δ̄q‖ < tol
+    and the returned iterate are the exact loop's to rounding, at the cost of a residual
+    evaluation and a triangular solve instead of a full step. If ‖Δ̄q‖ ≥ tol, the step is not
+    taken and the exact step follows. ``last_step = "newton"`` takes every step exactly.
+
 Options
     tol : float, default 1e-10
         Termination threshold on ‖Δq‖₃ or ‖Δq‖₅ (rad · s^½).
@@ -43,6 +52,8 @@ Options
         straight line from q0 to qT (q0 + v0 t for an initial-value problem) with u from the
         inverse dynamics (2). A :class:`~ocp_toolbox.solution.Solution` passed as ``start`` is
         used instead, time-rescaled to this T (continuation in T, or a start from another backend).
+    last_step : {"simplified", "newton"}, default "simplified"
+        How the last, confirming perturbation is computed (see Iteration above).
     damping : {"none", "armijo"}, default "none"
         ``"armijo"`` halves the step until the collocation residual's 2-norm decreases
         sufficiently (at most 30 halvings); ``"none"`` is the paper's full step.
@@ -57,12 +68,15 @@ Status codes: 0 converged, 1 maximum iterations, 2 singular Newton matrix, 3 non
 (see :mod:`ocp_toolbox.solution`).
 
 References
+    P. Deuflhard, *Newton Methods for Nonlinear Problems*, Springer, 2004, Sec. 2.1 (simplified
+    Newton corrections for the convergence monitor and the termination test).
     J. A. Rojas-Quintero, J. Villalobos-Chin, V. Santibañez, "Optimal control of robotic systems
     using finite elements for time integration of covariant control equations," IEEE Access 9,
     104980–105001, 2021.
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -83,6 +97,9 @@ _COMMON_OPTIONS = (
     Option("max_iterations", 50, "maximum number of perturbation (Newton) steps", int, minimum=1),
     Option("start", "linearized", "initial iterate: the system linearized about q = 0 (the "
            "paper's), or a straight line", str, choices=("linearized", "straight")),
+    Option("last_step", "simplified", "'simplified': the last, confirming perturbation reuses the "
+           "factorized Newton matrix once the contraction predicts it below tol; 'newton': every "
+           "step exact", str, choices=("simplified", "newton")),
     Option("damping", "none", "'armijo': backtracking on the residual norm; 'none': full steps",
            str, choices=("none", "armijo")),
     Option("linear_solver", "banded", "LAPACK banded LU or SuperLU", str,
@@ -153,7 +170,7 @@ class _StepOperators:
         self.ab = np.zeros((fe.ldab, fe.n_free), order="F")
         self.band_mv = _MatVec(self.band, self.ab.reshape(-1, order="F"))
         assert np.shares_memory(self.band_mv.out, self.ab)
-        self.start_lu = None      # LU of the rest-state linearization, see _linearized_solve
+        self.start_map = None     # the linearized start as a map of the boundary values
 
 
 class HermiteFE(Backend):
@@ -237,9 +254,12 @@ class HermiteFE(Backend):
         self.jnz = np.zeros(P * nnz)
         self.r_only = np.zeros((P, m))
         self._evaluators = None
+        self._evaluators_final = False
         self._setup_evaluators()
         self._ops = None          # per-h operators, see _operators
         self._lin = None          # the rest-state linearization, see _linearization
+        self._factors = None      # the last Newton matrix's factors, see linear_solve
+        self._nodes_t = None      # the node times of the last T (copied into each solution)
         # assembly operator: Jacobian nonzeros (scaled by h^-ν) -> band storage of the matrix
         j_qu, j_nu, j_i = jc // (3 * n), (jc // n) % 3, jc % n
         self.j_nu = j_nu
@@ -263,11 +283,12 @@ class HermiteFE(Backend):
         e_, g_, nu_, s_, k_, i_ = np.meshgrid(np.arange(N), np.arange(6), np.arange(nf),
                                               np.arange(2), np.arange(nf), np.arange(n),
                                               indexing="ij")
-        # acting on the free unknowns (the fixed ones never change)
-        self.norm_op = _coo(((e_ * 6 + g_) * nf + nu_) * n + i_, dof(e_ + s_, k_, i_),
-                            bq[g_, nu_, s_, k_], (N * 6 * nf * n, n_dofs))[:, self.free_idx]
-        self.norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
-        self._norm_mv = _MatVec(self.norm_op)
+        # acting on the free unknowns (the fixed ones never change); the quadratic form's Gram
+        # matrix G = Bᵀ W B is banded and much smaller than B
+        norm_op = _coo(((e_ * 6 + g_) * nf + nu_) * n + i_, dof(e_ + s_, k_, i_),
+                       bq[g_, nu_, s_, k_], (N * 6 * nf * n, n_dofs))[:, self.free_idx]
+        norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
+        self._norm_gram = _MatVec(norm_op.T @ scipy.sparse.diags(norm_w) @ norm_op)
 
     # -- evaluation ---------------------------------------------------------------------------
     def _setup_evaluators(self) -> None:
@@ -275,6 +296,11 @@ class HermiteFE(Backend):
 
         Uses the compiled functions as soon as they are ready (option ``jit``); until then the
         interpreted ones, with identical results."""
+        if self._evaluators_final:
+            return
+        # nothing better can come once compilation has ended (compiled, or impossible) or is
+        # off; asked first, so that a compilation ending meanwhile is picked up next time
+        final = self.opts.get("jit", "auto") != "auto" or self.oc.compile_seconds() is not None
         if self.opts.get("jit", "auto") == "auto":
             rj, r = self.oc.hot(self._rj_name), self.oc.hot(self._r_name)
             self.jit_status = codegen.last_status(self._rj_name)
@@ -282,6 +308,7 @@ class HermiteFE(Backend):
             rj, r = getattr(self.oc, self._rj_name), getattr(self.oc, self._r_name)
             self.jit_status = "off"
         if self._evaluators is not None and self._evaluators[0] is rj:
+            self._evaluators_final = final
             return
         buf_rj, eval_rj = rj.map(self.P).buffer()
         buf_rj.set_arg(0, memoryview(self.z))
@@ -292,6 +319,7 @@ class HermiteFE(Backend):
         buf_r.set_res(0, memoryview(self.r_only))
         self._evaluators = (rj, buf_rj, buf_r)     # the buffers must outlive their evaluators
         self._eval_rj, self._eval_r = eval_rj, eval_r
+        self._evaluators_final = final
 
     def _scale(self, h: float) -> np.ndarray:
         """h^k for every entry of x̃ (x̃ = X h^k)."""
@@ -323,24 +351,41 @@ class HermiteFE(Backend):
     def linear_solve(self, jnz: np.ndarray, rhs: np.ndarray, h: float) -> np.ndarray:
         """Assemble the Newton matrix from the point-Jacobian nonzeros and solve it.
 
-        ``rhs`` is overwritten."""
+        ``rhs`` is overwritten. The factors are kept (:attr:`_factors`) until the next
+        assembly, for :meth:`factored_solve`."""
+        self._factors = None
         if self.opts["linear_solver"] == "banded":
             ops = self._operators(h)
             ops.band_mv(jnz)                   # into ops.ab, which the LU overwrites
-            ab = ops.ab
-            _, _, x, info = scipy.linalg.lapack.dgbsv(self.kl, self.ku, ab, rhs,
-                                                      overwrite_ab=1, overwrite_b=1)
+            lu, piv, x, info = scipy.linalg.lapack.dgbsv(self.kl, self.ku, ops.ab, rhs,
+                                                         overwrite_ab=1, overwrite_b=1)
             if info > 0:
                 raise _NewtonFailure(2, f"singular Newton matrix (zero pivot {info} in the "
                                         "banded LU)")
             if info < 0:   # pragma: no cover - argument error
                 raise RuntimeError(f"dgbsv argument {-info} invalid")
+            self._factors = (h, lu, piv)
             return x
         A = self._csc_matrix(jnz * self._operators(h).jac_scale)
         try:
-            return scipy.sparse.linalg.splu(A).solve(rhs)
+            lu = scipy.sparse.linalg.splu(A)
         except RuntimeError as exc:
             raise _NewtonFailure(2, f"singular Newton matrix ({exc})") from None
+        self._factors = (h, lu, None)
+        return lu.solve(rhs)
+
+    def factored_solve(self, rhs: np.ndarray, h: float) -> np.ndarray | None:
+        """Solve with the Newton matrix factorized last (``rhs`` is overwritten), or None when
+        there is none for this h."""
+        if self._factors is None or self._factors[0] != h:
+            return None
+        _, lu, piv = self._factors
+        if piv is None:
+            return lu.solve(rhs)
+        x, info = scipy.linalg.lapack.dgbtrs(lu, self.kl, self.ku, rhs, piv, overwrite_b=1)
+        if info != 0:   # pragma: no cover - argument error
+            raise RuntimeError(f"dgbtrs argument {-info} invalid")
+        return x
 
     def _csc_matrix(self, jsc):
         if self._csc_op is None:
@@ -360,9 +405,10 @@ class HermiteFE(Backend):
         quadrature per element.
 
         With scaled unknowns h^ν d^ν/dt^ν Δq = d^ν/ds^ν Δq̃, so the norm is
-        (h Σ w (d^ν/ds^ν Δq̃)²)^½."""
-        vals = self._norm_mv(dx)
-        return float(np.sqrt(h * np.dot(self.norm_w * vals, vals)))
+        (h Σ w (d^ν/ds^ν Δq̃)²)^½ = (h Δx̃ᵀ G Δx̃)^½ with the Gram matrix G of the quadrature."""
+        quad = float(np.dot(dx, self._norm_gram(dx)))
+        # G is positive definite on Δq: a negative quad is rounding, |quad| its size (NaN stays)
+        return math.sqrt(h * abs(quad))
 
     # -- starts -------------------------------------------------------------------------------
     def _boundary_nodal(self, problem: Problem) -> np.ndarray:
@@ -379,8 +425,21 @@ class HermiteFE(Backend):
         return X
 
     def _start(self, problem: Problem, start, tn, h):
-        """Initial nodal values X (N+1, F, n), unscaled, and a description."""
+        """Initial scaled nodal values x̃ and a description."""
         n, N, nf = self.model.dof, self.nodes, self.nf
+        scale = self._scale(h)
+        kind = None if isinstance(start, Solution) else (start or self.opts["start"])
+        if kind == "linearized":
+            # Algorithm 2, lines 2-3: solve the system linearized about the rest state z̄ = 0:
+            # r(z) ≈ r̄ + J̄ z at every point, with the boundary values imposed.
+            fixed_idx, start_map = self._start_map(h)
+            bv = problem.boundary
+            b = np.concatenate([bv.q0, bv.v0] if problem.is_ivp else [bv.q0, bv.v0, bv.qT, bv.vT])
+            b *= scale[fixed_idx]
+            xs = np.zeros(self.n_dofs)
+            xs[fixed_idx] = b
+            xs[self.free_idx] = start_map[:, 0] + start_map[:, 1:] @ b
+            return xs, "linearized system (about q = 0)"
         Xb = self._boundary_nodal(problem)
         if isinstance(start, Solution):
             if start.problem.n != n:
@@ -390,8 +449,8 @@ class HermiteFE(Backend):
             X[:, :nf] = z[:nf].transpose(2, 0, 1)
             if self.uf:
                 X[:, nf:] = z[3:3 + nf].transpose(2, 0, 1)
-            return self._impose(X, Xb), f"solution of {start.backend} (T = {start.T:g} s, rescaled)"
-        kind = start or self.opts["start"]
+            return (self._impose(X, Xb).ravel() * scale,
+                    f"solution of {start.backend} (T = {start.T:g} s, rescaled)")
         if kind == "straight":
             b = problem.boundary
             X = np.zeros((N + 1, self.F, n))
@@ -405,41 +464,39 @@ class HermiteFE(Backend):
                     u = self.oc.mapped("inverse_dynamics", N + 1)(X[:, 0].T, X[:, 1].T,
                                                                   np.zeros((n, N + 1)))
                     X[:, nf] = np.asarray(u).T
-            return self._impose(X, Xb), "straight line"
-        if kind != "linearized":
-            raise ValueError(f"unknown start {kind!r}")
-        # Algorithm 2, lines 2-3: solve the system linearized about the rest state z̄ = 0:
-        # r(z) ≈ r̄ + J̄ z at every point, with the boundary values imposed.
-        rbar, jbar, jnz = self._linearization
-        X0 = self._impose(np.zeros((N + 1, self.F, n)), Xb)
-        scale = self._scale(h)
-        xs0 = X0.ravel() * scale
-        self._set_jet(xs0, h)
-        f_lin = (rbar[None, :] + self.z @ jbar.T).ravel()
-        dx = self._linearized_solve(jnz, -f_lin, h)
-        xs = xs0.copy()
-        xs[self.free_idx] += dx
-        return (xs / scale).reshape(N + 1, self.F, n), "linearized system (about q = 0)"
+            return self._impose(X, Xb).ravel() * scale, "straight line"
+        raise ValueError(f"unknown start {kind!r}")
 
-    def _linearized_solve(self, jnz: np.ndarray, rhs: np.ndarray, h: float) -> np.ndarray:
-        """Solve with the Newton matrix of the rest-state linearization. It depends on h only,
-        so its banded LU is kept with the per-h operators: a sweep over boundary values pays
-        one triangular solve for the start, not a factorization."""
-        if self.opts["linear_solver"] != "banded":
-            return self.linear_solve(jnz, rhs, h)
+    def _start_map(self, h: float):
+        """The linearized start as an affine map of the (scaled) boundary values b.
+
+        The linearized residual is r̄ + J̄ z(x̃) at every point, and z is linear in x̃, whose only
+        nonzeros at the start are b: f_lin = r̄ₜ + K b. Its solution Δx̃ = -A⁻¹ r̄ₜ - A⁻¹K b, with
+        the rest-state Newton matrix A, depends on h only, so the columns S = -A⁻¹ [r̄ₜ, K] are
+        computed once per h (one factorization, 1 + dim b right-hand sides): a sweep over
+        boundary values then pays one small dense product for its start."""
         ops = self._operators(h)
-        if ops.start_lu is None:
-            lu, piv, info = scipy.linalg.lapack.dgbtrf(np.array(ops.band @ jnz).reshape(
-                (self.ldab, self.n_free), order="F"), self.kl, self.ku)
-            ops.start_lu = (lu, piv, info)
-        lu, piv, info = ops.start_lu
-        if info > 0:
-            raise _NewtonFailure(2, f"singular linearized system (zero pivot {info} in the "
-                                    "banded LU)")
-        x, info = scipy.linalg.lapack.dgbtrs(lu, self.kl, self.ku, rhs, piv, overwrite_b=1)
-        if info != 0:   # pragma: no cover - argument error
-            raise RuntimeError(f"dgbtrs argument {-info} invalid")
-        return x
+        if ops.start_map is None:
+            rbar, jbar, jnz = self._linearization
+            fixed_idx = np.nonzero(self.fixed.ravel())[0]
+            # z depends on b at the points of the first (and last) element only
+            nz6 = 6 * self.model.dof
+            jz = ops.jet[:, fixed_idx].tocoo()
+            pts, inv = np.unique(jz.row // nz6, return_inverse=True)
+            jz_d = np.zeros((pts.size, nz6, fixed_idx.size))
+            np.add.at(jz_d, (inv, jz.row % nz6, jz.col), jz.data)
+            K = np.zeros((self.P, self.m, fixed_idx.size))
+            K[pts] = np.einsum("rc,pcf->prf", jbar, jz_d)
+            rhs = -np.asfortranarray(np.column_stack([np.tile(rbar, self.P),
+                                                      K.reshape(self.P * self.m, -1)]))
+            try:
+                ops.start_map = (fixed_idx, self.linear_solve(jnz, rhs, h))
+            except _NewtonFailure as fail:
+                ops.start_map = _NewtonFailure(
+                    2, fail.message.replace("Newton matrix", "linearized system"))
+        if isinstance(ops.start_map, _NewtonFailure):
+            raise ops.start_map
+        return ops.start_map
 
     @property
     def _linearization(self):
@@ -457,33 +514,49 @@ class HermiteFE(Backend):
         self._setup_evaluators()
         N, n, T = self.nodes, self.model.dof, problem.T
         h = T / N
-        tn = np.linspace(0.0, T, N + 1)
+        if self._nodes_t is None or self._nodes_t[-1] != T:
+            self._nodes_t = np.linspace(0.0, T, N + 1)
+        tn = self._nodes_t
         scale = self._scale(h)
         tol, max_it = self.opts["tol"], self.opts["max_iterations"]
+        simplified_last = self.opts.get("last_step", "simplified") == "simplified"
         history: list[dict] = []
         status, message, niter = 1, "", 0
         xs = None
         start_kind = ""
         with np.errstate(all="ignore"):
             try:
-                X, start_kind = self._start(problem, start, tn, h)
-                xs = X.ravel() * scale
-                if not np.all(np.isfinite(xs)):
+                xs, start_kind = self._start(problem, start, tn, h)
+                if not np.isfinite(xs).all():
                     raise _NewtonFailure(3, "the start contains non-finite values")
+                prev, try_simplified = None, False
                 for it in range(1, max_it + 1):
-                    xs, entry = self.newton_step(xs, h, it)
+                    entry = None
+                    if try_simplified:
+                        xs_new, entry = self.simplified_step(xs, h, it, tol)
+                        if entry is not None:
+                            xs = xs_new
+                    if entry is None:
+                        xs, entry = self.newton_step(xs, h, it)
                     step = entry["step_norm"]
                     niter = it
                     history.append(entry)
                     if callback is not None:
                         callback(dict(entry, backend=self.name))
-                    if not np.isfinite(step):
+                    if not math.isfinite(step):
                         raise _NewtonFailure(3, f"non-finite step norm at iteration {it}")
                     if step < tol:
                         status = 0
+                        how = (", the last a simplified Newton step" if entry["simplified"]
+                               else "")
                         message = (f"‖Δq‖ = {step:.3e} < tol = {tol:g} after {it} perturbation "
-                                   f"steps (start: {start_kind})")
+                                   f"steps{how} (start: {start_kind})")
                         break
+                    # the contraction Θ = step / prev predicts the next step as Θ · step
+                    try_simplified = (simplified_last and entry["alpha"] == 1.0
+                                      and prev is not None and step < prev
+                                      and step * step < tol * prev)
+                    prev = step
                 else:
                     status = 1
                     message = (f"maximum number of iterations ({max_it}) reached: last "
@@ -493,14 +566,15 @@ class HermiteFE(Backend):
             except _NewtonFailure as fail:
                 status, message = fail.status, fail.message + (
                     f" (start: {start_kind})" if start_kind else "")
-        final_res = float("nan")
-        if xs is not None and np.all(np.isfinite(xs)):
-            with np.errstate(all="ignore"):
-                final_res = float(np.max(np.abs(self.residual(xs, h))))
+            final_res = float("nan")
+            if xs is not None and np.isfinite(xs).all():
+                self._set_jet(xs, h)
+                self._eval_r()
+                final_res = float(np.abs(self.r_only).max())
         solve_time = time.perf_counter() - t0
         X = (xs / scale).reshape(N + 1, self.F, n) if xs is not None \
             else self._boundary_nodal(problem)
-        return self._solution(problem, X, tn, status, message, niter, history, solve_time,
+        return self._solution(problem, X, tn.copy(), status, message, niter, history, solve_time,
                               final_res, start_kind)
 
     def newton_step(self, xs: np.ndarray, h: float, it: int = 1):
@@ -509,10 +583,10 @@ class HermiteFE(Backend):
         Returns the new scaled nodal values and the iteration record; raises _NewtonFailure."""
         r, jnz = self.evaluate(xs, h)
         res_norm = float(np.abs(r).max())
-        if not np.isfinite(res_norm):      # a non-finite Jacobian shows in dx below
+        if not math.isfinite(res_norm):    # a non-finite Jacobian shows in dx below
             raise _NewtonFailure(3, f"non-finite residual at iteration {it}")
         dx = self.linear_solve(jnz, -r, h)
-        if not np.all(np.isfinite(dx)):
+        if not np.isfinite(dx).all():
             raise _NewtonFailure(3, f"non-finite Newton step at iteration {it}")
         alpha = 1.0
         if self.opts["damping"] == "armijo":
@@ -521,7 +595,30 @@ class HermiteFE(Backend):
         xs = xs.copy()
         xs[self.free_idx] += dx
         return xs, {"iteration": it, "step_norm": self._step_norm(dx, h),
-                    "residual_norm": res_norm, "alpha": alpha}
+                    "residual_norm": res_norm, "alpha": alpha, "simplified": False}
+
+    def simplified_step(self, xs: np.ndarray, h: float, it: int, tol: float):
+        """The simplified Newton step Δ̄ = -J(x_prev)⁻¹ F(xs), with the factors of the last
+        Newton matrix (see the module docstring, Iteration).
+
+        Returns the new values and the iteration record if ‖Δ̄q‖ < ``tol``; otherwise
+        ``(xs, None)``: the step is not taken, and an exact step follows."""
+        self._set_jet(xs, h)
+        self._eval_r()
+        r = self.r_only.reshape(-1)
+        res_norm = float(np.abs(r).max())
+        if not math.isfinite(res_norm):
+            return xs, None
+        dx = self.factored_solve(-r, h)
+        if dx is None:
+            return xs, None
+        step = self._step_norm(dx, h)
+        if not step < tol or not np.isfinite(dx).all():
+            return xs, None
+        xs = xs.copy()
+        xs[self.free_idx] += dx
+        return xs, {"iteration": it, "step_norm": step, "residual_norm": res_norm, "alpha": 1.0,
+                    "simplified": True}
 
     def _armijo(self, xs, dx, r, h) -> float:
         f0 = float(r @ r)
