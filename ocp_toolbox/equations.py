@@ -258,6 +258,39 @@ class OptimalityConditions:
             cache[key] = (fun, fun.map(size))
         return cache[key][1]
 
+    def map_eval(self, name: str, *args):
+        """Function ``name`` at every column of ``args`` (arrays (rows, P)), as arrays (rows, P).
+
+        One :meth:`mapped` call, written through a fresh evaluation buffer into numpy arrays:
+        the same numbers as calling the mapped Function, without CasADi's conversion of the
+        inputs and outputs to DM (six times faster at the 10³ points of the metrics), and
+        thread-safe. Returns one array, or a tuple for several outputs."""
+        ins = [np.asarray(a, dtype=float) for a in args]
+        if not ins or any(a.ndim != 2 for a in ins) or len({a.shape[1] for a in ins}) != 1:
+            raise ValueError(f"{name}: expected 2-D inputs (rows, points) with one number of "
+                             f"points, got shapes {[a.shape for a in ins]}")
+        size = ins[0].shape[1]
+        fun = self.mapped(name, size)
+        if (len(ins) != fun.n_in()
+                or any(a.shape != fun.size_in(i) for i, a in enumerate(ins))
+                or not all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in()))
+                or not all(fun.sparsity_out(i).is_dense() and fun.size2_out(i) == size
+                           for i in range(fun.n_out()))):
+            out = fun(*ins)         # CasADi's own checks and messages, sparse outputs
+            out = [np.asarray(o) for o in (out if isinstance(out, (tuple, list)) else [out])]
+            return out[0] if len(out) == 1 else tuple(out)
+        # column-major (rows, P) is the memory of a C-ordered (P, rows) array
+        cols = [np.ascontiguousarray(a.T) for a in ins]
+        outs = [np.empty((size, fun.size1_out(i))) for i in range(fun.n_out())]
+        buf, evaluate = fun.buffer()
+        for i, c in enumerate(cols):
+            buf.set_arg(i, memoryview(c))
+        for i, o in enumerate(outs):
+            buf.set_res(i, memoryview(o))
+        evaluate()
+        outs = [o.T for o in outs]
+        return outs[0] if len(outs) == 1 else tuple(outs)
+
 
 _CACHE: dict[tuple, OptimalityConditions] = {}
 

@@ -59,14 +59,14 @@ def evaluate(solution: "Solution") -> dict:
             nan = float("nan")
             return {"pi": nan, "f_m": nan, "f_c": None if problem.is_ivp else nan,
                     "boundary_error": nan, "rms_torque": nan}
-        r = np.asarray(oc.mapped("residual", t.size)(z))
+        r = oc.map_eval("residual", z)
         out["f_m"] = float(np.sqrt(np.sum(w * np.sum(r[:n] ** 2, axis=0))))
         if problem.is_ivp:
             out["f_c"] = None
             out["pi"] = None
         else:
             out["f_c"] = float(np.sqrt(np.sum(w * np.sum(r[n:] ** 2, axis=0))))
-            gamma = np.asarray(oc.mapped("cost_integrand", t.size)(z[:n], z[3 * n:4 * n]))
+            gamma = oc.map_eval("cost_integrand", z[:n], z[3 * n:4 * n])
             out["pi"] = float(np.sum(w * gamma.ravel()))
         u = z[3 * n:4 * n]
         out["rms_torque"] = float(np.sqrt(np.sum(w * np.sum(u**2, axis=0)) / T))

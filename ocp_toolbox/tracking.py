@@ -580,7 +580,7 @@ class Plan:
         t = np.concatenate([fine[:-1] + s * h for s in _GAUSS3[0]])
         w = np.concatenate([wi * h for wi in _GAUSS3[1]])
         oc = optimality_conditions(model)
-        gamma = np.asarray(oc.mapped("cost_integrand", t.size)(self.q(t), self.u(t))).ravel()
+        gamma = oc.map_eval("cost_integrand", self.q(t), self.u(t)).ravel()
         return float(np.sum(w * gamma))
 
 

@@ -152,3 +152,28 @@ def test_motion_residual_matches_closed_form_two_link():
         z = np.concatenate([q, dq, ddq, u, np.zeros(4)])
         r = np.array(oc.residual(z)).ravel()[:2]
         np.testing.assert_allclose(r, M @ ddq + C + g - u, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("name, rows", [("residual", (12,)), ("cost_integrand", (2, 2)),
+                                        ("inverse_dynamics", (2, 2, 2)),
+                                        ("residual_jacobian", (12,))])
+def test_map_eval_gives_the_mapped_functions_numbers(name, rows):
+    """The buffered evaluation returns exactly what the mapped Function returns, for dense
+    outputs through the buffers and for the sparse Jacobian through CasADi's own call."""
+    oc = optimality_conditions(TwoLink())
+    args = [RNG.normal(size=(r, 37)) for r in rows]
+    fast = oc.map_eval(name, *args)
+    slow = oc.mapped(name, 37)(*args)
+    fast = fast if isinstance(fast, tuple) else (fast,)
+    slow = slow if isinstance(slow, (tuple, list)) else (slow,)
+    assert len(fast) == len(slow)
+    for a, b in zip(fast, slow):
+        assert np.array_equal(a, np.asarray(b))
+
+
+def test_map_eval_rejects_mismatched_inputs():
+    oc = optimality_conditions(TwoLink())
+    with pytest.raises(ValueError, match="one number of points"):
+        oc.map_eval("cost_integrand", np.zeros((2, 5)), np.zeros((2, 6)))
+    with pytest.raises(RuntimeError):       # CasADi's own dimension check
+        oc.map_eval("cost_integrand", np.zeros((3, 5)), np.zeros((2, 5)))

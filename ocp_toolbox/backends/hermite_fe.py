@@ -461,9 +461,9 @@ class HermiteFE(Backend):
                 X[:, 0] = b.q0 + np.outer(tn / problem.T, b.qT - b.q0)
                 X[:, 1] = (b.qT - b.q0) / problem.T
                 if self.uf:
-                    u = self.oc.mapped("inverse_dynamics", N + 1)(X[:, 0].T, X[:, 1].T,
-                                                                  np.zeros((n, N + 1)))
-                    X[:, nf] = np.asarray(u).T
+                    u = self.oc.map_eval("inverse_dynamics", X[:, 0].T, X[:, 1].T,
+                                         np.zeros((n, N + 1)))
+                    X[:, nf] = u.T
             return self._impose(X, Xb).ravel() * scale, "straight line"
         raise ValueError(f"unknown start {kind!r}")
 
