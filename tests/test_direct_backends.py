@@ -22,18 +22,6 @@ PI_TWO_LINK_T3 = 16.86269
 DIRECT = ("collocation", "direct-shooting")
 
 
-@pytest.fixture(scope="module")
-def one_link():
-    from conftest import PROBLEMS
-    return ot.load_problem(PROBLEMS / "one_link.toml")
-
-
-@pytest.fixture(scope="module")
-def two_link():
-    from conftest import PROBLEMS
-    return ot.load_problem(PROBLEMS / "two_link.toml")
-
-
 def defaults(backend):
     # the shipped files set [solver] nodes for chfe; "defaults" means the backend's own
     return BACKENDS[backend].default_nodes
@@ -183,10 +171,9 @@ def test_hfe_refuses_torque_bounds(two_link):
 
 
 @pytest.mark.parametrize("backend", DIRECT)
-def test_ivp_refused(backend):
-    from conftest import PROBLEMS
+def test_ivp_refused(backend, pendulum):
     with pytest.raises(InputError, match="qT"):
-        ot.solve(ot.load_problem(PROBLEMS / "pendulum.toml"), backend=backend)
+        ot.solve(pendulum, backend=backend)
 
 
 # -- starts, reuse, iterations ---------------------------------------------------------------------

@@ -16,18 +16,6 @@ PI_TWO_LINK_T3 = 16.86269
 EXACT_PERIOD = 2.0607891710026305
 
 
-@pytest.fixture(scope="module")
-def one_link(problems_dir=None):
-    from conftest import PROBLEMS
-    return ot.load_problem(PROBLEMS / "one_link.toml")
-
-
-@pytest.fixture(scope="module")
-def two_link():
-    from conftest import PROBLEMS
-    return ot.load_problem(PROBLEMS / "two_link.toml")
-
-
 @pytest.mark.parametrize("backend", ["chfe", "qhfe"])
 def test_one_link_table1(one_link, backend):
     sol = ot.solve(one_link, backend=backend, nodes=50)
@@ -59,9 +47,8 @@ def test_two_link_T3_experiment2(two_link, backend):
     assert abs(sol.pi / PI_TWO_LINK_T3 - 1) < 2e-5
 
 
-def test_pendulum_period():
-    from conftest import PROBLEMS
-    p = ot.load_problem(PROBLEMS / "pendulum.toml")
+def test_pendulum_period(pendulum):
+    p = pendulum
     assert p.is_ivp
     errors = {}
     for backend in ("chfe", "qhfe"):

@@ -11,18 +11,6 @@ from ocp_toolbox.api import resolve
 from ocp_toolbox.backends import transcription
 
 
-@pytest.fixture(scope="module")
-def two_link():
-    from conftest import PROBLEMS
-    return ot.load_problem(PROBLEMS / "two_link.toml")
-
-
-@pytest.fixture(scope="module")
-def pendulum():
-    from conftest import PROBLEMS
-    return ot.load_problem(PROBLEMS / "pendulum.toml")
-
-
 def _transcription(problem, backend, nodes):
     cls, nodes, opts = resolve(problem, backend, nodes)
     return transcription(cls, problem, nodes, opts)

@@ -42,16 +42,6 @@ T_SINGLE_FAILS = 5.0
 
 
 @pytest.fixture(scope="module")
-def one_link():
-    return ot.load_problem(PROBLEMS / "one_link.toml")
-
-
-@pytest.fixture(scope="module")
-def two_link():
-    return ot.load_problem(PROBLEMS / "two_link.toml")
-
-
-@pytest.fixture(scope="module")
 def two_link_T1(two_link):
     return ot.solve(two_link, backend=BACKEND)
 
@@ -225,8 +215,8 @@ def test_bad_options_are_refused(two_link):
 
 
 # -- initial-value problem ------------------------------------------------------------------------
-def test_pendulum_free_motion():
-    p = ot.load_problem(PROBLEMS / "pendulum.toml")
+def test_pendulum_free_motion(pendulum):
+    p = pendulum
     sol = ot.solve(p, backend=BACKEND)
     assert sol.converged and sol.niter == 0
     assert sol.pi is None and sol.f_c is None
