@@ -338,3 +338,23 @@ if __name__ == "__main__":
         # the whole range (no early stop), to see recoveries and other extremals past the edge
         scan_failure_horizon(stop_after=10**6,
                              **({"damping": sys.argv[2]} if len(sys.argv) > 2 else {}))
+
+
+def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
+    """After a full step, the next full trial carries its sensitivities, and when it is accepted
+    it becomes the iterate: at T = 1 with K = 1 (all steps full) only the first line-search
+    trial integrates the states alone; every other integration also gives the Jacobian."""
+    from ocp_toolbox.api import resolve
+    from ocp_toolbox.backends import transcription
+    cls, nodes, opts = resolve(two_link, BACKEND, None)
+    tr = transcription(cls, two_link, nodes, opts)
+    calls = []
+    integrate = tr._integrate
+    monkeypatch.setattr(tr, "_integrate",
+                        lambda w, p, what, sens: calls.append(sens) or integrate(w, p, what, sens))
+    sol = tr.solve(two_link)
+    assert sol.converged and all(h["alpha"] == 1.0 for h in sol.history)
+    # the first iteration's trial alone integrates the states only (before: every iteration's)
+    assert calls.count(False) == 1
+    # with sensitivities: the start, the iterate of iteration 1 and the trials 2…niter
+    assert calls.count(True) == sol.niter + 1

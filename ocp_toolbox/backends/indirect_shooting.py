@@ -515,22 +515,26 @@ class IndirectShooting(Backend):
                     # the Newton step)
                     rcond, _ = scipy.linalg.lapack.dgecon(lu[0], np.linalg.norm(J, 1), norm="1")
                     cond = float(1.0 / rcond) if rcond > 0 else float("inf")
-                    alpha = 1.0
+                    alpha, accepted = 1.0, None
+                    # after an accepted full step, the full trial is integrated with its
+                    # sensitivities, so that it is not integrated again when accepted (a
+                    # rejected one costs the sensitivities: about 5 plain integrations)
+                    full = bool(history) and history[-1]["alpha"] == 1.0
                     if self.opts["damping"] == "armijo":
-                        alpha = self._armijo(w, dw, R, p)
+                        alpha, accepted = self._armijo(w, dw, R, p, full)
                         if alpha is None:
                             raise _IntegrationFailure(5, "line search failed (no decrease of "
                                                       "½‖R‖² along the Newton direction in 30 "
                                                       f"halvings) at iteration {niter + 1}")
                     elif self.opts["damping"] == "natural":
-                        alpha = self._natural(w, dw, lu, p)
+                        alpha, accepted = self._natural(w, dw, lu, p, full)
                         if alpha is None:
                             raise _IntegrationFailure(5, "damping failed (the natural "
                                                       "monotonicity test was not met in 30 "
                                                       f"halvings) at iteration {niter + 1}")
                     w = w + alpha * dw
-                    X0, XS, S = traj = self._integrate(w, p, "integrating at iteration "
-                                                       f"{niter + 1}", True)
+                    X0, XS, S = traj = accepted or self._integrate(
+                        w, p, f"integrating at iteration {niter + 1}", True)
                     niter += 1                         # counts accepted iterates only
                     w_good = w.copy()
                     R, J = self._residual(X0, XS, p), self._jacobian(S)
@@ -551,36 +555,44 @@ class IndirectShooting(Backend):
             extra.update(self._defect_values(R))
         return self._finish(problem, traj, w_good, status, message, niter, history, t0, extra)
 
-    def _armijo(self, w, dw, R, p) -> float | None:
+    def _trial(self, w, p, full_with_sensitivities: bool, alpha: float):
+        """A line-search trial: (X0, XS), with S appended when it is the full step and
+        ``full_with_sensitivities`` (the states are the same either way)."""
+        return self._integrate(w, p, "line search", full_with_sensitivities and alpha == 1.0)
+
+    def _armijo(self, w, dw, R, p, full_sens: bool = False):
+        """(α, the accepted trial if it carries sensitivities, else None); (None, None) when no
+        α passes."""
         f0 = 0.5 * float(R @ R)
         alpha = 1.0
         for _ in range(31):
             try:
-                X0, XS = self._integrate(w + alpha * dw, p, "line search", False)
-                Rt = self._residual(X0, XS, p)
+                trial = self._trial(w + alpha * dw, p, full_sens, alpha)
+                Rt = self._residual(trial[0], trial[1], p)
                 if 0.5 * float(Rt @ Rt) <= (1 - 1e-4 * alpha) * f0:
-                    return alpha
+                    return alpha, (trial if len(trial) == 3 else None)
             except _IntegrationFailure:
                 pass
             alpha *= 0.5
-        return None
+        return None, None
 
-    def _natural(self, w, dw, lu, p) -> float | None:
+    def _natural(self, w, dw, lu, p, full_sens: bool = False):
         """Deuflhard's restricted natural monotonicity test: accept α when the simplified
         Newton correction J(w)⁻¹ R(w + α Δw) is shorter than (1 − α/2) ‖Δw‖; it does not
-        depend on the scaling of the equations (N m next to rad)."""
+        depend on the scaling of the equations (N m next to rad). Returns as :meth:`_armijo`."""
         norm0 = float(np.linalg.norm(dw))
         alpha = 1.0
         for _ in range(31):
             try:
-                X0, XS = self._integrate(w + alpha * dw, p, "line search", False)
-                bar = scipy.linalg.lu_solve(lu, -self._residual(X0, XS, p), check_finite=False)
+                trial = self._trial(w + alpha * dw, p, full_sens, alpha)
+                bar = scipy.linalg.lu_solve(lu, -self._residual(trial[0], trial[1], p),
+                                            check_finite=False)
                 if float(np.linalg.norm(bar)) <= (1 - 0.5 * alpha) * norm0:
-                    return alpha
+                    return alpha, (trial if len(trial) == 3 else None)
             except _IntegrationFailure:
                 pass
             alpha *= 0.5
-        return None
+        return None, None
 
     def _defect_values(self, R) -> dict:
         n = self.model.dof
