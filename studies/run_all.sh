@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerate every committed result from scratch (about 15 minutes on a 2-core machine; the
+# Regenerate every committed result from scratch (15-17 minutes on a 2-core machine; the
 # stiffness study is most of it). Run from the repository root after `pip install -e .`.
 # The benchmark is separate and wants a quiet machine: ocp-toolbox bench --out results/bench
 set -euo pipefail
