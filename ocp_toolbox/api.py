@@ -26,6 +26,15 @@ def resolve(problem: Problem, backend: str | None = None, nodes: int | None = No
     return cls, int(nodes), opts
 
 
+def transcribe(problem: Problem, backend: str | None = None, nodes: int | None = None,
+               **options: Any):
+    """The backend object that :func:`solve` would use: the cached transcription of the
+    problem's structure (built on first use), with these options. For benchmarks and tests
+    that drive a backend's steps directly."""
+    cls, nodes, opts = resolve(problem, backend, nodes, **options)
+    return transcription(cls, problem, nodes, opts)
+
+
 def solve(problem: Problem, backend: str | None = None, nodes: int | None = None,
           start: Solution | str | None = None, callback: Callback | None = None,
           **options: Any) -> Solution:
@@ -52,6 +61,5 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
     The call never raises because a backend did not converge: check ``solution.converged``,
     ``status`` and ``message``. Bad input raises :class:`~ocp_toolbox.errors.InputError`.
     """
-    cls, nodes, opts = resolve(problem, backend, nodes, **options)
-    tr = transcription(cls, problem, nodes, opts)
-    return tr.solve(problem, start=start, callback=callback)
+    return transcribe(problem, backend, nodes, **options).solve(problem, start=start,
+                                                                callback=callback)

@@ -20,8 +20,8 @@ Outputs (written atomically into ``--out``):
   on two_link, T = 1 (read off the work-precision ladders), timed again in alternation (41 CHFE
   solves, each after a collocation solve: 82 of those); the CHFE/collocation target is the ratio of these medians (default tolerances).
   Likewise the linearity target t(3200)/t(100) comes from 21 pairs of CHFE solves in alternation
-  (``summary.json``, ``linear_scaling``). A third,
-  context row: CHFE at the same N stopped at ‖Δq‖ < 1e-8.
+  (``summary.json``, ``linear_scaling``). A third, context row: CHFE at the same N with every
+  step exact (:data:`EXACT_LOOP_CHFE`), 41 more solves, each after a collocation solve too.
 * ``summary.json`` — the targets with their measured values.
 """
 from __future__ import annotations
@@ -40,8 +40,8 @@ from pathlib import Path
 import numpy as np
 
 from . import codegen
-from .api import resolve, solve
-from .backends import BACKENDS, clear_cache, transcription
+from .api import solve, transcribe
+from .backends import BACKENDS, clear_cache
 from .config import load_problem
 from .io import save_figure, write_json, write_text
 
@@ -128,8 +128,7 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
     for backend in ("chfe", "qhfe"):
         for N in Ns:
             reps = max(3, repeats) if N > 100 else max(101, repeats)   # small steps are noisy
-            cls, nodes, opts = resolve(two, backend, N)
-            tr = transcription(cls, two, nodes, opts)
+            tr = transcribe(two, backend, N)
             sol = tr.solve(two)
             h = two.T / N
             fields = [sol.nodal[k] for k in ("q", "dq", "ddq") if k in sol.nodal] + \
@@ -149,7 +148,7 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
             t_eval = best(lambda: tr.evaluate(xs, h))
             r, jnz = (a.copy() for a in tr.evaluate(xs, h))
             band = tr._operators(h).band
-            t_assemble = best(lambda: tr._operators(h).band_mv(jnz))   # as the step does it
+            t_assemble = best(lambda: tr._operators(h).assemble(jnz))  # as the step does it
             ab = (band @ jnz).reshape((tr.ldab, tr.n_free), order="F")
             copies = [np.array(ab, order="F") for _ in range(reps)]
             it = iter(copies)
@@ -320,7 +319,7 @@ def linear_scaling(quick: bool, small: int = 100, large: int = 3200) -> dict:
             "ratio": float(np.median(times[large]) / np.median(times[small]))}
 
 
-def targets(wp, sn, nl, bt, hh, ls=None) -> list[dict]:
+def targets(nl, bt, hh, ls=None) -> list[dict]:
     out = []
     med = {r["label"]: r["median_solve_time_s"] for r in hh}
     ratio = med["chfe"] / med["collocation"] if {"chfe", "collocation"} <= med.keys() else None
@@ -430,7 +429,8 @@ def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -
                 for b in ("chfe", "qhfe")}
     summary = {"quick": quick, "repeats": repeats, "build": bt, "node_slopes": slopes,
                "head_to_head": hh, "speedup_over_collocation": speedups,
-               "linear_scaling": ls, "targets": targets(wp, sn, nl, bt, hh, ls), "wall_time_s": time.perf_counter() - t0,
+               "linear_scaling": ls, "targets": targets(nl, bt, hh, ls),
+               "wall_time_s": time.perf_counter() - t0,
                "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]}}
     write_json(out / "summary.json", summary)
     write_text(out / "summary.md", "Measured by `ocp-toolbox bench" + (" --quick" if quick else "")

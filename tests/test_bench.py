@@ -35,8 +35,7 @@ def test_head_to_head_times_the_fastest_settings_in_alternation():
     assert exact["options"] == "last_step=newton"
     assert exact["iterations"] == by["chfe"]["iterations"]
     assert abs(exact["pi_rel_error"] - by["chfe"]["pi_rel_error"]) < 1e-12
-    t = {x["target"]: x for x in targets([], [], [], {"build_cold_s": 0.1,
-                                                    "build_second_solve_s": 0.0,
-                                                    "second_solve_reused": True}, hh)}
+    t = {x["target"]: x for x in targets([], {"build_cold_s": 0.1, "build_second_solve_s": 0.0,
+                                              "second_solve_reused": True}, hh)}
     ratio = t["CHFE time / collocation time to PI error <= 1e-6 (two_link, T = 1)"]["measured"]
     assert ratio == by["chfe"]["median_solve_time_s"] / by["collocation"]["median_solve_time_s"]

@@ -7,13 +7,7 @@ import scipy.sparse.linalg
 
 import ocp_toolbox as ot
 from ocp_toolbox import hermite
-from ocp_toolbox.api import resolve
-from ocp_toolbox.backends import transcription
-
-
-def _transcription(problem, backend, nodes):
-    cls, nodes, opts = resolve(problem, backend, nodes)
-    return transcription(cls, problem, nodes, opts)
+from ocp_toolbox.api import transcribe
 
 
 # the last flag: whether the converging step is the simplified one (at QHFE N = 20, T = 5 the
@@ -49,7 +43,7 @@ def test_simplified_correction_agrees_with_the_newton_step_to_first_order(two_li
     """Δ̄ = -J(x_k-1)⁻¹F(x_k) against Δ = -J(x_k)⁻¹F(x_k): with J Lipschitz,
     ‖Δ̄ - Δ‖ ≤ c ‖x_k - x_k-1‖ ‖Δ‖, the fact the simplified termination test rests on."""
     problem = two_link.with_horizon(5.0)
-    fe = _transcription(problem, "chfe", 25)
+    fe = transcribe(problem, "chfe", 25)
     h = problem.T / fe.nodes
     xs, _ = fe._start(problem, None, np.linspace(0, problem.T, fe.nodes + 1), h)
     xs, prev = fe.newton_step(xs, h)
@@ -75,7 +69,7 @@ def test_linearized_start_solves_the_linearized_system(two_link):
     """The start (Algorithm 2, lines 2-3), against the linearized collocation system
     assembled and solved here with SuperLU."""
     problem = two_link.with_horizon(2.0)
-    fe = _transcription(problem, "qhfe", 12)
+    fe = transcribe(problem, "qhfe", 12)
     h = problem.T / fe.nodes
     xs, kind = fe._start(problem, None, np.linspace(0, problem.T, fe.nodes + 1), h)
     assert kind.startswith("linearized")
@@ -99,7 +93,7 @@ def test_step_norm_is_the_papers_norm(two_link, backend):
     """‖Δq‖₃ (CHFE) or ‖Δq‖₅ (QHFE), Section III-B, as (∫ Σ_ν<nf (h^ν d^ν Δq/dt^ν)² dt)^½ with
     the derivatives scaled by h as the unknowns are, integrated here on the Hermite interpolant
     of a random increment with 10 Gauss points per element (exact for its degree)."""
-    fe = _transcription(two_link, backend, 8)
+    fe = transcribe(two_link, backend, 8)
     h = two_link.T / fe.nodes
     rng = np.random.default_rng(3)
     dx = rng.standard_normal(fe.n_free)

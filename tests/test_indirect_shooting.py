@@ -104,10 +104,8 @@ def test_output_interpolant_is_fourth_order_in_the_accelerations(two_link, two_l
 
 def test_explicit_right_hand_side_solves_the_optimality_conditions(two_link):
     """q̈ and ü from the backend's ODE make the residuals of (10) vanish at any state."""
-    from ocp_toolbox.backends import transcription
-    from ocp_toolbox.api import resolve
-    cls, nodes, opts = resolve(two_link, BACKEND)
-    tr = transcription(cls, two_link, nodes, opts)
+    from ocp_toolbox.api import transcribe
+    tr = transcribe(two_link, BACKEND)
     rng = np.random.default_rng(0)
     x = rng.normal(size=(8, 20)) * np.array([1, 1, 1, 1, 20, 20, 20, 20])[:, None]
     acc = np.asarray(tr.fun_acc.map(20)(x))
@@ -330,24 +328,12 @@ def benchmark_integrators(T_values=(1.0, 5.0), segments=(1, 16), repeats=3):
                       f"{1e3 * best / max(1, s.niter):.1f} ms per iteration, PI {s.pi}")
 
 
-if __name__ == "__main__":
-    import sys
-    if sys.argv[1:2] == ["bench"]:
-        benchmark_integrators()
-    else:
-        # the whole range (no early stop), to see recoveries and other extremals past the edge
-        scan_failure_horizon(stop_after=10**6,
-                             **({"damping": sys.argv[2]} if len(sys.argv) > 2 else {}))
-
-
 def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
     """After a full step, the next full trial carries its sensitivities, and when it is accepted
     it becomes the iterate: at T = 1 with K = 1 (all steps full) only the first line-search
     trial integrates the states alone; every other integration also gives the Jacobian."""
-    from ocp_toolbox.api import resolve
-    from ocp_toolbox.backends import transcription
-    cls, nodes, opts = resolve(two_link, BACKEND, None)
-    tr = transcription(cls, two_link, nodes, opts)
+    from ocp_toolbox.api import transcribe
+    tr = transcribe(two_link, BACKEND)
     calls = []
     integrate = tr._integrate
     monkeypatch.setattr(tr, "_integrate",
@@ -358,3 +344,14 @@ def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
     assert calls.count(False) == 1
     # with sensitivities: the start, the iterate of iteration 1 and the trials 2…niter
     assert calls.count(True) == sol.niter + 1
+
+
+if __name__ == "__main__":
+    import sys
+    if sys.argv[1:2] == ["bench"]:
+        benchmark_integrators()
+    else:
+        # the whole range (no early stop), to see recoveries and other extremals past the edge
+        scan_failure_horizon(stop_after=10**6,
+                             **({"damping": sys.argv[2]} if len(sys.argv) > 2 else {}))
+

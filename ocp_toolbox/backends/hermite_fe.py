@@ -170,7 +170,15 @@ class _StepOperators:
         self.ab = np.zeros((fe.ldab, fe.n_free), order="F")
         self.band_mv = _MatVec(self.band, self.ab.reshape(-1, order="F"))
         assert np.shares_memory(self.band_mv.out, self.ab)
+        #: the factors of the Newton matrix assembled last: (LU in ``ab``, pivots) or a SuperLU
+        self.factors = None
         self.start_map = None     # the linearized start as a map of the boundary values
+
+    def assemble(self, jnz: np.ndarray) -> np.ndarray:
+        """The Newton matrix from the point-Jacobian nonzeros, into the band storage ``ab``
+        (which the LU then overwrites); any factors kept from before are gone with it."""
+        self.factors = None
+        return self.band_mv(jnz)
 
 
 class HermiteFE(Backend):
@@ -258,7 +266,6 @@ class HermiteFE(Backend):
         self._setup_evaluators()
         self._ops = None          # per-h operators, see _operators
         self._lin = None          # the rest-state linearization, see _linearization
-        self._factors = None      # the last Newton matrix's factors, see linear_solve
         self._nodes_t = None      # the node times of the last T (copied into each solution)
         # assembly operator: Jacobian nonzeros (scaled by h^-ν) -> band storage of the matrix
         j_qu, j_nu, j_i = jc // (3 * n), (jc // n) % 3, jc % n
@@ -344,19 +351,23 @@ class HermiteFE(Backend):
         return self.r.reshape(-1), self.jnz
 
     def residual(self, xs: np.ndarray, h: float) -> np.ndarray:
+        """The collocation residual F at ``xs`` (a copy)."""
+        return self._residual_view(xs, h).copy()
+
+    def _residual_view(self, xs: np.ndarray, h: float) -> np.ndarray:
+        """F at ``xs`` as a view of the evaluation buffer, valid until the next evaluation."""
         self._set_jet(xs, h)
         self._eval_r()
-        return self.r_only.ravel().copy()
+        return self.r_only.reshape(-1)
 
     def linear_solve(self, jnz: np.ndarray, rhs: np.ndarray, h: float) -> np.ndarray:
         """Assemble the Newton matrix from the point-Jacobian nonzeros and solve it.
 
-        ``rhs`` is overwritten. The factors are kept (:attr:`_factors`) until the next
+        ``rhs`` is overwritten. The factors stay with the per-h operators until the next
         assembly, for :meth:`factored_solve`."""
-        self._factors = None
+        ops = self._operators(h)
         if self.opts["linear_solver"] == "banded":
-            ops = self._operators(h)
-            ops.band_mv(jnz)                   # into ops.ab, which the LU overwrites
+            ops.assemble(jnz)
             lu, piv, x, info = scipy.linalg.lapack.dgbsv(self.kl, self.ku, ops.ab, rhs,
                                                          overwrite_ab=1, overwrite_b=1)
             if info > 0:
@@ -364,24 +375,26 @@ class HermiteFE(Backend):
                                         "banded LU)")
             if info < 0:   # pragma: no cover - argument error
                 raise RuntimeError(f"dgbsv argument {-info} invalid")
-            self._factors = (h, lu, piv)
+            ops.factors = (lu, piv)
             return x
-        A = self._csc_matrix(jnz * self._operators(h).jac_scale)
+        ops.factors = None
+        A = self._csc_matrix(jnz * ops.jac_scale)
         try:
             lu = scipy.sparse.linalg.splu(A)
         except RuntimeError as exc:
             raise _NewtonFailure(2, f"singular Newton matrix ({exc})") from None
-        self._factors = (h, lu, None)
+        ops.factors = lu
         return lu.solve(rhs)
 
     def factored_solve(self, rhs: np.ndarray, h: float) -> np.ndarray | None:
         """Solve with the Newton matrix factorized last (``rhs`` is overwritten), or None when
         there is none for this h."""
-        if self._factors is None or self._factors[0] != h:
+        factors = self._operators(h).factors
+        if factors is None:
             return None
-        _, lu, piv = self._factors
-        if piv is None:
-            return lu.solve(rhs)
+        if not isinstance(factors, tuple):
+            return factors.solve(rhs)
+        lu, piv = factors
         x, info = scipy.linalg.lapack.dgbtrs(lu, self.kl, self.ku, rhs, piv, overwrite_b=1)
         if info != 0:   # pragma: no cover - argument error
             raise RuntimeError(f"dgbtrs argument {-info} invalid")
@@ -433,9 +446,7 @@ class HermiteFE(Backend):
             # Algorithm 2, lines 2-3: solve the system linearized about the rest state z̄ = 0:
             # r(z) ≈ r̄ + J̄ z at every point, with the boundary values imposed.
             fixed_idx, start_map = self._start_map(h)
-            bv = problem.boundary
-            b = np.concatenate([bv.q0, bv.v0] if problem.is_ivp else [bv.q0, bv.v0, bv.qT, bv.vT])
-            b *= scale[fixed_idx]
+            b = self._boundary_nodal(problem).ravel()[fixed_idx] * scale[fixed_idx]
             xs = np.zeros(self.n_dofs)
             xs[fixed_idx] = b
             xs[self.free_idx] = start_map[:, 0] + start_map[:, 1:] @ b
@@ -568,9 +579,7 @@ class HermiteFE(Backend):
                     f" (start: {start_kind})" if start_kind else "")
             final_res = float("nan")
             if xs is not None and np.isfinite(xs).all():
-                self._set_jet(xs, h)
-                self._eval_r()
-                final_res = float(np.abs(self.r_only).max())
+                final_res = float(np.abs(self._residual_view(xs, h)).max())
         solve_time = time.perf_counter() - t0
         X = (xs / scale).reshape(N + 1, self.F, n) if xs is not None \
             else self._boundary_nodal(problem)
@@ -603,9 +612,7 @@ class HermiteFE(Backend):
 
         Returns the new values and the iteration record if ‖Δ̄q‖ < ``tol``; otherwise
         ``(xs, None)``: the step is not taken, and an exact step follows."""
-        self._set_jet(xs, h)
-        self._eval_r()
-        r = self.r_only.reshape(-1)
+        r = self._residual_view(xs, h)
         res_norm = float(np.abs(r).max())
         if not math.isfinite(res_norm):
             return xs, None

@@ -555,44 +555,39 @@ class IndirectShooting(Backend):
             extra.update(self._defect_values(R))
         return self._finish(problem, traj, w_good, status, message, niter, history, t0, extra)
 
-    def _trial(self, w, p, full_with_sensitivities: bool, alpha: float):
-        """A line-search trial: (X0, XS), with S appended when it is the full step and
-        ``full_with_sensitivities`` (the states are the same either way)."""
-        return self._integrate(w, p, "line search", full_with_sensitivities and alpha == 1.0)
-
-    def _armijo(self, w, dw, R, p, full_sens: bool = False):
-        """(α, the accepted trial if it carries sensitivities, else None); (None, None) when no
-        α passes."""
-        f0 = 0.5 * float(R @ R)
+    def _line_search(self, w, dw, p, full_sens: bool, accept):
+        """Halve α from 1 until ``accept(R(w + α Δw), α)``; a failed trial integration counts as
+        a rejection. The full trial is integrated with its sensitivities when ``full_sens``
+        (the states are the same either way). Returns (α, the accepted trial if it carries
+        sensitivities, else None), or (None, None) after 30 halvings."""
         alpha = 1.0
         for _ in range(31):
+            with_sens = full_sens and alpha == 1.0
             try:
-                trial = self._trial(w + alpha * dw, p, full_sens, alpha)
-                Rt = self._residual(trial[0], trial[1], p)
-                if 0.5 * float(Rt @ Rt) <= (1 - 1e-4 * alpha) * f0:
-                    return alpha, (trial if len(trial) == 3 else None)
+                trial = self._integrate(w + alpha * dw, p, "line search", with_sens)
+                if accept(self._residual(trial[0], trial[1], p), alpha):
+                    return alpha, (trial if with_sens else None)
             except _IntegrationFailure:
                 pass
             alpha *= 0.5
         return None, None
+
+    def _armijo(self, w, dw, R, p, full_sens: bool = False):
+        """Backtracking until ½‖R‖² decreases by the Armijo factor (see :meth:`_line_search`)."""
+        f0 = 0.5 * float(R @ R)
+        return self._line_search(w, dw, p, full_sens,
+                                 lambda Rt, alpha: 0.5 * float(Rt @ Rt) <= (1 - 1e-4 * alpha) * f0)
 
     def _natural(self, w, dw, lu, p, full_sens: bool = False):
         """Deuflhard's restricted natural monotonicity test: accept α when the simplified
         Newton correction J(w)⁻¹ R(w + α Δw) is shorter than (1 − α/2) ‖Δw‖; it does not
-        depend on the scaling of the equations (N m next to rad). Returns as :meth:`_armijo`."""
+        depend on the scaling of the equations (N m next to rad). See :meth:`_line_search`."""
         norm0 = float(np.linalg.norm(dw))
-        alpha = 1.0
-        for _ in range(31):
-            try:
-                trial = self._trial(w + alpha * dw, p, full_sens, alpha)
-                bar = scipy.linalg.lu_solve(lu, -self._residual(trial[0], trial[1], p),
-                                            check_finite=False)
-                if float(np.linalg.norm(bar)) <= (1 - 0.5 * alpha) * norm0:
-                    return alpha, (trial if len(trial) == 3 else None)
-            except _IntegrationFailure:
-                pass
-            alpha *= 0.5
-        return None, None
+
+        def accept(Rt, alpha):
+            bar = scipy.linalg.lu_solve(lu, -Rt, check_finite=False)
+            return float(np.linalg.norm(bar)) <= (1 - 0.5 * alpha) * norm0
+        return self._line_search(w, dw, p, full_sens, accept)
 
     def _defect_values(self, R) -> dict:
         n = self.model.dof
