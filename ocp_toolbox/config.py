@@ -72,17 +72,36 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | None) -> dict:
     return data
 
 
-def read_toml(path: Path | str) -> dict:
+def read_text(path: Path | str, what: str = "file") -> str:
+    """The UTF-8 text of an input file; a ConfigError names the file when it is missing, not
+    a regular file, unreadable or not UTF-8 text (binary, Latin-1, UTF-16, ...)."""
     path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"is a directory, expected a {what}", str(path))
     if not path.is_file():
-        raise ConfigError("file not found" if not path.exists() else "not a file", str(path))
+        raise ConfigError(f"{what} not found" if not path.exists() else f"not a regular {what}",
+                          str(path))
     try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"not valid TOML: {exc}", str(path)) from None
+        data = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read: {exc.strerror}", str(path)) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"not UTF-8 text (byte {exc.start}: {data[exc.start:exc.start + 1]!r}); "
+                          f"save the {what} as UTF-8", str(path)) from None
+    if "\x00" in text:
+        raise ConfigError(f"not a text {what} (it contains NUL bytes)", str(path))
+    return text.removeprefix("\ufeff")
+
+
+def read_toml(path: Path | str) -> dict:
+    """A TOML file as nested dicts; every failure is a ConfigError naming the file."""
+    text = read_text(path)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"not valid TOML: {exc}", str(path)) from None
 
 
 def load_problem(path: Path | str, overrides: Mapping[str, Any] | None = None) -> Problem:

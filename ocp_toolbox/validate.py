@@ -85,3 +85,25 @@ def as_vector(value: Any, source: str, key: str, size: int | None = None, *,
     out = np.array([as_float(v, source, key, positive=positive, nonnegative=nonnegative)
                     for v in value], dtype=float)
     return out
+
+
+def env_number(name: str, default: float, kind: type = float, *, positive: bool = False,
+               minimum: float | None = None):
+    """The number in environment variable ``name`` (``default`` when unset or empty); an
+    InputError names the variable and what was expected when it is not such a number."""
+    import os
+    text = os.environ.get(name, "").strip()
+    if not text:
+        return default
+    try:
+        value = kind(text) if kind is float else int(text, 10)
+    except ValueError:
+        what = "an integer" if kind is int else "a number"
+        raise ConfigError(f"expected {what}, got {text!r}", "environment", name) from None
+    if kind is float and not math.isfinite(value):
+        raise ConfigError(f"expected a finite number, got {text!r}", "environment", name)
+    if positive and value <= 0:
+        raise ConfigError(f"expected a number > 0, got {text!r}", "environment", name)
+    if minimum is not None and value < minimum:
+        raise ConfigError(f"expected a number >= {minimum}, got {text!r}", "environment", name)
+    return value
