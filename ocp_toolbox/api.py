@@ -29,8 +29,8 @@ def resolve(problem: Problem, backend: str | None = None, nodes: int | None = No
 def transcribe(problem: Problem, backend: str | None = None, nodes: int | None = None,
                **options: Any):
     """The backend object that :func:`solve` would use: the cached transcription of the
-    problem's structure (built on first use), with these options. For benchmarks and tests
-    that drive a backend's steps directly."""
+    problem's structure (built on first use). Its :meth:`~Backend.solve` takes the per-solve
+    options; benchmarks and tests use it to drive a backend's workspace directly."""
     cls, nodes, opts = resolve(problem, backend, nodes, **options)
     return transcription(cls, problem, nodes, opts)
 
@@ -61,5 +61,5 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
     The call never raises because a backend did not converge: check ``solution.converged``,
     ``status`` and ``message``. Bad input raises :class:`~ocp_toolbox.errors.InputError`.
     """
-    return transcribe(problem, backend, nodes, **options).solve(problem, start=start,
-                                                                callback=callback)
+    cls, nodes, opts = resolve(problem, backend, nodes, **options)
+    return transcription(cls, problem, nodes, opts).solve_with(problem, opts, start, callback)

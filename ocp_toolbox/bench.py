@@ -130,11 +130,10 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
             reps = max(3, repeats) if N > 100 else max(101, repeats)   # small steps are noisy
             tr = transcribe(two, backend, N)
             sol = tr.solve(two)
-            h = two.T / N
+            st = tr.st
             fields = [sol.nodal[k] for k in ("q", "dq", "ddq") if k in sol.nodal] + \
                      [sol.nodal[k] for k in ("u", "du", "ddu") if k in sol.nodal]
             X = np.stack(fields).transpose(2, 0, 1)
-            xs = X.ravel() * tr._scale(h)
 
             def best(fn):
                 ts = []
@@ -144,20 +143,22 @@ def newton_limit(quick: bool, repeats: int) -> list[dict]:
                     ts.append(time.perf_counter() - t0)
                 return float(np.median(ts))
 
-            t_step = best(lambda: tr.newton_step(xs, h))
-            t_eval = best(lambda: tr.evaluate(xs, h))
-            r, jnz = (a.copy() for a in tr.evaluate(xs, h))
-            band = tr._operators(h).band
-            t_assemble = best(lambda: tr._operators(h).assemble(jnz))  # as the step does it
-            ab = (band @ jnz).reshape((tr.ldab, tr.n_free), order="F")
-            copies = [np.array(ab, order="F") for _ in range(reps)]
-            it = iter(copies)
-            t_banded = best(lambda: lapack.dgbsv(tr.kl, tr.ku, next(it), r, overwrite_ab=1))
-            A = tr._csc_matrix(jnz * tr._operators(h).jac_scale)
+            with tr.workspace(two.T) as ws:
+                xs = ws.scaled(X)
+                t_step = best(lambda: ws.newton_step(xs))
+                t_eval = best(lambda: ws.evaluate(xs, jacobian=True))
+                point = ws.evaluate(xs, jacobian=True)
+                r, jnz = point.F.copy(), ws.jnz.copy()
+                t_assemble = best(lambda: ws.assemble(jnz))            # as the step does it
+                ab = ws.assemble(jnz).reshape((st.ldab, st.n_free), order="F")
+                copies = [np.array(ab, order="F") for _ in range(reps)]
+                it = iter(copies)
+                t_banded = best(lambda: lapack.dgbsv(st.kl, st.ku, next(it), r, overwrite_ab=1))
+                A = ws.csc_matrix(jnz)
             t_splu = best(lambda: spla.splu(A).solve(r))
             bare = min(t_banded, t_splu)
-            rows.append({"backend": backend, "N": N, "unknowns": tr.n_free,
-                         "bandwidth": f"{tr.kl}+{tr.ku}", "newton_step_s": t_step,
+            rows.append({"backend": backend, "N": N, "unknowns": st.n_free,
+                         "bandwidth": f"{st.kl}+{st.ku}", "newton_step_s": t_step,
                          "evaluation_s": t_eval, "assembly_s": t_assemble,
                          "factor_solve_banded_s": t_banded, "factor_solve_splu_s": t_splu,
                          "step_over_bare": t_step / bare, "jit": tr.jit_status})

@@ -16,6 +16,8 @@ Status codes (shared by all backends; a backend's own return code is kept in
 from __future__ import annotations
 
 import math
+import threading
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -43,6 +45,65 @@ STATUS_MESSAGES = {
 
 #: A trajectory: ``f(t, nu)`` returns the ν-th time derivative at times t, shape (n, len(t)).
 Trajectory = Callable[[np.ndarray, int], np.ndarray]
+
+MINIMALITY = ("local-minimum", "not-a-minimum", "unknown")
+
+
+class LazyMetrics(Mapping):
+    """The measures of :mod:`ocp_toolbox.metrics`, computed on first access, once.
+
+    ``boundary_error`` is computed alone (two evaluations of the trajectory); any other key
+    computes them all. Thread-safe; values given at construction are kept as they are."""
+
+    def __init__(self, solution: "Solution", values: Mapping | None = None):
+        self._solution = solution
+        self._values = dict(values or {})
+        self._complete = bool(values) and "pi" in self._values
+        self._lock = threading.Lock()
+
+    def _all(self) -> dict:
+        if not self._complete:
+            with self._lock:
+                if not self._complete:
+                    from .metrics import evaluate
+                    computed = evaluate(self._solution)
+                    computed.update(self._values)
+                    self._values, self._complete = computed, True
+        return self._values
+
+    def __getitem__(self, key):
+        if key in self._values:
+            return self._values[key]
+        if key == "boundary_error":
+            from .metrics import boundary_error
+            with self._lock:
+                if key not in self._values:
+                    self._values[key] = boundary_error(self._solution)
+            return self._values[key]
+        return self._all()[key]
+
+    def __iter__(self):
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    @property
+    def computed(self) -> bool:
+        """Whether the full set has been computed (for benchmarks that time it apart)."""
+        return self._complete
+
+    def __getstate__(self):
+        return {"values": dict(self._all())}
+
+    def __setstate__(self, state):
+        self._solution = None
+        self._values = state["values"]
+        self._complete = True
+        self._lock = threading.Lock()
+
+    def __repr__(self) -> str:
+        return f"LazyMetrics({self._values if self._complete else 'not computed'})"
 
 
 @dataclass
@@ -78,9 +139,18 @@ class Solution:
         :func:`ocp_toolbox.metrics.evaluate` from the callables; ``None`` when the run did not
         converge (a PI is never reported for an unsolved problem) or when not applicable (an
         initial-value problem has no cost and no control equations).
-    metrics : dict
-        Every measure computed by the metrics module (also ``boundary_error``, ``rms_torque``).
-        For a run that did not converge they describe the last iterate, for diagnosis only.
+    metrics : Mapping
+        Every measure computed by the metrics module (also ``boundary_error``, ``rms_torque``),
+        computed lazily on first access (:class:`LazyMetrics`), once. For a run that did not
+        converge they describe the last iterate, for diagnosis only.
+    minimality : str
+        ``"local-minimum"``, ``"not-a-minimum"`` or ``"unknown"``: the backend's intrinsic test
+        of the second-order conditions on the converged solution (never ``"local-minimum"``
+        for a run that did not converge); ``minimality_detail`` says what was tested and found.
+    pi_error_estimate : float or None
+        An a-posteriori estimate of the relative error of ``pi``; ``error_estimate`` holds the
+        backend's per-element or per-interval indicator, and ``info["error_estimate"]`` how it
+        was obtained.
     """
 
     backend: str
@@ -98,16 +168,21 @@ class Solution:
     build_time_s: float = 0.0
     solve_time_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict, repr=False)
-    metrics: dict[str, Any] = field(default_factory=dict, repr=False)
+    metrics: Mapping[str, Any] | None = field(default=None, repr=False)
+    minimality: str = "unknown"
+    minimality_detail: str = ""
+    pi_error_estimate: float | None = None
+    error_estimate: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if self.status not in STATUS_NAMES:
             raise ValueError(f"unknown status {self.status}")
+        if self.minimality not in MINIMALITY:
+            raise ValueError(f"unknown minimality {self.minimality!r}")
         if self.breakpoints is None:
             self.breakpoints = np.asarray(self.t, dtype=float)
-        if not self.metrics:
-            from .metrics import evaluate
-            self.metrics = evaluate(self)
+        if not isinstance(self.metrics, LazyMetrics):
+            self.metrics = LazyMetrics(self, self.metrics)
 
     # -- status -------------------------------------------------------------------------------
     @property
@@ -223,6 +298,9 @@ class Solution:
             "build_time_s": float(self.build_time_s),
             "solve_time_s": float(self.solve_time_s),
             "boundary_error": num(self.metrics.get("boundary_error")),
+            "minimality": self.minimality if self.converged else "unknown",
+            "minimality_detail": self.minimality_detail,
+            "pi_error_estimate": num(self.pi_error_estimate) if self.converged else None,
             "message": self.message,
         }
 

@@ -44,20 +44,24 @@ def test_simplified_correction_agrees_with_the_newton_step_to_first_order(two_li
     ‖Δ̄ - Δ‖ ≤ c ‖x_k - x_k-1‖ ‖Δ‖, the fact the simplified termination test rests on."""
     problem = two_link.with_horizon(5.0)
     fe = transcribe(problem, "chfe", 25)
-    h = problem.T / fe.nodes
-    xs, _ = fe._start(problem, None, np.linspace(0, problem.T, fe.nodes + 1), h)
-    xs, prev = fe.newton_step(xs, h)
-    ratios = []
-    for _ in range(6):
-        r = fe.residual(xs, h)
-        simplified = fe.factored_solve(-r, h)           # factors of J(x_k-1)
-        new_xs, entry = fe.newton_step(xs, h)           # refactorizes at x_k
-        exact = (new_xs - xs)[fe.free_idx]
-        if entry["step_norm"] < 1e-12:
-            break
-        diff = fe._step_norm(simplified - exact, h)
-        ratios.append(diff / (prev["step_norm"] * entry["step_norm"]))
-        xs, prev = new_xs, entry
+    tn = np.linspace(0, problem.T, fe.nodes + 1)
+    with fe.workspace(problem.T) as ws:
+        xs, _ = ws.start(problem, "linearized", tn)
+        new_xs = ws.newton_step(xs)
+        prev = ws.step_norm((new_xs - xs)[fe.st.free_idx])
+        xs = new_xs
+        ratios = []
+        for _ in range(6):
+            point = ws.evaluate(xs, jacobian=False)
+            simplified = ws.simplified_direction(point)      # factors of J(x_k-1)
+            new_xs = ws.newton_step(xs)                      # refactorizes at x_k
+            exact = (new_xs - xs)[fe.st.free_idx]
+            step = ws.step_norm(exact)
+            if step < 1e-12:
+                break
+            diff = ws.step_norm(simplified - exact)
+            ratios.append(diff / (prev * step))
+            xs, prev = new_xs, step
     assert len(ratios) >= 4
     # c stays bounded along the iteration (measured 0.6-7.2 over six steps here; 20 leaves
     # room). A correction of zeroth order, ‖Δ̄ - Δ‖ ~ ‖Δ‖, would give ratios ~ 1/‖Δq_k-1‖,
@@ -70,19 +74,22 @@ def test_linearized_start_solves_the_linearized_system(two_link):
     assembled and solved here with SuperLU."""
     problem = two_link.with_horizon(2.0)
     fe = transcribe(problem, "qhfe", 12)
-    h = problem.T / fe.nodes
-    xs, kind = fe._start(problem, None, np.linspace(0, problem.T, fe.nodes + 1), h)
+    st = fe.st
+    with fe.workspace(problem.T) as ws:
+        xs, kind = ws.start(problem, "linearized", np.linspace(0, problem.T, fe.nodes + 1))
+        scale, dz = ws.scale(), ws.dz
+        X = ws.nodal(xs)
     assert kind.startswith("linearized")
     rbar, jbar = (np.asarray(a) for a in fe.fun_rj1(np.zeros(6 * problem.n)))
-    jet = fe._operators(h).jet                                   # x̃ -> z at every point
-    lin = scipy.sparse.kron(scipy.sparse.identity(fe.P), jbar) @ jet   # ∂F_lin/∂x̃
+    jet = scipy.sparse.diags(np.tile(dz, st.P)) @ st.jet_op      # x̃ -> z at every point
+    lin = scipy.sparse.kron(scipy.sparse.identity(st.P), jbar) @ jet   # ∂F_lin/∂x̃
     b = xs.copy()
-    b[fe.free_idx] = 0.0                                         # the boundary values alone
-    rhs = -(np.tile(rbar.ravel(), fe.P) + lin @ b)
-    free = scipy.sparse.linalg.spsolve(lin[:, fe.free_idx].tocsc(), rhs)
-    np.testing.assert_allclose(xs[fe.free_idx], free, rtol=1e-10, atol=1e-12)
+    b[st.free_idx] = 0.0                                         # the boundary values alone
+    rhs = -(np.tile(rbar.ravel(), st.P) + lin @ b)
+    free = scipy.sparse.linalg.spsolve(lin[:, st.free_idx].tocsc(), rhs)
+    np.testing.assert_allclose(xs[st.free_idx], free, rtol=1e-10, atol=1e-12)
     # the boundary values are imposed (scaled: a = q, h b = h q̇)
-    X = (xs / fe._scale(h)).reshape(fe.nodes + 1, fe.F, problem.n)
+    np.testing.assert_allclose(X, (xs / scale).reshape(fe.nodes + 1, st.F, problem.n))
     bv = problem.boundary
     np.testing.assert_allclose(X[[0, -1], 0], [bv.q0, bv.qT], atol=1e-14)
     np.testing.assert_allclose(X[[0, -1], 1], [bv.v0, bv.vT], atol=1e-13)
@@ -94,15 +101,18 @@ def test_step_norm_is_the_papers_norm(two_link, backend):
     the derivatives scaled by h as the unknowns are, integrated here on the Hermite interpolant
     of a random increment with 10 Gauss points per element (exact for its degree)."""
     fe = transcribe(two_link, backend, 8)
+    st = fe.st
     h = two_link.T / fe.nodes
     rng = np.random.default_rng(3)
-    dx = rng.standard_normal(fe.n_free)
-    full = np.zeros(fe.n_dofs)
-    full[fe.free_idx] = dx
-    X = (full / fe._scale(h)).reshape(fe.nodes + 1, fe.F, two_link.n)
+    dx = rng.standard_normal(st.n_free)
+    full = np.zeros(st.n_dofs)
+    full[st.free_idx] = dx
+    with fe.workspace(two_link.T) as ws:
+        X = ws.nodal(full)
+        norm = ws.step_norm(dx)
     tn = np.linspace(0, two_link.T, fe.nodes + 1)
-    dq = hermite.HermiteInterpolant(fe.degree, tn, X[:, :fe.nf].transpose(1, 2, 0))
+    dq = hermite.HermiteInterpolant(fe.degree, tn, X[:, :st.nf].transpose(1, 2, 0))
     t, w = hermite.gauss_points(tn, 10)
-    vals = dq.derivatives(t, tuple(range(fe.nf)))
-    integrand = sum((h ** nu * np.asarray(vals[nu])) ** 2 for nu in range(fe.nf)).sum(axis=0)
-    assert fe._step_norm(dx, h) == pytest.approx(np.sqrt(np.sum(w * integrand)), rel=1e-12)
+    vals = dq.derivatives(t, tuple(range(st.nf)))
+    integrand = sum((h ** nu * np.asarray(vals[nu])) ** 2 for nu in range(st.nf)).sum(axis=0)
+    assert norm == pytest.approx(np.sqrt(np.sum(w * integrand)), rel=1e-12)

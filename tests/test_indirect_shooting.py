@@ -336,8 +336,8 @@ def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
     tr = transcribe(two_link, BACKEND)
     calls = []
     integrate = tr._integrate
-    monkeypatch.setattr(tr, "_integrate",
-                        lambda w, p, what, sens: calls.append(sens) or integrate(w, p, what, sens))
+    monkeypatch.setattr(tr, "_integrate", lambda w, p, what, sens, *buffers:
+                        calls.append(sens) or integrate(w, p, what, sens, *buffers))
     sol = tr.solve(two_link)
     assert sol.converged and all(h["alpha"] == 1.0 for h in sol.history)
     # the first iteration's trial alone integrates the states only (before: every iteration's)

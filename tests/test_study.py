@@ -24,7 +24,8 @@ def study_file(tmp_path, body, name="tiny"):
 
 
 # two_link at 20 elements per second: T = 1 s converges cold in 5 steps, T = 7 s does not
-# (max_iterations, ~0.1 s), so the study has a success and a failure and runs in ~1 s.
+# (the perturbation iterates blow up: diverged, ~0.1 s), so the study has a success and a
+# failure and runs in ~1 s.
 TINY = """
     name = "tiny"
     backends = ["chfe"]
@@ -50,13 +51,13 @@ def test_runner_records_failures_writes_outputs_and_resumes(tmp_path, capsys):
     with open(d / "cases.csv") as fh:
         header = fh.readline().strip().split(",")
     assert header[:len(REQUIRED)] == REQUIRED
-    assert [r["status"] for r in rows] == ["converged", "max_iterations"]
+    assert [r["status"] for r in rows] == ["converged", "diverged"]
     ok, bad = rows
     assert ok["converged"] == "true" and abs(float(ok["pi"]) / 32.0009123 - 1) < 1e-4
-    assert bad["converged"] == "false" and bad["pi"] == "" and "maximum number" in bad["message"]
+    assert bad["converged"] == "false" and bad["pi"] == "" and "diverged" in bad["message"]
     summary = json.loads((d / "summary.json").read_text())
     assert summary["cases"] == 2 and summary["status_counts"] == {"converged": 1,
-                                                                   "max_iterations": 1}
+                                                                   "diverged": 1}
     assert (d / "pi_vs_T.png").stat().st_size > 1000 and (d / "table.md").is_file()
     assert not [p for p in d.iterdir() if p.name.startswith(".")]      # no temporary files
     before = (d / "cases.csv").read_text()
@@ -193,8 +194,7 @@ def test_stop_after_failures_skips_the_rest_of_a_series(tmp_path):
     spec = study_file(tmp_path, TINY.replace('T = [1.0, 7.0]', 'T = [1.0, 7.0, 8.0, 9.0]')
                       .replace('starts = ["cold"]', 'starts = ["cold"]\nstop_after_failures = 2'))
     res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
-    assert [r["status"] for r in res.rows] == ["converged", "max_iterations", "max_iterations",
-                                               "skipped"]
+    assert [r["status"] for r in res.rows] == ["converged", "diverged", "diverged", "skipped"]
     assert "2 consecutive failures" in res.rows[-1]["message"]
 
 
@@ -214,7 +214,7 @@ def test_dask_executor(tmp_path):
                                   dashboard_address=None) as cluster:
         res = run_study(spec, out=tmp_path / "res", scheduler=cluster.scheduler_address,
                         progress=False)
-    assert [r["status"] for r in res.rows] == ["converged", "max_iterations"]
+    assert [r["status"] for r in res.rows] == ["converged", "diverged"]
     assert json.loads((tmp_path / "res" / "tiny" / "summary.json").read_text())[
         "executor"] == "dask"
 

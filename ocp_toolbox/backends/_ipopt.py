@@ -55,18 +55,23 @@ The callback, if given, is called after the solve with one dict per IPOPT iterat
 """
 from __future__ import annotations
 
+import threading
 import time
-from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
-from .. import hermite
+from ..cache import Cache
 from ..equations import optimality_conditions
-from ..errors import InputError
 from ..problem import Problem
 from ..solution import Solution
 from .base import Backend, Callback, Option
+from .starts import boundary_cubic, check_start, straight_line, torque_along
+
+#: IPOPT's linear solver (MUMPS) keeps process-wide state and is not re-entrant, and
+#: ``solver.stats()`` belongs to the last call: IPOPT solves in one process run one at a time
+#: (threads wait here; use processes, as ``ocp-toolbox study`` does, to run them in parallel)
+IPOPT_LOCK = threading.Lock()
 
 #: absolute constraint violation allowed at an IPOPT "acceptable" point (IPOPT's default is 1e-2)
 ACCEPTABLE_CONSTR_VIOL = 1e-6
@@ -118,45 +123,23 @@ def ipopt_options(opts: dict) -> dict:
     }
 
 
-@lru_cache(maxsize=None)
-def _guess_function(oc) -> ca.Function:
-    """(q, q̇, q̈, q⃛) -> (u, u̇) from the inverse dynamics (2) and its time derivative by AD."""
-    n = oc.n
-    q, dq, ddq, dddq = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "dddq"))
-    u = oc.inverse_dynamics(q, dq, ddq)
-    du = ca.jtimes(u, ca.vertcat(q, dq, ddq), ca.vertcat(dq, ddq, dddq))
-    return ca.Function("guess_u", [q, dq, ddq, dddq], [u, du])
+STARTS = ("cubic", "straight")
 
 
-def guess_jet(problem: Problem, start, t: np.ndarray, kind: str) -> tuple[np.ndarray, str]:
-    """(q, q̇, q̈, u, u̇), each (n, len t), of the initial guess at times ``t``; and its label."""
-    n, b, T = problem.n, problem.boundary, problem.T
+def guess_jet(problem: Problem, start, t: np.ndarray) -> tuple[np.ndarray, str]:
+    """(q, q̇, q̈, u, u̇), each (n, len t), of the initial guess at times ``t`` for a checked
+    ``start`` (a Solution, ``"cubic"`` or ``"straight"``); and its label."""
+    n, T = problem.n, problem.T
     t = np.asarray(t, dtype=float)
     if isinstance(start, Solution):
-        if start.problem.n != n:
-            raise InputError(f"the start solution has {start.problem.n} joints, the problem {n}",
-                             "<python>", "start")
         z = start.rescaled_jet(t, T).reshape(6, n, t.size)
         return z[[0, 1, 2, 3, 4]], f"solution of {start.backend} (T = {start.T:g} s, rescaled)"
-    kind = start or kind
-    s = t / T
-    if kind == "cubic":
-        # one cubic Hermite element (eq. 12's basis) on [0, T] through (q0, v0) and (qT, vT)
-        B = hermite.time_basis(3, s, T, max_deriv=3)                 # (point, ν, side, field)
-        nodal = np.array([[b.q0, b.v0], [b.qT, b.vT]])               # (side, field, n)
-        q, dq, ddq, dddq = np.einsum("pvsk,ski->vip", B, nodal)
-        label = "cubic through the boundary values"
-    elif kind == "straight":
-        q = b.q0[:, None] + np.outer(b.qT - b.q0, s)
-        dq = np.repeat(((b.qT - b.q0) / T)[:, None], t.size, axis=1)
-        ddq = dddq = np.zeros_like(q)
-        label = "straight line"
+    if start == "cubic":
+        path, label = boundary_cubic(problem, t), "cubic through the boundary values"
     else:
-        raise InputError(f"expected a Solution, 'cubic' or 'straight', got {kind!r}", "<python>",
-                         "start")
-    oc = optimality_conditions(problem.model)
-    u, du = _guess_function(oc).map(t.size)(q, dq, ddq, dddq)
-    return np.stack([q, dq, ddq, np.asarray(u), np.asarray(du)]), label
+        path, label = straight_line(problem, t), "straight line"
+    u, du = torque_along(optimality_conditions(problem.model), path)
+    return np.stack([path[0], path[1], path[2], u, du]), label
 
 
 class IpoptBackend(Backend):
@@ -187,22 +170,26 @@ class IpoptBackend(Backend):
         self.nlp = {"x": x, "p": p, "f": f, "g": g}
         self.nx, self.ng = x.numel(), g.numel()
         self.lbg0, self.ubg0 = np.asarray(lbg, float), np.asarray(ubg, float)
-        self._solvers: dict = {}
+        self._solvers = Cache(f"{self.name} nlpsol", maxsize=8)
 
-    def solver(self) -> tuple[ca.Function, float]:
-        """The cached ``nlpsol`` for the current IPOPT settings, and its creation time."""
-        key = tuple(sorted(ipopt_options(self.opts).items()))    # what IPOPT is created with
-        if key not in self._solvers:
+    def solver(self, opts) -> tuple[ca.Function, float]:
+        """The ``nlpsol`` for the IPOPT settings in ``opts`` (cached per setting: IPOPT's
+        options are fixed when CasADi creates it), and its creation time (0 when reused)."""
+        key = tuple(sorted(ipopt_options(opts).items()))    # what IPOPT is created with
+        created = []
+
+        def build():
             t0 = time.perf_counter()
             name = self.name.replace("-", "_") + "_ipopt"       # a valid CasADi name
-            solver = ca.nlpsol(name, "ipopt", self.nlp, ipopt_options(self.opts))
-            self._solvers[key] = (solver, time.perf_counter() - t0)
-            return self._solvers[key]
-        return self._solvers[key][0], 0.0
+            solver = ca.nlpsol(name, "ipopt", self.nlp, ipopt_options(opts))
+            created.append(time.perf_counter() - t0)
+            return solver
+        solver = self._solvers.get(key, build)
+        return solver, (created[0] if created else 0.0)
 
     def finish_build(self) -> None:
         """Create the default solver during the build, so that its cost counts as build time."""
-        self.solver()
+        self.solver(self.defaults)
 
     # -- subclass hooks -----------------------------------------------------------------------
     def initial_guess(self, problem: Problem, start) -> tuple[np.ndarray, str]:
@@ -218,9 +205,10 @@ class IpoptBackend(Backend):
         raise NotImplementedError
 
     # -- solve --------------------------------------------------------------------------------
-    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+    def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
         t0 = time.perf_counter()
-        solver, setup = self.solver()
+        solver, setup = self.solver(opts)
+        start = check_start(start, problem, STARTS, opts["start"])
         x0, start_kind = self.initial_guess(problem, start)
         lbx, ubx, lbg, ubg = self.torque_bounds(problem)
         p = self.parameter_values(problem)
@@ -228,8 +216,9 @@ class IpoptBackend(Backend):
                       "solver_setup_s": setup}
         history: list[dict] = []
         try:
-            res = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-            stats = solver.stats()
+            with IPOPT_LOCK:
+                res = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                stats = solver.stats()
             x = np.asarray(res["x"]).ravel()
             return_status = str(stats.get("return_status", "unknown"))
             niter = int(stats.get("iter_count", 0))
@@ -241,14 +230,14 @@ class IpoptBackend(Backend):
         except RuntimeError as exc:   # an evaluation error inside CasADi/IPOPT
             x, return_status, niter = x0, f"exception: {exc}".splitlines()[0], 0
         info["return_status"] = return_status
-        status = map_status(return_status, self.opts["acceptable"])
+        status = map_status(return_status, opts["acceptable"])
         if status == 0 and not np.all(np.isfinite(x)):
             status = 3
         if callback is not None:
             for entry in history:
                 callback(dict(entry, backend=self.name))
         message = (f"IPOPT: {return_status} after {niter} iterations"
-                   f" (tol = {self.opts['tol']:g}; start: {start_kind})")
+                   f" (tol = {opts['tol']:g}; start: {start_kind})")
         if "constraint_violation" in info:
             message += f", max constraint violation {info['constraint_violation']:.1e}"
         fields = self.trajectories(problem, x)

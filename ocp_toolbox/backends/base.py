@@ -8,20 +8,37 @@ knows nothing about the study that calls it. To add one, subclass :class:`Backen
 Transcriptions are cached per *structure* (:meth:`Backend.structure_key`: the model, the
 resolution and the options that shape the discretization), so a sweep over T or boundary values
 builds its CasADi functions once; ``Solution.build_time_s`` is 0 when a transcription was reused.
+
+A transcription is immutable once built (Crocoddyl's model/data split): the options of one solve
+(tolerances, damping, start, ...) are passed to :meth:`Backend.solve`, and every buffer a solve
+writes lives in a per-solve workspace, so one cached transcription serves any number of
+concurrent solves (threads) with results bit-identical to serial ones.
+
+The converged invariant: a backend's status 0 stands only if the boundary conditions hold to
+:data:`BOUNDARY_TOL` and the backend's own residual check (:meth:`Backend.residual_check`)
+passes; otherwise the status becomes 5 with the reason (a wrong "converged" is the worst
+result a solver can give).
 """
 from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import threading
+from types import MappingProxyType
+
+from .. import guards
+from ..cache import cache
 from ..errors import ConfigError, InputError
 from ..problem import Problem
 from ..solution import Solution
 from ..validate import as_bool, as_float, as_int, as_str
+
+#: a converged solution meets every boundary value to this (rad, rad/s)
+BOUNDARY_TOL = 1e-8
 
 
 @dataclass(frozen=True)
@@ -34,6 +51,7 @@ class Option:
     kind: type = float
     choices: tuple | None = None
     minimum: float | None = None
+    maximum: float | None = None
     positive: bool = False
     #: part of the transcription's structure (a change rebuilds the CasADi functions)
     structural: bool = False
@@ -48,8 +66,23 @@ class Option:
         elif self.kind is str:
             value = as_str(value, source, key, choices=self.choices)
         if self.minimum is not None and self.kind is float and value < self.minimum:
-            raise ConfigError(f"expected a number >= {self.minimum}, got {value}", source, key)
+            raise ConfigError(f"expected a number >= {self.minimum:g}, got {value:g}", source, key)
+        if self.maximum is not None and self.kind in (int, float) and value > self.maximum:
+            raise ConfigError(f"expected a number <= {self.maximum:g}, got {value:g}"
+                              + (f" ({self.doc})" if self.kind is float else ""), source, key)
         return value
+
+    def describe(self) -> str:
+        """The option's line in ``ocp-toolbox backends`` and the generated docstrings."""
+        rng = ""
+        if self.choices:
+            rng = " {" + ", ".join(map(repr, self.choices)) + "}"
+        elif self.minimum is not None or self.maximum is not None or self.positive:
+            lo = "0 <" if self.positive else (f"{self.minimum:g} <=" if self.minimum is not None
+                                              else "")
+            hi = f"<= {self.maximum:g}" if self.maximum is not None else ""
+            rng = f" ({' '.join(x for x in (lo, 'x', hi) if x)})" if (lo or hi) else ""
+        return f"{self.name} ({self.kind.__name__}, default {self.default!r}){rng}: {self.doc}"
 
 
 Callback = Callable[[dict], None]
@@ -85,14 +118,18 @@ class Backend(ABC):
 
     def __init__(self, problem: Problem, nodes: int, options: Mapping[str, Any]):
         self.nodes = int(nodes)
-        self.opts = dict(options)
+        #: the structural options this transcription was built for (read-only)
+        self.structure = MappingProxyType({o.name: options.get(o.name, o.default)
+                                           for o in self.options if o.structural})
+        self.defaults = MappingProxyType({o.name: o.default for o in self.options})
         self.model = problem.model
         self.is_ivp = problem.is_ivp
         self.has_bounds = problem.torque_max is not None
         start = time.perf_counter()
         self.build(problem)
         self.build_time_s = time.perf_counter() - start
-        self._solves = 0
+        self._first_solve = threading.Lock()
+        self._solved_once = False
 
     # -- options ------------------------------------------------------------------------------
     @classmethod
@@ -127,6 +164,19 @@ class Backend(ABC):
                 problem.torque_max is not None) + structural
 
     @classmethod
+    def estimate(cls, problem: Problem, nodes: int, options: Mapping[str, Any]) -> tuple[float, float]:
+        """(memory in bytes, seconds) that a build and a solve at this size need, roughly;
+        :func:`check_size` refuses absurd sizes with it before anything is built. The default
+        counts nothing; every backend overrides it."""
+        return 0.0, 0.0
+
+    @classmethod
+    def check_size(cls, problem: Problem, nodes: int, options: Mapping[str, Any]) -> None:
+        memory, seconds = cls.estimate(problem, nodes, options)
+        guards.check_size(f"backend {cls.name!r} with nodes = {nodes}", memory=memory,
+                          seconds=seconds, source=problem.source, key="solver.nodes")
+
+    @classmethod
     def check_problem(cls, problem: Problem) -> None:
         """Refuse problems this backend cannot treat, with a clear error."""
         if problem.torque_max is not None and not cls.supports_bounds:
@@ -144,37 +194,66 @@ class Backend(ABC):
         """Build the transcription (CasADi functions, sparsity) for this structure."""
 
     @abstractmethod
-    def run(self, problem: Problem, start: Solution | str | None,
+    def run(self, problem: Problem, opts: Mapping[str, Any], start: Solution | str | None,
             callback: Callback | None) -> Solution:
-        """Solve ``problem`` (same structure as built); never raise on non-convergence."""
+        """Solve ``problem`` (same structure as built) with the full options ``opts``; never
+        raise on non-convergence, never write to ``self``."""
+
+    def residual_check(self, sol: Solution, opts: Mapping[str, Any]) -> str | None:
+        """Why a status-0 run of this backend does not meet its stated tolerance, or None."""
+        return None
 
     def solve(self, problem: Problem, start: Solution | str | None = None,
-              callback: Callback | None = None) -> Solution:
-        sol = self.run(problem, start, callback)
-        sol.build_time_s = self.build_time_s if self._solves == 0 else 0.0
-        sol.info.setdefault("reused_transcription", self._solves > 0)
-        self._solves += 1
+              callback: Callback | None = None, **options: Any) -> Solution:
+        """Solve with this transcription; ``options`` override the backend's defaults (they
+        must not change its structure)."""
+        opts = dict(self.defaults)
+        opts.update(self.validate_options(options) if options else {})
+        return self.solve_with(problem, opts, start, callback)
+
+    def solve_with(self, problem: Problem, opts: Mapping[str, Any],
+                   start: Solution | str | None = None,
+                   callback: Callback | None = None) -> Solution:
+        """:meth:`solve` with the full, validated options ``opts`` (as :func:`api.resolve`
+        gives them)."""
+        for name, value in self.structure.items():
+            if opts[name] != value:
+                raise InputError(f"option {name} = {opts[name]!r} changes the structure this "
+                                 f"transcription was built for ({value!r})", problem.source,
+                                 f"solver.{name}")
+        sol = self.run(problem, opts, start, callback)
+        with self._first_solve:
+            first, self._solved_once = not self._solved_once, True
+        sol.build_time_s = self.build_time_s if first else 0.0
+        sol.info.setdefault("reused_transcription", not first)
+        if sol.status == 0:
+            why = self._invariant(sol, opts)
+            if why is not None:
+                sol.status = 5
+                sol.message = f"not converged: {why} (the backend's test said: {sol.message})"
         return sol
 
+    def _invariant(self, sol: Solution, opts) -> str | None:
+        err = sol.metrics.get("boundary_error")
+        if err is None or not err <= BOUNDARY_TOL:
+            return (f"the boundary conditions are violated by {err:.3e} > {BOUNDARY_TOL:g}"
+                    if err is not None else "the boundary error could not be evaluated")
+        return self.residual_check(sol, opts)
 
-_TRANSCRIPTIONS: "OrderedDict[tuple, Backend]" = OrderedDict()
-_MAX_CACHED = 64
+
+_TRANSCRIPTIONS = cache("transcriptions", maxsize=64)
 
 
 def transcription(cls: type[Backend], problem: Problem, nodes: int,
                   options: Mapping[str, Any]) -> Backend:
-    """The cached transcription of ``problem``'s structure, built on first use."""
+    """The cached transcription of ``problem``'s structure, built on first use (after the size
+    guard); keyed by content (the model's key, the resolution, the structural options)."""
     key = cls.structure_key(problem, nodes, options)
-    tr = _TRANSCRIPTIONS.get(key)
-    if tr is None:
-        tr = cls(problem, nodes, options)
-        _TRANSCRIPTIONS[key] = tr
-        if len(_TRANSCRIPTIONS) > _MAX_CACHED:
-            _TRANSCRIPTIONS.popitem(last=False)
-    else:
-        _TRANSCRIPTIONS.move_to_end(key)
-        tr.opts = dict(options)
-    return tr
+
+    def build():
+        cls.check_size(problem, nodes, options)
+        return cls(problem, nodes, options)
+    return _TRANSCRIPTIONS.get(key, build)
 
 
 def clear_cache() -> None:

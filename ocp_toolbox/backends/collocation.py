@@ -145,9 +145,9 @@ class Collocation(IpoptBackend):
     ) + IPOPT_OPTIONS
 
     def build(self, problem: Problem) -> None:
-        n, N, d = self.model.dof, self.nodes, self.opts["degree"]
+        n, N, d = self.model.dof, self.nodes, self.structure["degree"]
         self.oc = oc = optimality_conditions(self.model)
-        self.tau, C, D, w = collocation_coefficients(d, self.opts["scheme"])
+        self.tau, C, D, w = collocation_coefficients(d, self.structure["scheme"])
         # one interval: x_k, collocation states, controls, next node, h
         xk = ca.SX.sym("xk", 2 * n)
         xc = ca.SX.sym("xc", 2 * n, d)
@@ -188,10 +188,10 @@ class Collocation(IpoptBackend):
         return tk, tc
 
     def initial_guess(self, problem: Problem, start):
-        n, N, d = self.model.dof, self.nodes, self.opts["degree"]
+        n, N, d = self.model.dof, self.nodes, self.structure["degree"]
         tk, tc = self._grid(problem.T)
-        zc, label = guess_jet(problem, start, tc.ravel(), self.opts["start"])
-        zn, _ = guess_jet(problem, start, tk[1:], self.opts["start"])
+        zc, label = guess_jet(problem, start, tc.ravel())
+        zn, _ = guess_jet(problem, start, tk[1:])
         W = np.zeros((N, self.nw))
         xc = np.concatenate([zc[0], zc[1]]).reshape(2 * n, N, d)      # (2n, N, d)
         W[:, :self.nxc] = xc.transpose(1, 2, 0).reshape(N, -1)
@@ -204,13 +204,13 @@ class Collocation(IpoptBackend):
         lbx = np.full(self.nx, -np.inf)
         ubx = np.full(self.nx, np.inf)
         if problem.torque_max is not None:
-            tm = np.tile(np.asarray(problem.torque_max, float), self.opts["degree"])
+            tm = np.tile(np.asarray(problem.torque_max, float), self.structure["degree"])
             lbx[self.u_index] = -tm
             ubx[self.u_index] = tm
         return lbx, ubx, self.lbg0, self.ubg0
 
     def trajectories(self, problem: Problem, x: np.ndarray) -> dict:
-        n, N, d = self.model.dof, self.nodes, self.opts["degree"]
+        n, N, d = self.model.dof, self.nodes, self.structure["degree"]
         b = problem.boundary
         W = x.reshape(N, self.nw)
         xc = W[:, :self.nxc].reshape(N, d, 2 * n)
@@ -226,7 +226,7 @@ class Collocation(IpoptBackend):
         u_traj = _Piecewise({0: (up, 0), 1: (up, 1), 2: (up, 2)})
         x_nodes = np.vstack([xk, xn[-1:]])
         nodal = {"q": x_nodes[:, :n].T, "dq": x_nodes[:, n:].T}
-        info = {"scheme": self.opts["scheme"], "degree": d,
+        info = {"scheme": self.structure["scheme"], "degree": d,
                 "control": f"polynomial of degree {d - 1} per interval through u at the "
                            "collocation points",
                 "t_collocation": tc.ravel(), "u_collocation": uc.reshape(-1, n).T}

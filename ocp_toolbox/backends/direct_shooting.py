@@ -81,6 +81,7 @@ from ..equations import optimality_conditions
 from ..problem import Problem
 from .base import Option
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
+from .integrators import rk4_steps
 
 
 def _cubic_weights(s: np.ndarray, nodes: int) -> np.ndarray:
@@ -103,7 +104,7 @@ class DirectShooting(IpoptBackend):
     ) + IPOPT_OPTIONS
 
     def build(self, problem: Problem) -> None:
-        n, N, M = self.model.dof, self.nodes, self.opts["substeps"]
+        n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
         self.oc = optimality_conditions(self.model)
         self.interval, self.interval_states = self._rk4_interval()
         cvec = ca.SX.sym("c", 4 * n)
@@ -144,24 +145,15 @@ class DirectShooting(IpoptBackend):
         return h * ca.vertcat(v, oc.forward_dynamics(q, v, u), oc.cost_integrand(q, u))
 
     def _rk4_interval(self):
-        n, N, M = self.model.dof, self.nodes, self.opts["substeps"]
+        n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
         xk, c, h = self._symbols()
 
         def u_at(s):
             return c @ ca.DM(_cubic_weights(np.array([s]), N).T)
 
-        x = ca.vertcat(xk, 0)
-        ds = 1.0 / M
-        states = [xk]
-        for i in range(M):
-            s0 = i * ds
-            ua, um, ub = u_at(s0), u_at(s0 + ds / 2), u_at(s0 + ds)
-            k1 = self._rhs(x, ua, h)
-            k2 = self._rhs(x + ds / 2 * k1, um, h)
-            k3 = self._rhs(x + ds / 2 * k2, um, h)
-            k4 = self._rhs(x + ds * k3, ub, h)
-            x = x + ds / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            states.append(x[:2 * n])
+        steps = rk4_steps(lambda x, s: self._rhs(x, u_at(s), h), ca.vertcat(xk, 0), M)
+        x = steps[-1]
+        states = [xk] + [xs[:2 * n] for xs in steps]
         args = [xk, ca.vec(c), h]
         return (ca.Function("shooting_interval", args, [x[:2 * n], x[2 * n]]),
                 ca.Function("shooting_states", args, [ca.horzcat(*states)]))
@@ -169,7 +161,7 @@ class DirectShooting(IpoptBackend):
     def initial_guess(self, problem: Problem, start):
         n, N, T = self.model.dof, self.nodes, problem.T
         tk = np.linspace(0.0, T, N + 1)
-        z, label = guess_jet(problem, start, tk, self.opts["start"])
+        z, label = guess_jet(problem, start, tk)
         Uc = np.concatenate([z[3], T * z[4]])                  # (2n, N+1)
         X = np.concatenate([z[0], z[1]])[:, 1:N]               # (2n, N-1)
         return np.concatenate([Uc.T.ravel(), X.T.ravel()]), label
@@ -190,7 +182,7 @@ class DirectShooting(IpoptBackend):
         return lbx, ubx, lbg, ubg
 
     def trajectories(self, problem: Problem, x: np.ndarray) -> dict:
-        n, N, M, T = self.model.dof, self.nodes, self.opts["substeps"], problem.T
+        n, N, M, T = self.model.dof, self.nodes, self.structure["substeps"], problem.T
         b = problem.boundary
         Uc = x[:self.nc].reshape(N + 1, 2 * n).T               # (2n, N+1)
         X = x[self.nc:].reshape(N - 1, 2 * n).T

@@ -154,6 +154,7 @@ import os
 import re
 import sys
 import tempfile
+import threading
 import time
 import warnings
 from contextlib import contextmanager
@@ -164,17 +165,13 @@ import scipy.linalg
 
 from .. import hermite
 from ..equations import optimality_conditions
-from ..errors import InputError
 from ..problem import Problem
 from ..solution import Solution
 from .base import Backend, Callback, Option
-
-
-class _IntegrationFailure(Exception):
-    def __init__(self, status: int, message: str):
-        super().__init__(message)
-        self.status = status
-        self.message = message
+from .buffers import BufferedCall, call
+from .integrators import rk4_step
+from .newton import NewtonFailure, Point, ResidualTest, damping, newton
+from .starts import boundary_cubic, check_start, torque_along
 
 
 class IndirectShooting(Backend):
@@ -217,12 +214,12 @@ class IndirectShooting(Backend):
     # -- structure ----------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:
         n = self.model.dof
-        self.oc = oc = optimality_conditions(self.model, self.opts["control_form"])
-        K = 1 if self.is_ivp else self.opts["segments"]
+        self.oc = oc = optimality_conditions(self.model, self.structure["control_form"])
+        K = 1 if self.is_ivp else self.structure["segments"]
         self.K = K
         self.m = m = max(1, math.ceil(self.nodes / K))     # output intervals per segment
         self.intervals = K * m
-        self.substeps = max(1, math.ceil(self.opts["steps"] / self.intervals))   # RK4 only
+        self.substeps = max(1, math.ceil(self.structure["steps"] / self.intervals))   # RK4 only
         q, dq, u, du = (ca.SX.sym(s, n) for s in ("q", "dq", "u", "du"))
         if self.is_ivp:
             x = ca.vertcat(q, dq)
@@ -240,9 +237,10 @@ class IndirectShooting(Backend):
             acc = ca.vertcat(ddq, ddu)
         self.nx = nx = x.numel()
         self.fun_acc = ca.Function("acceleration", [x], [acc])    # (q̈[, ü]) at a state
+        self.fun_acc_map = self.fun_acc.map(self.intervals + 1)   # at every output sample
         Tp = ca.SX.sym("T")
         ode = (Tp / K) * rhs                                      # d x / d τ on one segment
-        self.integrator_name = self.opts["integrator"]
+        self.integrator_name = self.structure["integrator"]
         self.seg = seg = self._segment_function(x, Tp, ode, m)    # (x0, T) -> x at m samples
         # shooting unknowns: u(0), u̇(0), then the full state at the start of segments 1 … K−1
         self.nw = 0 if self.is_ivp else 2 * n + 4 * n * (K - 1)
@@ -267,13 +265,6 @@ class IndirectShooting(Backend):
             # CVODES controls the error of S too, so its x differs from a plain run at the
             # tolerance level: use the augmented run everywhere, for one consistent R(w)
             self.fun_shoot = ca.Function("segment_states", [xm, Tm], [XS]).map(K)
-        # the cubic start: u = ID(q_c, q̇_c, q̈_c) and u̇ = d/dt ID along q_c, by AD
-        ddq_s, dddq_s = ca.SX.sym("ddq", n), ca.SX.sym("dddq", n)
-        u_id = oc.inverse_dynamics(q, dq, ddq_s)
-        du_id = ca.jtimes(u_id, ca.vertcat(q, dq, ddq_s), ca.vertcat(dq, ddq_s, dddq_s))
-        self.fun_id_jet = ca.Function("inverse_dynamics_jet", [q, dq, ddq_s, dddq_s],
-                                      [u_id, du_id])
-
     @staticmethod
     def _check_unit_coefficient(fc, ddu, x) -> None:
         """(10b) must be f^c = ü + g(q, q̇, q̈, u, u̇) for the explicit form ü = −g to hold."""
@@ -285,21 +276,17 @@ class IndirectShooting(Backend):
     def _segment_function(self, x, Tp, ode, m) -> ca.Function:
         """(x0, T) -> states at the m output samples τ_j = j/m, j = 1 … m, of one segment."""
         grid = np.linspace(0.0, 1.0, m + 1)[1:]
-        if self.opts["integrator"] == "cvodes":
-            opts = {"abstol": self.opts["abstol"], "reltol": self.opts["reltol"],
-                    "max_num_steps": self.opts["max_num_steps"], "show_eval_warnings": False}
+        if self.structure["integrator"] == "cvodes":
+            opts = {"abstol": self.structure["abstol"], "reltol": self.structure["reltol"],
+                    "max_num_steps": self.structure["max_num_steps"], "show_eval_warnings": False}
             F = ca.integrator("cvodes_segment", "cvodes", {"x": x, "p": Tp, "ode": ode}, 0.0,
                               grid, opts)
             xm, Tm = ca.MX.sym("x", x.numel()), ca.MX.sym("T")
             return ca.Function("segment", [xm, Tm], [F(x0=xm, p=Tm)["xf"]], ["x0", "p"], ["xf"])
         s = self.substeps
-        h = 1.0 / (m * s)
         f = ca.Function("ode", [x, Tp], [ode])
-        k1 = f(x, Tp)
-        k2 = f(x + 0.5 * h * k1, Tp)
-        k3 = f(x + 0.5 * h * k2, Tp)
-        k4 = f(x + h * k3, Tp)
-        step = ca.Function("rk4_step", [x, Tp], [x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+        step = ca.Function("rk4_step", [x, Tp],
+                           [rk4_step(lambda xx, _: f(xx, Tp), x, 0.0, 1.0 / (m * s))])
         interval = step.fold(s)                                   # s steps, T repeated
         xm, Tm = ca.MX.sym("x", x.numel()), ca.MX.sym("T")
         one = ca.Function("rk4_interval", [xm, Tm], [interval(xm, ca.repmat(Tm, 1, s))])
@@ -319,53 +306,32 @@ class IndirectShooting(Backend):
     def _segment_times(self, T: float) -> np.ndarray:
         return T * np.arange(self.K) / self.K
 
-    def _cubic_jet(self, problem: Problem, t: np.ndarray):
-        """q, q̇, q̈, q⃛ of the cubic meeting q(0), q̇(0), q(T), q̇(T), each (n, len t)."""
-        b, T = problem.boundary, problem.T
-        tt = np.asarray(t, dtype=float)
-        dqn = b.qT - b.q0
-        # Hermite cubic: q = q0 + v0 t + c2 t² + c3 t³
-        c2 = (3 * dqn - (2 * b.v0 + b.vT) * T) / T**2
-        c3 = (-2 * dqn + (b.v0 + b.vT) * T) / T**3
-        q = b.q0[:, None] + np.outer(b.v0, tt) + np.outer(c2, tt**2) + np.outer(c3, tt**3)
-        dq = b.v0[:, None] + np.outer(2 * c2, tt) + np.outer(3 * c3, tt**2)
-        ddq = np.outer(2 * c2, np.ones_like(tt)) + np.outer(6 * c3, tt)
-        dddq = np.outer(6 * c3, np.ones_like(tt))
-        return q, dq, ddq, dddq
+    starts = ("cubic", "cubic_states", "zero")
 
     def _start(self, problem: Problem, start) -> tuple[np.ndarray, str]:
-        """The unknowns w from a Solution or a named start."""
+        """The unknowns w from a checked start: a Solution or a named start."""
         n, K = problem.n, self.K
         tk = self._segment_times(problem.T)
         if isinstance(start, Solution):
-            if start.problem.n != n:
-                raise InputError(f"the start solution has {start.problem.n} joints, the problem "
-                                 f"has {n}", problem.source, "start")
             z = start.rescaled_jet(tk, problem.T).reshape(6, n, K)
-            q, dq, u, du = z[0], z[1], z[3], z[4]
-            kind = f"solution of {start.backend} (T = {start.T:g} s, rescaled)"
-        else:
-            kind = start or self.opts["start"]
-            if kind not in ("cubic", "cubic_states", "zero"):
-                raise InputError("expected a Solution or one of 'cubic', 'cubic_states', "
-                                 f"'zero', got {kind!r}", problem.source, "solver.start")
-            q, dq, ddq, dddq = self._cubic_jet(problem, tk)
-            u, du = (np.asarray(a) for a in self.fun_id_jet.map(K)(q, dq, ddq, dddq))
-            if kind == "zero":
-                u[:, 0], du[:, 0] = 0.0, 0.0
-            X = np.vstack([q, dq, u, du])                           # (4n, K)
-            label = {"cubic": "inverse dynamics along the boundary cubic",
-                     "cubic_states": "the boundary cubic and its inverse dynamics at every "
-                                     "segment start",
-                     "zero": "u(0) = u̇(0) = 0"}[kind]
-            if kind != "cubic_states" and K > 1:
-                X, restarts = self._propagate(X, problem.T)
-                label += (", propagated through the segments"
-                          + (f" (restarted from the cubic at {restarts} segment starts)"
-                             if restarts else ""))
-            return self._unknowns(X), label
-        X = np.vstack([q, dq, u, du])
-        return self._unknowns(X), kind
+            X = np.vstack([z[0], z[1], z[3], z[4]])
+            return self._unknowns(X), (f"solution of {start.backend} (T = {start.T:g} s, "
+                                       "rescaled)")
+        path = boundary_cubic(problem, tk)
+        u, du = torque_along(self.oc, path)
+        if start == "zero":
+            u[:, 0], du[:, 0] = 0.0, 0.0
+        X = np.vstack([path[0], path[1], u, du])                    # (4n, K)
+        label = {"cubic": "inverse dynamics along the boundary cubic",
+                 "cubic_states": "the boundary cubic and its inverse dynamics at every "
+                                 "segment start",
+                 "zero": "u(0) = u̇(0) = 0"}[start]
+        if start != "cubic_states" and K > 1:
+            X, restarts = self._propagate(X, problem.T)
+            label += (", propagated through the segments"
+                      + (f" (restarted from the cubic at {restarts} segment starts)"
+                         if restarts else ""))
+        return self._unknowns(X), label
 
     def _unknowns(self, X: np.ndarray) -> np.ndarray:
         """w from the segment-start states X (4n, K): u(0), u̇(0), then x(t_1), …, x(t_K−1)."""
@@ -382,9 +348,9 @@ class IndirectShooting(Backend):
             try:
                 if self.integrator_name == "cvodes":
                     with _captured_stderr():
-                        xe = np.asarray(self.seg(X[:, k - 1], T), dtype=float)[:, -1]
+                        xe = call(self.seg, X[:, k - 1], T)[0][:, -1]
                 else:
-                    xe = np.asarray(self.seg(X[:, k - 1], T), dtype=float)[:, -1]
+                    xe = call(self.seg, X[:, k - 1], T)[0][:, -1]
             except RuntimeError:
                 xe = np.full(self.nx, np.nan)
             if np.all(np.isfinite(xe)):
@@ -402,24 +368,25 @@ class IndirectShooting(Backend):
             return p[1:1 + 2 * n].reshape(-1, 1)
         return np.column_stack([first] + list(w[2 * n:].reshape(self.K - 1, self.nx)))
 
-    def _integrate(self, w, p, what: str, sensitivities: bool):
-        """Integrate all segments: (X0, XS[, S]); raises _IntegrationFailure."""
+    def _integrate(self, w, p, what: str, sensitivities: bool, calls=None):
+        """Integrate all segments: (X0, XS[, S]); raises NewtonFailure. ``calls`` maps
+        ``sensitivities`` to the solve's own :class:`BufferedCall` (a fresh one without)."""
         X0 = self._segment_starts(w, p)
         Trow = np.full((1, self.K), p[0])
         fun = self.fun_shoot_sens if sensitivities else self.fun_shoot
+        call = (calls or {}).get(sensitivities) or BufferedCall(fun)
         log: list[str] = []
         try:
             if self.integrator_name == "cvodes":
                 with _captured_stderr() as log:
-                    out = fun(X0, Trow)
+                    out = call(X0, Trow)
             else:
-                out = fun(X0, Trow)
+                out = call(X0, Trow)
         except RuntimeError as exc:
-            raise _IntegrationFailure(5, f"{self._integrator_label()} failed while {what}: "
+            raise NewtonFailure(5, f"{self._integrator_label()} failed while {what}: "
                                       f"{self._cvodes_reason(exc, log, p[0])}") from None
-        out = [np.asarray(o, dtype=float) for o in (out if isinstance(out, tuple) else (out,))]
         if not all(np.all(np.isfinite(o)) for o in out):
-            raise _IntegrationFailure(3, f"non-finite values while {what} (the integration of "
+            raise NewtonFailure(3, f"non-finite values while {what} (the integration of "
                                       f"(10) blew up{self._blowup_time(out[0], p[0])})")
         return [X0] + out
 
@@ -458,11 +425,11 @@ class IndirectShooting(Backend):
 
     def _integrator_label(self) -> str:
         if self.integrator_name == "cvodes":
-            return f"CVODES (abstol {self.opts['abstol']:g}, reltol {self.opts['reltol']:g})"
+            return f"CVODES (abstol {self.structure['abstol']:g}, reltol {self.structure['reltol']:g})"
         return f"RK4 ({self.intervals * self.substeps} steps)"
 
     # -- Newton -------------------------------------------------------------------------------
-    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+    def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
         t0 = time.perf_counter()
         p = self._params(problem)
         if self.is_ivp:
@@ -471,123 +438,40 @@ class IndirectShooting(Backend):
                        f"{self._integrator_label()})")
             try:
                 traj = self._integrate(np.zeros(0), p, "integrating the free motion", False)
-            except _IntegrationFailure as fail:
+            except NewtonFailure as fail:
                 status, message = fail.status, fail.message
             return self._finish(problem, traj, np.zeros(0), status, message, 0, [], t0, {})
-        n = problem.n
-        tol, max_it = self.opts["tol"], self.opts["max_iterations"]
+        start = check_start(start, problem, self.starts, opts["start"])
         w, start_kind = self._start(problem, start)
-        history: list[dict] = []
-        status, message, niter = 1, "", 0
-        R = None
-        traj, w_good = None, w.copy()
-        extra: dict = {"start": start_kind}
+        system = _ShootingSystem(self, p)
+        on_step = None if callback is None else (lambda e: callback(dict(e, backend=self.name)))
         with np.errstate(all="ignore"):
-            try:
-                if not np.all(np.isfinite(w)):
-                    raise _IntegrationFailure(3, "the start contains non-finite values")
-                X0, XS, S = traj = self._integrate(w, p, "integrating from the start", True)
-                R, J = self._residual(X0, XS, p), self._jacobian(S)
-                extra["initial_residual"] = float(np.max(np.abs(R)))
-                while True:
-                    rn = float(np.max(np.abs(R)))
-                    if rn <= tol:
-                        status = 0
-                        message = (f"terminal conditions met: max|R| = {rn:.3e} <= tol = "
-                                   f"{tol:g} after {_iterations(niter)}")
-                        break
-                    if niter >= max_it:
-                        status = 1
-                        message = (f"terminal conditions not met after {_iterations(niter)} "
-                                   f"(the maximum): {self._defects(R)}")
-                        break
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-                        lu = scipy.linalg.lu_factor(J, check_finite=False)
-                    if np.any(np.diag(lu[0]) == 0.0):
-                        raise _IntegrationFailure(2, f"singular Newton matrix at iteration "
-                                                  f"{niter + 1}")
-                    dw = scipy.linalg.lu_solve(lu, -R, check_finite=False)
-                    if not np.all(np.isfinite(dw)):
-                        raise _IntegrationFailure(3, f"non-finite Newton step at iteration "
-                                                  f"{niter + 1}")
-                    # LAPACK's 1-norm estimate from the LU factors (an SVD costs more than
-                    # the Newton step)
-                    rcond, _ = scipy.linalg.lapack.dgecon(lu[0], np.linalg.norm(J, 1), norm="1")
-                    cond = float(1.0 / rcond) if rcond > 0 else float("inf")
-                    alpha, accepted = 1.0, None
-                    # after an accepted full step, the full trial is integrated with its
-                    # sensitivities, so that it is not integrated again when accepted (a
-                    # rejected one costs the sensitivities: about 5 plain integrations)
-                    full = bool(history) and history[-1]["alpha"] == 1.0
-                    if self.opts["damping"] == "armijo":
-                        alpha, accepted = self._armijo(w, dw, R, p, full)
-                        if alpha is None:
-                            raise _IntegrationFailure(5, "line search failed (no decrease of "
-                                                      "½‖R‖² along the Newton direction in 30 "
-                                                      f"halvings) at iteration {niter + 1}")
-                    elif self.opts["damping"] == "natural":
-                        alpha, accepted = self._natural(w, dw, lu, p, full)
-                        if alpha is None:
-                            raise _IntegrationFailure(5, "damping failed (the natural "
-                                                      "monotonicity test was not met in 30 "
-                                                      f"halvings) at iteration {niter + 1}")
-                    w = w + alpha * dw
-                    X0, XS, S = traj = accepted or self._integrate(
-                        w, p, f"integrating at iteration {niter + 1}", True)
-                    niter += 1                         # counts accepted iterates only
-                    w_good = w.copy()
-                    R, J = self._residual(X0, XS, p), self._jacobian(S)
-                    entry = {"iteration": niter, "residual_norm": float(np.max(np.abs(R))),
-                             "step_norm": float(np.max(np.abs(alpha * dw))), "alpha": alpha,
-                             "jacobian_condition": cond}
-                    history.append(entry)
-                    if callback is not None:
-                        callback(dict(entry, backend=self.name))
-            except _IntegrationFailure as fail:
-                status = fail.status
-                last = f"; last accepted iterate: {self._defects(R)}" if R is not None else ""
-                message = (f"terminal conditions not met: {fail.message}, after "
-                           f"{_iterations(niter)}{last}")
+            result = newton(system, w, ResidualTest(opts["tol"], "max|R|"),
+                            damping_strategy=damping(opts["damping"]),
+                            max_iterations=opts["max_iterations"], callback=on_step,
+                            step_word="Newton iteration", extras=system.extras)
+        last = result.point             # the last iterate, integrated with its Jacobian
+        R = last.F if last is not None else None
+        iters = _iterations(result.niter)
+        if result.status == 0:
+            message = f"terminal conditions met: {result.message}"
+        elif result.status == 1 or (result.status == 3 and "maximum number" in result.message):
+            message = (f"terminal conditions not met after {iters} (the maximum): "
+                       f"{self._defects(R)}")
+        else:
+            tail = f"; last accepted iterate: {self._defects(R)}" if R is not None else ""
+            message = f"terminal conditions not met: {result.message}, after {iters}{tail}"
         message += (f" (start: {start_kind}; {self.K} segment{'s' if self.K > 1 else ''}, "
                     f"{self._integrator_label()})")
+        extra = {"start": start_kind}
+        if system.initial_residual is not None:
+            extra["initial_residual"] = system.initial_residual
         if R is not None:
             extra.update(self._defect_values(R))
-        return self._finish(problem, traj, w_good, status, message, niter, history, t0, extra)
-
-    def _line_search(self, w, dw, p, full_sens: bool, accept):
-        """Halve α from 1 until ``accept(R(w + α Δw), α)``; a failed trial integration counts as
-        a rejection. The full trial is integrated with its sensitivities when ``full_sens``
-        (the states are the same either way). Returns (α, the accepted trial if it carries
-        sensitivities, else None), or (None, None) after 30 halvings."""
-        alpha = 1.0
-        for _ in range(31):
-            with_sens = full_sens and alpha == 1.0
-            try:
-                trial = self._integrate(w + alpha * dw, p, "line search", with_sens)
-                if accept(self._residual(trial[0], trial[1], p), alpha):
-                    return alpha, (trial if with_sens else None)
-            except _IntegrationFailure:
-                pass
-            alpha *= 0.5
-        return None, None
-
-    def _armijo(self, w, dw, R, p, full_sens: bool = False):
-        """Backtracking until ½‖R‖² decreases by the Armijo factor (see :meth:`_line_search`)."""
-        f0 = 0.5 * float(R @ R)
-        return self._line_search(w, dw, p, full_sens,
-                                 lambda Rt, alpha: 0.5 * float(Rt @ Rt) <= (1 - 1e-4 * alpha) * f0)
-
-    def _natural(self, w, dw, lu, p, full_sens: bool = False):
-        """Deuflhard's restricted natural monotonicity test: accept α when the simplified
-        Newton correction J(w)⁻¹ R(w + α Δw) is shorter than (1 − α/2) ‖Δw‖; it does not
-        depend on the scaling of the equations (N m next to rad). See :meth:`_line_search`."""
-        norm0 = float(np.linalg.norm(dw))
-
-        def accept(Rt, alpha):
-            bar = scipy.linalg.lu_solve(lu, -Rt, check_finite=False)
-            return float(np.linalg.norm(bar)) <= (1 - 0.5 * alpha) * norm0
-        return self._line_search(w, dw, p, full_sens, accept)
+        traj = last.data[0] if last is not None else None
+        w_good = last.x if last is not None else w
+        return self._finish(problem, traj, w_good, result.status, message, result.niter,
+                            result.history, t0, extra)
 
     def _defect_values(self, R) -> dict:
         n = self.model.dof
@@ -616,7 +500,7 @@ class IndirectShooting(Backend):
             for k in range(K):
                 X[:, k * m] = X0[:, k]
                 X[:, k * m + 1:(k + 1) * m + 1] = XS[:, k]
-            A = np.asarray(self.fun_acc.map(Ns + 1)(X), dtype=float)
+            A = call(self.fun_acc_map, X)[0]
         else:   # nothing was integrated: no trajectory to report
             X = np.full((self.nx, Ns + 1), np.nan)
             A = np.full((self.nx // 2, Ns + 1), np.nan)
@@ -656,6 +540,71 @@ class IndirectShooting(Backend):
         return f"{flag} at {where}: {match.group(2).strip()}"
 
 
+class _ShootingSystem:
+    """The Newton system of one shooting solve: w ↦ R(w) by integrating (10), J(w) from the
+    segment sensitivities; dense LU (the system has 2n + 4n(K − 1) unknowns)."""
+
+    #: after a full step, the full trial is integrated with its sensitivities, so that it is
+    #: not integrated again when accepted (a rejected one costs about 5 plain integrations)
+    jacobian_with_full_trial = True
+
+    def __init__(self, backend: IndirectShooting, p: np.ndarray):
+        self.b, self.p = backend, p
+        self.lu = None
+        self.cond = float("nan")
+        self.initial_residual: float | None = None
+        self._evaluations = 0
+        self._directions = 0
+        # the solve's own evaluation buffers, with and without sensitivities
+        self.calls = {True: BufferedCall(backend.fun_shoot_sens),
+                      False: BufferedCall(backend.fun_shoot)}
+
+    def evaluate(self, w: np.ndarray, jacobian: bool) -> Point:
+        first = self._evaluations == 0
+        self._evaluations += 1
+        what = ("integrating from the start" if first else
+                f"integrating at iteration {self._directions}" if jacobian else "line search")
+        traj = self.b._integrate(w, self.p, what, jacobian, self.calls)
+        R = self.b._residual(traj[0], traj[1], self.p)
+        if first:
+            self.initial_residual = float(np.max(np.abs(R)))
+        J = self.b._jacobian(traj[2]) if jacobian else None
+        return Point(w, R, jacobian, data=(traj, J))
+
+    def compute_direction(self, point: Point) -> np.ndarray:
+        self._directions += 1
+        J = point.data[1]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
+            self.lu = scipy.linalg.lu_factor(J, check_finite=False)
+        if np.any(np.diag(self.lu[0]) == 0.0):
+            raise NewtonFailure(2, f"singular Newton matrix at iteration {self._directions}")
+        # LAPACK's 1-norm estimate from the LU factors (an SVD costs more than the step)
+        rcond, _ = scipy.linalg.lapack.dgecon(self.lu[0], np.linalg.norm(J, 1), norm="1")
+        self.cond = float(1.0 / rcond) if rcond > 0 else float("inf")
+        return scipy.linalg.lu_solve(self.lu, -point.F, check_finite=False)
+
+    def simplified_direction(self, point: Point) -> np.ndarray | None:
+        if self.lu is None:
+            return None
+        return scipy.linalg.lu_solve(self.lu, -point.F, check_finite=False)
+
+    @staticmethod
+    def step_norm(dw: np.ndarray) -> float:
+        return float(np.max(np.abs(dw)))
+
+    @staticmethod
+    def residual_norm(point: Point) -> float:
+        return float(np.max(np.abs(point.F)))
+
+    @staticmethod
+    def retract(w: np.ndarray, dw: np.ndarray, alpha: float) -> np.ndarray:
+        return w + alpha * dw
+
+    def extras(self, point: Point) -> dict:
+        return {"jacobian_condition": self.cond}
+
+
 def _iterations(k: int) -> str:
     return f"{k} Newton iteration{'' if k == 1 else 's'}"
 
@@ -665,12 +614,22 @@ def _first_line(exc: Exception) -> str:
     return text[-1] if text else type(exc).__name__
 
 
+_STDERR_LOCK = threading.Lock()     # file descriptor 2 is the process's: one redirection at a time
+
+
 @contextmanager
 def _captured_stderr():
     """Collect what CasADi and SUNDIALS write on stderr during a call (SUNDIALS' error report,
     CasADi's dump of the inputs of a failed call) instead of printing it; yields a list that
     receives the text on exit. CasADi's Python bindings write through ``sys.stderr``, C code
     writes on file descriptor 2: both are redirected."""
+    with _STDERR_LOCK:
+        with _redirected_stderr() as log:
+            yield log
+
+
+@contextmanager
+def _redirected_stderr():
     log: list[str] = []
     buffer = io.StringIO()
     try:

@@ -1,0 +1,368 @@
+"""One Newton driver for every backend that solves a square nonlinear system F(x) = 0.
+
+The Hermite backends solve the collocated optimality conditions (10) by the perturbation method,
+eq. (14)–(15), whose steps are Newton steps; indirect shooting solves the shooting equations
+(continuity and terminal conditions) by Newton's method. Both, and the globalization strategies
+built on them (:mod:`ocp_toolbox.backends.globalization`), run this one loop, shaped like
+Crocoddyl's ``SolverAbstract::solve``:
+
+* the backend supplies a :class:`System`, its per-solve workspace: ``evaluate`` (F, and the
+  Jacobian when asked), ``compute_direction`` (the Newton step −J⁻¹F, keeping the factors),
+  ``simplified_direction`` (−J⁻¹F at a new point with the factors kept: Deuflhard's simplified
+  Newton correction), ``step_norm`` and ``retract`` (x + αΔx);
+* a :class:`Damping` strategy chooses the step length (``try_step``): :class:`FullStep` (the
+  paper's), :class:`Armijo` (backtracking on ½‖F‖²) or :class:`NaturalMonotonicity`
+  (Deuflhard's restricted monotonicity test, invariant to the scaling of the equations);
+* a stopping criterion ends the loop: :class:`StepTest` (‖Δx‖ < tol after a step, the
+  perturbation method's test) or :class:`ResidualTest` (max|F| ≤ tol at an iterate).
+
+Every failure is a :class:`NewtonFailure` with a status code of
+:mod:`ocp_toolbox.solution` (2 singular, 3 diverged, 5 damping failed); the loop never raises it
+to the caller but returns a :class:`NewtonResult` with the status, the message, the iterations
+and the history (one dict per step: ``iteration``, ``residual_norm`` at the point where the step
+was computed, ``step_norm`` of the step taken, ``alpha``, ``simplified``, and the system's own
+``extras``).
+
+Divergence (status 3): a non-finite value, or a step that exceeds :data:`DIVERGENCE_FACTOR`
+times the larger of 1 and the first step: the iterates of the perturbation method can grow
+without bound (steps of 1e35 rad) long before they overflow. When the iteration limit is reached
+with steps that grew (the last above 1e3 times the smallest), the status is 3 too.
+
+References
+    P. Deuflhard, *Newton Methods for Nonlinear Problems*, Springer, 2004: Sec. 2.1 (simplified
+    corrections, termination), Sec. 3.3 (natural monotonicity test).
+    C. T. Kelley, *Solving Nonlinear Equations with Newton's Method*, SIAM, 2003, ch. 1.6
+    (Armijo rule).
+    C. Mastalli et al., "Crocoddyl: an efficient and versatile framework for multi-contact optimal
+    control," ICRA 2020 (the solver template).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+import numpy as np
+
+#: a step this many times above max(1, first step) is divergence (status 3)
+DIVERGENCE_FACTOR = 1e12
+#: halvings tried by the line searches
+MAX_HALVINGS = 30
+
+
+class NewtonFailure(Exception):
+    """A Newton iteration that cannot go on: ``status`` (see :mod:`ocp_toolbox.solution`) and
+    ``message`` say why."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status = status
+        self.message = message
+
+
+@dataclass
+class Point:
+    """An evaluated iterate: x, F(x), and whether the system holds J(x) for it."""
+
+    x: np.ndarray
+    F: np.ndarray
+    has_jacobian: bool
+    data: Any = None          # what the system needs besides F (e.g. a shooting trajectory)
+
+
+class System(Protocol):
+    """The per-solve workspace a backend gives the driver."""
+
+    def evaluate(self, x: np.ndarray, jacobian: bool) -> Point:
+        """F at x (and the Jacobian, held for :meth:`compute_direction`, if ``jacobian``)."""
+
+    def compute_direction(self, point: Point) -> np.ndarray:
+        """−J(x)⁻¹F(x) for an evaluated point with its Jacobian; factors are kept."""
+
+    def simplified_direction(self, point: Point) -> np.ndarray | None:
+        """−J(x_prev)⁻¹F(point) with the kept factors, or None when there are none."""
+
+    def step_norm(self, dx: np.ndarray) -> float:
+        """The norm the stopping test and the history use."""
+
+    def residual_norm(self, point: Point) -> float:
+        """max|F|, for messages and the residual test."""
+
+    def retract(self, x: np.ndarray, dx: np.ndarray, alpha: float) -> np.ndarray:
+        """x + α Δx (a new array)."""
+
+
+def _merit(point: Point) -> float:
+    return 0.5 * float(point.F @ point.F)
+
+
+# -- damping strategies ------------------------------------------------------------------------
+class Damping:
+    """How long a step to take along the Newton direction (Crocoddyl's ``tryStep``).
+
+    :meth:`try_step` returns (α, the evaluated trial point or None); it raises NewtonFailure(5)
+    when no acceptable step is found."""
+
+    name = "damping"
+    #: whether the full trial should be evaluated with its Jacobian (worth it where evaluating
+    #: F alone costs a large part of F and J together, as in shooting; set by the system)
+    jacobian_with_full_trial = False
+
+    def try_step(self, system: System, point: Point, dx: np.ndarray,
+                 full_before: bool) -> tuple[float, Point | None]:
+        raise NotImplementedError
+
+    def _search(self, system, point, dx, full_before, accept) -> tuple[float, Point | None]:
+        alpha = 1.0
+        for _ in range(MAX_HALVINGS + 1):
+            with_jac = (full_before and alpha == 1.0
+                        and getattr(system, "jacobian_with_full_trial", False))
+            try:
+                trial = system.evaluate(system.retract(point.x, dx, alpha), jacobian=with_jac)
+            except NewtonFailure:
+                trial = None
+            if trial is not None and np.all(np.isfinite(trial.F)) and accept(trial, alpha):
+                return alpha, trial
+            alpha *= 0.5
+        raise NewtonFailure(5, self.failure_text)
+
+    failure_text = "the damping found no acceptable step"
+
+
+class FullStep(Damping):
+    """The full Newton step, α = 1 (the paper's perturbation step)."""
+
+    name = "none"
+
+    def try_step(self, system, point, dx, full_before):
+        return 1.0, None
+
+
+class Armijo(Damping):
+    """Halve α until ½‖F(x + αΔx)‖² ≤ (1 − 10⁻⁴ α) ½‖F(x)‖² (at most 30 halvings); a trial
+    that cannot be evaluated counts as no decrease."""
+
+    name = "armijo"
+    failure_text = (f"line search failed (no decrease of ½‖F‖² along the Newton direction in "
+                    f"{MAX_HALVINGS} halvings)")
+
+    def try_step(self, system, point, dx, full_before):
+        f0 = _merit(point)
+        return self._search(system, point, dx, full_before,
+                            lambda trial, alpha: _merit(trial) <= (1 - 1e-4 * alpha) * f0)
+
+
+class NaturalMonotonicity(Damping):
+    """Deuflhard's restricted natural monotonicity test: accept α when the simplified Newton
+    correction −J(x)⁻¹F(x + αΔx) is shorter than (1 − α/2) ‖Δx‖ (Euclidean norms of the
+    unknowns); it does not depend on the scaling of the equations."""
+
+    name = "natural"
+    failure_text = (f"damping failed (the natural monotonicity test was not met in "
+                    f"{MAX_HALVINGS} halvings)")
+
+    def try_step(self, system, point, dx, full_before):
+        norm0 = float(np.linalg.norm(dx))
+
+        def accept(trial, alpha):
+            bar = system.simplified_direction(trial)
+            return bar is not None and float(np.linalg.norm(bar)) <= (1 - 0.5 * alpha) * norm0
+        return self._search(system, point, dx, full_before, accept)
+
+
+DAMPINGS: dict[str, type[Damping]] = {"none": FullStep, "armijo": Armijo,
+                                      "natural": NaturalMonotonicity}
+
+
+def damping(name: str) -> Damping:
+    return DAMPINGS[name]()
+
+
+# -- stopping criteria -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StepTest:
+    """Converged after a step whose norm is below ``tol`` (the perturbation method's test)."""
+
+    tol: float
+    what: str = "‖Δx‖"
+
+    needs_point = False
+
+    def at_point(self, system, point) -> bool:
+        return False
+
+    def after_step(self, step: float) -> bool:
+        return step < self.tol
+
+
+@dataclass(frozen=True)
+class ResidualTest:
+    """Converged at an iterate whose residual max|F| is at most ``tol``."""
+
+    tol: float
+    what: str = "max|F|"
+
+    needs_point = True
+
+    def at_point(self, system, point) -> bool:
+        return system.residual_norm(point) <= self.tol
+
+    def after_step(self, step: float) -> bool:
+        return False
+
+
+@dataclass
+class NewtonResult:
+    """What :func:`newton` returns (it never raises on non-convergence)."""
+
+    x: np.ndarray | None
+    status: int
+    message: str
+    niter: int
+    history: list[dict] = field(default_factory=list)
+    point: Point | None = None          # the last iterate evaluated with its Jacobian, if any
+
+    @property
+    def converged(self) -> bool:
+        return self.status == 0
+
+
+def _plural(k: int, word: str) -> str:
+    return f"{k} {word}{'' if k == 1 else 's'}"
+
+
+def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | None = None,
+           max_iterations: int = 50, simplified_last: bool = False,
+           callback: Callable[[dict], None] | None = None, step_word: str = "Newton step",
+           extras: Callable[[Point], dict] | None = None) -> NewtonResult:
+    """Newton's method on ``system`` from ``x0`` until ``test`` holds.
+
+    The stopping test of a :class:`StepTest` applies to the undamped correction ‖Δx‖ (a short
+    damped step is no sign of convergence). ``simplified_last`` (with a :class:`StepTest`): once
+    the contraction of the last two full steps, Θ = ‖Δ_k‖/‖Δ_k−1‖, predicts the next step below
+    tol (‖Δ_k‖² < tol ‖Δ_k−1‖), that step is first tried as the simplified correction
+    −J(x_k−1)⁻¹F(x_k) with the factors already computed; it is taken, and ends the iteration,
+    only if its norm is below tol, else the exact step follows (Deuflhard 2004, Sec. 2.1).
+    ``extras(point)`` adds entries to each history record."""
+    strategy = damping_strategy or FullStep()
+    run = _Run(system, test, history=[], callback=callback, step_word=step_word)
+    x = np.asarray(x0, dtype=float)
+    ready, point = None, None
+    prev, try_simplified = None, False
+    try:
+        if not np.all(np.isfinite(x)):
+            raise NewtonFailure(3, "the start contains non-finite values")
+        while True:
+            if run.niter >= max_iterations and not test.needs_point:
+                return run.limit(x, point, max_iterations, None)
+            if try_simplified:
+                done = run.simplified(x)
+                if done is not None:
+                    return done
+            point = ready if ready is not None and ready.has_jacobian else \
+                system.evaluate(x, jacobian=True)
+            ready = None
+            res = system.residual_norm(point)
+            if test.at_point(system, point):
+                return run.result(x, 0, run.converged_text(res, False), point)
+            if run.niter >= max_iterations:
+                return run.limit(x, point, max_iterations, res)
+            if not math.isfinite(res):
+                raise NewtonFailure(3, f"non-finite residual at iteration {run.niter + 1}")
+            dx = system.compute_direction(point)
+            if not np.all(np.isfinite(dx)):
+                raise NewtonFailure(3, f"non-finite Newton step at iteration {run.niter + 1}")
+            full_before = bool(run.history) and run.history[-1]["alpha"] == 1.0
+            try:
+                alpha, trial = strategy.try_step(system, point, dx, full_before)
+            except NewtonFailure as fail:
+                raise NewtonFailure(fail.status, f"{fail.message} at iteration {run.niter + 1}")
+            x = trial.x if trial is not None else system.retract(point.x, dx, alpha)
+            ready = trial
+            correction = system.step_norm(dx)
+            step = correction if alpha == 1.0 else system.step_norm(alpha * dx)
+            run.step(res, step, alpha, extras(point) if extras else {})
+            if test.after_step(correction):
+                return run.result(x, 0, run.converged_text(correction, False), point)
+            try_simplified = (simplified_last and isinstance(test, StepTest) and alpha == 1.0
+                              and prev is not None and step < prev
+                              and step * step < test.tol * prev)
+            prev = step
+    except NewtonFailure as fail:
+        return run.result(x if np.all(np.isfinite(x)) else None, fail.status, fail.message,
+                          point)
+
+
+@dataclass
+class _Run:
+    """The bookkeeping of one :func:`newton` call: history, divergence watch, messages."""
+
+    system: Any
+    test: Any
+    history: list
+    callback: Any
+    step_word: str
+    niter: int = 0
+    first_step: float | None = None
+    smallest: float = math.inf
+
+    def step(self, res, step, alpha, extra, simplified=False) -> None:
+        self.niter += 1
+        _record(self.history, self.callback, self.niter, res, step, alpha, simplified, extra)
+        if not math.isfinite(step):
+            raise NewtonFailure(3, f"non-finite step norm at iteration {self.niter}")
+        if self.first_step is None:
+            self.first_step = step
+        self.smallest = min(self.smallest, step)
+        if step > DIVERGENCE_FACTOR * max(1.0, self.first_step):
+            raise NewtonFailure(3, f"the iteration diverged: the step norm grew to {step:.3e} "
+                                   f"at iteration {self.niter} (first step "
+                                   f"{self.first_step:.3e})")
+
+    def simplified(self, x) -> NewtonResult | None:
+        trial = self.system.evaluate(x, jacobian=False)
+        bar = self.system.simplified_direction(trial)
+        if bar is None or not np.all(np.isfinite(bar)):
+            return None
+        step = self.system.step_norm(bar)
+        if not self.test.after_step(step):
+            return None
+        x = self.system.retract(x, bar, 1.0)
+        self.step(self.system.residual_norm(trial), step, 1.0, {}, simplified=True)
+        return self.result(x, 0, self.converged_text(step, True), None)
+
+    def limit(self, x, point, max_iterations, res) -> NewtonResult:
+        grew = bool(self.history) and \
+            self.history[-1]["step_norm"] > 1e3 * max(self.smallest, 1e-300)
+        last = self.history[-1]["step_norm"] if self.history else float("nan")
+        if res is None and self.history:
+            res = self.history[-1]["residual_norm"]
+        what = self.test.what if isinstance(self.test, StepTest) else "‖Δx‖"
+        text = (f"maximum number of iterations ({max_iterations}) reached: last {what} = "
+                f"{last:.3e}" + (f" > tol = {self.test.tol:g}"
+                                 if isinstance(self.test, StepTest) else ""))
+        if grew:
+            text = (f"the iteration diverged: the steps grew from {self.smallest:.3e} to "
+                    f"{last:.3e}; {text}")
+        if res is not None:
+            text += f", residual max|F| = {res:.3e}" + (
+                f" > tol = {self.test.tol:g}" if isinstance(self.test, ResidualTest) else "")
+        return self.result(x, 3 if grew else 1, text, point)
+
+    def converged_text(self, value, simplified) -> str:
+        how = ", the last a simplified Newton step" if simplified else ""
+        rel = "<" if isinstance(self.test, StepTest) else "<="
+        return (f"{self.test.what} = {value:.3e} {rel} tol = {self.test.tol:g} after "
+                f"{_plural(self.niter, self.step_word)}{how}")
+
+    def result(self, x, status, message, point) -> NewtonResult:
+        return NewtonResult(x, status, message, self.niter, self.history, point)
+
+
+def _record(history, callback, it, res, step, alpha, simplified, extra) -> None:
+    entry = {"iteration": it, "residual_norm": res, "step_norm": step, "alpha": alpha,
+             "simplified": simplified}
+    entry.update(extra)
+    history.append(entry)
+    if callback is not None:
+        callback(dict(entry))
