@@ -97,6 +97,7 @@ import numpy as np
 from ..errors import ConfigError, ModelError
 from ..validate import as_float, as_str, as_vector, check_keys
 from .base import RobotModel
+from .urdf_check import check_urdf, urdfdom_errors
 
 __all__ = ["UrdfModel", "urdf_from_config", "package_file", "SUPPORTED_JOINTS"]
 
@@ -231,15 +232,17 @@ class UrdfModel(RobotModel):
     def _load(self) -> None:
         import pinocchio as pin
         src, path = self.source, Path(self.path)
+        check_urdf(path, src)          # refuse what urdfdom would misread (urdf_check.py)
         data, xml = _read_urdf(path, src)
         object.__setattr__(self, "urdf_sha256", hashlib.sha256(data).hexdigest())
         xml_types = {j.get("name"): j.get("type") for j in xml.iter("joint")}
         no_inertial = {lk.get("name") for lk in xml.iter("link") if lk.find("inertial") is None}
-        try:
-            full = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:  # noqa: BLE001 - pinocchio raises ValueError/RuntimeError
-            raise ConfigError(f"Pinocchio cannot build a model from {path}: {exc}", src,
-                              "robot.path") from None
+        with urdfdom_errors(path, src):  # what urdfdom reports on stderr is an error
+            try:
+                full = pin.buildModelFromUrdf(str(path))
+            except Exception as exc:  # noqa: BLE001 - pinocchio raises ValueError/RuntimeError
+                raise ConfigError(f"Pinocchio cannot build a model from {path}: {exc}", src,
+                                  "robot.path") from None
         names = list(full.names)[1:]
 
         def describe(jid: int) -> str:
