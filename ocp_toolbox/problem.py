@@ -14,7 +14,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .models.base import RobotModel
-from .validate import as_float, as_vector
+from .validate import MAX_POSITION, MAX_TORQUE, MAX_VELOCITY, as_horizon, as_vector
 
 
 @dataclass(frozen=True)
@@ -105,17 +105,19 @@ class Problem:
 
     def __post_init__(self):
         n, src, b = self.model.dof, self.source, self.boundary
-        as_float(b.T, src, "boundary.T", positive=True)
+        as_horizon(b.T, src, "boundary.T")
         for key in ("q0", "v0", "qT", "vT"):
             value = getattr(b, key)
             if value is None:
                 continue
-            as_vector(value, src, f"boundary.{key}", n)
+            as_vector(value, src, f"boundary.{key}", n,
+                      bound=MAX_POSITION if key[0] == "q" else MAX_VELOCITY)
         if (b.qT is None) != (b.vT is None):
             raise ConfigError("give both qT and vT (a two-point problem) or neither (an "
                               "initial-value problem)", src, "boundary")
         if self.torque_max is not None:
-            as_vector(self.torque_max, src, "constraints.torque_max", n, positive=True)
+            as_vector(self.torque_max, src, "constraints.torque_max", n, positive=True,
+                      bound=MAX_TORQUE)
 
     @property
     def n(self) -> int:
@@ -131,8 +133,15 @@ class Problem:
 
     def with_boundary(self, **changes) -> "Problem":
         """A copy with some boundary values changed, e.g. ``problem.with_boundary(T=5.0)``."""
-        arrays = {k: (None if v is None else np.asarray(v, dtype=float).reshape(-1))
-                  if k != "T" else float(v) for k, v in changes.items()}
+        fields = ("T", "q0", "v0", "qT", "vT")
+        for k in changes:
+            if k not in fields:
+                raise ConfigError(f"unknown boundary value {k!r}; expected one of: "
+                                  f"{', '.join(fields)}", self.source, "boundary")
+        arrays = {k: as_horizon(v, self.source, "boundary.T") if k == "T" else
+                  None if v is None else as_vector(np.ravel(v) if isinstance(v, np.ndarray)
+                                                   else v, self.source, f"boundary.{k}", self.n)
+                  for k, v in changes.items()}
         return dataclasses.replace(self, boundary=dataclasses.replace(self.boundary, **arrays))
 
     def with_horizon(self, T: float) -> "Problem":
