@@ -12,11 +12,16 @@ and optionally ``name`` and ``description`` strings. Further tables (``[plant]``
 ``[controller]``) are validated by the modules that register them in :data:`EXTRA_SECTIONS`.
 
 Every error is a :class:`~ocp_toolbox.errors.ConfigError` naming the file, the key and what was
-expected.
+expected. Beyond types and sizes, every number must lie in a plausible range (T in 1e-3 s ..
+1e5 s, positions within 1e3, velocities within 1e4, parameters within 1e6, ...: the table in
+:mod:`ocp_toolbox.validate`), and the robot's mass tensor M(q) must be positive definite at the
+boundary states q0 and qT (an error names ``boundary.q0`` or ``boundary.qT``). Input files must
+be UTF-8 text of at most :data:`MAX_INPUT_BYTES`.
 """
 from __future__ import annotations
 
 import copy
+import os
 import tomllib
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -27,12 +32,20 @@ import numpy as np
 from .errors import ConfigError, InputError
 from .models import model_from_config
 from .problem import Boundary, Problem, SolverSettings
-from .validate import as_int, as_str, as_vector, check_keys, require_table
+from .validate import (MAX_NODES, MAX_POSITION, MAX_TORQUE, MAX_VELOCITY, as_horizon, as_int,
+                       as_str, as_vector, check_keys, require_table)
 
 #: name -> validator(table, source) -> validated value, for tables owned by other modules
 EXTRA_SECTIONS: dict[str, Callable[[Mapping, str, Path], Any]] = {}
 
+#: the largest input file read (a problem, study or golden file is a few kilobytes)
+MAX_INPUT_BYTES = 16 * 1024 ** 2
+#: the deepest dotted key or table header read (a problem file nests 3 levels)
+MAX_KEY_DEPTH = 64
+
 _TOP_KEYS = ("name", "description", "robot", "boundary", "solver", "constraints")
+#: what a value set from Python or --set may be (what TOML can write, plus NumPy numbers/arrays)
+_VALUE_TYPES = (bool, int, float, str, list, tuple, dict, np.ndarray, np.generic)
 
 
 def parse_value(text: str) -> Any:
@@ -45,19 +58,46 @@ def parse_value(text: str) -> Any:
 
 def parse_override(text: str) -> tuple[str, Any]:
     """``"boundary.T=5"`` -> ``("boundary.T", 5)``."""
+    if not isinstance(text, str):
+        raise ConfigError(f"expected a string KEY=VALUE, got {type(text).__name__} {text!r}",
+                          "--set")
     if "=" not in text:
         raise ConfigError(f"expected KEY=VALUE (e.g. boundary.T=5), got {text!r}", "--set")
     key, value = text.split("=", 1)
     key = key.strip()
-    if not key or any(not part for part in key.split(".")):
+    if not key or any(not part.strip() for part in key.split(".")):
         raise ConfigError(f"expected a dotted key such as boundary.T, got {key!r}", "--set")
+    if not value.strip():
+        raise ConfigError(f"expected a TOML value after '{key}=', got nothing (quote an empty "
+                          "string: KEY='\"\"')", "--set", key)
     return key, parse_value(value.strip())
 
 
-def apply_overrides(data: dict, overrides: Mapping[str, Any] | None) -> dict:
+def _check_overrides(overrides: Any, source: str) -> Mapping[str, Any]:
+    """``overrides`` as given from Python: a mapping of dotted string keys to TOML values."""
+    if overrides is None:
+        return {}
+    if not isinstance(overrides, Mapping):
+        raise ConfigError(f"expected a mapping {{'boundary.T': 5, ...}}, got "
+                          f"{type(overrides).__name__} {overrides!r}", source, "overrides")
+    for dotted, value in overrides.items():
+        if not isinstance(dotted, str):
+            raise ConfigError(f"expected dotted string keys such as 'boundary.T', got the "
+                              f"{type(dotted).__name__} key {dotted!r}", source, "overrides")
+        if not dotted or any(not part.strip() for part in dotted.split(".")):
+            raise ConfigError(f"expected a dotted key such as 'boundary.T', got {dotted!r}",
+                              source, "overrides")
+        if not isinstance(value, _VALUE_TYPES):
+            raise ConfigError(f"expected a TOML value (number, string, boolean, list or table), "
+                              f"got {type(value).__name__} {value!r}", source, dotted)
+    return overrides
+
+
+def apply_overrides(data: dict, overrides: Mapping[str, Any] | None,
+                    source: str = "<python>") -> dict:
     """A deep copy of ``data`` with dotted keys set (creating tables as needed)."""
-    data = copy.deepcopy(data)
-    for dotted, value in (overrides or {}).items():
+    data = copy.deepcopy(dict(data))
+    for dotted, value in _check_overrides(overrides, source).items():
         parts = dotted.split(".")
         node = data
         for i, part in enumerate(parts[:-1]):
@@ -66,8 +106,10 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | None) -> dict:
                 raise ConfigError(f"cannot set {dotted}: {'.'.join(parts[:i + 1])} is not a table",
                                   "--set", dotted)
             node = child
-        if isinstance(value, np.ndarray):
+        if isinstance(value, (np.ndarray, np.generic)):
             value = value.tolist()
+        elif isinstance(value, tuple):
+            value = list(value)
         node[parts[-1]] = value
     return data
 
@@ -75,16 +117,20 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | None) -> dict:
 def read_text(path: Path | str, what: str = "file") -> str:
     """The UTF-8 text of an input file; a ConfigError names the file when it is missing, not
     a regular file, unreadable or not UTF-8 text (binary, Latin-1, UTF-16, ...)."""
-    path = Path(path)
-    if path.is_dir():
-        raise ConfigError(f"is a directory, expected a {what}", str(path))
-    if not path.is_file():
-        raise ConfigError(f"{what} not found" if not path.exists() else f"not a regular {what}",
-                          str(path))
+    path = _as_path(path, "path")
     try:
+        if path.is_dir():
+            raise ConfigError(f"is a directory, expected a {what}", str(path))
+        if not path.is_file():
+            raise ConfigError(f"{what} not found" if not path.exists() else
+                              f"not a regular {what}", str(path))
+        size = path.stat().st_size
+        if size > MAX_INPUT_BYTES:
+            raise ConfigError(f"{size / 1024 ** 2:.3g} MiB is too large for a {what} (at most "
+                              f"{MAX_INPUT_BYTES // 1024 ** 2} MiB)", str(path))
         data = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read: {exc.strerror}", str(path)) from None
+    except OSError as exc:   # unreadable, a name too long, a loop of symbolic links, ...
+        raise ConfigError(f"cannot read: {exc.strerror or exc}", str(path)) from None
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -95,13 +141,46 @@ def read_text(path: Path | str, what: str = "file") -> str:
     return text.removeprefix("\ufeff")
 
 
+def _check_key_depth(text: str, source: str) -> None:
+    """Refuse dotted keys nested beyond :data:`MAX_KEY_DEPTH` before tomllib reads them: its
+    time and memory grow as the square of the depth (20 kB of ``a.a.a...`` take 400 MB)."""
+    for number, line in enumerate(text.splitlines(), start=1):
+        s = line.lstrip()
+        if s.startswith("["):           # a table header, unless an array's continuation line
+            head = s.split("]", 1)[0]
+            if "," in head:
+                continue
+        elif "=" in s:
+            head = s.split("=", 1)[0]
+        else:
+            continue
+        if head.count(".") >= MAX_KEY_DEPTH:
+            raise ConfigError(f"not valid TOML here: line {number} nests a key "
+                              f"{head.count('.') + 1} levels deep (at most {MAX_KEY_DEPTH})",
+                              source)
+
+
 def read_toml(path: Path | str) -> dict:
     """A TOML file as nested dicts; every failure is a ConfigError naming the file."""
     text = read_text(path)
+    _check_key_depth(text, str(path))
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"not valid TOML: {exc}", str(path)) from None
+    except RecursionError:
+        raise ConfigError("not valid TOML: arrays or tables nested too deeply", str(path)) \
+            from None
+
+
+def _as_path(value: Any, key: str) -> Path:
+    if not isinstance(value, (str, os.PathLike)):
+        raise ConfigError(f"expected a file path (str or pathlib.Path), got "
+                          f"{type(value).__name__} {value!r}", "<python>", key)
+    text = os.fspath(value)
+    if not isinstance(text, str) or not text.strip() or "\x00" in text:
+        raise ConfigError(f"expected a file path, got {text!r}", "<python>", key)
+    return Path(text)
 
 
 def load_problem(path: Path | str, overrides: Mapping[str, Any] | None = None) -> Problem:
@@ -109,7 +188,8 @@ def load_problem(path: Path | str, overrides: Mapping[str, Any] | None = None) -
 
     >>> p = load_problem("studies/problems/two_link.toml", overrides={"boundary.T": 5})
     """
-    path = Path(path)
+    path = _as_path(path, "path")
+    _check_overrides(overrides, str(path))
     data = read_toml(path)
     return problem_from_dict(data, source=str(path), base_dir=path.parent, overrides=overrides,
                              name=path.stem)
@@ -119,9 +199,19 @@ def problem_from_dict(data: Mapping, source: str = "<python>", base_dir: Path | 
                       overrides: Mapping[str, Any] | None = None,
                       name: str | None = None) -> Problem:
     """Validate a problem given as nested dicts (the parsed TOML)."""
-    data = apply_overrides(dict(data), overrides)
+    if not isinstance(source, str):
+        raise ConfigError(f"expected a string naming where the problem comes from, got "
+                          f"{type(source).__name__} {source!r}", "<python>", "source")
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"expected a mapping of tables (the parsed TOML), got "
+                          f"{type(data).__name__} {data!r}", source, "data")
+    base_dir = _as_path(base_dir, "base_dir")
+    if name is not None and not isinstance(name, str):
+        raise ConfigError(f"expected a string, got {type(name).__name__} {name!r}", source,
+                          "name")
+    data = apply_overrides(data, overrides, source)
     try:
-        return _build(data, source, Path(base_dir), name)
+        return _build(data, source, base_dir, name)
     except InputError as exc:
         if overrides and exc.key in overrides:
             raise type(exc)(exc.detail, f"{exc.source} (--set {exc.key})", exc.key) from None
@@ -137,13 +227,16 @@ def _build(data: dict, source: str, base_dir: Path, name: str | None) -> Problem
     model = model_from_config(robot, source, base_dir)
     n = model.dof
     boundary = _boundary(require_table(data["boundary"], source, "boundary"), source, n)
+    # M(q) is sampled by the model's check; a singular pose may lie off every sample, and the
+    # motion starts and ends at the boundary states
+    model.check_states({"boundary.q0": boundary.q0, "boundary.qT": boundary.qT})
     torque_max = None
     if "constraints" in data:
         cons = require_table(data["constraints"], source, "constraints")
         check_keys(cons, ["torque_max"], source, "constraints")
         if "torque_max" in cons:
             torque_max = as_vector(cons["torque_max"], source, "constraints.torque_max", n,
-                                   positive=True)
+                                   positive=True, bound=MAX_TORQUE, unit="N m or N")
     solver = _solver(require_table(data.get("solver", {}), source, "solver"), source)
     tables = {}
     for key, validate in EXTRA_SECTIONS.items():
@@ -162,11 +255,10 @@ def _boundary(table: Mapping, source: str, n: int) -> Boundary:
     for key in ("T", "q0", "v0"):
         if key not in table:
             raise ConfigError("missing key", source, f"boundary.{key}")
-    from .validate import as_float
-    T = as_float(table["T"], source, "boundary.T")
-    if T <= 0:
-        raise ConfigError(f"expected a horizon T > 0, got {T}", source, "boundary.T")
-    values = {key: as_vector(table[key], source, f"boundary.{key}", n)
+    T = as_horizon(table["T"], source, "boundary.T")
+    values = {key: as_vector(table[key], source, f"boundary.{key}", n,
+                             **(dict(bound=MAX_POSITION, unit="rad or m") if key[0] == "q" else
+                                dict(bound=MAX_VELOCITY, unit="rad/s or m/s")))
               for key in ("q0", "v0", "qT", "vT") if key in table}
     if ("qT" in values) != ("vT" in values):
         missing = "vT" if "qT" in values else "qT"
@@ -181,7 +273,7 @@ def _solver(table: Mapping, source: str) -> SolverSettings:
     backend_class(backend, source, "solver.backend")
     nodes = None
     if "nodes" in table:
-        nodes = as_int(table["nodes"], source, "solver.nodes", minimum=1)
+        nodes = as_int(table["nodes"], source, "solver.nodes", minimum=1, maximum=MAX_NODES)
     options: dict[str, dict] = {}
     backend_nodes: dict[str, int] = {}
     top = {}
@@ -192,7 +284,7 @@ def _solver(table: Mapping, source: str) -> SolverSettings:
             value = dict(value)
             if "nodes" in value:
                 backend_nodes[key] = as_int(value.pop("nodes"), source, f"solver.{key}.nodes",
-                                            minimum=1)
+                                            minimum=1, maximum=MAX_NODES)
             options[key] = backend_class(key).validate_options(value, source, f"solver.{key}")
         else:
             top[key] = value

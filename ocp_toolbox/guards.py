@@ -59,10 +59,10 @@ def limits() -> tuple[float, float]:
 
 
 def large_allowed() -> bool:
+    from .validate import env_flag
     if _ALLOW.get():
         return True
-    return os.environ.get("OCP_TOOLBOX_ALLOW_LARGE", "").strip().lower() in ("1", "true", "yes",
-                                                                          "on")
+    return env_flag("OCP_TOOLBOX_ALLOW_LARGE", False)
 
 
 @contextmanager

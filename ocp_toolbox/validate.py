@@ -1,6 +1,28 @@
 """Small validators for values read from TOML tables or passed from Python.
 
 Each takes the ``source`` (file name) and the dotted ``key`` so that its error names both.
+
+Plausible ranges
+----------------
+Beyond being finite, the numbers of a problem file must be plausible for a manipulator: a value
+outside these ranges (SI units) is taken for a typing mistake and refused, before it can overflow
+in a backend (T = 1e300 did) or make a solve meaningless. The bounds are far outside any real
+arm, so they never get in the way of one:
+
+* horizon ``boundary.T``: MIN_HORIZON <= T <= MAX_HORIZON (1e-3 s to 1e5 s, about 28 h);
+* positions ``boundary.q0``, ``qT``, ``robot.locked``: magnitude <= MAX_POSITION (1e3 rad or m);
+* velocities ``boundary.v0``, ``vT``: <= MAX_VELOCITY (1e4 rad/s or m/s);
+* model parameters ``robot.theta``, ``inertia`` (kg m², N m) and ``viscous_friction``
+  (N m s): <= MAX_PARAMETER (1e6);
+* ``robot.omega``: <= MAX_FREQUENCY (1e4 1/s);
+* ``robot.gravity``: <= MAX_GRAVITY (1e3 m/s², about 100 g);
+* ``constraints.torque_max``: <= MAX_TORQUE (1e9 N m or N);
+* ``solver.nodes``, ``--nodes``: <= MAX_NODES (1e9), an absolute bound; the size guards refuse
+  far less when the estimated memory or time exceeds their limits.
+
+URDF masses, inertias and lengths have their own bounds (:mod:`ocp_toolbox.models.urdf_check`);
+other resolutions (steps, segments) are limited by the size guards (:mod:`ocp_toolbox.guards`), which
+``--allow-large`` turns off.
 """
 from __future__ import annotations
 
@@ -13,6 +35,16 @@ import numpy as np
 from .errors import ConfigError
 
 _MISSING = object()
+
+MIN_HORIZON = 1e-3
+MAX_HORIZON = 1e5
+MAX_POSITION = 1e3
+MAX_VELOCITY = 1e4
+MAX_PARAMETER = 1e6
+MAX_FREQUENCY = 1e4
+MAX_GRAVITY = 1e3
+MAX_TORQUE = 1e9
+MAX_NODES = 10 ** 9
 
 
 def check_keys(table: Mapping, allowed: Sequence[str], source: str, section: str) -> None:
@@ -31,26 +63,51 @@ def require_table(value: Any, source: str, key: str) -> Mapping:
 
 
 def as_float(value: Any, source: str, key: str, *, positive: bool = False,
-             nonnegative: bool = False) -> float:
-    """A finite real number (ints accepted, booleans refused)."""
+             nonnegative: bool = False, bound: float | None = None, unit: str = "") -> float:
+    """A finite real number (ints accepted, booleans refused); ``bound``: the largest plausible
+    magnitude (in ``unit``), beyond which the value is refused as a typing mistake."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ConfigError(f"expected a number, got {type(value).__name__} {value!r}", source, key)
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:          # a Python int beyond the float range
+        raise ConfigError(f"expected a finite number, got an integer of {len(str(abs(value)))} "
+                          "digits", source, key) from None
     if not math.isfinite(value):
         raise ConfigError(f"expected a finite number, got {value}", source, key)
     if positive and value <= 0:
         raise ConfigError(f"expected a number > 0, got {value}", source, key)
     if nonnegative and value < 0:
         raise ConfigError(f"expected a number >= 0, got {value}", source, key)
+    if bound is not None and abs(value) > bound:
+        unit = f" {unit}" if unit else ""
+        raise ConfigError(f"expected a magnitude <= {bound:g}{unit} (the largest plausible value; "
+                          f"a larger one is taken for a typing mistake), got {value:g}", source,
+                          key)
     return value
 
 
-def as_int(value: Any, source: str, key: str, *, minimum: int | None = None) -> int:
+def as_horizon(value: Any, source: str, key: str = "boundary.T") -> float:
+    """A horizon T in [MIN_HORIZON, MAX_HORIZON] seconds."""
+    T = as_float(value, source, key)
+    if T <= 0:
+        raise ConfigError(f"expected a horizon T > 0, got {T:g}", source, key)
+    if not MIN_HORIZON <= T <= MAX_HORIZON:
+        raise ConfigError(f"expected a horizon {MIN_HORIZON:g} s <= T <= {MAX_HORIZON:g} s "
+                          f"(the plausible range; beyond it the arithmetic of the backends "
+                          f"overflows or loses every digit), got {T:g}", source, key)
+    return T
+
+
+def as_int(value: Any, source: str, key: str, *, minimum: int | None = None,
+           maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise ConfigError(f"expected an integer, got {type(value).__name__} {value!r}", source, key)
     value = int(value)
     if minimum is not None and value < minimum:
         raise ConfigError(f"expected an integer >= {minimum}, got {value}", source, key)
+    if maximum is not None and value > maximum:
+        raise ConfigError(f"expected an integer <= {maximum}, got {value}", source, key)
     return value
 
 
@@ -70,11 +127,16 @@ def as_str(value: Any, source: str, key: str, *, choices: Sequence[str] | None =
 
 
 def as_vector(value: Any, source: str, key: str, size: int | None = None, *,
-              positive: bool = False, nonnegative: bool = False) -> np.ndarray:
-    """A 1-D array of finite floats; a scalar is accepted when ``size`` is 1."""
+              positive: bool = False, nonnegative: bool = False, bound: float | None = None,
+              unit: str = "") -> np.ndarray:
+    """A 1-D array of finite floats; a scalar is accepted when ``size`` is 1. ``bound`` and
+    ``unit`` as for :func:`as_float`, for every entry."""
     if isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool):
         value = [value]
     if isinstance(value, np.ndarray):
+        if value.ndim > 1:
+            raise ConfigError(f"expected a list of numbers, got an array of shape {value.shape}",
+                              source, key)
         value = value.tolist()
     if not isinstance(value, (list, tuple)):
         raise ConfigError(f"expected a list of numbers, got {type(value).__name__} {value!r}",
@@ -82,8 +144,8 @@ def as_vector(value: Any, source: str, key: str, size: int | None = None, *,
     if size is not None and len(value) != size:
         raise ConfigError(f"expected a vector of length {size}, got length {len(value)}",
                           source, key)
-    out = np.array([as_float(v, source, key, positive=positive, nonnegative=nonnegative)
-                    for v in value], dtype=float)
+    out = np.array([as_float(v, source, key, positive=positive, nonnegative=nonnegative,
+                             bound=bound, unit=unit) for v in value], dtype=float)
     return out
 
 
@@ -107,3 +169,34 @@ def env_number(name: str, default: float, kind: type = float, *, positive: bool 
     if minimum is not None and value < minimum:
         raise ConfigError(f"expected a number >= {minimum}, got {text!r}", "environment", name)
     return value
+
+
+_TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
+
+
+def env_flag(name: str, default: bool) -> bool:
+    """The yes/no environment variable ``name`` (1/0, true/false, yes/no, on/off, any case;
+    ``default`` when unset or empty); a ConfigError names the variable for any other word."""
+    import os
+    text = os.environ.get(name, "").strip().lower()
+    if not text:
+        return default
+    if text in _TRUE:
+        return True
+    if text in _FALSE:
+        return False
+    raise ConfigError(f"expected one of {', '.join(_TRUE + _FALSE)}, got "
+                      f"{os.environ[name]!r}", "environment", name)
+
+
+def check_environment() -> None:
+    """Read every environment variable of the project once, so that a bad value is refused
+    at the start of a command (one line naming the variable) rather than deep in a solve:
+    ``OCP_TOOLBOX_MAX_MEMORY``, ``OCP_TOOLBOX_MAX_SECONDS``, ``OCP_TOOLBOX_ALLOW_LARGE``
+    (:mod:`ocp_toolbox.guards`), ``OCP_TOOLBOX_JIT`` and ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS``
+    (:mod:`ocp_toolbox.codegen`)."""
+    from .guards import large_allowed, limits
+    limits()
+    large_allowed()
+    env_flag("OCP_TOOLBOX_JIT", True)
+    env_number("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", 50000, int, minimum=0)

@@ -7,6 +7,7 @@ nothing more.
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -67,8 +68,12 @@ class RobotModel:
         """Raise :class:`ModelError` unless M(q) is symmetric positive definite.
 
         Analytic models override :meth:`_check_parameters` with exact conditions; every model is
-        also sampled at ``samples`` random configurations in [-pi, pi]^n.
+        also sampled at q = 0 and ``samples`` random configurations in [-pi, pi]^n. A singular
+        configuration may lie off every sample: :meth:`check_states` checks given ones.
         """
+        if self.dof < 1:
+            raise ModelError("the model has no degree of freedom: expected at least one "
+                             "actuated joint", self.source, "robot")
         self._check_parameters()
         if self.viscous_friction is not None:
             fv = np.asarray(self.viscous_friction, dtype=float)
@@ -79,21 +84,38 @@ class RobotModel:
             if not np.all(np.isfinite(fv)) or np.any(fv < 0):
                 raise ModelError("viscous-friction coefficients must be finite and >= 0, "
                                  f"got {list(fv)}", self.source, "robot.viscous_friction")
-        q = ca.SX.sym("q", self.dof)
-        mfun = ca.Function("M", [q], [self.mass_matrix(q)])
+        mfun = self._mass_function()
         rng = np.random.default_rng(seed)
         configs = np.vstack([np.zeros(self.dof), rng.uniform(-np.pi, np.pi, (samples, self.dof))])
         for qs in configs:
-            m = np.array(mfun(qs))
-            if not np.all(np.isfinite(m)):
-                raise ModelError(f"M(q) is not finite at q = {np.round(qs, 4).tolist()}",
-                                 self.source, "robot")
-            if not np.allclose(m, m.T, rtol=1e-12, atol=1e-12 * np.abs(m).max()):
-                raise ModelError("M(q) is not symmetric", self.source, "robot")
-            if np.linalg.eigvalsh(m).min() <= 1e-12 * max(1.0, np.abs(m).max()):
-                raise ModelError(
-                    "the parameters make the mass tensor M(q) not positive definite "
-                    f"(at q = {np.round(qs, 4).tolist()})", self.source, "robot")
+            self._check_mass_at(mfun, qs, "robot", "; the parameters do not define a valid robot")
+
+    def check_states(self, states: Mapping[str, np.ndarray | None]) -> None:
+        """Raise :class:`ModelError` naming the key unless M(q) is finite, symmetric and positive
+        definite at each configuration of ``states`` (``{key: q}``, e.g. the boundary states
+        ``{"boundary.q0": q0, "boundary.qT": qT}``; None entries are skipped)."""
+        mfun = self._mass_function()
+        for key, qs in states.items():
+            if qs is not None:
+                self._check_mass_at(mfun, np.asarray(qs, dtype=float).reshape(-1), key,
+                                    "; the robot is singular in this boundary state")
+
+    def _mass_function(self) -> ca.Function:
+        q = ca.SX.sym("q", self.dof)
+        return ca.Function("M", [q], [self.mass_matrix(q)])
+
+    def _check_mass_at(self, mfun, qs: np.ndarray, key: str, why: str) -> None:
+        m = np.array(mfun(qs))
+        where = f"q = {np.round(qs, 4).tolist()}"
+        if not np.all(np.isfinite(m)):
+            raise ModelError(f"M(q) is not finite at {where}", self.source, key)
+        scale = np.abs(m).max()
+        if not np.allclose(m, m.T, rtol=1e-12, atol=1e-12 * scale):
+            raise ModelError(f"M(q) is not symmetric at {where}", self.source, key)
+        smallest = np.linalg.eigvalsh(m).min()
+        if smallest <= 1e-12 * max(1.0, scale):
+            raise ModelError(f"the mass tensor M(q) is not positive definite at {where} "
+                             f"(smallest eigenvalue {smallest:.3g}){why}", self.source, key)
 
     def _check_parameters(self) -> None:
         """Exact parameter conditions; the default has none beyond sampling."""

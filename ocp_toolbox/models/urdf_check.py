@@ -6,8 +6,8 @@ inertia: a different robot, on which a solve converges. :func:`check_urdf` reads
 :mod:`xml.etree.ElementTree` first and refuses, naming the file, the link or joint and the
 attribute:
 
-* the path: missing, a directory, unreadable; the XML: not well-formed, root not ``<robot>``,
-  no robot name;
+* the path: missing, a directory, unreadable; the text: not UTF-8 (urdfdom reads nothing
+  else); the XML: not well-formed, root not ``<robot>``, no robot name;
 * every ``<link>``: a name, unique; its ``<inertial>``: ``<origin xyz rpy>`` (three numbers
   each, default zeros), ``<mass value>`` (present, a number >= 0: a negative mass is refused as
   such) and ``<inertia>`` (the six attributes ixx, ixy, ixz, iyy, iyz, izz, present and numbers);
@@ -127,11 +127,16 @@ def _read(path: Path, source: str) -> ET.Element:
     except OSError as exc:
         raise ConfigError(f"cannot read the URDF file {path}: {exc.strerror}", source,
                           "robot.path") from None
+    try:   # urdfdom (TinyXML) reads UTF-8 only, whatever the XML declaration says
+        data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path} is not UTF-8 text (byte {exc.start}: "
+                          f"{data[exc.start:exc.start + 1]!r}); save the URDF file as UTF-8",
+                          source, "robot.path") from None
     try:
         root = ET.fromstring(data)
     except ET.ParseError as exc:
-        raise ConfigError(f"{path} is not valid XML: {exc} (is it a UTF-8 text file?)", source,
-                          "robot.path") from None
+        raise ConfigError(f"{path} is not valid XML: {exc}", source, "robot.path") from None
     if root.tag != "robot":
         raise ConfigError(f"{path} is not a URDF file: the root element is <{root.tag}>, "
                           "expected <robot>", source, "robot.path")
