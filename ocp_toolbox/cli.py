@@ -2,7 +2,8 @@
 
 Exit status: 0 when every requested solve converged, 1 when a backend did not converge (its
 status and message are still printed), 2 on bad input (one line on stderr naming the file, the
-key and what was expected).
+key and what was expected; also a bad value of one of the project's environment variables,
+checked before any command runs), 130 when interrupted (Ctrl-C).
 
 Subcommands live in modules that define ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 ``run(args) -> int``; :data:`COMMANDS` lists them.
@@ -55,10 +56,15 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:   # --help, --version, or a usage error (status 2)
         return int(exc.code or 0)
     try:
+        from .validate import check_environment
+        check_environment()
         return int(args._run(args))
     except InputError as exc:
         print(f"ocp-toolbox: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("ocp-toolbox: interrupted", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # pragma: no cover
         return 1
 
@@ -69,6 +75,45 @@ def add_problem_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a dotted key with a TOML value, e.g. --set boundary.T=5 "
                         "--set 'boundary.qT=[1.1, 1.2]' (repeatable)")
+
+
+def check_backend_name(name: str | None, flag: str) -> str | None:
+    """A backend name given on the command line (None: the problem file's), or an InputError:
+    an empty name is a mistake, not a request for the default."""
+    if name is None:
+        return None
+    from .backends import backend_class
+    if not name.strip():
+        raise InputError(f"expected a backend name (see 'ocp-toolbox backends'), got {name!r}",
+                         flag)
+    backend_class(name, flag, "")
+    return name
+
+
+def check_backend_list(text: str | None, flag: str = "--backends") -> list[str] | None:
+    """``"chfe,qhfe"`` -> ``["chfe", "qhfe"]`` (None: every backend); empty names, repeats
+    and unknown names are refused."""
+    if text is None:
+        return None
+    names = [b.strip() for b in text.split(",")]
+    if not any(names):
+        raise InputError(f"expected a comma-separated list of backend names (see 'ocp-toolbox "
+                         f"backends'), got {text!r}", flag)
+    if not all(names):
+        raise InputError(f"an empty backend name in {text!r}; expected names separated by "
+                         "single commas", flag)
+    for b in names:
+        check_backend_name(b, flag)
+    twice = sorted({b for b in names if names.count(b) > 1})
+    if twice:
+        raise InputError(f"backends listed twice: {', '.join(twice)}", flag)
+    return names
+
+
+def check_nodes(nodes: int | None, flag: str = "--nodes") -> None:
+    from .validate import MAX_NODES
+    if nodes is not None and not 1 <= nodes <= MAX_NODES:
+        raise InputError(f"expected an integer 1 <= N <= {MAX_NODES:g}, got {nodes}", flag)
 
 
 def load_from_args(args):

@@ -2,6 +2,7 @@
 an interrupted run never leaves a half-written file behind."""
 from __future__ import annotations
 
+import errno
 import json
 import os
 import tempfile
@@ -58,47 +59,92 @@ def check_output_path(path: Path | str, suffixes: tuple[str, ...] | None = None,
     """Check, before any computation, that ``path`` can be written; return it as a Path.
 
     ``suffixes`` (lower case, with the dot) restricts the file ending. With ``directory=True``
-    the path is a results directory: it may exist (as a directory) or be created. Otherwise it
-    names a file: not a directory, inside a directory that exists and is writable. Raises an
-    :class:`~ocp_toolbox.errors.InputError` naming the path (``key``: the flag or dotted key)."""
+    the path is a results directory: it may exist (as a directory) or be created below its
+    nearest existing ancestor, which must be a writable directory. Otherwise it names a file:
+    not a directory nor a special file (a device, a pipe), inside a directory that exists and is
+    writable, with a name short enough for the file system (the temporary file of
+    :func:`atomic_path` adds 10 characters and the ending). Raises an
+    :class:`~ocp_toolbox.errors.InputError` naming the path and ``key`` (the flag or dotted key
+    that gave it)."""
     from .errors import InputError
-    p = Path(path)
-    text = str(path)
-    if not text.strip():
-        raise InputError("expected a path, got an empty string", key or "path")
-    if directory:
-        probe = p
-        while not probe.exists():
-            if probe.parent == probe:
-                break
-            probe = probe.parent
-        if probe.exists() and not probe.is_dir():
-            raise InputError(f"{probe} is a file, so {text} cannot be a directory",
-                             key or text)
-        if not os.access(probe, os.W_OK | os.X_OK):
-            raise InputError(f"cannot write in {probe} (permission denied)", key or text)
-        return p
-    if p.is_dir():
-        raise InputError(f"{text} is a directory, expected a file name", key or text)
-    if suffixes is not None and p.suffix.lower() not in suffixes:
-        raise InputError(f"unknown file ending {p.suffix or '(none)'!r} of {text}; expected one "
-                         f"of {', '.join(suffixes)}", key or text)
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.exists():
-        above = parent
-        while not above.exists() and above.parent != above:
-            above = above.parent
-        if above.exists() and not above.is_dir():
-            raise InputError(f"{above} is a file, so {text} cannot be written under it",
-                             key or text)
-        raise InputError(f"directory {parent} does not exist", key or text)
-    if not parent.is_dir():
-        raise InputError(f"{parent} is not a directory", key or text)
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise InputError(f"cannot write in {parent} (permission denied)", key or text)
-    if p.exists() and not os.access(p, os.W_OK):
-        raise InputError(f"cannot overwrite {text} (permission denied)", key or text)
+    if not isinstance(path, (str, os.PathLike)):
+        raise InputError(f"expected a path, got {type(path).__name__} {path!r}", None,
+                         key or "path")
+    text = os.fspath(path)
+    if not isinstance(text, str) or not text.strip():
+        raise InputError(f"expected a path, got {text!r}", None, key or "path")
+    if "\x00" in text:
+        raise InputError("a path cannot contain a NUL character", repr(text), key)
+
+    def fail(message: str):
+        raise InputError(message, text, key)
+
+    p = Path(text)
+    try:
+        if directory:
+            _check_directory(p, fail)
+            return p
+        _check_file(p, suffixes, fail)
+    except OSError as exc:   # a name too long, a loop of symbolic links, ...
+        if exc.errno == errno.ENAMETOOLONG:
+            fail("a name in the path is too long for the file system")
+        fail(f"cannot write here: {exc.strerror or exc}")
     return p
+
+
+def _nearest_existing(p: Path) -> Path:
+    probe = p
+    while not probe.exists() and probe.parent != probe:
+        probe = probe.parent
+    return probe
+
+
+def _name_max(directory: Path) -> int:
+    try:
+        return os.pathconf(directory, "PC_NAME_MAX")
+    except (OSError, ValueError, AttributeError):
+        return 255
+
+
+def _check_directory(p: Path, fail) -> None:
+    if p.exists() and not p.is_dir():
+        fail("is a file, expected a directory" if p.is_file() else
+             "is not a directory (a special file)")
+    probe = _nearest_existing(p)
+    if not probe.is_dir():
+        fail(f"{probe} is a file, so no directory can be created under it")
+    for part in p.relative_to(probe).parts if probe != p else ():
+        if len(os.fsencode(part)) > _name_max(probe):
+            fail(f"the name {part[:40]!r}... is too long for the file system")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        fail(f"cannot write in {probe} (permission denied)")
+
+
+def _check_file(p: Path, suffixes, fail) -> None:
+    if p.is_dir():
+        fail("is a directory, expected a file name")
+    if p.exists() and not p.is_file():
+        fail("is not a regular file (a device, a pipe or a socket); expected a file name")
+    if suffixes is not None and p.suffix.lower() not in suffixes:
+        ending = f"unknown file ending {p.suffix!r}" if p.suffix else "no file ending"
+        fail(f"{ending}; expected one of {', '.join(suffixes)}")
+    parent = p.parent
+    if not parent.exists():
+        above = _nearest_existing(parent)
+        if not above.is_dir():
+            fail(f"{above} is a file, so nothing can be written under it")
+        fail(f"directory {parent} does not exist")
+    if not parent.is_dir():
+        fail(f"{parent} is a file, so nothing can be written under it" if parent.is_file()
+             else f"{parent} is not a directory")
+    extra = 10 + len(os.fsencode(p.suffix))     # atomic_path's ".{name}.XXXXXXXX{suffix}"
+    if len(os.fsencode(p.name)) + extra > _name_max(parent):
+        fail(f"the file name is too long for the file system ({len(os.fsencode(p.name))} "
+             f"bytes, at most {_name_max(parent) - extra} here)")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        fail(f"cannot write in {parent} (permission denied)")
+    if p.exists() and not os.access(p, os.W_OK):
+        fail("cannot overwrite it (permission denied)")
 
 
 #: the figure formats matplotlib writes without extra packages

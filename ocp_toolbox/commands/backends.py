@@ -11,9 +11,10 @@ def add_arguments(p) -> None:
 
 def run(args) -> int:
     from ..backends import BACKENDS, backend_class
-    names = [args.name] if args.name else list(BACKENDS)
+    from ..cli import check_backend_name
+    names = list(BACKENDS) if args.name is None else [check_backend_name(args.name, "NAME")]
     for name in names:
-        cls = backend_class(name, "<command line>", "backend")
+        cls = backend_class(name)
         flags = []
         if cls.supports_bounds:
             flags.append("torque bounds")

@@ -1,7 +1,9 @@
 """``ocp-toolbox compare``: every backend on one problem, in a table like the paper's Table 1."""
 from __future__ import annotations
 
-from ..cli import add_problem_arguments, load_from_args, print_json
+from ..cli import add_problem_arguments, check_backend_list, check_nodes, load_from_args, \
+    print_json
+from .solve import add_allow_large
 
 NAME = "compare"
 HELP = "run every backend on one problem and tabulate PI, ‖fᵐ‖, ‖fᶜ‖, iterations and times"
@@ -16,6 +18,7 @@ def add_arguments(p) -> None:
     p.add_argument("--nodes", type=int, help="resolution for every backend (default: each "
                                              "backend's from the file, else its default)")
     p.add_argument("--json", action="store_true", help="print one JSON list of solve objects")
+    add_allow_large(p)
 
 
 def compare(problem, backends=None, nodes=None) -> list[dict]:
@@ -25,12 +28,18 @@ def compare(problem, backends=None, nodes=None) -> list[dict]:
     when a backend cannot treat the problem, e.g. torque bounds on an indirect method), with
     ``note`` set when a converged PI is more than 1 % above the best PI of the comparison."""
     from ..api import solve
-    from ..backends import BACKENDS
+    from ..backends import BACKENDS, backend_class
     from ..errors import InputError
+    if backends is None:
+        backends = list(BACKENDS)
+    elif not isinstance(backends, (list, tuple)) or not backends:
+        raise InputError(f"expected a non-empty list of backend names, got {backends!r}",
+                         "<python>", "backends")
+    classes = [backend_class(name, "<python>", "backends") for name in backends]
     rows = []
-    for name in backends or list(BACKENDS):
+    for name, cls in zip(backends, classes):
         try:
-            BACKENDS[name].check_problem(problem)
+            cls.check_problem(problem)
         except InputError as exc:
             rows.append({"problem": problem.name, "backend": name, "status": "refused",
                          "converged": False, "pi": None, "f_m": None, "f_c": None,
@@ -62,17 +71,12 @@ def format_table(rows) -> str:
 
 
 def run(args) -> int:
-    from ..backends import backend_class
-    from ..errors import InputError
+    from ..guards import allow_large
+    names = check_backend_list(args.backends)
+    check_nodes(args.nodes)
     problem = load_from_args(args)
-    names = None
-    if args.backends:
-        names = [b.strip() for b in args.backends.split(",") if b.strip()]
-        for b in names:
-            backend_class(b, "--backends", "backends")
-    if args.nodes is not None and args.nodes < 1:
-        raise InputError(f"expected an integer >= 1, got {args.nodes}", "--nodes")
-    rows = compare(problem, names, args.nodes)
+    with allow_large(args.allow_large):
+        rows = compare(problem, names, args.nodes)
     if args.json:
         print_json(rows)
     else:

@@ -22,10 +22,39 @@ def add_arguments(p) -> None:
     p.add_argument("--quiet", "-q", action="store_true", help="print failures only")
 
 
+def _check_inputs(args) -> None:
+    """The golden file (readable UTF-8 text; writable with --update), the spec and the
+    problems directory, before any solve."""
+    from pathlib import Path
+
+    from ..config import read_text
+    from ..errors import ConfigError
+    from ..io import check_output_path
+    from ..studies import regression
+    golden = Path(args.file)
+    if args.update:
+        check_output_path(golden, (".csv",), key="--file")
+        if golden.exists():
+            read_text(golden, "golden file")
+        spec = Path(args.spec) if args.spec else regression.default_spec_path(golden)
+        read_text(spec, "regression spec")
+    else:
+        if not golden.exists() and args.file == "results/reference_pi.csv":
+            raise ConfigError("file not found: run 'ocp-toolbox regress' from the repository "
+                              "root, or give the golden file with --file", args.file)
+        read_text(golden, "golden file")
+    problems = Path(args.problems) if args.problems else regression.default_problems_dir(golden)
+    if not problems.is_dir():
+        raise ConfigError("the problems directory " + ("does not exist" if not problems.exists()
+                          else "is not a directory") + " (give it with --problems)",
+                          str(problems), "--problems" if args.problems else None)
+
+
 def run(args) -> int:
     """Exit 0 when every golden PI is reproduced within its rtol, 1 on drift or a failed solve,
     2 on bad input."""
     from ..studies import regression
+    _check_inputs(args)
     if args.update:
         rows, lines = regression.update(args.file, args.spec, args.problems)
         for line in lines:

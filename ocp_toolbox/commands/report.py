@@ -13,8 +13,34 @@ def add_arguments(p) -> None:
                    help="change nothing; exit 1 if a block differs from its file")
 
 
+def _check_inputs(readme: str, write: bool) -> None:
+    """The README and every block's file exist and are UTF-8 text; the README is writable when
+    it is to be refreshed. Checked before anything is read as text or written."""
+    from pathlib import Path
+
+    from ..config import read_text
+    from ..errors import ConfigError
+    from ..io import check_output_path
+    from ..studies import report
+    path = Path(readme)
+    if not path.exists() and readme == "results/README.md":
+        raise ConfigError("file not found: run 'ocp-toolbox report' from the repository root, "
+                          "or give the README with --readme", readme)
+    read_text(path, "README file")
+    if write:
+        check_output_path(path, key="--readme")
+    root = path.resolve().parent.parent
+    for block in report.blocks(path):
+        src = root / block
+        if not src.exists():
+            raise ConfigError(f"the block's file {src} does not exist (run the study that "
+                              "writes it)", readme, block)
+        read_text(src, "table file")
+
+
 def run(args) -> int:
     from ..studies import report
+    _check_inputs(args.readme, write=not args.check)
     if args.check:
         stale = report.stale_blocks(args.readme)
         for path in stale:

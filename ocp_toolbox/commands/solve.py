@@ -1,12 +1,19 @@
 """``ocp-toolbox solve``: one problem, one backend."""
 from __future__ import annotations
 
+import math
 import sys
 
-from ..cli import add_problem_arguments, load_from_args, print_json
+from ..cli import add_problem_arguments, check_backend_name, check_nodes, load_from_args, \
+    print_json
 
 NAME = "solve"
 HELP = "solve a problem file with one backend"
+
+#: rough cost of one value of a saved plan: the sampled arrays and their temporaries, the text
+#: of the CSV (or the npz buffer) and its copy; and the time to evaluate and format it
+PLAN_BYTES_PER_VALUE = 100
+PLAN_SECONDS_PER_VALUE = 1e-6
 
 
 def add_arguments(p) -> None:
@@ -24,29 +31,72 @@ def add_arguments(p) -> None:
     p.add_argument("--sample", type=float, metavar="DT",
                    help="sample period of --save, s (default: [controller] sample_time, else "
                         "0.0025)")
+    add_allow_large(p)
+
+
+def add_allow_large(p) -> None:
+    p.add_argument("--allow-large", action="store_true",
+                   help="run even when a size guard estimates more memory or time than its "
+                        "limit (OCP_TOOLBOX_MAX_MEMORY, OCP_TOOLBOX_MAX_SECONDS)")
+
+
+def check_plan_size(problem, dt: float, source: str, key: str) -> None:
+    """Refuse at once a plan of absurd size: T / dt samples of 1 + 4 n columns."""
+    from ..guards import check_size
+    samples = math.floor(problem.T / dt) + 2
+    values = samples * (1 + 4 * problem.n)
+    check_size(f"sampling T = {problem.T:g} s every {dt:g} s ({samples:.3g} samples of "
+               f"{1 + 4 * problem.n} columns)", memory=values * PLAN_BYTES_PER_VALUE,
+               seconds=values * PLAN_SECONDS_PER_VALUE, source=source, key=key)
+
+
+def _check_outputs(args) -> None:
+    """Every output path, before the problem is read and anything is computed."""
+    from ..errors import InputError
+    from ..io import FIGURE_SUFFIXES, check_output_path
+    if args.plot is not None:
+        check_output_path(args.plot, FIGURE_SUFFIXES, key="--plot")
+    if args.save is not None:
+        from ..tracking import PLAN_SUFFIXES, check_plan_path
+        check_plan_path(args.save)
+        check_output_path(args.save, PLAN_SUFFIXES, key="--save")
+    elif args.sample is not None:
+        raise InputError("--sample needs --save FILE", "--sample")
 
 
 def run(args) -> int:
+    from ..guards import allow_large
+    with allow_large(args.allow_large):
+        return _run(args)
+
+
+def _run(args) -> int:
     from ..api import solve
     from ..errors import InputError
+    backend = check_backend_name(args.backend, "--backend")
+    check_nodes(args.nodes)
+    _check_outputs(args)
     problem = load_from_args(args)
     if args.save:
-        from ..tracking import check_plan_path
-        check_plan_path(args.save)          # a bad ending is bad input: fail before solving
-        if args.sample is not None and not (0 < args.sample <= problem.T):
-            raise InputError(f"expected a sample period 0 < DT <= T = {problem.T:g} s, got "
-                             f"{args.sample:g}", "--sample")
-    elif args.sample is not None:
-        raise InputError("--sample needs --save FILE", "--sample")
-    if args.nodes is not None and args.nodes < 1:
-        raise InputError(f"expected an integer >= 1, got {args.nodes}", "--nodes")
+        from ..tracking import sample_time_of
+        if args.sample is not None:
+            if not (0 < args.sample <= problem.T):
+                raise InputError(f"expected a sample period 0 < DT <= T = {problem.T:g} s, got "
+                                 f"{args.sample:g}", "--sample")
+            check_plan_size(problem, args.sample, args.save, "--sample")
+        else:
+            dt = sample_time_of(problem)
+            if dt > problem.T:
+                raise InputError(f"expected a sample period <= T = {problem.T:g} s for --save, "
+                                 f"got {dt:g}", problem.source, "controller.sample_time")
+            check_plan_size(problem, dt, problem.source, "controller.sample_time")
     callback = None
     if args.verbose:
         def callback(info):
             fields = "  ".join(f"{k} {v:.3e}" if isinstance(v, float) else f"{k} {v}"
                                for k, v in info.items())
             print(fields, file=sys.stderr)
-    sol = solve(problem, backend=args.backend, nodes=args.nodes, callback=callback)
+    sol = solve(problem, backend=backend, nodes=args.nodes, callback=callback)
     if args.save:
         from ..tracking import sample_time_of, save_plan
         if sol.converged:
