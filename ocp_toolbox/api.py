@@ -8,12 +8,13 @@ from .backends.base import Callback
 from .errors import InputError
 from .problem import Problem
 from .solution import Solution
+from .validate import check_environment
 
 
 def resolve(problem: Problem, backend: str | None = None, nodes: int | None = None,
             **options: Any):
     """The backend class, resolution and full options that :func:`solve` would use."""
-    name = backend or problem.solver.backend
+    name = problem.solver.backend if backend is None else backend   # "" is a mistake
     cls = backend_class(name)
     opts = problem.solver.options_for(name)
     opts.update(options)
@@ -31,6 +32,7 @@ def transcribe(problem: Problem, backend: str | None = None, nodes: int | None =
     """The backend object that :func:`solve` would use: the cached transcription of the
     problem's structure (built on first use), with these options. For benchmarks and tests
     that drive a backend's steps directly."""
+    check_environment()    # a bad OCP_TOOLBOX_* value: refused here, not in the JIT thread
     cls, nodes, opts = resolve(problem, backend, nodes, **options)
     return transcription(cls, problem, nodes, opts)
 

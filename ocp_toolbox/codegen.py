@@ -45,7 +45,8 @@ def compiler() -> str | None:
 
 
 def jit_enabled() -> bool:
-    return os.environ.get("OCP_TOOLBOX_JIT", "1").strip().lower() not in ("0", "false", "off", "no")
+    from .validate import env_flag
+    return env_flag("OCP_TOOLBOX_JIT", True)
 
 
 def compiled(fun: ca.Function) -> ca.Function:
@@ -68,7 +69,8 @@ def compiled_bundle(funs: list[ca.Function]) -> dict[str, ca.Function]:
 
     if not jit_enabled():
         return fallback("OCP_TOOLBOX_JIT=0")
-    limit = int(os.environ.get("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", "50000"))
+    from .validate import env_number
+    limit = env_number("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", 50000, int, minimum=0)
     size = sum(f.n_instructions() for f in funs)
     if size > limit:
         return fallback(f"{size} instructions > OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS = {limit}")
