@@ -4,14 +4,23 @@
 V(q) = inertia ω² (1 − cos q). With ``inertia`` arbitrary and u = 0 it is also the pendulum of
 Section III-D.
 
-``TwoLink`` is the direct-drive arm of the paper's reference [39], in base parameters
-θ = (θ1..θ5) (see ``shared/reference/paper.toml``)::
+``OneLink``'s defaults are the paper's arm of eq. (16)–(17): inertia = 1.384 kg m² (the one
+component of the mass tensor) and ω = 2.609 s⁻¹.
+
+``TwoLink`` is the direct-drive arm of the paper's reference [39] (the CICESE arm of Kelly,
+Santibáñez and Loría, *Control of Robot Manipulators in Joint Space*, Springer 2005), in base
+parameters θ = (θ1..θ5)::
 
     M(q) = [[θ1 + 2 θ2 cos q2, θ3 + θ2 cos q2],
             [θ3 + θ2 cos q2,   θ3           ]]
-    V(q) = θ4 (1 − cos q1) + θ5 (1 − cos(q1 + q2))
+    V(q) = θ4 (1 − cos q1) + θ5 (1 − cos(q1 + q2))      (so that ∇V is the gravity torque)
 
-with q1 measured from the downward vertical and q2 relative to link 1.
+with q1 measured from the downward vertical and q2 relative to link 1. The defaults are the
+paper's θ = (2.351, 0.084, 0.102, 38.465, 1.825): θ1..θ3 in kg m², θ4, θ5 in N m. In terms of
+link masses m1, m2, link-1 length l1, centre-of-mass distances lc1, lc2 and moments of inertia
+I1, I2 about the centres of mass: θ1 = m1 lc1² + m2 (l1² + lc2²) + I1 + I2, θ2 = m2 l1 lc2,
+θ3 = m2 lc2² + I2, θ4 = (m1 lc1 + m2 l1) g, θ5 = m2 lc2 g (``studies/robots/two_link_arm.urdf``
+is this arm as a URDF).
 """
 from __future__ import annotations
 

@@ -6,8 +6,10 @@ inertia: a different robot, on which a solve converges. :func:`check_urdf` reads
 :mod:`xml.etree.ElementTree` first and refuses, naming the file, the link or joint and the
 attribute:
 
-* the path: missing, a directory, unreadable; the text: not UTF-8 (urdfdom reads nothing
-  else); the XML: not well-formed, root not ``<robot>``, no robot name;
+* the path: missing, a directory, not a regular file, unreadable, larger than
+  :data:`MAX_URDF_BYTES`; the text: not UTF-8 (urdfdom reads nothing else), with ``<!ENTITY>``
+  declarations (ElementTree expands them, urdfdom does not); the XML: not well-formed, root not
+  ``<robot>``, no robot name;
 * every ``<link>``: a name, unique; its ``<inertial>``: ``<origin xyz rpy>`` (three numbers
   each, default zeros), ``<mass value>`` (present, a number >= 0: a negative mass is refused as
   such) and ``<inertia>`` (the six attributes ixx, ixy, ixz, iyy, iyz, izz, present and numbers);
@@ -58,6 +60,8 @@ MAX_MASS = 1e6
 MAX_INERTIA = 1e6
 #: largest plausible origin coordinate or geometry size, m
 MAX_LENGTH = 1e3
+#: largest URDF file read (published robots have at most a few MB)
+MAX_URDF_BYTES = 64 * 1024 ** 2
 
 JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
 MOVABLE = ("revolute", "continuous", "prismatic")
@@ -123,10 +127,18 @@ def _read(path: Path, source: str) -> ET.Element:
     if not path.is_file():
         raise ConfigError(f"the URDF path {path} is not a regular file", source, "robot.path")
     try:
+        size = path.stat().st_size
+        if size > MAX_URDF_BYTES:
+            raise ConfigError(f"the URDF file {path} has {size / 1024 ** 2:.3g} MiB, more than "
+                              f"any robot needs (at most {MAX_URDF_BYTES // 1024 ** 2} MiB)",
+                              source, "robot.path")
         data = path.read_bytes()
     except OSError as exc:
         raise ConfigError(f"cannot read the URDF file {path}: {exc.strerror}", source,
                           "robot.path") from None
+    if b"<!ENTITY" in data:   # expanded by ElementTree, not by urdfdom: they would disagree
+        raise ConfigError(f"{path}: <!ENTITY> declarations are not read by urdfdom; write the "
+                          "values out", source, "robot.path")
     try:   # urdfdom (TinyXML) reads UTF-8 only, whatever the XML declaration says
         data.decode("utf-8")
     except UnicodeDecodeError as exc:
