@@ -146,3 +146,103 @@ def test_plot_is_written(tmp_path, capsys):
     code, _, _ = run_cli(capsys, "solve", write(tmp_path, GOOD), "--plot", target)
     assert code == 0 and target.stat().st_size > 1000
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]   # no temp leftovers
+
+
+# -- the Python API: the same class of mistake raises an InputError, not AttributeError etc. --
+def _api_cases(path):
+    from ocp_toolbox.commands.compare import compare
+    from ocp_toolbox.config import parse_override, problem_from_dict
+    from ocp_toolbox.models import model_from_config
+    p = ot.load_problem(path)
+    return {
+        # kind: (call, fragment of the message)
+        "overrides with an int key": (lambda: ot.load_problem(path, overrides={5: 1}),
+                                      "[overrides]: expected dotted string keys"),
+        "overrides not a mapping": (lambda: ot.load_problem(path, overrides=[("boundary.T", 1)]),
+                                    "[overrides]: expected a mapping"),
+        "override key with an empty part": (lambda: ot.load_problem(path,
+                                                                    overrides={"boundary.": 1}),
+                                            "expected a dotted key"),
+        "override value None": (lambda: ot.load_problem(path, overrides={"boundary.T": None}),
+                                "[boundary.T]: expected a TOML value"),
+        "override value an object": (lambda: ot.load_problem(path,
+                                                             overrides={"boundary.T": object()}),
+                                     "[boundary.T]: expected a TOML value"),
+        "override T absurd": (lambda: ot.load_problem(path, overrides={"boundary.T": 1e300}),
+                              "T <= 100000 s"),
+        "path an int": (lambda: ot.load_problem(5), "<python> [path]: expected a file path"),
+        "path None": (lambda: ot.load_problem(None), "[path]: expected a file path"),
+        "path empty": (lambda: ot.load_problem(""), "[path]: expected a file path"),
+        "data not a mapping": (lambda: problem_from_dict([1, 2]), "[data]: expected a mapping"),
+        "source not a string": (lambda: problem_from_dict({}, source=5), "[source]"),
+        "base_dir None": (lambda: problem_from_dict({}, base_dir=None), "[base_dir]"),
+        "robot table not a mapping": (lambda: model_from_config(5), "[robot]: expected a table"),
+        "--set text not a string": (lambda: parse_override(5), "expected a string KEY=VALUE"),
+        "with_boundary T a string": (lambda: p.with_boundary(T="x"), "[boundary.T]: expected a "
+                                                                     "number"),
+        "with_boundary qT garbage": (lambda: p.with_boundary(qT="garbage"),
+                                     "[boundary.qT]: expected a list of numbers"),
+        "with_boundary unknown key": (lambda: p.with_boundary(t=1.0), "unknown boundary value"),
+        "with_horizon 1e300": (lambda: p.with_horizon(1e300), "T <= 100000 s"),
+        "solve backend empty": (lambda: ot.solve(p, backend=""), "unknown backend ''"),
+        "compare no backends": (lambda: compare(p, []), "expected a non-empty list"),
+        "compare a string of backends": (lambda: compare(p, "chfe"), "expected a non-empty list"),
+        "compare unknown backend": (lambda: compare(p, ["nope"]), "unknown backend 'nope'"),
+    }
+
+
+API_KINDS = ["overrides with an int key", "overrides not a mapping",
+             "override key with an empty part", "override value None",
+             "override value an object", "override T absurd", "path an int", "path None",
+             "path empty", "data not a mapping", "source not a string", "base_dir None",
+             "robot table not a mapping", "--set text not a string", "with_boundary T a string",
+             "with_boundary qT garbage", "with_boundary unknown key", "with_horizon 1e300",
+             "solve backend empty", "compare no backends", "compare a string of backends",
+             "compare unknown backend"]
+
+
+@pytest.mark.parametrize("kind", API_KINDS)
+def test_python_api_mistakes_raise_input_errors(kind, tmp_path):
+    call, fragment = _api_cases(write(tmp_path, GOOD))[kind]
+    with pytest.raises(ot.InputError) as info:
+        call()
+    assert fragment in str(info.value)
+
+
+def test_every_api_case_is_listed(tmp_path):
+    assert sorted(_api_cases(write(tmp_path, GOOD))) == sorted(API_KINDS)
+
+
+# -- --allow-large ---------------------------------------------------------------------------
+def test_plan_size_guard_and_allow_large(tmp_path, capsys, monkeypatch):
+    """With a 1 KiB memory limit a 101-sample plan (about 90 kB by the estimate) is refused
+    before the solve; --allow-large lets it through and the plan is written."""
+    path = write(tmp_path, GOOD)
+    plan = tmp_path / "plan.csv"
+    monkeypatch.setenv("OCP_TOOLBOX_MAX_MEMORY", "1K")
+    code, out, err = run_cli(capsys, "solve", path, "--save", plan, "--sample", "0.01")
+    assert code == 2 and "would need about" in err and "--allow-large" in err, err
+    assert not plan.exists()
+    code, out, err = run_cli(capsys, "solve", path, "--save", plan, "--sample", "0.01",
+                             "--allow-large")
+    assert code == 0, err
+    assert len(plan.read_text().splitlines()) == 1 + 101        # header + t = 0, 0.01, ..., 1
+
+
+@pytest.mark.parametrize("command", ["solve", "compare"])
+def test_allow_large_reaches_the_solves(command, tmp_path, capsys, monkeypatch):
+    """--allow-large turns the guards off for every solve the command makes (and only then)."""
+    import ocp_toolbox.api
+    from ocp_toolbox import guards
+    seen = []
+    real = ocp_toolbox.api.solve
+
+    def spy(*args, **kwargs):
+        seen.append(guards.large_allowed())
+        return real(*args, **kwargs)
+    monkeypatch.setattr(ocp_toolbox.api, "solve", spy)
+    path = write(tmp_path, GOOD)
+    extra = ["--backends", "chfe"] if command == "compare" else []
+    assert run_cli(capsys, command, path, *extra)[0] == 0
+    assert run_cli(capsys, command, path, *extra, "--allow-large")[0] == 0
+    assert seen == [False, True]

@@ -394,3 +394,72 @@ def test_relative_path_is_relative_to_the_problem_file(tmp_path):
     p = problem_from_dict(data, source=str(tmp_path / "p.toml"), base_dir=tmp_path)
     assert p.model.joint_names == ("shoulder", "elbow")
     assert p.model.path == str((sub / "arm.urdf").resolve())
+
+
+# -- the URDF check (models/urdf_check.py); the hostile inputs are rows of test_hostile.py ----
+def test_check_agrees_with_urdfdom_on_published_robots():
+    """Every URDF of example-robot-data passes the XML check and is then read by urdfdom with no
+    error, except the three that are refused on purpose: ur3.urdf has no robot name (urdfdom
+    refuses it too) and two have no movable joint (nothing to control)."""
+    from ocp_toolbox.models.urdf_check import check_urdf, urdfdom_errors
+    root = package_file(ERD, UR5).parents[2]
+    refused = {}
+    files = sorted(root.rglob("*.urdf"))
+    assert len(files) > 50
+    for f in files:
+        try:
+            check_urdf(f)
+        except ConfigError as exc:
+            refused[f.name] = str(exc)
+            continue
+        with urdfdom_errors(f):
+            pin.buildModelFromUrdf(str(f))
+    assert sorted(refused) == ["iris_simple.urdf", "quadrotor_base.urdf", "ur3.urdf"], refused
+    assert "<robot name>: missing" in refused["ur3.urdf"]
+    assert "no movable joint" in refused["iris_simple.urdf"]
+
+
+def test_valid_urdf_prints_nothing(capfd):
+    UrdfModel(str(ROBOTS / "two_link_arm.urdf")).check()
+    assert capfd.readouterr().err == ""
+
+
+def test_urdfdom_errors_become_one_config_error(capfd):
+    """urdfdom's "Error:" lines (written on file descriptor 2, below Python) raise; other
+    output written there in the block is passed on."""
+    import os
+    from ocp_toolbox.models.urdf_check import urdfdom_errors
+    with pytest.raises(ConfigError, match=r"x.urdf: urdfdom cannot read the file: bad mass; "
+                                          r"Could not parse"):
+        with urdfdom_errors("x.urdf", "p.toml"):
+            os.write(2, b"Error:   bad mass\n         at line 380 in /project/urdfdom/link.cpp\n"
+                        b"Error:   Could not parse inertial element for Link [a]\n")
+    assert capfd.readouterr().err == ""
+    with urdfdom_errors("x.urdf"):
+        os.write(2, b"some other message\n")
+    assert capfd.readouterr().err == "some other message\n"
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (('value="3.880"', 'value="-3.880"'), "link 'link2' <inertial><mass value>: negative mass"),
+    (('izz="0.05"', 'izz="nan"'), "link 'link1' <inertial><inertia izz>: expected a number"),
+    (('value="23.902"', 'value="abc"'), "link 'link1' <inertial><mass value>: expected a number"),
+])
+def test_python_api_refuses_a_broken_urdf(edit, fragment, tmp_path):
+    """Before the check, these built another robot (mass 'abc' dropped link1's inertia: PI 16.91
+    instead of 32.00) or called a negative mass 'zero mass'."""
+    path = tmp_path / "arm.urdf"
+    path.write_text((ROBOTS / "two_link_arm.urdf").read_text().replace(*edit))
+    with pytest.raises(ConfigError, match="robot.path") as info:
+        UrdfModel(str(path))
+    assert fragment in str(info.value) and str(path) in str(info.value)
+
+
+def test_directory_and_no_movable_joint(tmp_path):
+    with pytest.raises(ConfigError, match="is a directory, expected a URDF file"):
+        UrdfModel(str(tmp_path))
+    path = tmp_path / "fixed.urdf"
+    path.write_text((ROBOTS / "two_link_arm.urdf").read_text().replace('type="revolute"',
+                                                                       'type="fixed"'))
+    with pytest.raises(ConfigError, match="no movable joint: .* got only fixed joints"):
+        UrdfModel(str(path))

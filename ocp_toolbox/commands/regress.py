@@ -36,13 +36,16 @@ def _check_inputs(args) -> None:
         check_output_path(golden, (".csv",), key="--file")
         if golden.exists():
             read_text(golden, "golden file")
+            regression.read_golden(golden)
         spec = Path(args.spec) if args.spec else regression.default_spec_path(golden)
         read_text(spec, "regression spec")
+        regression.load_spec(spec)
     else:
         if not golden.exists() and args.file == "results/reference_pi.csv":
             raise ConfigError("file not found: run 'ocp-toolbox regress' from the repository "
                               "root, or give the golden file with --file", args.file)
         read_text(golden, "golden file")
+        regression.read_golden(golden)
     problems = Path(args.problems) if args.problems else regression.default_problems_dir(golden)
     if not problems.is_dir():
         raise ConfigError("the problems directory " + ("does not exist" if not problems.exists()
