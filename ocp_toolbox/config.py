@@ -54,6 +54,9 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ConfigError("expected a TOML value, got arrays or tables nested too deeply",
+                          "--set") from None
 
 
 def parse_override(text: str) -> tuple[str, Any]:
