@@ -13,7 +13,7 @@ from .solution import Solution
 def resolve(problem: Problem, backend: str | None = None, nodes: int | None = None,
             **options: Any):
     """The backend class, resolution and full options that :func:`solve` would use."""
-    name = backend or problem.solver.backend
+    name = problem.solver.backend if backend is None else backend   # "" is a mistake
     cls = backend_class(name)
     opts = problem.solver.options_for(name)
     opts.update(options)

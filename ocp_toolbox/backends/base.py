@@ -35,7 +35,7 @@ from ..cache import cache
 from ..errors import ConfigError, InputError
 from ..problem import Problem
 from ..solution import Solution
-from ..validate import as_bool, as_float, as_int, as_str
+from ..validate import as_bool, as_float, as_int, as_str, check_environment
 
 #: a converged solution meets every boundary value to this (rad, rad/s)
 BOUNDARY_TOL = 1e-8
@@ -251,6 +251,7 @@ def transcription(cls: type[Backend], problem: Problem, nodes: int,
     key = cls.structure_key(problem, nodes, options)
 
     def build():
+        check_environment()    # a bad OCP_TOOLBOX_* value: refused here, not in the JIT thread
         cls.check_size(problem, nodes, options)
         return cls(problem, nodes, options)
     return _TRANSCRIPTIONS.get(key, build)
