@@ -137,12 +137,17 @@ def test_interrupted_study_keeps_finished_cases_and_resumes(tmp_path):
     assert (res.run, res.reused) == (1, 1)
 
 
-def test_unregistered_backend_is_unavailable_and_retried(tmp_path, capsys):
+def test_known_optional_backend_is_unavailable_and_retried(tmp_path, capsys, monkeypatch):
+    """A backend the toolbox knows but whose extra is not installed: its cases are
+    'unavailable', with the pip install that brings it, and computed once it is there."""
+    from ocp_toolbox.studies import fields
+    monkeypatch.setitem(fields.OPTIONAL_BACKENDS, "not-yet", "peers")
     spec = study_file(tmp_path, TINY.replace('["chfe"]', '["chfe", "not-yet"]'))
     assert main(["study", str(spec), "--out", str(tmp_path / "res"), "--jobs", "1", "-q"]) == 0
-    assert "backend 'not-yet' is not registered" in capsys.readouterr().err
+    assert "pip install 'ocp-toolbox[peers]'" in capsys.readouterr().err
     rows = read_csv(tmp_path / "res" / "tiny" / "cases.csv")
     assert [r["status"] for r in rows if r["backend"] == "not-yet"] == ["unavailable"] * 2
+    assert all("[peers]" in r["message"] for r in rows if r["backend"] == "not-yet")
     res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
     assert res.reused == 2 and res.run == 0     # unavailable rows are re-derived, not reused
     assert sum(1 for r in res.rows if r["status"] == "unavailable") == 2
@@ -345,14 +350,22 @@ def test_columns_start_with_the_documented_ones():
 
 
 def test_study_command_runs_a_tracking_study(tmp_path, capsys):
-    """`ocp-toolbox study` dispatches the closed-loop kinds to the tracking runner."""
+    """The closed-loop kinds are kinds of the one runner: cases.csv, summary.json, resume, and
+    their own tables (bound.csv: the committed one, to the last digit)."""
     from conftest import ROOT
     from ocp_toolbox.cli import main
-    code = main(["study", str(ROOT / "studies" / "disturbance.toml"), "--out", str(tmp_path)])
+    code = main(["study", str(ROOT / "studies" / "disturbance.toml"), "--out", str(tmp_path),
+                 "--jobs", "1", "-q"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert (tmp_path / "disturbance" / "bound.csv").stat().st_size > 0
-    assert "7 rows" in out
+    assert "7 cases (7 run, 0 reused): 7 converged" in out
+    d = tmp_path / "disturbance"
+    committed = (ROOT / "results" / "disturbance" / "bound.csv").read_text()
+    assert (d / "bound.csv").read_text() == committed
+    assert len(read_csv(d / "cases.csv")) == 7 and (d / "bound.png").is_file()
+    res = run_study(ROOT / "studies" / "disturbance.toml", out=tmp_path, jobs=1,
+                    progress=False)
+    assert (res.run, res.reused) == (0, 7)
 
 
 def test_committed_results_are_complete():

@@ -424,8 +424,9 @@ def test_study_plant_robot_path_is_relative_to_the_study(tmp_path, problems_dir)
         [[experiment]]
         T = 1.0
     """))
+    from ocp_toolbox.studies.spec import case_problem
     loaded = tr.load_study(study)
-    problem = tr._study_problem(loaded)
+    problem = case_problem(loaded.cases()[0])       # the problem a worker builds
     plant = tr.Plant.from_problem(problem)
     assert problem.tables["plant"]["robot"].dof == 2
-    assert plant is not None
+    assert plant.model.dof == 2 and plant.model.name == "urdf"

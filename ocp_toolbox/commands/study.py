@@ -1,4 +1,5 @@
-"""``ocp-toolbox study``: run a study file (problems x backends x sweeps x starts)."""
+"""``ocp-toolbox study``: run a study file of any kind (problems x backends x sweeps x starts,
+or the closed-loop kinds of Section V)."""
 from __future__ import annotations
 
 NAME = "study"
@@ -7,8 +8,9 @@ HELP = "run a study file: sweeps of problems, backends and starts, with tables a
 
 def add_arguments(p) -> None:
     p.add_argument("study", metavar="STUDY.toml", help="study file (see ocp_toolbox.studies.spec)")
-    p.add_argument("--out", default="results", metavar="DIR",
-                   help="results directory; the study writes DIR/<study name>/ (default: results)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="results directory; the study writes DIR/<study name>/ (default: the "
+                        "study file's 'out' when it has one, else results)")
     p.add_argument("--jobs", "-j", type=int, default=None, metavar="J",
                    help="worker processes (default: the number of CPUs; 1 = in this process)")
     p.add_argument("--fresh", action="store_true",
@@ -20,33 +22,26 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    """Exit 0 when every case ran (converged or not: a failure is a result), 1 when some case
-    raised an error, 2 on bad input."""
+    """Exit 0 when every case ran (converged or not: a failure is a result; a closed-loop kind
+    needs every plan to converge), 1 when some case raised an error, 2 on bad input, 130/143
+    when interrupted by SIGINT/SIGTERM (the finished cases are kept: rerun to resume)."""
     import sys
-    from pathlib import Path
-    from .. import tracking
-    from ..config import read_toml
     from ..studies import run_study
+    from ..studies.fields import unavailable_message
+    from ..studies.runner import StudyInterrupted
     from ..studies.spec import load_study
-    if read_toml(args.study).get("kind") in tracking.STUDY_KINDS:
-        # closed-loop studies (Section V) have their own runner: one plan per experiment
-        ignored = [flag for flag, value in (("--jobs", args.jobs), ("--fresh", args.fresh),
-                                            ("--scheduler", args.scheduler)) if value]
-        if ignored:
-            print(f"ocp-toolbox: note: {', '.join(ignored)} do not apply to a tracking study",
-                  file=sys.stderr)
-        out_dir = None if args.out == "results" else Path(args.out) / Path(args.study).stem
-        out = tracking.run_study(args.study, out_dir=out_dir)
-        print(f"{Path(args.study).stem}: {len(out['rows'])} rows; wrote {', '.join(out['files'])}")
-        return 0 if out["converged"] else 1
     spec = load_study(args.study)
     for b in spec.unregistered:
-        print(f"ocp-toolbox: warning: {args.study}: backend {b!r} is not registered; its cases "
-              f"are recorded as 'unavailable'", file=sys.stderr)
-    res = run_study(spec, out=args.out, jobs=args.jobs, fresh=args.fresh,
-                    scheduler=args.scheduler, progress=not args.quiet)
+        print(f"ocp-toolbox: warning: {args.study}: {unavailable_message(b)}; its cases are "
+              f"recorded as 'unavailable'", file=sys.stderr)
+    try:
+        res = run_study(spec, out=args.out, jobs=args.jobs, fresh=args.fresh,
+                        scheduler=args.scheduler, progress=not args.quiet)
+    except StudyInterrupted as exc:
+        print(f"ocp-toolbox: {exc}", file=sys.stderr)
+        return exc.exit_status
     counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts.items()))
     files = sorted(p.name for p in res.outdir.iterdir() if p.is_file())
     print(f"{spec.name}: {len(res.rows)} cases ({res.run} run, {res.reused} reused): {counts}")
     print(f"wrote {res.outdir}/{{{','.join(files)}}} in {res.wall_time_s:.1f} s")
-    return 1 if res.errors else 0
+    return spec.kind_class.exit_status(res.rows)

@@ -5,7 +5,10 @@
                       [--json] [--plot FILE]
     ocp-toolbox track --study STUDY.toml [--out DIR] [--json]
 
-Exit status: 0 simulated, 1 the planner did not converge (or the integrator failed), 2 bad input.
+Exit status: 0 simulated, 1 the planner did not converge (or the integrator failed), 2 bad input
+(also a ``--plot`` path that cannot be written, a plan for another horizon, a
+``[controller] sample_time`` longer than T, or a number of samples that would be absurd: all
+refused before computing), 130/143 when a ``--study`` is interrupted.
 """
 from __future__ import annotations
 
@@ -39,27 +42,41 @@ def add_arguments(p) -> None:
                                                 "study file's 'out')")
 
 
+def _run_study(args) -> int:
+    from .. import tracking
+    from ..errors import InputError
+    from ..studies.runner import StudyInterrupted
+    if args.problem or args.plan or args.plot:
+        raise InputError("--study runs a study file on its own; give no PROBLEM.toml, "
+                         "--plan or --plot with it", "--study")
+    try:
+        out = tracking.run_study(args.study, out_dir=args.out)
+    except StudyInterrupted as exc:
+        print(f"ocp-toolbox: {exc}", file=sys.stderr)
+        return exc.exit_status
+    if args.json:
+        print_json({"kind": out["kind"], "converged": out["converged"],
+                    "files": out["files"], "rows": out["rows"]})
+    else:
+        for row in out["rows"]:
+            print("  ".join(f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}"
+                            for k, v in row.items() if k != "message"))
+        print("wrote " + ", ".join(out["files"]))
+    return 0 if out["converged"] else 1
+
+
 def run(args) -> int:
     from .. import tracking
     from ..errors import InputError
+    from ..io import FIGURE_SUFFIXES, check_output_path
     if args.study:
-        if args.problem or args.plan or args.plot:
-            raise InputError("--study runs a study file on its own; give no PROBLEM.toml, "
-                             "--plan or --plot with it", "--study")
-        out = tracking.run_study(args.study, out_dir=args.out)
-        if args.json:
-            print_json({"kind": out["kind"], "converged": out["converged"],
-                        "files": out["files"], "rows": out["rows"]})
-        else:
-            for row in out["rows"]:
-                print("  ".join(f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}"
-                                for k, v in row.items() if k != "message"))
-            print("wrote " + ", ".join(out["files"]))
-        return 0 if out["converged"] else 1
+        return _run_study(args)
     if not args.problem:
         raise InputError("expected PROBLEM.toml (or --study STUDY.toml)", "track")
     if args.nodes is not None and args.nodes < 1:
         raise InputError(f"expected an integer >= 1, got {args.nodes}", "--nodes")
+    if args.plot:       # a path that cannot be written is bad input: refuse before computing
+        check_output_path(args.plot, FIGURE_SUFFIXES, key="--plot")
     problem = load_from_args(args)
     # check the plant and controller tables before spending time on the planner
     plant = tracking.Plant.from_problem(problem)
@@ -67,6 +84,7 @@ def run(args) -> int:
     plan = None
     if args.plan:
         plan = tracking.load_plan(args.plan, n=problem.n)
+        tracking.check_plan_fits(plan, problem)
     sol, res = tracking.track(problem, plan=plan, backend=args.backend, nodes=args.nodes,
                               plant=plant, controller=controller)
     if res is None:

@@ -14,11 +14,18 @@ submits a warm-started case when its source has finished).
 * :class:`DaskExecutor` — a ``dask.distributed`` cluster at ``--scheduler ADDRESS`` (extra
   ``[distributed]``). The workers must have ``ocp_toolbox`` installed and see the problem files
   at the same paths.
+
+``close(kill=True)`` abandons the tasks in flight: the local worker processes are ended
+(SIGTERM, then SIGKILL after a grace period) before the pool is shut down, so that an
+interrupted study leaves no process behind; the worker processes ignore SIGINT (a Ctrl-C reaches
+the whole process group: the parent decides).
 """
 from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Hashable
@@ -47,9 +54,17 @@ class Executor(ABC):
     def pending(self) -> int:
         """Tasks submitted and not yet returned by :meth:`wait`."""
 
-    def close(self) -> None:
-        pass
+    def close(self, kill: bool = False) -> None:
+        """Release the workers; ``kill``: abandon the tasks in flight."""
 
+    def kill(self) -> None:
+        """End every worker process now (a second Ctrl-C)."""
+
+
+def check_jobs(jobs) -> None:
+    """``--jobs``: None (the number of CPUs) or an integer >= 1."""
+    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
+        raise InputError(f"expected an integer >= 1, got {jobs}", "--jobs")
 
 
 class SerialExecutor(Executor):
@@ -78,7 +93,9 @@ class SerialExecutor(Executor):
 
 def _init_worker(log_dir: str | None) -> None:
     """Send a worker's C-level stdout/stderr (CVODES and IPOPT print there) to a log file, so
-    that they do not garble the progress line; the messages that matter are in the results."""
+    that they do not garble the progress line; the messages that matter are in the results.
+    A Ctrl-C is the parent's to handle: the worker ignores SIGINT."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if not log_dir:
         return
     os.makedirs(log_dir, exist_ok=True)
@@ -149,10 +166,37 @@ class LocalProcessExecutor(_FutureExecutor):
         from concurrent.futures import FIRST_COMPLETED, wait
         return wait(futures, return_when=FIRST_COMPLETED)[0]
 
-    def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+    def _processes(self) -> list:
+        """The pool's worker processes (``ProcessPoolExecutor`` keeps them by pid)."""
+        procs = getattr(self._pool, "_processes", None) or {}
+        return list(procs.values())
+
+    def kill(self) -> None:
+        for p in self._processes():
+            try:
+                p.kill()
+            except (OSError, ValueError):
+                pass
+
+    def close(self, kill: bool = False) -> None:
+        if self._pool is None:
+            return
+        if kill:
+            procs = self._processes()
+            for p in procs:
+                try:
+                    p.terminate()
+                except (OSError, ValueError):
+                    pass
+            deadline = time.monotonic() + 2.0
+            for p in procs:
+                p.join(max(0.0, deadline - time.monotonic()))
+            self.kill()
+            for p in procs:
+                p.join(1.0)
+            self._futures.clear()
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._pool = None
 
 
 class DaskExecutor(_FutureExecutor):
@@ -182,7 +226,10 @@ class DaskExecutor(_FutureExecutor):
         from distributed import wait
         return wait(futures, return_when="FIRST_COMPLETED")[0]
 
-    def close(self) -> None:
+    def close(self, kill: bool = False) -> None:
+        if kill and self._futures:
+            self.client.cancel(list(self._futures))
+            self._futures.clear()
         self.client.close()
 
 
@@ -190,10 +237,9 @@ def make_executor(jobs: int | None = None, scheduler: str | None = None,
                   log_dir: str | os.PathLike | None = None) -> Executor:
     """The executor for ``--jobs`` / ``--scheduler``: dask if a scheduler is given, serial for
     ``jobs == 1``, else local processes (their C-level output goes to ``log_dir``)."""
+    check_jobs(jobs)
     if scheduler:
         return DaskExecutor(scheduler)
-    if jobs is not None and jobs < 1:
-        raise InputError(f"expected an integer >= 1, got {jobs}", "--jobs")
     if jobs == 1:
         return SerialExecutor()
     return LocalProcessExecutor(jobs, log_dir)

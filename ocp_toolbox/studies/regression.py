@@ -76,11 +76,11 @@ class Check:
 
 # -- the golden file -------------------------------------------------------------------------------
 def read_golden(path: Path | str) -> list[Golden]:
+    from ..config import read_text
     path = Path(path)
     src = str(path)
-    if not path.is_file():
-        raise ConfigError("file not found", src)
-    with path.open(newline="", encoding="utf-8") as fh:
+    text = read_text(path, "golden file")        # one line for a missing or non-UTF-8 file
+    with io.StringIO(text, newline="") as fh:
         reader = csv.DictReader(fh)
         if tuple(reader.fieldnames or ()) != COLUMNS:
             raise ConfigError(f"expected the columns {', '.join(COLUMNS)}, got "
@@ -143,8 +143,11 @@ def solve_row(problem: str, backend: str, T: float, qT, nodes: int, problems_dir
 def check_row(g: Golden, problems_dir: Path | str) -> Check:
     from ..backends import BACKENDS
     if g.backend not in BACKENDS:
-        return Check(g, None, "unavailable", f"backend {g.backend!r} is not registered; "
-                     "update the golden file deliberately (ocp-toolbox regress --update)")
+        from .fields import optional_backends, unavailable_message
+        why = (unavailable_message(g.backend) if g.backend in optional_backends() else
+               f"backend {g.backend!r} is not registered")
+        return Check(g, None, "unavailable", f"{why}; update the golden file deliberately "
+                     "(ocp-toolbox regress --update)")
     try:
         sol = solve_row(g.problem, g.backend, g.T, g.qT, g.nodes, Path(problems_dir))
     except Exception as exc:   # noqa: BLE001 - reported as a failure
@@ -187,15 +190,17 @@ class RegressionSpec:
 def load_spec(path: Path | str) -> RegressionSpec:
     """``studies/regression.toml``: points, nodes rules and rtol per backend."""
     from ..config import read_toml
-    from .spec import _backends, _nodes
+    from . import fields
     path = Path(path)
     src = str(path)
     data = read_toml(path)
     check_keys(data, ["description", "backends", "nodes", "rtol", "point"], src, "")
-    backends = _backends(data.get("backends", "all"), src)
+    backends = fields.backends(data.get("backends", "all"), src)
     nodes = {}
     for b, v in require_table(data.get("nodes", {}), src, "nodes").items():
-        rule = _nodes(v, src, f"nodes.{b}")
+        if b != "default":
+            fields.check_backend(b, src, f"nodes.{b}")
+        rule = fields.nodes(v, src, f"nodes.{b}")
         if isinstance(rule, tuple):
             raise ConfigError("expected one integer or a rule {per_second, min, max}", src,
                               f"nodes.{b}")
@@ -235,7 +240,7 @@ def update(path: Path | str, spec_path: Path | str | None = None,
     for pname, T, qT in spec.points:
         for b in spec.backends:
             if b not in BACKENDS:
-                lines.append(f"skipped  {pname} {b} T={T:g}: backend not registered")
+                lines.append(f"skipped  {pname} {b} T={T:g}: backend not installed")
                 continue
             n = spec.nodes_for(b, T)
             sol = solve_row(pname, b, T, qT, n, problems_dir)

@@ -22,28 +22,60 @@
 
 A failed case is a row with its status and message; an exception in a case or in a worker is a
 row with status ``error``; neither stops the study.
+
+Before anything is written, bad input is refused (InputError, exit 2): ``--jobs`` below 1, a
+scheduler that does not answer, an output directory that cannot be written (or lies under a
+file), a ``cases.csv`` that cannot be read, and an output directory that holds the results of
+another study file. A results directory belongs to the study file that wrote it (its path,
+relative to the directory, in ``study.json``), so that two study files with the same name in
+different folders never share or erase each other's rows.
+
+Interrupts: SIGINT (Ctrl-C) and SIGTERM stop the study. The cases in flight are abandoned (their
+worker processes are ended), every finished row is already in ``cases.csv``, and
+:class:`StudyInterrupted` is raised with the number of rows saved; ``ocp-toolbox study`` prints
+"interrupted: N cases saved, rerun to resume" and exits 130 (SIGINT) or 143 (SIGTERM). A second
+signal during that cleanup ends the process at once, workers first. A rerun resumes and gives
+the rows of a fresh run.
 """
 from __future__ import annotations
 
 import json
 import os
 import platform
+import signal
 import sys
 import tempfile
+import threading
 import time
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
-from ..io import atomic_path, write_json
-from . import kinds
-from .executors import Executor, make_executor
+from ..errors import InputError
+from ..io import atomic_path, check_output_path, write_json
+from .executors import Executor, check_jobs, make_executor
+from .kinds.common import study_path
 from .results import FINAL_STATUSES, flag_extremals, read_cases, write_cases
 from .spec import Case, StudySpec, load_study
 from .worker import Task, _row, run_task
+
+
+class StudyInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a study; ``saved`` rows are in ``cases.csv``."""
+
+    def __init__(self, signum: int, saved: int = 0, outdir: Path | None = None):
+        super().__init__(signum)
+        self.signum, self.saved, self.outdir = signum, saved, outdir
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum
+
+    def __str__(self) -> str:
+        return f"interrupted: {self.saved} cases saved, rerun to resume"
 
 
 @dataclass
@@ -138,12 +170,13 @@ def plan(spec: StudySpec, existing: list[dict], outdir: Path | None = None) -> P
     samples_dir = outdir / "samples" if outdir else None
     starts_dir = outdir / "starts" if outdir else None
     done: dict[str, bool] = {}
+    keeps = spec.samples or spec.kind_class.keeps_samples
 
     def is_done(cid: str) -> bool:
         if cid not in done:
             r = old.get(cid)
             ok = r is not None and r.get("status") in FINAL_STATUSES
-            if ok and spec.samples and r.get("converged") and cases[cid].role != "reference":
+            if ok and keeps and r.get("converged") and cases[cid].role != "reference":
                 ok = samples_dir is not None and (samples_dir / f"{cid}.npz").is_file()
             done[cid] = ok and all(is_done(d) for d in cases[cid].deps)
         return done[cid]
@@ -198,16 +231,196 @@ def plan(spec: StudySpec, existing: list[dict], outdir: Path | None = None) -> P
     return Plan(reused, static, tasks, externals, cached)
 
 
-def run_study(study: Path | str | StudySpec, out: Path | str = "results", jobs: int | None = None,
-              fresh: bool = False, scheduler: str | None = None, progress: bool = True,
-              executor: Executor | None = None) -> StudyResult:
-    """Run a study file; see the module docstring. Returns a :class:`StudyResult`.
+class _Signals:
+    """SIGINT/SIGTERM handlers for the run (main thread only): the first signal raises
+    :class:`StudyInterrupted` where the runner waits; a second one, during the cleanup, ends
+    the worker processes and the process at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.old: dict = {}
+        self.received: int | None = None
+        self.on_second = None          # set by the runner: end the workers at once
+
+    def _handler(self, signum, frame):
+        if self.received is not None:          # a second Ctrl-C: no more waiting
+            if self.on_second is not None:
+                self.on_second()
+            os._exit(128 + signum)
+        self.received = signum
+        raise StudyInterrupted(signum)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self.old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self.old.items():
+            signal.signal(s, h)
+        return False
+
+
+@dataclass
+class _Run:
+    """The state of one run of a study (what :func:`run_study` threads through its steps)."""
+
+    spec: StudySpec
+    outdir: Path
+    fresh: bool
+    existing: list[dict]
+    plan: Plan
+    rows: dict = field(default_factory=dict)
+    known: dict = field(default_factory=dict)          # start data by source case id
+    status: dict = field(default_factory=dict)
+    t0: float = 0.0
+    load: float | None = None
+
+    @property
+    def csv_path(self) -> Path:
+        return self.outdir / "cases.csv"
+
+    def flush(self) -> list[dict]:
+        order = {c.case_id: c.sort for c in self.spec.cases()}
+        ordered = sorted(self.rows.values(), key=lambda r: order[r["case_id"]])
+        flag_extremals(ordered, self.spec.extremal_rtol)
+        write_cases(self.csv_path, ordered, self.spec.kind_class.columns)
+        return ordered
+
+    def saved(self) -> int:
+        return sum(1 for r in self.rows.values() if r["status"] in FINAL_STATUSES)
+
+
+def results_dir(spec: StudySpec, out: Path | str | None = None) -> Path:
+    """Where a study's results go: ``<out>/<name>``; without ``out``, the study file's own
+    ``out`` (tracking kinds), else ``results/<name>``."""
+    if out is None and spec.out is not None:
+        return spec.out
+    return Path("results" if out is None else out) / spec.name
+
+
+def _owner_text(outdir: Path, spec: StudySpec) -> str:
+    return Path(os.path.relpath(spec.source, outdir.resolve())).as_posix()
+
+
+def claim(outdir: Path, spec: StudySpec) -> None:
+    """Refuse a results directory that holds another study file's results (module docstring);
+    a directory from before ``study.json`` is adopted when its summary names this file."""
+    marker = outdir / "study.json"
+    mine = Path(spec.source).resolve()
+    if marker.is_file():
+        try:
+            owner = json.loads(marker.read_text(encoding="utf-8"))["study_file"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise InputError(f"{marker} is not readable; delete it if {outdir} holds this "
+                             "study's results", str(marker)) from None
+        theirs = (outdir.resolve() / owner).resolve()
+    elif outdir.is_dir() and any(outdir.iterdir()):
+        theirs = _legacy_owner(outdir, mine)
+    else:
+        return
+    if theirs != mine:
+        raise InputError(f"{outdir} holds the results of another study file ({theirs}); give "
+                         f"this one another --out (or its own name = ...), or delete "
+                         f"{outdir} to start over", str(spec.source), "--out")
+
+
+def _legacy_owner(outdir: Path, mine: Path) -> Path | None:
+    try:
+        recorded = json.loads((outdir / "summary.json").read_text(encoding="utf-8"))[
+            "study_file"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    for base in (Path.cwd(), outdir.resolve().parent.parent):
+        if (base / recorded).resolve() == mine:
+            return mine
+    return (Path.cwd() / recorded).resolve()
+
+
+def _mark(outdir: Path, spec: StudySpec) -> None:
+    write_json(outdir / "study.json", {"study_file": _owner_text(outdir, spec),
+                                       "name": spec.name, "kind": spec.kind})
+
+
+def _prepare(spec, outdir: Path, fresh: bool) -> _Run:
+    """Everything that can refuse the run, before anything is written."""
+    check_output_path(outdir, key="--out", directory=True)
+    claim(outdir, spec)
+    existing = [] if fresh else read_cases(outdir / "cases.csv", spec.kind_class.columns)
+    pl = plan(spec, existing, None if fresh else outdir)
+    run = _Run(spec, outdir, fresh, existing, pl, rows={**pl.reused, **pl.static},
+               known=dict(pl.cached), t0=time.perf_counter(),
+               load=os.getloadavg()[0] if hasattr(os, "getloadavg") else None)
+    run.status = {cid: r["status"] for cid, r in run.rows.items()}
+    return run
+
+
+def _submit_ready(run: _Run, ex: Executor, waiting: set[int]) -> None:
+    tasks, pl = run.plan.tasks, run.plan
+    ready = [k for k in waiting if all(e in run.known for e in pl.externals[k])]
+    for k in sorted(ready, key=lambda k: -tasks[k].cost):
+        t = tasks[k]
+        t.starts = {e: run.known[e] for e in pl.externals[k]}
+        t.source_status = {e: run.status.get(e, "") for e in pl.externals[k]}
+        waiting.discard(k)
+        ex.submit(k, run_task, t)
+
+
+def _collect(run: _Run, task: Task, result) -> list[dict]:
+    """The rows of a finished task (and what it exports to warm-started tasks)."""
+    samples_dir, starts_dir = run.outdir / "samples", run.outdir / "starts"
+    if isinstance(result, BaseException):
+        msg = f"worker failed: {type(result).__name__}: {result}"
+        new = [_row(c, status="error", message=msg) for c in task.cases
+               if c.case_id in task.pending]
+        for cid in task.export:
+            run.known[cid] = None
+            run.status[cid] = "error"
+    else:
+        new = result["rows"]
+        for cid, arrays in result.get("samples", {}).items():
+            _save_npz(samples_dir / f"{cid}.npz", arrays)
+        for cid, data in result.get("starts", {}).items():
+            run.known[cid] = data
+            run.status[cid] = result["status"][cid]
+            if data is not None:
+                _save_start(starts_dir, cid, data)
+    for r in new:
+        run.rows[r["case_id"]] = r
+        run.status[r["case_id"]] = r["status"]
+    return new
+
+
+def _execute(run: _Run, ex: Executor, bar: Progress) -> None:
+    tasks = run.plan.tasks
+    waiting = set(range(len(tasks)))
+    _submit_ready(run, ex, waiting)
+    while ex.pending:
+        for k, result in ex.wait():
+            new = _collect(run, tasks[k], result)
+            run.flush()
+            bar.update(new)
+        _submit_ready(run, ex, waiting)
+    for k in sorted(waiting):      # unreachable unless a source was never computed
+        for c in tasks[k].cases:
+            if c.case_id in tasks[k].pending:
+                run.rows[c.case_id] = _row(c, status="error", message="internal: a "
+                                           "warm-start source was never computed")
+
+
+def run_study(study: Path | str | StudySpec, out: Path | str | None = None,
+              jobs: int | None = None, fresh: bool = False, scheduler: str | None = None,
+              progress: bool = True, executor: Executor | None = None) -> StudyResult:
+    """Run a study file of any kind; see the module docstring. Returns a :class:`StudyResult`.
 
     Parameters
     ----------
     study : path or StudySpec
-    out : path, default "results"
-        Results go to ``<out>/<study name>/``.
+    out : path, optional
+        Results go to ``<out>/<study name>/``; default: the study file's ``out`` when it has
+        one (tracking kinds), else ``results/<study name>/``.
     jobs : int, optional
         Worker processes (default: the number of CPUs); 1 runs in this process.
     fresh : bool
@@ -216,108 +429,89 @@ def run_study(study: Path | str | StudySpec, out: Path | str = "results", jobs: 
         Address of a dask.distributed scheduler; overrides ``jobs``.
     executor : Executor, optional
         Use this executor instead (it is not closed).
+
+    Raises InputError before anything is written (module docstring) and
+    :class:`StudyInterrupted` on SIGINT/SIGTERM.
     """
-    t0 = time.perf_counter()
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     spec = study if isinstance(study, StudySpec) else load_study(study)
-    outdir = Path(out) / spec.name
-    samples_dir, starts_dir = outdir / "samples", outdir / "starts"
-    extra = kinds.extra_columns(spec.kind)
-    csv_path = outdir / "cases.csv"
-    existing = [] if fresh else read_cases(csv_path, extra)
-    pl = plan(spec, existing, None if fresh else outdir)
-    tasks = pl.tasks
-    order = {c.case_id: c.sort for c in spec.cases()}
-    rows: dict[str, dict] = {**pl.reused, **pl.static}
-    n_pending = sum(len(t.pending) for t in tasks)
-    known: dict[str, dict | None] = dict(pl.cached)         # start data by source case id
-    status: dict[str, str] = {cid: r["status"] for cid, r in rows.items()}
+    return _run(spec, results_dir(spec, out), jobs, fresh, scheduler, progress, executor)
 
-    def flush():
-        ordered = sorted(rows.values(), key=lambda r: order[r["case_id"]])
-        flag_extremals(ordered, spec.extremal_rtol)
-        write_cases(csv_path, ordered, extra)
-        return ordered
 
-    outdir.mkdir(parents=True, exist_ok=True)
-    flush()
-    bar = Progress(spec.name, n_pending, progress and n_pending > 0)
+def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResult:
+    check_jobs(jobs)
+    run = _prepare(spec, outdir, fresh)
+    tasks = run.plan.tasks
     log_dir = Path(tempfile.gettempdir()) / f"ocp-toolbox-{spec.name}-logs"
-    ex = executor or (make_executor(jobs, scheduler, log_dir) if tasks else None)
-    waiting = set(range(len(tasks)))
+    ex = executor or (make_executor(jobs, scheduler, log_dir) if tasks or scheduler else None)
+    n_pending = sum(len(t.pending) for t in tasks)
+    bar = Progress(spec.name, n_pending, progress and n_pending > 0)
+    with _Signals() as sig:
+        sig.on_second = getattr(ex, "kill", None)
+        try:
+            outdir.mkdir(parents=True, exist_ok=True)
+            _mark(outdir, spec)
+            run.flush()
+            if tasks:
+                _execute(run, ex, bar)
+        except StudyInterrupted as exc:
+            exc.saved, exc.outdir = run.saved(), outdir
+            if ex is not None and executor is None:
+                ex.close(kill=True)
+            ex = None
+            raise
+        finally:
+            if ex is not None and executor is None:
+                ex.close()
+            bar.close()
+    return _finish(run, ex or executor, n_pending)
 
-    def submit_ready():
-        ready = [k for k in waiting if all(e in known for e in pl.externals[k])]
-        for k in sorted(ready, key=lambda k: -tasks[k].cost):
-            t = tasks[k]
-            t.starts = {e: known[e] for e in pl.externals[k]}
-            t.source_status = {e: status.get(e, "") for e in pl.externals[k]}
-            waiting.discard(k)
-            ex.submit(k, run_task, t)
 
-    try:
-        if tasks:
-            submit_ready()
-            while ex.pending:
-                for k, result in ex.wait():
-                    task = tasks[k]
-                    if isinstance(result, BaseException):
-                        msg = f"worker failed: {type(result).__name__}: {result}"
-                        new = [_row(c, status="error", message=msg) for c in task.cases
-                               if c.case_id in task.pending]
-                        for cid in task.export:
-                            known[cid] = None
-                            status[cid] = "error"
-                    else:
-                        new = result["rows"]
-                        for cid, arrays in result.get("samples", {}).items():
-                            _save_npz(samples_dir / f"{cid}.npz", arrays)
-                        for cid, data in result.get("starts", {}).items():
-                            known[cid] = data
-                            status[cid] = result["status"][cid]
-                            if data is not None:
-                                _save_start(starts_dir, cid, data)
-                    for r in new:
-                        rows[r["case_id"]] = r
-                        status[r["case_id"]] = r["status"]
-                    flush()
-                    bar.update(new)
-                submit_ready()
-            for k in sorted(waiting):      # unreachable unless a source was never computed
-                for c in tasks[k].cases:
-                    if c.case_id in tasks[k].pending:
-                        rows[c.case_id] = _row(c, status="error", message="internal: a "
-                                               "warm-start source was never computed")
-    finally:
-        if ex is not None and executor is None:
-            ex.close()
-        bar.close()
-    ordered = flush()
+def _finish(run: _Run, ex, n_pending: int) -> StudyResult:
+    spec, outdir = run.spec, run.outdir
+    ordered = run.flush()
     keep = {r["case_id"] for r in ordered}
-    _prune(samples_dir, keep)
-    _prune(starts_dir, keep)
-    wall = time.perf_counter() - t0
-    result = StudyResult(spec, outdir, ordered, n_pending, len(pl.reused), wall)
-    spec.run_info = {"cases_run": n_pending, "cases_reused": len(pl.reused),
+    _prune(outdir / "samples", keep)
+    _prune(outdir / "starts", keep)
+    wall = time.perf_counter() - run.t0
+    result = StudyResult(spec, outdir, ordered, n_pending, len(run.plan.reused), wall)
+    spec.run_info = {"cases_run": n_pending, "cases_reused": len(run.plan.reused),
                      "wall_time_s": round(wall, 1),
                      "workers": getattr(ex, "workers", 0) if ex is not None else 0,
-                     "cpus": os.cpu_count(), "fresh": bool(fresh or not existing),
-                     "load_average_at_start": None if load is None else round(load, 2)}
+                     "cpus": os.cpu_count(), "fresh": bool(run.fresh or not run.existing),
+                     "load_average_at_start": None if run.load is None else round(run.load, 2)}
     if n_pending == 0:      # nothing computed: keep the timing of the run that computed them
         try:
             prev = json.loads((outdir / "summary.json").read_text()).get("last_computation")
             spec.run_info = prev or spec.run_info
         except (OSError, ValueError):
             pass
-    analysis = kinds.report(spec, ordered, outdir, samples_dir)
-    write_json(outdir / "summary.json", _summary(spec, result, ex, fresh, analysis))
+    analysis = spec.kind_class.report(spec, ordered, outdir, outdir / "samples")
+    write_json(outdir / "summary.json", _summary(spec, result, ex, run.fresh, analysis))
     return result
+
+
+def run_tracking_study(path, out_dir=None, plot: bool = True, **kwargs) -> dict:
+    """Run a closed-loop study file into ``out_dir`` (default: its ``out``, else
+    ``results/<name>``); returns ``{"kind", "rows", "converged", "files"}`` with the rows of
+    the kind's table (what ``ocp-toolbox track --study`` prints)."""
+    spec = load_study(path)
+    spec.analysis["plot"] = bool(plot)
+    outdir = Path(out_dir) if out_dir is not None else results_dir(spec)
+    kwargs.setdefault("progress", False)
+    res = _run(spec, outdir, kwargs.get("jobs"), kwargs.get("fresh", False),
+               kwargs.get("scheduler"), kwargs["progress"], kwargs.get("executor"))
+    summary = json.loads((outdir / "summary.json").read_text(encoding="utf-8"))
+    files = sorted(str(p) for p in outdir.iterdir() if p.is_file() and p.suffix != ".json"
+                   and p.name != "cases.csv")
+    return {"kind": spec.kind, "rows": summary["analysis"].get("rows", []),
+            "converged": spec.kind_class.exit_status(res.rows) == 0, "files": files,
+            "result": res}
 
 
 def _save_npz(path: Path, arrays: dict) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
+            np.savez_compressed(fh, **arrays)
 
 
 def _save_start(starts_dir: Path, cid: str, data: dict) -> None:
@@ -353,7 +547,7 @@ def _prune(directory: Path, keep: set[str]) -> None:
 
 def _summary(spec, result: StudyResult, ex, fresh, analysis) -> dict:
     from ..backends import BACKENDS
-    source = kinds.study_path(spec)
+    source = study_path(spec)
     return {
         "study": spec.name,
         "kind": spec.kind,

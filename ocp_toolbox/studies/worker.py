@@ -16,7 +16,7 @@ exception in a case becomes a row with status ``error`` and the exception's mess
 """
 from __future__ import annotations
 
-import math
+import json
 import time
 import traceback
 from collections import defaultdict
@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .results import solution_columns
 from .spec import Case, case_problem
 
 
@@ -46,13 +47,6 @@ class Task:
         return sum((c.nodes or 50) * (1 + (c.T or 1) / 10) for c in self.cases)
 
 
-def _num(x):
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
 def _row(case: Case, **values) -> dict:
     row = {"problem": case.problem, "backend": case.backend, "T": case.T, "nodes": case.nodes,
            "start": case.start, "qT": case.qT, "overrides": case.overrides, "role": case.role,
@@ -63,14 +57,13 @@ def _row(case: Case, **values) -> dict:
 
 
 def solution_row(case: Case, sol, **values) -> dict:
-    m = sol.metrics or {}
-    row = _row(case, status=sol.status_name, converged=sol.converged, pi=_num(sol.pi),
-               f_m=_num(sol.f_m), f_c=_num(sol.f_c), iterations=int(sol.niter),
-               solve_time_s=float(sol.solve_time_s), build_time_s=float(sol.build_time_s),
-               boundary_error=_num(m.get("boundary_error")),
-               rms_torque=_num(m.get("rms_torque")) if sol.converged else None,
-               message=sol.message,
-               nodes=int(case.nodes if case.nodes is not None else sol.nodes))
+    """A case's row from its Solution: every key of ``sol.to_dict()``
+    (:func:`~ocp_toolbox.studies.results.solution_columns`), the case's own columns beside."""
+    cols = solution_columns(sol)
+    cols.pop("problem", None)              # the case's name of it (the same problem)
+    cols.pop("T", None)
+    cols["nodes"] = int(case.nodes if case.nodes is not None else sol.nodes)
+    row = _row(case, **cols)
     row.update(values)
     return row
 
@@ -95,8 +88,7 @@ def solution_from_start(data: dict, problem):
     u = HermiteInterpolant(5, t, z[3 * n:].reshape(3, n, t.size))
     return Solution(backend=data["backend"], problem=problem, status=0,
                     message=f"rebuilt from the start data of {data['backend']}", niter=0,
-                    nodes=data["nodes"], t=t, q_traj=q, u_traj=u,
-                    metrics={"rebuilt": True})
+                    nodes=data["nodes"], t=t, q_traj=q, u_traj=u)
 
 
 def _error_message(exc: BaseException) -> str:
@@ -107,44 +99,17 @@ def _error_message(exc: BaseException) -> str:
 
 def _solve(case: Case, T: float, start):
     from ..api import solve
-    import json
     problem = case_problem(case) if T == case.T else case_problem(case).with_boundary(T=T)
     opts = json.loads(case.options or "{}")
     return solve(problem, backend=case.backend, nodes=case.nodes_at(T), start=start, **opts)
 
 
 def _continue(case: Case, prev):
-    """Natural-parameter continuation in T from ``prev`` to ``case.T`` with step halving.
-
-    Returns (solution, substeps, reached_T, message_prefix). The step starts at ``max_step``
-    (default: the whole way) and is halved after a failure until it would fall below
-    ``min_step`` (default: no halving); after a success it doubles, but never beyond half the
-    last step that failed (retrying a step size that just failed wastes a full solve)."""
-    target = case.T
-    T_cur, cur = prev.T, prev
-    max_step = case.max_step or abs(target - T_cur)
-    min_step = case.min_step or max_step
-    step, substeps, cap = max_step, 0, max_step
-    direction = 1.0 if target > T_cur else -1.0
-    while True:
-        remaining = abs(target - T_cur)
-        last = remaining <= step * (1 + 1e-9)
-        T_try = target if last else round(T_cur + direction * step, 12)
-        sol = _solve(case, T_try, cur)
-        if sol.converged:
-            if last:
-                return sol, substeps, target, ""
-            cur, T_cur = sol, T_try
-            substeps += 1
-            step = min(cap, 2 * step)
-            continue
-        step /= 2
-        cap = step
-        if step < min_step * (1 - 1e-9):
-            stalled = (f"continuation from T = {prev.T:g} s stalled at T = {T_try:.6g} s "
-                       f"(last converged T = {T_cur:.6g} s, step {2 * step:.3g} s, min_step "
-                       f"{min_step:g} s): ") if (case.min_step or substeps) else ""
-            return sol, substeps, T_cur, stalled
+    """Continuation in T from ``prev`` to ``case.T`` with the case's step control
+    (:func:`ocp_toolbox.continuation.continue_in_T`)."""
+    from ..continuation import continue_in_T
+    return continue_in_T(lambda T, start: _solve(case, T, start), prev, case.T,
+                         case.max_step, case.min_step)
 
 
 def run_task(task: Task) -> dict:
@@ -153,7 +118,8 @@ def run_task(task: Task) -> dict:
     Returns ``{"rows": [row per pending case], "samples": {case id: {"t", "q", "dq", "u"}},
     "starts": {exported case id: start data or None}, "status": {exported case id: status}}``.
     """
-    from . import kinds
+    from .kinds import kind_class
+    kind = kind_class(task.kind)
     sols: dict[str, object] = {}          # case_id -> Solution (converged or not)
     status: dict[str, str] = {}           # case_id -> status
     chain_last: dict[str, object] = {}    # chain -> last converged Solution
@@ -179,21 +145,33 @@ def run_task(task: Task) -> dict:
         elif case.chain:
             fails[case.chain] = 0 if row["converged"] else fails[case.chain] + 1
         if case.case_id in task.pending:
-            try:
-                if sol is not None:
-                    ref = sols.get(case.reference) if case.reference else None
-                    row.update(kinds.measure(task.kind, task.analysis, case, sol, ref))
-            except Exception as exc:   # a measure must not lose the row
-                row["message"] = f"{row['message']} [measure failed: {_error_message(exc)}]"
-            if task.samples and sol is not None and sol.converged:
+            arrays = _measure(kind, task, case, sol, sols, row)
+            if arrays is None and task.samples and sol is not None and sol.converged:
                 t = np.linspace(0.0, sol.T, task.samples)
-                samples[case.case_id] = {"t": t, "q": sol.q(t), "dq": sol.dq(t), "u": sol.u(t)}
+                arrays = {"t": t, "q": sol.q(t), "dq": sol.dq(t), "u": sol.u(t)}
+            if arrays is not None:
+                samples[case.case_id] = arrays
             rows.append(row)
         if case.case_id in task.export:
             ok = sol is not None and sol.converged
             exported[case.case_id] = start_data(sol) if ok else None
     return {"rows": rows, "samples": samples, "starts": exported,
             "status": {cid: status[cid] for cid in exported}}
+
+
+def _measure(kind, task, case, sol, sols, row) -> dict | None:
+    """The kind's columns into ``row``; returns the arrays it keeps ("samples"), if any."""
+    if sol is None:
+        return None
+    try:
+        ref = sols.get(case.reference) if case.reference else None
+        values = dict(kind.measure(case, sol, ref, task.analysis))
+        arrays = values.pop("samples", None)
+        row.update(values)
+        return arrays
+    except Exception as exc:   # a measure must not lose the row
+        row["message"] = f"{row['message']} [measure failed: {_error_message(exc)}]"
+        return None
 
 
 def _run_case(case, task, sols, status, chain_last, chain_stop):
@@ -219,12 +197,13 @@ def _run_case(case, task, sols, status, chain_last, chain_stop):
             start = None
             if prev is not None:
                 t0 = time.perf_counter()
-                sol, sub, reached, prefix = _continue(case, prev)
-                extra = {"substeps": sub, "reached_T": reached,
+                run = _continue(case, prev)
+                sol = run.solution
+                extra = {"substeps": run.substeps, "reached_T": run.reached_T,
                          "start_from": f"T={prev.T:g} (continuation)"}
                 row = solution_row(case, sol, **extra)
                 if not sol.converged:
-                    row["message"] = prefix + row["message"]
+                    row["message"] = run.stalled + row["message"]
                     row["boundary_error"] = None      # it describes the stalled horizon
                 row["continuation_time_s"] = time.perf_counter() - t0
                 return row, (sol if sol.converged else None)
