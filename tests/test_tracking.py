@@ -371,7 +371,8 @@ TRACK_BAD = {
 @pytest.mark.parametrize("case", TRACK_BAD)
 def test_track_bad_tables(tmp_path, capsys, problems_dir, case):
     text, key, words = TRACK_BAD[case]
-    good = (problems_dir / "two_link.toml").read_text()
+    # the shipped file without its [controller] table (the last table: the gains of Section V)
+    good = (problems_dir / "two_link.toml").read_text().split("\n[controller]")[0]
     if "[controller]" not in text:
         text += "[controller]\nkp = 30\nkv = 5\n"
     path = tmp_path / "p.toml"

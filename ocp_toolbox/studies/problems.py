@@ -8,7 +8,7 @@ still have the content it was built with: an edited problem or URDF file is relo
 :func:`problem_hash` is the part of a case id that names its problem: the SHA-1 of the problem
 file's bytes and of the overrides, plus the URDF robot's digest. The ``[plant]`` and
 ``[controller]`` tables are not read by a solve, so when they are the last tables of the file
-the bytes from the first of them on are left out: adding the paper's gains to a problem file
+the bytes from the first of them on (and the blank lines before it) are left out: adding the paper's gains to a problem file
 does not change the ids of the cases that only solve it (a tracking study puts the tables it
 uses in its overrides, so its ids follow them).
 """
@@ -61,14 +61,15 @@ def load(file, overrides: dict):
 
 def solve_bytes(data: bytes) -> bytes:
     """The bytes of a problem file that a solve depends on: all of them, unless the
-    ``[plant]``/``[controller]`` tables come last, then the bytes before the first of them."""
+    ``[plant]``/``[controller]`` tables come last, then the bytes before the first of them (the
+    blank lines before it left out, one newline kept)."""
     first = _TRACKING_HEADER.search(data)
     if first is None:
         return data
     tail = data[first.start():]
     headers = _ANY_HEADER.finditer(tail)
     if all(_TRACKING_HEADER.match(tail, m.start()) for m in headers):
-        return data[:first.start()]
+        return data[:first.start()].rstrip() + b"\n"
     return data
 
 
