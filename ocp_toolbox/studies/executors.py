@@ -154,12 +154,17 @@ class LocalProcessExecutor(_FutureExecutor):
                 max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
                 initializer=_init_worker,
                 initargs=(str(self.log_dir) if self.log_dir else None,))
+        # a worker spawned now inherits this thread's signal mask: with SIGINT blocked, a
+        # Ctrl-C that reaches the process group never interrupts a worker (the parent ends them)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             fut = self._pool.submit(fn, arg)
         except Exception as exc:   # noqa: BLE001 - a broken pool refuses new work
             from concurrent.futures import Future
             fut = Future()
             fut.set_exception(exc)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         self._futures[fut] = key
 
     def _wait_first(self, futures):
@@ -210,6 +215,7 @@ class DaskExecutor(_FutureExecutor):
         except ImportError:
             raise InputError("--scheduler needs dask.distributed: pip install "
                              "'ocp-toolbox[distributed]'", "--scheduler") from None
+        _probe(address)
         try:
             self.client = Client(address, timeout="10s")
         except Exception as exc:   # noqa: BLE001 - any connection failure is bad input
@@ -231,6 +237,28 @@ class DaskExecutor(_FutureExecutor):
             self.client.cancel(list(self._futures))
             self._futures.clear()
         self.client.close()
+
+
+def _probe(address: str, timeout: float = 3.0) -> None:
+    """A tcp:// scheduler that refuses the connection (or does not answer in ``timeout``
+    seconds) is bad input at once; dask itself retries for its whole timeout."""
+    import socket
+    from urllib.parse import urlsplit
+    if "://" in address and not address.startswith("tcp://"):
+        return                              # inproc://, ucx://, ...: dask's own check
+    parts = urlsplit(address if "://" in address else f"tcp://{address}")
+    try:
+        host, port = parts.hostname, parts.port
+    except ValueError:
+        host = port = None
+    if not host or not port:
+        raise InputError(f"expected a scheduler address tcp://HOST:PORT, got {address!r}",
+                         "--scheduler")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        raise InputError(f"cannot connect to the dask scheduler at {address!r}: "
+                         f"{exc.strerror or exc}", "--scheduler") from None
 
 
 def make_executor(jobs: int | None = None, scheduler: str | None = None,

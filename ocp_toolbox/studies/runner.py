@@ -453,12 +453,15 @@ def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResul
             run.flush()
             if tasks:
                 _execute(run, ex, bar)
-        except StudyInterrupted as exc:
-            exc.saved, exc.outdir = run.saved(), outdir
+        except KeyboardInterrupt as exc:      # StudyInterrupted, or a Ctrl-C without handler
+            stop = exc if isinstance(exc, StudyInterrupted) else StudyInterrupted(signal.SIGINT)
+            stop.saved, stop.outdir = run.saved(), outdir
             if ex is not None and executor is None:
                 ex.close(kill=True)
             ex = None
-            raise
+            if stop is exc:
+                raise
+            raise stop from None
         finally:
             if ex is not None and executor is None:
                 ex.close()
