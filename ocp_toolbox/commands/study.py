@@ -29,7 +29,7 @@ def run(args) -> int:
     from ..studies import run_study
     from ..studies.fields import unavailable_message
     from ..studies.runner import StudyInterrupted
-    from ..studies.spec import load_study
+    from ..studies.loader import load_study
     spec = load_study(args.study)
     for b in spec.unregistered:
         print(f"ocp-toolbox: warning: {args.study}: {unavailable_message(b)}; its cases are "

@@ -16,6 +16,7 @@ tables and figures (``ocp-toolbox study STUDY.toml``).
 * :mod:`.report` — refresh the generated blocks of ``results/README.md``.
 """
 from .runner import StudyInterrupted, StudyResult, run_study
-from .spec import Case, StudySpec, load_study
+from .loader import load_study
+from .spec import Case, StudySpec
 
 __all__ = ["run_study", "load_study", "StudySpec", "StudyResult", "StudyInterrupted", "Case"]

@@ -173,13 +173,10 @@ class StudySpec:
     unregistered: tuple[str, ...] = ()
     #: the results directory the file names (``out``, tracking kinds), else None
     out: Path | None = None
+    #: the kind's class (:data:`ocp_toolbox.studies.kinds.KINDS`), set by the loader
+    kind_class: Any = field(default=None, repr=False, compare=False)
     run_info: dict = field(default_factory=dict, repr=False)   # set by the runner
     _cases: list | None = field(default=None, repr=False)
-
-    @property
-    def kind_class(self):
-        from .kinds import kind_class
-        return kind_class(self.kind)
 
     def cases(self) -> list[Case]:
         if self._cases is None:
@@ -187,36 +184,10 @@ class StudySpec:
         return self._cases
 
 
-# -- parsing -------------------------------------------------------------------------------------
-def load_study(path: Path | str) -> StudySpec:
-    """Read and validate a study file of any kind (problem files included); raise ConfigError
-    on bad input."""
-    from ..config import read_toml
-    path = Path(path).resolve() if Path(path).exists() else Path(path)
-    data = read_toml(path)
-    return study_from_dict(data, path)
-
-
-def study_from_dict(data: Mapping, path: Path) -> StudySpec:
-    """Validate a parsed study file: the kind names the format and checks its own tables."""
-    from .kinds import kind_class
-    src = str(path)
-    kind = kind_class(data.get("kind", "sweep"), src)
-    name = as_str(data.get("name", path.stem), src, "name")
-    if not NAME_RE.match(name):
-        raise ConfigError(f"expected a name of letters, digits, '_', '-', '.', got {name!r}",
-                          src, "name")
-    if kind.file_format == "tracking":
-        spec = kind.parse(data, path, name)
-    else:
-        spec = _solve_study(data, path, name, kind.name)
-        kind.validate(spec, data)
-    spec.cases()           # expansion errors (e.g. a warm source with a nodes sweep) are input
-    return spec
-
-
-def _solve_study(data: Mapping, path: Path, name: str, kind: str) -> StudySpec:
-    """The common format of the solve kinds (module docstring)."""
+# -- the common format of the solve kinds ---------------------------------------------------
+def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
+    """Parse the common format of the solve kinds (module docstring); ``kind``: its class,
+    whose ``validate`` then checks the kind's own tables."""
     from ..backends import BACKENDS
     src = str(path)
     check_keys(data, _TOP_KEYS, src, "")
@@ -239,12 +210,15 @@ def _solve_study(data: Mapping, path: Path, name: str, kind: str) -> StudySpec:
         raise ConfigError("expected 0 (none) or at least 2 sample points", src, "samples")
     cont = fields.continuation(data.get("continuation", {}), src, "continuation",
                                Continuation())
-    return StudySpec(name=name, source=path, kind=kind, description=description,
+    spec = StudySpec(name=name, source=path, kind=kind.name, kind_class=kind,
+                     description=description,
                      backends=tuple(backends), starts=tuple(starts), options=options,
                      extremal_rtol=rtol, samples=samples, continuation=cont,
                      stop_after=stop_after, reference=_reference(data, src),
                      problems=_problem_entries(data, src, path.parent, cont, backends),
                      unregistered=tuple(unregistered))
+    kind.validate(spec, data)
+    return spec
 
 
 def _reference(data: Mapping, src: str) -> tuple[str, int] | None:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .kinds import kind_class
 from .results import solution_columns
 from .spec import Case, case_problem
 
@@ -118,7 +119,6 @@ def run_task(task: Task) -> dict:
     Returns ``{"rows": [row per pending case], "samples": {case id: {"t", "q", "dq", "u"}},
     "starts": {exported case id: start data or None}, "status": {exported case id: status}}``.
     """
-    from .kinds import kind_class
     kind = kind_class(task.kind)
     sols: dict[str, object] = {}          # case_id -> Solution (converged or not)
     status: dict[str, str] = {}           # case_id -> status

@@ -48,7 +48,7 @@ def plot_tracking(results, path, titles=None) -> None:
 
 def load_study(path):
     """Read and check a tracking study file: :func:`ocp_toolbox.studies.load_study`."""
-    from ..studies import load_study as load
+    from ..studies.loader import load_study as load
     return load(path)
 
 

@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import ClassVar
 
 from ...validate import check_keys, require_table
+from ..expand import expand
 
 
 class StudyKind:
@@ -65,7 +66,6 @@ class StudyKind:
 
     @classmethod
     def expand(cls, spec) -> list:
-        from ..expand import expand
         return expand(spec)
 
     @classmethod

@@ -68,7 +68,10 @@ class Disturbance(TrackingKind):
 
     @classmethod
     def measure(cls, case, sol, ref, analysis) -> dict:
-        from ...tracking import Controller, Plan, Plant, disturbance_bound
+        from ...tracking.controller import Controller
+        from ...tracking.plan import Plan
+        from ...tracking.plant import Plant
+        from ...tracking.simulate import disturbance_bound
         plan, cands = cls.plan(case, sol, analysis)
         out = dict(cls.plan_columns(plan), **cands)
         extra = json.loads(case.extra)

@@ -65,7 +65,10 @@ class Experiments(TrackingKind):
 
     @classmethod
     def measure(cls, case, sol, ref, analysis) -> dict:
-        from ...tracking import Controller, Plan, Plant, simulate
+        from ...tracking.controller import Controller
+        from ...tracking.plan import Plan
+        from ...tracking.plant import Plant
+        from ...tracking.simulate import simulate
         plan, cands = cls.plan(case, sol, analysis)
         out = dict(cls.plan_columns(plan), experiment=case.group, **cands)
         if not plan.converged:

@@ -70,7 +70,10 @@ class FrictionModel(TrackingKind):
 
     @classmethod
     def measure(cls, case, sol, ref, analysis) -> dict:
-        from ...tracking import Controller, Plan, Plant, simulate
+        from ...tracking.controller import Controller
+        from ...tracking.plan import Plan
+        from ...tracking.plant import Plant
+        from ...tracking.simulate import simulate
         plan, cands = cls.plan(case, sol, analysis)
         experiment, variant = case.group.split("/")
         out = dict(cls.plan_columns(plan), experiment=experiment, variant=variant, **cands)

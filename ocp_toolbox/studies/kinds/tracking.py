@@ -35,6 +35,7 @@ import numpy as np
 from ...errors import ConfigError, InputError
 from ...validate import as_float, as_int, as_str, as_vector, check_keys, require_table
 from ..results import solution_columns
+from ..spec import Case, StudySpec, problem_file
 from .base import StudyKind
 
 COMMON_KEYS = ("kind", "name", "description", "problem", "backend", "nodes", "out",
@@ -95,7 +96,6 @@ class TrackingKind(StudyKind):
     @classmethod
     def parse(cls, data: Mapping, path: Path, name: str):
         from ...backends import BACKENDS, backend_class
-        from ..spec import StudySpec, problem_file
         src = str(path)
         check_keys(data, COMMON_KEYS + cls.own_keys, src, "")
         description = as_str(data.get("description", ""), src, "description")
@@ -116,7 +116,8 @@ class TrackingKind(StudyKind):
         cls.check(data, src, analysis)
         out = (Path(os.path.normpath(path.parent / as_str(data["out"], src, "out")))
                if "out" in data else None)
-        spec = StudySpec(name=name, source=path, kind=cls.name, description=description,
+        spec = StudySpec(name=name, source=path, kind=cls.name, kind_class=cls,
+                         description=description,
                          backends=(backend,), starts=("cold",), analysis=analysis, out=out)
         problem = cls.case_problem(spec, {})
         analysis["nodes"] = (analysis.get("nodes") or problem.solver.nodes_for(backend)
@@ -162,7 +163,8 @@ class TrackingKind(StudyKind):
         """The problem of a case, its tables checked against the model (the study's tables
         name the study file in errors)."""
         import dataclasses
-        from ...tracking import Controller, Plant
+        from ...tracking.controller import Controller
+        from ...tracking.plant import Plant
         from .. import problems
         src = str(spec.source)
         try:
@@ -182,7 +184,6 @@ class TrackingKind(StudyKind):
     def expand(cls, spec) -> list:
         from ..expand import case_hash
         from ..problems import problem_hash
-        from ..spec import Case
         a = spec.analysis
         cases = []
         for i, (group, changes, extra) in enumerate(cls.case_points(spec)):
@@ -228,7 +229,8 @@ class TrackingKind(StudyKind):
     # -- tables -----------------------------------------------------------------------------------
     @classmethod
     def describe_setup(cls, spec, problem) -> str:
-        from ...tracking import Controller, Plant
+        from ...tracking.controller import Controller
+        from ...tracking.plant import Plant
         plant = Plant.from_problem(problem)
         ctrl = Controller.from_problem(problem, plant)
         fmt = lambda a: "(" + ", ".join(f"{v:g}" for v in np.atleast_1d(a)) + ")"
