@@ -217,7 +217,7 @@ def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
                      stop_after=stop_after, reference=_reference(data, src),
                      problems=_problem_entries(data, src, path.parent, cont, backends),
                      unregistered=tuple(unregistered))
-    kind.validate(spec, data)
+    kind.validate(spec, *kind.tables(data, src))
     return spec
 
 

@@ -4,10 +4,11 @@ A kind subclasses :class:`StudyKind` in a module of its own and is registered wi
 :data:`ocp_toolbox.studies.kinds.KINDS`. The runner (:mod:`ocp_toolbox.studies.runner`) and the
 worker (:mod:`ocp_toolbox.studies.worker`) call it at four points:
 
-``validate(spec, data)``
-    at load time, after the common keys are parsed: check and store the kind's ``[analysis]``
-    and ``[paper]`` tables in ``spec.analysis`` / ``spec.paper`` (ConfigError naming file and
-    key).
+``validate(spec, analysis, paper)``
+    at load time, after the common keys are parsed: check the kind's ``[analysis]`` and
+    ``[paper]`` tables (their keys already checked against ``analysis_keys`` and
+    ``paper_keys``) and store them in ``spec.analysis`` / ``spec.paper`` (ConfigError naming
+    file and key).
 ``measure(case, sol, ref, analysis)``
     in the worker, after each case is solved: the kind's columns of the case's row (and
     ``"samples"``: arrays to keep in ``samples/<case id>.npz``).
@@ -56,12 +57,18 @@ class StudyKind:
     keeps_samples: ClassVar[bool] = False
 
     @classmethod
-    def validate(cls, spec, data: Mapping) -> None:
-        """Check the kind's ``[analysis]`` and ``[paper]`` tables (default: only their keys)."""
-        src = str(spec.source)
+    def tables(cls, data: Mapping, src: str) -> tuple[dict, dict]:
+        """The ``[analysis]`` and ``[paper]`` tables of a study file, their keys checked."""
+        out = []
         for key, allowed in (("analysis", cls.analysis_keys), ("paper", cls.paper_keys)):
             table = dict(require_table(data.get(key, {}), src, key))
             check_keys(table, allowed, src, key)
+            out.append(table)
+        return out[0], out[1]
+
+    @classmethod
+    def validate(cls, spec, analysis: dict, paper: dict) -> None:
+        """Check and store the kind's tables (default: it has none)."""
         spec.analysis, spec.paper = {}, {}
 
     @classmethod

@@ -264,9 +264,3 @@ def paper_limits_table(value, src) -> list[dict]:
     """``[[paper.limits]]``: [{problem, solver, backend, T, note}]."""
     return list_of_tables(value, src, "paper.limits",
                           ["problem", "solver", "backend", "T", "note"], ["problem", "solver", "T"])
-
-
-def tables_of(spec, data, src):
-    """The ``[analysis]`` and ``[paper]`` tables of a study file (checked to be tables)."""
-    return (dict(require_table(data.get("analysis", {}), src, "analysis")),
-            dict(require_table(data.get("paper", {}), src, "paper")))

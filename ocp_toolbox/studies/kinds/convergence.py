@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import ConfigError
-from ...validate import as_float, check_keys
+from ...validate import as_float
 from .. import figures
 from .base import StudyKind
 from .common import (QUANTITIES, fit_rate, fmt, fmt_e, header, md_table, rates_table,
-                     tables_of, write_table)
+                     write_table)
 
 
 def l2_difference(sol, ref, field: str) -> float:
@@ -41,11 +41,8 @@ class Convergence(StudyKind):
     paper_keys = ("rates",)
 
     @classmethod
-    def validate(cls, spec, data) -> None:
+    def validate(cls, spec, analysis, paper) -> None:
         src = str(spec.source)
-        analysis, paper = tables_of(spec, data, src)
-        check_keys(analysis, cls.analysis_keys, src, "analysis")
-        check_keys(paper, cls.paper_keys, src, "paper")
         if spec.reference is None:
             raise ConfigError("kind = 'convergence' needs a [reference] table (backend, nodes)",
                               src, "reference")

@@ -11,11 +11,11 @@ from __future__ import annotations
 import math
 
 from ...errors import ConfigError
-from ...validate import as_float, as_int, as_str, check_keys
+from ...validate import as_float, as_int, as_str
 from .. import figures
 from ..spec import entry_problem
 from .base import StudyKind
-from .common import fit_rate, fmt, fmt_e, header, md_table, tables_of, write_table
+from .common import fit_rate, fmt, fmt_e, header, md_table, write_table
 
 
 def exact_period(problem) -> float:
@@ -39,11 +39,8 @@ class Period(StudyKind):
     paper_keys = ("period", "period_nodes", "period_backend", "period_error")
 
     @classmethod
-    def validate(cls, spec, data) -> None:
+    def validate(cls, spec, analysis, paper) -> None:
         src = str(spec.source)
-        analysis, paper = tables_of(spec, data, src)
-        check_keys(analysis, cls.analysis_keys, src, "analysis")
-        check_keys(paper, cls.paper_keys, src, "paper")
         spec.analysis = {
             "component": as_int(analysis.get("component", 0), src, "analysis.component",
                                 minimum=0),

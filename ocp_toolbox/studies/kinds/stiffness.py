@@ -7,10 +7,9 @@ counts as solved when its case converged to the lowest PI found there (the extre
 """
 from __future__ import annotations
 
-from ...validate import check_keys
 from .. import figures
 from .base import StudyKind
-from .common import cost_table, header, limits_section, paper_limits_table, tables_of, write_table
+from .common import cost_table, header, limits_section, paper_limits_table, write_table
 
 
 class Stiffness(StudyKind):
@@ -19,11 +18,8 @@ class Stiffness(StudyKind):
     paper_keys = ("limits",)
 
     @classmethod
-    def validate(cls, spec, data) -> None:
+    def validate(cls, spec, analysis, paper) -> None:
         src = str(spec.source)
-        analysis, paper = tables_of(spec, data, src)
-        check_keys(analysis, cls.analysis_keys, src, "analysis")
-        check_keys(paper, cls.paper_keys, src, "paper")
         spec.analysis = {}
         spec.paper = ({"limits": paper_limits_table(paper["limits"], src)}
                       if "limits" in paper else {})

@@ -7,11 +7,11 @@ beside them). ``[analysis]``: ``log_y`` (default true). ``[paper]``: ``points``
 """
 from __future__ import annotations
 
-from ...validate import as_bool, check_keys
+from ...validate import as_bool
 from .. import figures
 from .base import StudyKind
 from .common import (cell, cost_table, fmt, header, limits_section, md_table, nodes_text,
-                     paper_limits_table, paper_points, series_rows, tables_of, write_table)
+                     paper_limits_table, paper_points, series_rows, write_table)
 
 
 class Sweep(StudyKind):
@@ -21,11 +21,8 @@ class Sweep(StudyKind):
     paper_keys = ("points", "limits")
 
     @classmethod
-    def validate(cls, spec, data) -> None:
+    def validate(cls, spec, analysis, paper) -> None:
         src = str(spec.source)
-        analysis, paper = tables_of(spec, data, src)
-        check_keys(analysis, cls.analysis_keys, src, "analysis")
-        check_keys(paper, cls.paper_keys, src, "paper")
         spec.analysis = {"log_y": as_bool(analysis.get("log_y", True), src, "analysis.log_y")}
         spec.paper = {}
         if "points" in paper:

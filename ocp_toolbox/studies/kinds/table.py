@@ -6,9 +6,9 @@ key ties a paper row to our backend of the same method.
 """
 from __future__ import annotations
 
-from ...validate import as_float, as_str, check_keys
+from ...validate import as_float, as_str
 from .base import StudyKind
-from .common import (fmt, fmt_e, header, list_of_tables, md_table, series_rows, tables_of,
+from .common import (fmt, fmt_e, header, list_of_tables, md_table, series_rows,
                      write_table)
 
 
@@ -18,11 +18,8 @@ class Table(StudyKind):
     paper_keys = ("rows", "true_pi", "true_pi_source")
 
     @classmethod
-    def validate(cls, spec, data) -> None:
+    def validate(cls, spec, analysis, paper) -> None:
         src = str(spec.source)
-        analysis, paper = tables_of(spec, data, src)
-        check_keys(analysis, cls.analysis_keys, src, "analysis")
-        check_keys(paper, cls.paper_keys, src, "paper")
         spec.analysis, spec.paper = {}, {}
         if "rows" in paper:
             spec.paper["rows"] = list_of_tables(paper["rows"], src, "paper.rows",

@@ -11,11 +11,11 @@ from __future__ import annotations
 import numpy as np
 
 from ...errors import ConfigError
-from ...validate import as_str, check_keys
+from ...validate import as_str
 from .. import figures
 from ..spec import entry_problem
 from .base import StudyKind
-from .common import cell, fmt, header, md_table, nodes_text, tables_of, write_table
+from .common import cell, fmt, header, md_table, nodes_text, write_table
 
 
 class Trajectories(StudyKind):
@@ -24,11 +24,8 @@ class Trajectories(StudyKind):
     analysis_keys = ("backend",)
 
     @classmethod
-    def validate(cls, spec, data) -> None:
+    def validate(cls, spec, analysis, paper) -> None:
         src = str(spec.source)
-        analysis, paper = tables_of(spec, data, src)
-        check_keys(analysis, cls.analysis_keys, src, "analysis")
-        check_keys(paper, cls.paper_keys, src, "paper")
         spec.paper = {}
         if spec.samples == 0:
             spec.samples = 201
