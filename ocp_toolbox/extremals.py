@@ -80,14 +80,20 @@ def flag(rows: Iterable[dict], rtol: float = RTOL,
 
 def pick(candidates: Sequence, rtol: float = RTOL) -> int | None:
     """The index of the candidate to keep among solutions of one problem: the first converged
-    one that :func:`classify` calls ``min``; else the first converged one; None if none
-    converged. ``candidates``: Solutions, or rows with ``converged`` and ``pi``."""
-    rows = [c if isinstance(c, dict) else
+    one that :func:`classify` calls ``min``; else the first ``local-min``; else the first
+    converged one not proven ``not-a-minimum``; else the first converged one; None if none
+    converged. ``candidates``: Solutions, or rows with ``converged``, ``pi`` (``minimality``)."""
+    rows = [dict(c) if isinstance(c, dict) else
             {"converged": c.converged, "pi": c.pi, "minimality": getattr(c, "minimality", None)}
             for c in candidates]
     flag(rows, rtol)
-    for want in ("min", "local-min", "non-min"):
-        for i, r in enumerate(rows):
-            if r["extremal"] == want:
-                return i
-    return None
+
+    def rank(r):
+        if not r["extremal"]:
+            return 4
+        if r["extremal"] != "non-min":
+            return 0 if r["extremal"] == "min" else 1
+        return 3 if r.get("minimality") == "not-a-minimum" else 2
+    ranks = [rank(r) for r in rows]
+    best = min(ranks, default=4)
+    return None if best == 4 else ranks.index(best)

@@ -431,3 +431,31 @@ def test_study_plant_robot_path_is_relative_to_the_study(tmp_path, problems_dir)
     plant = tr.Plant.from_problem(problem)
     assert problem.tables["plant"]["robot"].dof == 2
     assert plant.model.dof == 2 and plant.model.name == "urdf"
+
+
+@pytest.mark.parametrize("name", ["one_link", "two_link", "two_link_urdf"])
+def test_track_runs_on_the_shipped_problems(capsys, problems_dir, name):
+    """README: `ocp-toolbox track studies/problems/two_link.toml` — the shipped problems carry
+    Section V's gains; with the exact plant the loop tracks the plan to the hold's O(Δ²)."""
+    code, out, err = cli(capsys, "track", problems_dir / f"{name}.toml", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["simulated"] and d["max_tracking_error"] < 1e-4 and d["sample_time"] == 0.0025
+
+
+def test_step_functions_are_cached_by_content(two_link, plan1):
+    """Two equal plants built separately share one compiled sample function (the cache is
+    keyed by the models' content, not by object identity); another plant gets its own."""
+    from ocp_toolbox.tracking.simulate import _step_function
+    a = tr.Plant.from_problem(two_link)
+    b = tr.Plant.from_problem(dataclasses.replace(two_link))
+    other = tr.Plant.from_problem(dataclasses.replace(two_link, tables={
+        "plant": tr.validate_plant_table({"mass_scale": 1.05}, "x")}))
+    assert a is not b
+    assert _step_function(a, two_link.model, 1) is _step_function(b, two_link.model, 1)
+    assert _step_function(other, two_link.model, 1) is not _step_function(a, two_link.model, 1)
+
+
+def test_a_plan_for_another_horizon_is_refused(plan1, two_link):
+    with pytest.raises(ot.InputError, match="plan's horizon is T = 1 s"):
+        tr.track(two_link.with_horizon(2.0), plan=plan1[1])
