@@ -4,11 +4,9 @@
 # The benchmark is separate and wants a quiet machine: ocp-toolbox bench --out results/bench
 set -euo pipefail
 cd "$(dirname "$0")/.."
-for s in table1 pi_vs_T trajectories convergence pendulum stiffness_limit; do
+for s in table1 pi_vs_T trajectories convergence pendulum stiffness_limit \
+         experiments disturbance friction_model; do
     ocp-toolbox study "studies/$s.toml" --fresh -q
-done
-for s in experiments disturbance friction_model; do
-    ocp-toolbox study "studies/$s.toml"
 done
 python studies/dof_scaling.py
 ocp-toolbox regress --update

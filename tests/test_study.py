@@ -392,3 +392,25 @@ def test_committed_results_are_complete():
         checked += 1
     if checked == 0:
         pytest.skip("no committed study results")
+
+
+def test_study_problems_follow_their_urdf_content(tmp_path):
+    """The problems of a study are cached by content, the robot's URDF included: an edited
+    URDF is read again (and its cases get other ids), an unchanged one is not."""
+    import shutil
+    from conftest import PROBLEMS
+    from ocp_toolbox.studies import problems
+    (tmp_path / "problems").mkdir()
+    (tmp_path / "robots").mkdir()
+    shutil.copy(PROBLEMS / "two_link_urdf.toml", tmp_path / "problems")
+    urdf = tmp_path / "robots" / "two_link_arm.urdf"
+    shutil.copy(PROBLEMS.parent / "robots" / "two_link_arm.urdf", urdf)
+    file = tmp_path / "problems" / "two_link_urdf.toml"
+    a = problems.load(file, {})
+    assert problems.load(file, {}) is a
+    text = urdf.read_text()
+    assert 'mass value="' in text
+    urdf.write_text(text.replace('mass value="', 'mass value="1', 1))
+    b = problems.load(file, {})
+    assert b is not a and b.model.key != a.model.key
+    assert problems.problem_hash(file, {}, b) != problems.problem_hash(file, {}, a)

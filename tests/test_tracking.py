@@ -230,7 +230,7 @@ def test_friction_in_plan_vs_online_compensation(friction_reference, plan1, two_
 def test_experiments_2_and_3_plans(two_link):
     p2 = two_link.with_boundary(T=3.0, qT=[1.1, 1.2])
     best, cands = tr.plan_best_of(p2, "qhfe", 60, 1.0, 0.05)
-    assert best.pi == pytest.approx(16.86269, rel=1e-5)     # shared/reference: pi_T3
+    assert best.pi == pytest.approx(16.86269, rel=1e-5)     # results/reference_pi.csv
     assert dict(cands)["continuation"].pi > best.pi * 1.01   # another extremal (17.309)
     p3 = two_link.with_horizon(5.0)
     sol = tr.plan_by_continuation(p3, "qhfe", 60, 1.0, 0.05)

@@ -156,7 +156,7 @@ def outcome_map(panels: list[tuple[str, list[dict]]], path: Path | str, backends
             ax.set_xscale("log")
         ax.set_xlabel("T [s]")
         ax.set_title(f"{label}: ● minimum  ★ non-minimal extremal  × not converged  "
-                     f"– skipped (continuation stopped)  · backend not registered", fontsize=8)
+                     f"– skipped (continuation stopped)  · backend not installed", fontsize=8)
         ax.grid(True, axis="x", which="both", alpha=0.3)
     fig.tight_layout()
     save_figure(fig, path, dpi=120)

@@ -7,7 +7,8 @@
 2. read ``<out>/<study>/cases.csv`` if it exists (unless ``fresh``) and keep the rows of cases
    that are done — a case is done when its row has a final status (not ``error`` or
    ``unavailable``), its case id is still one of the study's, and the cases it starts from are
-   done too; cases of backends that are not registered are recorded as ``unavailable`` at once;
+   done too; cases of known backends that are not installed are recorded as ``unavailable`` at
+   once;
 3. group the remaining cases into tasks — a continuation chain (or a series with
    ``stop_after_failures``) or the cases measured against one reference run in one task, in
    order; every other case is a task of its own — and run them with an

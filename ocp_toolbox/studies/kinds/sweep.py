@@ -53,10 +53,13 @@ class Sweep(StudyKind):
                 if pts:
                     line.append(fmt(pts.get(T), 4) if T in pts else "")
                 body.append(line)
+            tested = ("; or not a minimum by its own second-order test"
+                      if any(r.get("minimality") for r in grp) else "")
             out.append(f"#### {e.label}\n\nNodes: {nodes_text(spec, e)}. ✗ = not converged "
                        f"(status), ★ = converged to a non-minimal extremal (PI more than "
-                       f"{100 * spec.extremal_rtol:g} % above the lowest PI found at that T), "
-                       f"n/a = backend not registered.\n\n")
+                       f"{100 * spec.extremal_rtol:g} % above the lowest PI found at that T"
+                       f"{tested}), "
+                       f"n/a = backend not installed.\n\n")
             out.append(md_table(head, body))
             lim_text, lim = limits_section(spec, rows, e)
             out.append("\nLongest horizon solved on the minimal branch:\n\n" + lim_text + "\n")
