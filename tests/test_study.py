@@ -351,7 +351,9 @@ def test_columns_start_with_the_documented_ones():
 
 def test_study_command_runs_a_tracking_study(tmp_path, capsys):
     """The closed-loop kinds are kinds of the one runner: cases.csv, summary.json, resume, and
-    their own tables (bound.csv: the committed one, to the last digit)."""
+    their own tables (bound.csv: the committed one; the plan is converged to ‖Δq‖ < 1e-10 and
+    the loop integrated at 1e-10, and the most sensitive entry, the δ_d = 0 residual of 1e-6
+    rad, moves by 1e-9 relative when the plan's Newton iterates change at roundoff)."""
     from conftest import ROOT
     from ocp_toolbox.cli import main
     code = main(["study", str(ROOT / "studies" / "disturbance.toml"), "--out", str(tmp_path),
@@ -360,8 +362,13 @@ def test_study_command_runs_a_tracking_study(tmp_path, capsys):
     assert code == 0, out
     assert "7 cases (7 run, 0 reused): 7 converged" in out
     d = tmp_path / "disturbance"
-    committed = (ROOT / "results" / "disturbance" / "bound.csv").read_text()
-    assert (d / "bound.csv").read_text() == committed
+    committed = read_csv(ROOT / "results" / "disturbance" / "bound.csv")
+    ours = read_csv(d / "bound.csv")
+    assert [list(r) for r in ours] == [list(r) for r in committed]
+    for a, b in zip(ours, committed):
+        assert a["shape"] == b["shape"] and a["status"] == b["status"]
+        for k in ("bound", "hold_bound", "reach_bound", "max_tracking_error", "final_error"):
+            assert float(a[k]) == pytest.approx(float(b[k]), rel=1e-6, abs=1e-12), k
     assert len(read_csv(d / "cases.csv")) == 7 and (d / "bound.png").is_file()
     res = run_study(ROOT / "studies" / "disturbance.toml", out=tmp_path, jobs=1,
                     progress=False)
