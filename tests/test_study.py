@@ -421,3 +421,49 @@ def test_study_problems_follow_their_urdf_content(tmp_path):
     b = problems.load(file, {})
     assert b is not a and b.model.key != a.model.key
     assert problems.problem_hash(file, {}, b) != problems.problem_hash(file, {}, a)
+
+
+def test_a_new_kind_is_one_class(tmp_path, monkeypatch):
+    """A study kind is one class (columns, validate, measure, report) and one registry line:
+    the loader, the expansion, the worker, the resume and cases.csv need no change."""
+    import numpy as np
+    from ocp_toolbox.io import write_text
+    from ocp_toolbox.studies import kinds
+    from ocp_toolbox.studies.kinds.base import StudyKind
+    from ocp_toolbox.studies.kinds.common import md_table
+    from ocp_toolbox.validate import as_int
+
+    class PeakTorque(StudyKind):
+        name = "peak_torque"
+        summary = "max |u| of every converged case: table.md"
+        columns = (("u_peak", "float"),)
+        analysis_keys = ("points",)
+
+        @classmethod
+        def validate(cls, spec, analysis, paper):
+            spec.analysis = {"points": as_int(analysis.get("points", 101), str(spec.source),
+                                              "analysis.points", minimum=2)}
+            spec.paper = {}
+
+        @classmethod
+        def measure(cls, case, sol, ref, analysis):
+            if not sol.converged:
+                return {}
+            t = np.linspace(0.0, sol.T, analysis["points"])
+            return {"u_peak": float(np.max(np.abs(sol.u(t))))}
+
+        @classmethod
+        def report(cls, spec, rows, outdir, samples_dir):
+            write_text(outdir / "table.md", md_table(["T", "max |u|"],
+                                                     [[r["T"], r["u_peak"]] for r in rows]))
+            return {"peaks": [r["u_peak"] for r in rows]}
+
+    monkeypatch.setitem(kinds.KINDS, "peak_torque", PeakTorque)
+    spec = study_file(tmp_path, TINY.replace('name = "tiny"', 'name = "tiny"\nkind = '
+                                             '"peak_torque"') + "[analysis]\npoints = 201\n")
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    rows = read_csv(tmp_path / "res" / "tiny" / "cases.csv")
+    assert float(rows[0]["u_peak"]) > 0 and rows[1]["u_peak"] == ""     # the failed case
+    assert json.loads((tmp_path / "res" / "tiny" / "summary.json").read_text())[
+        "analysis"]["peaks"][0] == res.rows[0]["u_peak"]
+    assert run_study(spec, out=tmp_path / "res", jobs=1, progress=False).reused == 2

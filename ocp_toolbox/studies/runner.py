@@ -190,6 +190,9 @@ class _Run:
     def flush(self) -> list[dict]:
         order = {c.case_id: c.sort for c in self.spec.cases()}
         ordered = sorted(self.rows.values(), key=lambda r: order[r["case_id"]])
+        for r in ordered:       # every row has the kind's columns, as when read back
+            for c, _ in self.spec.kind_class.columns:
+                r.setdefault(c, None)
         flag_extremals(ordered, self.spec.extremal_rtol)
         write_cases(self.csv_path, ordered, self.spec.kind_class.columns)
         return ordered
