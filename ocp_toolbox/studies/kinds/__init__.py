@@ -22,7 +22,7 @@ from __future__ import annotations
 from ...errors import ConfigError
 from .base import StudyKind
 from .convergence import Convergence
-from .disturbance import Disturbance
+from .disturbance import DisturbanceBound
 from .experiments import Experiments
 from .friction_model import FrictionModel
 from .period import Period
@@ -39,7 +39,7 @@ KINDS: dict[str, type[StudyKind]] = {
     "trajectories": Trajectories,
     "period": Period,
     "experiments": Experiments,
-    "disturbance": Disturbance,
+    "disturbance": DisturbanceBound,
     "friction_model": FrictionModel,
 }
 

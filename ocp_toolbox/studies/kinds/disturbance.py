@@ -24,7 +24,7 @@ BOUND_CSV = ["bound", "shape", "hold_bound", "reach_bound", "ratio_hold", "max_t
              "final_error", "status"]
 
 
-class Disturbance(TrackingKind):
+class DisturbanceBound(TrackingKind):
     name = "disturbance"
     summary = "ultimate bound of the tracking error against δ_d (Section V-B): bound.csv, .png"
     own_keys = ("T", "qT", "bounds", "window", "reach_from", "t_hold")
