@@ -30,16 +30,19 @@ def run(args) -> int:
     from ..studies.fields import unavailable_message
     from ..studies.runner import StudyInterrupted
     from ..studies.loader import load_study
-    spec = load_study(args.study)
-    for b in spec.unregistered:
-        print(f"ocp-toolbox: warning: {args.study}: {unavailable_message(b)}; its cases are "
-              f"recorded as 'unavailable'", file=sys.stderr)
     try:
+        spec = load_study(args.study)
+        for b in spec.unregistered:
+            print(f"ocp-toolbox: warning: {args.study}: {unavailable_message(b)}; its cases "
+                  f"are recorded as 'unavailable'", file=sys.stderr)
         res = run_study(spec, out=args.out, jobs=args.jobs, fresh=args.fresh,
                         scheduler=args.scheduler, progress=not args.quiet)
     except StudyInterrupted as exc:
         print(f"ocp-toolbox: {exc}", file=sys.stderr)
         return exc.exit_status
+    except KeyboardInterrupt:           # while the study file was being read: nothing ran
+        print("ocp-toolbox: interrupted: 0 cases saved, rerun to resume", file=sys.stderr)
+        return 130
     counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts.items()))
     files = sorted(p.name for p in res.outdir.iterdir() if p.is_file())
     print(f"{spec.name}: {len(res.rows)} cases ({res.run} run, {res.reused} reused): {counts}")

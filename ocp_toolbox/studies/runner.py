@@ -345,12 +345,20 @@ def run_study(study: Path | str | StudySpec, out: Path | str | None = None,
     return _run(spec, results_dir(spec, out), jobs, fresh, scheduler, progress, executor)
 
 
+def _stop(exc: KeyboardInterrupt, run: _Run) -> StudyInterrupted:
+    """The StudyInterrupted to raise for a signal (or a Ctrl-C that found no handler)."""
+    stop = exc if isinstance(exc, StudyInterrupted) else StudyInterrupted(signal.SIGINT)
+    stop.saved, stop.outdir = run.saved(), run.outdir
+    return stop
+
+
 def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResult:
     check_jobs(jobs)
     run = _prepare(spec, outdir, fresh)
     tasks = run.plan.tasks
     log_dir = Path(tempfile.gettempdir()) / f"ocp-toolbox-{spec.name}-logs"
     ex = executor or (make_executor(jobs, scheduler, log_dir) if tasks or scheduler else None)
+    own = executor is None and ex is not None
     n_pending = sum(len(t.pending) for t in tasks)
     bar = Progress(spec.name, n_pending, progress and n_pending > 0)
     with _Signals() as sig:
@@ -362,19 +370,19 @@ def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResul
             if tasks:
                 _execute(run, ex, bar)
         except KeyboardInterrupt as exc:      # StudyInterrupted, or a Ctrl-C without handler
-            stop = exc if isinstance(exc, StudyInterrupted) else StudyInterrupted(signal.SIGINT)
-            stop.saved, stop.outdir = run.saved(), outdir
-            if ex is not None and executor is None:
+            stop = _stop(exc, run)
+            if own:
                 ex.close(kill=True)
-            ex = None
-            if stop is exc:
-                raise
+                own = False
             raise stop from None
         finally:
-            if ex is not None and executor is None:
+            if own:
                 ex.close()
             bar.close()
-    return _finish(run, ex or executor, n_pending)
+        try:                                  # every row is saved: only the report is left
+            return _finish(run, ex, n_pending)
+        except KeyboardInterrupt as exc:
+            raise _stop(exc, run) from None
 
 
 def _finish(run: _Run, ex, n_pending: int) -> StudyResult:
