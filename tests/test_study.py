@@ -138,12 +138,17 @@ def test_interrupted_study_keeps_finished_cases_and_resumes(tmp_path):
     assert (res.run, res.reused) == (1, 1)
 
 
-def test_unregistered_backend_is_unavailable_and_retried(tmp_path, capsys):
+def test_known_optional_backend_is_unavailable_and_retried(tmp_path, capsys, monkeypatch):
+    """A backend the toolbox knows but whose extra is not installed: its cases are
+    'unavailable', with the pip install that brings it, and computed once it is there."""
+    from ocp_toolbox.studies import fields
+    monkeypatch.setitem(fields.OPTIONAL_BACKENDS, "not-yet", "peers")
     spec = study_file(tmp_path, TINY.replace('["chfe"]', '["chfe", "not-yet"]'))
     assert main(["study", str(spec), "--out", str(tmp_path / "res"), "--jobs", "1", "-q"]) == 0
-    assert "backend 'not-yet' is not registered" in capsys.readouterr().err
+    assert "pip install 'ocp-toolbox[peers]'" in capsys.readouterr().err
     rows = read_csv(tmp_path / "res" / "tiny" / "cases.csv")
     assert [r["status"] for r in rows if r["backend"] == "not-yet"] == ["unavailable"] * 2
+    assert all("[peers]" in r["message"] for r in rows if r["backend"] == "not-yet")
     res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
     assert res.reused == 2 and res.run == 0     # unavailable rows are re-derived, not reused
     assert sum(1 for r in res.rows if r["status"] == "unavailable") == 2
@@ -345,14 +350,29 @@ def test_columns_start_with_the_documented_ones():
 
 
 def test_study_command_runs_a_tracking_study(tmp_path, capsys):
-    """`ocp-toolbox study` dispatches the closed-loop kinds to the tracking runner."""
+    """The closed-loop kinds are kinds of the one runner: cases.csv, summary.json, resume, and
+    their own tables (bound.csv: the committed one; the plan is converged to ‖Δq‖ < 1e-10 and
+    the loop integrated at 1e-10, and the most sensitive entry, the δ_d = 0 residual of 1e-6
+    rad, moves by 1e-9 relative when the plan's Newton iterates change at roundoff)."""
     from conftest import ROOT
     from ocp_toolbox.cli import main
-    code = main(["study", str(ROOT / "studies" / "disturbance.toml"), "--out", str(tmp_path)])
+    code = main(["study", str(ROOT / "studies" / "disturbance.toml"), "--out", str(tmp_path),
+                 "--jobs", "1", "-q"])
     out = capsys.readouterr().out
     assert code == 0, out
-    assert (tmp_path / "disturbance" / "bound.csv").stat().st_size > 0
-    assert "7 rows" in out
+    assert "7 cases (7 run, 0 reused): 7 converged" in out
+    d = tmp_path / "disturbance"
+    committed = read_csv(ROOT / "results" / "disturbance" / "bound.csv")
+    ours = read_csv(d / "bound.csv")
+    assert [list(r) for r in ours] == [list(r) for r in committed]
+    for a, b in zip(ours, committed):
+        assert a["shape"] == b["shape"] and a["status"] == b["status"]
+        for k in ("bound", "hold_bound", "reach_bound", "max_tracking_error", "final_error"):
+            assert float(a[k]) == pytest.approx(float(b[k]), rel=1e-6, abs=1e-12), k
+    assert len(read_csv(d / "cases.csv")) == 7 and (d / "bound.png").is_file()
+    res = run_study(ROOT / "studies" / "disturbance.toml", out=tmp_path, jobs=1,
+                    progress=False)
+    assert (res.run, res.reused) == (0, 7)
 
 
 def test_committed_results_are_complete():
@@ -379,3 +399,71 @@ def test_committed_results_are_complete():
         checked += 1
     if checked == 0:
         pytest.skip("no committed study results")
+
+
+def test_study_problems_follow_their_urdf_content(tmp_path):
+    """The problems of a study are cached by content, the robot's URDF included: an edited
+    URDF is read again (and its cases get other ids), an unchanged one is not."""
+    import shutil
+    from conftest import PROBLEMS
+    from ocp_toolbox.studies import problems
+    (tmp_path / "problems").mkdir()
+    (tmp_path / "robots").mkdir()
+    shutil.copy(PROBLEMS / "two_link_urdf.toml", tmp_path / "problems")
+    urdf = tmp_path / "robots" / "two_link_arm.urdf"
+    shutil.copy(PROBLEMS.parent / "robots" / "two_link_arm.urdf", urdf)
+    file = tmp_path / "problems" / "two_link_urdf.toml"
+    a = problems.load(file, {})
+    assert problems.load(file, {}) is a
+    text = urdf.read_text()
+    assert 'mass value="' in text
+    urdf.write_text(text.replace('mass value="', 'mass value="1', 1))
+    b = problems.load(file, {})
+    assert b is not a and b.model.key != a.model.key
+    assert problems.problem_hash(file, {}, b) != problems.problem_hash(file, {}, a)
+
+
+def test_a_new_kind_is_one_class(tmp_path, monkeypatch):
+    """A study kind is one class (columns, validate, measure, report) and one registry line:
+    the loader, the expansion, the worker, the resume and cases.csv need no change."""
+    import numpy as np
+    from ocp_toolbox.io import write_text
+    from ocp_toolbox.studies import kinds
+    from ocp_toolbox.studies.kinds.base import StudyKind
+    from ocp_toolbox.studies.kinds.common import md_table
+    from ocp_toolbox.validate import as_int
+
+    class PeakTorque(StudyKind):
+        name = "peak_torque"
+        summary = "max |u| of every converged case: table.md"
+        columns = (("u_peak", "float"),)
+        analysis_keys = ("points",)
+
+        @classmethod
+        def validate(cls, spec, analysis, paper):
+            spec.analysis = {"points": as_int(analysis.get("points", 101), str(spec.source),
+                                              "analysis.points", minimum=2)}
+            spec.paper = {}
+
+        @classmethod
+        def measure(cls, case, sol, ref, analysis):
+            if not sol.converged:
+                return {}
+            t = np.linspace(0.0, sol.T, analysis["points"])
+            return {"u_peak": float(np.max(np.abs(sol.u(t))))}
+
+        @classmethod
+        def report(cls, spec, rows, outdir, samples_dir):
+            write_text(outdir / "table.md", md_table(["T", "max |u|"],
+                                                     [[r["T"], r["u_peak"]] for r in rows]))
+            return {"peaks": [r["u_peak"] for r in rows]}
+
+    monkeypatch.setitem(kinds.KINDS, "peak_torque", PeakTorque)
+    spec = study_file(tmp_path, TINY.replace('name = "tiny"', 'name = "tiny"\nkind = '
+                                             '"peak_torque"') + "[analysis]\npoints = 201\n")
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    rows = read_csv(tmp_path / "res" / "tiny" / "cases.csv")
+    assert float(rows[0]["u_peak"]) > 0 and rows[1]["u_peak"] == ""     # the failed case
+    assert json.loads((tmp_path / "res" / "tiny" / "summary.json").read_text())[
+        "analysis"]["peaks"][0] == res.rows[0]["u_peak"]
+    assert run_study(spec, out=tmp_path / "res", jobs=1, progress=False).reused == 2

@@ -230,7 +230,7 @@ def test_friction_in_plan_vs_online_compensation(friction_reference, plan1, two_
 def test_experiments_2_and_3_plans(two_link):
     p2 = two_link.with_boundary(T=3.0, qT=[1.1, 1.2])
     best, cands = tr.plan_best_of(p2, "qhfe", 60, 1.0, 0.05)
-    assert best.pi == pytest.approx(16.86269, rel=1e-5)     # shared/reference: pi_T3
+    assert best.pi == pytest.approx(16.86269, rel=1e-5)     # results/reference_pi.csv
     assert dict(cands)["continuation"].pi > best.pi * 1.01   # another extremal (17.309)
     p3 = two_link.with_horizon(5.0)
     sol = tr.plan_by_continuation(p3, "qhfe", 60, 1.0, 0.05)
@@ -371,7 +371,8 @@ TRACK_BAD = {
 @pytest.mark.parametrize("case", TRACK_BAD)
 def test_track_bad_tables(tmp_path, capsys, problems_dir, case):
     text, key, words = TRACK_BAD[case]
-    good = (problems_dir / "two_link.toml").read_text()
+    # the shipped file without its [controller] table (the last table: the gains of Section V)
+    good = (problems_dir / "two_link.toml").read_text().split("\n[controller]")[0]
     if "[controller]" not in text:
         text += "[controller]\nkp = 30\nkv = 5\n"
     path = tmp_path / "p.toml"
@@ -424,8 +425,37 @@ def test_study_plant_robot_path_is_relative_to_the_study(tmp_path, problems_dir)
         [[experiment]]
         T = 1.0
     """))
+    from ocp_toolbox.studies.spec import case_problem
     loaded = tr.load_study(study)
-    problem = tr._study_problem(loaded)
+    problem = case_problem(loaded.cases()[0])       # the problem a worker builds
     plant = tr.Plant.from_problem(problem)
     assert problem.tables["plant"]["robot"].dof == 2
-    assert plant is not None
+    assert plant.model.dof == 2 and plant.model.name == "urdf"
+
+
+@pytest.mark.parametrize("name", ["one_link", "two_link", "two_link_urdf"])
+def test_track_runs_on_the_shipped_problems(capsys, problems_dir, name):
+    """README: `ocp-toolbox track studies/problems/two_link.toml` — the shipped problems carry
+    Section V's gains; with the exact plant the loop tracks the plan to the hold's O(Δ²)."""
+    code, out, err = cli(capsys, "track", problems_dir / f"{name}.toml", "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["simulated"] and d["max_tracking_error"] < 1e-4 and d["sample_time"] == 0.0025
+
+
+def test_step_functions_are_cached_by_content(two_link, plan1):
+    """Two equal plants built separately share one compiled sample function (the cache is
+    keyed by the models' content, not by object identity); another plant gets its own."""
+    from ocp_toolbox.tracking.simulate import _step_function
+    a = tr.Plant.from_problem(two_link)
+    b = tr.Plant.from_problem(dataclasses.replace(two_link))
+    other = tr.Plant.from_problem(dataclasses.replace(two_link, tables={
+        "plant": tr.validate_plant_table({"mass_scale": 1.05}, "x")}))
+    assert a is not b
+    assert _step_function(a, two_link.model, 1) is _step_function(b, two_link.model, 1)
+    assert _step_function(other, two_link.model, 1) is not _step_function(a, two_link.model, 1)
+
+
+def test_a_plan_for_another_horizon_is_refused(plan1, two_link):
+    with pytest.raises(ot.InputError, match="plan's horizon is T = 1 s"):
+        tr.track(two_link.with_horizon(2.0), plan=plan1[1])

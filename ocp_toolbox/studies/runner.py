@@ -2,12 +2,13 @@
 
 :func:`run_study` does, in order:
 
-1. parse and validate the study file (:func:`ocp_toolbox.studies.spec.load_study`; bad input
+1. parse and validate the study file (:func:`ocp_toolbox.studies.loader.load_study`; bad input
    raises ConfigError naming the file and key before anything runs);
 2. read ``<out>/<study>/cases.csv`` if it exists (unless ``fresh``) and keep the rows of cases
    that are done — a case is done when its row has a final status (not ``error`` or
    ``unavailable``), its case id is still one of the study's, and the cases it starts from are
-   done too; cases of backends that are not registered are recorded as ``unavailable`` at once;
+   done too; cases of known backends that are not installed are recorded as ``unavailable`` at
+   once;
 3. group the remaining cases into tasks — a continuation chain (or a series with
    ``stop_after_failures``) or the cases measured against one reference run in one task, in
    order; every other case is a task of its own — and run them with an
@@ -22,28 +23,61 @@
 
 A failed case is a row with its status and message; an exception in a case or in a worker is a
 row with status ``error``; neither stops the study.
+
+Before anything is written, bad input is refused (InputError, exit 2): ``--jobs`` below 1, a
+scheduler that does not answer, an output directory that cannot be written (or lies under a
+file), a ``cases.csv`` that cannot be read, and an output directory that holds the results of
+another study file. A results directory belongs to the study file that wrote it (its path,
+relative to the directory, in ``study.json``), so that two study files with the same name in
+different folders never share or erase each other's rows.
+
+Interrupts: SIGINT (Ctrl-C) and SIGTERM stop the study. The cases in flight are abandoned (their
+worker processes are ended), every finished row is already in ``cases.csv``, and
+:class:`StudyInterrupted` is raised with the number of rows saved; ``ocp-toolbox study`` prints
+"interrupted: N cases saved, rerun to resume" and exits 130 (SIGINT) or 143 (SIGTERM). A second
+signal during that cleanup ends the process at once, workers first. A rerun resumes and gives
+the rows of a fresh run.
 """
 from __future__ import annotations
 
 import json
 import os
 import platform
+import signal
 import sys
 import tempfile
+import threading
 import time
 from collections import defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 
-import numpy as np
 
-from ..io import atomic_path, write_json
-from . import kinds
-from .executors import Executor, make_executor
+from ..errors import InputError
+from ..io import check_output_path, write_json
+from .executors import Executor, check_jobs, make_executor
+from .kinds.common import study_path
 from .results import FINAL_STATUSES, flag_extremals, read_cases, write_cases
-from .spec import Case, StudySpec, load_study
+from .schedule import Plan, plan, save_npz, save_start
+from .loader import load_study
+from .spec import StudySpec
 from .worker import Task, _row, run_task
+
+
+class StudyInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM stopped a study; ``saved`` rows are in ``cases.csv``."""
+
+    def __init__(self, signum: int, saved: int = 0, outdir: Path | None = None):
+        super().__init__(signum)
+        self.signum, self.saved, self.outdir = signum, saved, outdir
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum
+
+    def __str__(self) -> str:
+        return f"interrupted: {self.saved} cases saved, rerun to resume"
 
 
 @dataclass
@@ -102,112 +136,199 @@ class Progress:
         self._show(final=True)
 
 
-def _components(cases: dict[str, Case], ids: set[str]) -> list[list[str]]:
-    """Cases that must run in one task: linked by ``after`` (chains) or ``reference``."""
-    parent = {i: i for i in ids}
+class _Signals:
+    """SIGINT/SIGTERM handlers for the run (main thread only): the first signal raises
+    :class:`StudyInterrupted` where the runner waits; a second one, during the cleanup, ends
+    the worker processes and the process at once."""
 
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-    for i in ids:
-        for d in (cases[i].after, cases[i].reference):
-            if d in ids:
-                parent[find(i)] = find(d)
-    groups: dict[str, list[str]] = defaultdict(list)
-    for i in ids:
-        groups[find(i)].append(i)
-    # the expansion adds every case after its starts: ``order`` is a dependency order
-    return [sorted(g, key=lambda c: cases[c].order) for g in groups.values()]
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.old: dict = {}
+        self.received: int | None = None
+        self.on_second = None          # set by the runner: end the workers at once
+
+    def _handler(self, signum, frame):
+        if self.received is not None:          # a second Ctrl-C: no more waiting
+            if self.on_second is not None:
+                self.on_second()
+            os._exit(128 + signum)
+        self.received = signum
+        raise StudyInterrupted(signum)
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self.old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self.old.items():
+            signal.signal(s, h)
+        return False
 
 
 @dataclass
-class Plan:
-    reused: dict[str, dict]            # rows kept from an earlier run
-    static: dict[str, dict]            # rows that need no run (unavailable, unsupported, ...)
-    tasks: list[Task]
-    externals: list[set[str]]          # per task: warm sources computed by other tasks / cached
-    cached: dict[str, dict | None]     # start data of done sources, from the cache on disk
+class _Run:
+    """The state of one run of a study (what :func:`run_study` threads through its steps)."""
+
+    spec: StudySpec
+    outdir: Path
+    fresh: bool
+    existing: list[dict]
+    plan: Plan
+    rows: dict = field(default_factory=dict)
+    known: dict = field(default_factory=dict)          # start data by source case id
+    status: dict = field(default_factory=dict)
+    t0: float = 0.0
+    load: float | None = None
+
+    @property
+    def csv_path(self) -> Path:
+        return self.outdir / "cases.csv"
+
+    def flush(self) -> list[dict]:
+        order = {c.case_id: c.sort for c in self.spec.cases()}
+        ordered = sorted(self.rows.values(), key=lambda r: order[r["case_id"]])
+        for r in ordered:       # every row has the kind's columns, as when read back
+            for c, _ in self.spec.kind_class.columns:
+                r.setdefault(c, None)
+        flag_extremals(ordered, self.spec.extremal_rtol)
+        write_cases(self.csv_path, ordered, self.spec.kind_class.columns)
+        return ordered
+
+    def saved(self) -> int:
+        return sum(1 for r in self.rows.values() if r["status"] in FINAL_STATUSES)
 
 
-def plan(spec: StudySpec, existing: list[dict], outdir: Path | None = None) -> Plan:
-    """Which rows are reused, which cases run, grouped into which tasks."""
-    cases = {c.case_id: c for c in spec.cases()}
-    old = {r.get("case_id"): r for r in existing if r.get("case_id") in cases}
-    samples_dir = outdir / "samples" if outdir else None
-    starts_dir = outdir / "starts" if outdir else None
-    done: dict[str, bool] = {}
-
-    def is_done(cid: str) -> bool:
-        if cid not in done:
-            r = old.get(cid)
-            ok = r is not None and r.get("status") in FINAL_STATUSES
-            if ok and spec.samples and r.get("converged") and cases[cid].role != "reference":
-                ok = samples_dir is not None and (samples_dir / f"{cid}.npz").is_file()
-            done[cid] = ok and all(is_done(d) for d in cases[cid].deps)
-        return done[cid]
-
-    reused = {cid: old[cid] for cid in cases if is_done(cid)}
-    static, pending = {}, []
-    for cid, c in cases.items():
-        if cid in reused:
-            continue
-        if c.static_status:
-            static[cid] = _row(c, status=c.static_status, message=c.static_message)
-        else:
-            pending.append(cid)
-    # what must run: the pending cases, the cases of their chains and references, and warm
-    # sources whose solution is neither computed now nor in the cache
-    need, cached, stack = set(), {}, list(pending)
-    while stack:
-        cid = stack.pop()
-        if cid in need:
-            continue
-        need.add(cid)
-        c = cases[cid]
-        stack.extend(d for d in (c.after, c.reference) if d)
-        w = c.warm_from
-        if w and w not in need:
-            if w in reused and not reused[w].get("converged"):
-                cached[w] = None
-            elif w in reused and starts_dir is not None and \
-                    (data := _load_start(starts_dir / f"{w}.npz")) is not None:
-                cached[w] = data
-            elif w not in static:
-                stack.append(w)
-    task_of = {}
-    comps = _components(cases, need)
-    for k, comp in enumerate(comps):
-        for cid in comp:
-            task_of[cid] = k
-    dependents = defaultdict(set)
-    for cid in need:
-        w = cases[cid].warm_from
-        if w:
-            dependents[w].add(cid)
-    tasks, externals = [], []
-    for k, comp in enumerate(comps):
-        ext = {cases[c].warm_from for c in comp if cases[c].warm_from and
-               task_of.get(cases[c].warm_from) != k and cases[c].warm_from not in static}
-        export = frozenset(c for c in comp if any(task_of.get(d) != k for d in dependents[c]))
-        tasks.append(Task(cases=tuple(cases[c] for c in comp),
-                          pending=frozenset(c for c in comp if c in pending), kind=spec.kind,
-                          analysis=spec.analysis, samples=spec.samples, export=export))
-        externals.append(ext)
-    return Plan(reused, static, tasks, externals, cached)
+def results_dir(spec: StudySpec, out: Path | str | None = None) -> Path:
+    """Where a study's results go: ``<out>/<name>``; without ``out``, the study file's own
+    ``out`` (tracking kinds), else ``results/<name>``."""
+    if out is None and spec.out is not None:
+        return spec.out
+    return Path("results" if out is None else out) / spec.name
 
 
-def run_study(study: Path | str | StudySpec, out: Path | str = "results", jobs: int | None = None,
-              fresh: bool = False, scheduler: str | None = None, progress: bool = True,
-              executor: Executor | None = None) -> StudyResult:
-    """Run a study file; see the module docstring. Returns a :class:`StudyResult`.
+def _owner_text(outdir: Path, spec: StudySpec) -> str:
+    return Path(os.path.relpath(spec.source, outdir.resolve())).as_posix()
+
+
+def claim(outdir: Path, spec: StudySpec) -> None:
+    """Refuse a results directory that holds another study file's results (module docstring);
+    a directory from before ``study.json`` is adopted when its summary names this file."""
+    marker = outdir / "study.json"
+    mine = Path(spec.source).resolve()
+    if marker.is_file():
+        try:
+            owner = json.loads(marker.read_text(encoding="utf-8"))["study_file"]
+        except (OSError, ValueError, KeyError, TypeError):
+            raise InputError(f"{marker} is not readable; delete it if {outdir} holds this "
+                             "study's results", str(marker)) from None
+        theirs = (outdir.resolve() / owner).resolve()
+    elif outdir.is_dir() and any(outdir.iterdir()):
+        theirs = _legacy_owner(outdir, mine)
+    else:
+        return
+    if theirs != mine:
+        raise InputError(f"{outdir} holds the results of another study file ({theirs}); give "
+                         f"this one another --out (or its own name = ...), or delete "
+                         f"{outdir} to start over", str(spec.source), "--out")
+
+
+def _legacy_owner(outdir: Path, mine: Path) -> Path | None:
+    try:
+        recorded = json.loads((outdir / "summary.json").read_text(encoding="utf-8"))[
+            "study_file"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    for base in (Path.cwd(), outdir.resolve().parent.parent):
+        if (base / recorded).resolve() == mine:
+            return mine
+    return (Path.cwd() / recorded).resolve()
+
+
+def _mark(outdir: Path, spec: StudySpec) -> None:
+    write_json(outdir / "study.json", {"study_file": _owner_text(outdir, spec),
+                                       "name": spec.name, "kind": spec.kind})
+
+
+def _prepare(spec, outdir: Path, fresh: bool) -> _Run:
+    """Everything that can refuse the run, before anything is written."""
+    check_output_path(outdir, key="--out", directory=True)
+    claim(outdir, spec)
+    existing = [] if fresh else read_cases(outdir / "cases.csv", spec.kind_class.columns)
+    pl = plan(spec, existing, None if fresh else outdir)
+    run = _Run(spec, outdir, fresh, existing, pl, rows={**pl.reused, **pl.static},
+               known=dict(pl.cached), t0=time.perf_counter(),
+               load=os.getloadavg()[0] if hasattr(os, "getloadavg") else None)
+    run.status = {cid: r["status"] for cid, r in run.rows.items()}
+    return run
+
+
+def _submit_ready(run: _Run, ex: Executor, waiting: set[int]) -> None:
+    tasks, pl = run.plan.tasks, run.plan
+    ready = [k for k in waiting if all(e in run.known for e in pl.externals[k])]
+    for k in sorted(ready, key=lambda k: -tasks[k].cost):
+        t = tasks[k]
+        t.starts = {e: run.known[e] for e in pl.externals[k]}
+        t.source_status = {e: run.status.get(e, "") for e in pl.externals[k]}
+        waiting.discard(k)
+        ex.submit(k, run_task, t)
+
+
+def _collect(run: _Run, task: Task, result) -> list[dict]:
+    """The rows of a finished task (and what it exports to warm-started tasks)."""
+    samples_dir, starts_dir = run.outdir / "samples", run.outdir / "starts"
+    if isinstance(result, BaseException):
+        msg = f"worker failed: {type(result).__name__}: {result}"
+        new = [_row(c, status="error", message=msg) for c in task.cases
+               if c.case_id in task.pending]
+        for cid in task.export:
+            run.known[cid] = None
+            run.status[cid] = "error"
+    else:
+        new = result["rows"]
+        for cid, arrays in result.get("samples", {}).items():
+            save_npz(samples_dir / f"{cid}.npz", arrays)
+        for cid, data in result.get("starts", {}).items():
+            run.known[cid] = data
+            run.status[cid] = result["status"][cid]
+            if data is not None:
+                save_start(starts_dir, cid, data)
+    for r in new:
+        run.rows[r["case_id"]] = r
+        run.status[r["case_id"]] = r["status"]
+    return new
+
+
+def _execute(run: _Run, ex: Executor, bar: Progress) -> None:
+    tasks = run.plan.tasks
+    waiting = set(range(len(tasks)))
+    _submit_ready(run, ex, waiting)
+    while ex.pending:
+        for k, result in ex.wait():
+            new = _collect(run, tasks[k], result)
+            run.flush()
+            bar.update(new)
+        _submit_ready(run, ex, waiting)
+    for k in sorted(waiting):      # unreachable unless a source was never computed
+        for c in tasks[k].cases:
+            if c.case_id in tasks[k].pending:
+                run.rows[c.case_id] = _row(c, status="error", message="internal: a "
+                                           "warm-start source was never computed")
+
+
+def run_study(study: Path | str | StudySpec, out: Path | str | None = None,
+              jobs: int | None = None, fresh: bool = False, scheduler: str | None = None,
+              progress: bool = True, executor: Executor | None = None) -> StudyResult:
+    """Run a study file of any kind; see the module docstring. Returns a :class:`StudyResult`.
 
     Parameters
     ----------
     study : path or StudySpec
-    out : path, default "results"
-        Results go to ``<out>/<study name>/``.
+    out : path, optional
+        Results go to ``<out>/<study name>/``; default: the study file's ``out`` when it has
+        one (tracking kinds), else ``results/<study name>/``.
     jobs : int, optional
         Worker processes (default: the number of CPUs); 1 runs in this process.
     fresh : bool
@@ -216,131 +337,94 @@ def run_study(study: Path | str | StudySpec, out: Path | str = "results", jobs: 
         Address of a dask.distributed scheduler; overrides ``jobs``.
     executor : Executor, optional
         Use this executor instead (it is not closed).
+
+    Raises InputError before anything is written (module docstring) and
+    :class:`StudyInterrupted` on SIGINT/SIGTERM.
     """
-    t0 = time.perf_counter()
-    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     spec = study if isinstance(study, StudySpec) else load_study(study)
-    outdir = Path(out) / spec.name
-    samples_dir, starts_dir = outdir / "samples", outdir / "starts"
-    extra = kinds.extra_columns(spec.kind)
-    csv_path = outdir / "cases.csv"
-    existing = [] if fresh else read_cases(csv_path, extra)
-    pl = plan(spec, existing, None if fresh else outdir)
-    tasks = pl.tasks
-    order = {c.case_id: c.sort for c in spec.cases()}
-    rows: dict[str, dict] = {**pl.reused, **pl.static}
-    n_pending = sum(len(t.pending) for t in tasks)
-    known: dict[str, dict | None] = dict(pl.cached)         # start data by source case id
-    status: dict[str, str] = {cid: r["status"] for cid, r in rows.items()}
+    return _run(spec, results_dir(spec, out), jobs, fresh, scheduler, progress, executor)
 
-    def flush():
-        ordered = sorted(rows.values(), key=lambda r: order[r["case_id"]])
-        flag_extremals(ordered, spec.extremal_rtol)
-        write_cases(csv_path, ordered, extra)
-        return ordered
 
-    outdir.mkdir(parents=True, exist_ok=True)
-    flush()
-    bar = Progress(spec.name, n_pending, progress and n_pending > 0)
+def _stop(exc: KeyboardInterrupt, run: _Run) -> StudyInterrupted:
+    """The StudyInterrupted to raise for a signal (or a Ctrl-C that found no handler)."""
+    stop = exc if isinstance(exc, StudyInterrupted) else StudyInterrupted(signal.SIGINT)
+    stop.saved, stop.outdir = run.saved(), run.outdir
+    return stop
+
+
+def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResult:
+    check_jobs(jobs)
+    run = _prepare(spec, outdir, fresh)
+    tasks = run.plan.tasks
     log_dir = Path(tempfile.gettempdir()) / f"ocp-toolbox-{spec.name}-logs"
-    ex = executor or (make_executor(jobs, scheduler, log_dir) if tasks else None)
-    waiting = set(range(len(tasks)))
+    ex = executor or (make_executor(jobs, scheduler, log_dir) if tasks or scheduler else None)
+    own = executor is None and ex is not None
+    n_pending = sum(len(t.pending) for t in tasks)
+    bar = Progress(spec.name, n_pending, progress and n_pending > 0)
+    with _Signals() as sig:
+        sig.on_second = getattr(ex, "kill", None)
+        try:
+            outdir.mkdir(parents=True, exist_ok=True)
+            _mark(outdir, spec)
+            run.flush()
+            if tasks:
+                _execute(run, ex, bar)
+        except KeyboardInterrupt as exc:      # StudyInterrupted, or a Ctrl-C without handler
+            stop = _stop(exc, run)
+            if own:
+                ex.close(kill=True)
+                own = False
+            raise stop from None
+        finally:
+            if own:
+                ex.close()
+            bar.close()
+        try:                                  # every row is saved: only the report is left
+            return _finish(run, ex, n_pending)
+        except KeyboardInterrupt as exc:
+            raise _stop(exc, run) from None
 
-    def submit_ready():
-        ready = [k for k in waiting if all(e in known for e in pl.externals[k])]
-        for k in sorted(ready, key=lambda k: -tasks[k].cost):
-            t = tasks[k]
-            t.starts = {e: known[e] for e in pl.externals[k]}
-            t.source_status = {e: status.get(e, "") for e in pl.externals[k]}
-            waiting.discard(k)
-            ex.submit(k, run_task, t)
 
-    try:
-        if tasks:
-            submit_ready()
-            while ex.pending:
-                for k, result in ex.wait():
-                    task = tasks[k]
-                    if isinstance(result, BaseException):
-                        msg = f"worker failed: {type(result).__name__}: {result}"
-                        new = [_row(c, status="error", message=msg) for c in task.cases
-                               if c.case_id in task.pending]
-                        for cid in task.export:
-                            known[cid] = None
-                            status[cid] = "error"
-                    else:
-                        new = result["rows"]
-                        for cid, arrays in result.get("samples", {}).items():
-                            _save_npz(samples_dir / f"{cid}.npz", arrays)
-                        for cid, data in result.get("starts", {}).items():
-                            known[cid] = data
-                            status[cid] = result["status"][cid]
-                            if data is not None:
-                                _save_start(starts_dir, cid, data)
-                    for r in new:
-                        rows[r["case_id"]] = r
-                        status[r["case_id"]] = r["status"]
-                    flush()
-                    bar.update(new)
-                submit_ready()
-            for k in sorted(waiting):      # unreachable unless a source was never computed
-                for c in tasks[k].cases:
-                    if c.case_id in tasks[k].pending:
-                        rows[c.case_id] = _row(c, status="error", message="internal: a "
-                                               "warm-start source was never computed")
-    finally:
-        if ex is not None and executor is None:
-            ex.close()
-        bar.close()
-    ordered = flush()
+def _finish(run: _Run, ex, n_pending: int) -> StudyResult:
+    spec, outdir = run.spec, run.outdir
+    ordered = run.flush()
     keep = {r["case_id"] for r in ordered}
-    _prune(samples_dir, keep)
-    _prune(starts_dir, keep)
-    wall = time.perf_counter() - t0
-    result = StudyResult(spec, outdir, ordered, n_pending, len(pl.reused), wall)
-    spec.run_info = {"cases_run": n_pending, "cases_reused": len(pl.reused),
+    _prune(outdir / "samples", keep)
+    _prune(outdir / "starts", keep)
+    wall = time.perf_counter() - run.t0
+    result = StudyResult(spec, outdir, ordered, n_pending, len(run.plan.reused), wall)
+    spec.run_info = {"cases_run": n_pending, "cases_reused": len(run.plan.reused),
                      "wall_time_s": round(wall, 1),
                      "workers": getattr(ex, "workers", 0) if ex is not None else 0,
-                     "cpus": os.cpu_count(), "fresh": bool(fresh or not existing),
-                     "load_average_at_start": None if load is None else round(load, 2)}
+                     "cpus": os.cpu_count(), "fresh": bool(run.fresh or not run.existing),
+                     "load_average_at_start": None if run.load is None else round(run.load, 2)}
     if n_pending == 0:      # nothing computed: keep the timing of the run that computed them
         try:
             prev = json.loads((outdir / "summary.json").read_text()).get("last_computation")
             spec.run_info = prev or spec.run_info
         except (OSError, ValueError):
             pass
-    analysis = kinds.report(spec, ordered, outdir, samples_dir)
-    write_json(outdir / "summary.json", _summary(spec, result, ex, fresh, analysis))
+    analysis = spec.kind_class.report(spec, ordered, outdir, outdir / "samples")
+    write_json(outdir / "summary.json", _summary(spec, result, ex, run.fresh, analysis))
     return result
 
 
-def _save_npz(path: Path, arrays: dict) -> None:
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)
-
-
-def _save_start(starts_dir: Path, cid: str, data: dict) -> None:
-    """Cache a warm-start source's start data (not a result: kept out of version control)."""
-    ignore = starts_dir / ".gitignore"
-    if not ignore.is_file():
-        starts_dir.mkdir(parents=True, exist_ok=True)
-        ignore.write_text("# warm-start cache of ocp-toolbox study (resumes); not results\n*\n")
-    _save_npz(starts_dir / f"{cid}.npz", {"t": data["t"], "jet": data["jet"],
-                                          "T": data["T"], "nodes": data["nodes"],
-                                          "backend": data["backend"],
-                                          "message": data.get("message", "")})
-
-
-def _load_start(path: Path) -> dict | None:
-    if not path.is_file():
-        return None
-    try:
-        with np.load(path) as z:
-            return {"t": z["t"], "jet": z["jet"], "T": float(z["T"]), "nodes": int(z["nodes"]),
-                    "backend": str(z["backend"]), "message": str(z["message"])}
-    except (OSError, ValueError, KeyError):
-        return None
+def run_tracking_study(path, out_dir=None, plot: bool = True, **kwargs) -> dict:
+    """Run a closed-loop study file into ``out_dir`` (default: its ``out``, else
+    ``results/<name>``); returns ``{"kind", "rows", "converged", "files"}`` with the rows of
+    the kind's table (what ``ocp-toolbox track --study`` prints)."""
+    spec = load_study(path)
+    spec.analysis["plot"] = bool(plot)
+    outdir = Path(out_dir) if out_dir is not None else results_dir(spec)
+    kwargs.setdefault("progress", False)
+    res = _run(spec, outdir, kwargs.get("jobs"), kwargs.get("fresh", False),
+               kwargs.get("scheduler"), kwargs["progress"], kwargs.get("executor"))
+    summary = json.loads((outdir / "summary.json").read_text(encoding="utf-8"))
+    files = sorted(str(p) for p in outdir.iterdir() if p.is_file() and p.suffix != ".json"
+                   and p.name != "cases.csv")
+    return {"kind": spec.kind, "rows": summary["analysis"].get("rows", []),
+            "converged": spec.kind_class.exit_status(res.rows) == 0, "files": files,
+            "result": res}
 
 
 def _prune(directory: Path, keep: set[str]) -> None:
@@ -353,7 +437,7 @@ def _prune(directory: Path, keep: set[str]) -> None:
 
 def _summary(spec, result: StudyResult, ex, fresh, analysis) -> dict:
     from ..backends import BACKENDS
-    source = kinds.study_path(spec)
+    source = study_path(spec)
     return {
         "study": spec.name,
         "kind": spec.kind,
