@@ -156,7 +156,7 @@ HOSTILE = {
     "plot into a missing directory": (track("--plot", "@TMP@/missing/fig.png"), 2,
                                       "does not exist"),
     "plot with an unknown ending": (track("--plot", "@TMP@/fig.xyz"), 2, "unknown file ending"),
-    "plot under a file": (_plot_under_a_file, 2, "afile is not a directory"),
+    "plot under a file": (_plot_under_a_file, 2, "afile is a file, so nothing can be written under it"),
     "tracking study sample_time > T": (
         study(TRACKING, ("bounds = [0.0, 1.0]", "bounds = [0.0, 1.0]\n[controller]\nkp = 30\n"
                                                 "kv = 5\nsample_time = 2.0"), name="dist.toml"),
