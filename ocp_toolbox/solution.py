@@ -106,6 +106,69 @@ class LazyMetrics(Mapping):
         return f"LazyMetrics({self._values if self._complete else 'not computed'})"
 
 
+class Lazy:
+    """A value a backend can compute for a solution on demand, once (thread-safe).
+
+    Used for the answers that cost a computation of their own, which a user who does not ask
+    should not pay: the minimality certificate and the a-posteriori error estimate. ``Lazy.of``
+    wraps a value already known."""
+
+    def __init__(self, compute: Callable[[], Any] | None = None):
+        self._compute = compute
+        self._value = None
+        self._done = compute is None
+        self._lock = threading.Lock()
+
+    @classmethod
+    def of(cls, value) -> "Lazy":
+        lazy = cls(None)
+        lazy._value = value
+        return lazy
+
+    @property
+    def computed(self) -> bool:
+        return self._done
+
+    def get(self):
+        if not self._done:
+            with self._lock:
+                if not self._done:
+                    self._value = self._compute()
+                    self._done, self._compute = True, None
+        return self._value
+
+    def __getstate__(self):
+        return {"value": self.get()}
+
+    def __setstate__(self, state):
+        self._value, self._done, self._compute = state["value"], True, None
+        self._lock = threading.Lock()
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The answer of a minimality test: ``verdict`` (one of :data:`MINIMALITY`), ``detail``
+    (what was tested and found, e.g. where a conjugate point lies) and ``data`` (numbers)."""
+
+    verdict: str
+    detail: str
+    data: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.verdict not in MINIMALITY:
+            raise ValueError(f"unknown minimality {self.verdict!r}")
+
+
+@dataclass(frozen=True)
+class ErrorEstimate:
+    """An a-posteriori estimate of the relative PI error, with its per-element or
+    per-interval ``indicator`` and how it was obtained (``method``)."""
+
+    pi_error: float | None
+    method: str
+    indicator: np.ndarray | None = None
+
+
 @dataclass
 class Solution:
     """Result of one backend run.
@@ -143,14 +206,16 @@ class Solution:
         Every measure computed by the metrics module (also ``boundary_error``, ``rms_torque``),
         computed lazily on first access (:class:`LazyMetrics`), once. For a run that did not
         converge they describe the last iterate, for diagnosis only.
-    minimality : str
+    minimality : str (property)
         ``"local-minimum"``, ``"not-a-minimum"`` or ``"unknown"``: the backend's intrinsic test
         of the second-order conditions on the converged solution (never ``"local-minimum"``
         for a run that did not converge); ``minimality_detail`` says what was tested and found.
-    pi_error_estimate : float or None
+        Computed on first access (``certificate``, a :class:`Lazy` of a :class:`Certificate`).
+    pi_error_estimate : float or None (property)
         An a-posteriori estimate of the relative error of ``pi``; ``error_estimate`` holds the
-        backend's per-element or per-interval indicator, and ``info["error_estimate"]`` how it
-        was obtained.
+        backend's per-element or per-interval indicator, and ``error_estimate_method`` how it
+        was obtained. Computed on first access (``estimate``, a :class:`Lazy` of an
+        :class:`ErrorEstimate`) unless the solve already had it (``pi_tol``).
     """
 
     backend: str
@@ -169,16 +234,12 @@ class Solution:
     solve_time_s: float = 0.0
     info: dict[str, Any] = field(default_factory=dict, repr=False)
     metrics: Mapping[str, Any] | None = field(default=None, repr=False)
-    minimality: str = "unknown"
-    minimality_detail: str = ""
-    pi_error_estimate: float | None = None
-    error_estimate: np.ndarray | None = field(default=None, repr=False)
+    certificate: Lazy | None = field(default=None, repr=False)
+    estimate: Lazy | None = field(default=None, repr=False)
 
     def __post_init__(self):
         if self.status not in STATUS_NAMES:
             raise ValueError(f"unknown status {self.status}")
-        if self.minimality not in MINIMALITY:
-            raise ValueError(f"unknown minimality {self.minimality!r}")
         if self.breakpoints is None:
             self.breakpoints = np.asarray(self.t, dtype=float)
         if not isinstance(self.metrics, LazyMetrics):
@@ -212,6 +273,44 @@ class Solution:
     @property
     def f_c(self) -> float | None:
         return self._measure("f_c")
+
+    # -- second-order conditions and error estimate (computed on first access) -------------------
+    def _certificate(self) -> Certificate | None:
+        if not self.converged or self.certificate is None:
+            return None
+        return self.certificate.get()
+
+    @property
+    def minimality(self) -> str:
+        cert = self._certificate()
+        return cert.verdict if cert is not None else "unknown"
+
+    @property
+    def minimality_detail(self) -> str:
+        if not self.converged:
+            return "not tested: the run did not converge"
+        cert = self._certificate()
+        return cert.detail if cert is not None else "no minimality test for this backend"
+
+    def _estimate(self) -> ErrorEstimate | None:
+        if not self.converged or self.estimate is None:
+            return None
+        return self.estimate.get()
+
+    @property
+    def pi_error_estimate(self) -> float | None:
+        est = self._estimate()
+        return None if est is None else est.pi_error
+
+    @property
+    def error_estimate(self) -> np.ndarray | None:
+        est = self._estimate()
+        return None if est is None else est.indicator
+
+    @property
+    def error_estimate_method(self) -> str:
+        est = self._estimate()
+        return "" if est is None else est.method
 
     # -- callables ----------------------------------------------------------------------------
     def q(self, t) -> np.ndarray:
@@ -298,9 +397,9 @@ class Solution:
             "build_time_s": float(self.build_time_s),
             "solve_time_s": float(self.solve_time_s),
             "boundary_error": num(self.metrics.get("boundary_error")),
-            "minimality": self.minimality if self.converged else "unknown",
+            "minimality": self.minimality,
             "minimality_detail": self.minimality_detail,
-            "pi_error_estimate": num(self.pi_error_estimate) if self.converged else None,
+            "pi_error_estimate": num(self.pi_error_estimate),
             "message": self.message,
         }
 
