@@ -26,6 +26,7 @@ COMMANDS = [
     "ocp_toolbox.commands.study",
     "ocp_toolbox.commands.regress",
     "ocp_toolbox.commands.report",
+    "ocp_toolbox.commands.reference",
 ]
 
 

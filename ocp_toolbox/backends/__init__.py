@@ -10,6 +10,7 @@ from .collocation import Collocation
 from .direct_shooting import DirectShooting
 from .hermite_fe import CHFE, QHFE
 from .indirect_shooting import IndirectShooting
+from .scipy_bvp import ScipyBVP
 
 BACKENDS: dict[str, type[Backend]] = {
     "chfe": CHFE,
@@ -17,6 +18,7 @@ BACKENDS: dict[str, type[Backend]] = {
     "collocation": Collocation,
     "direct-shooting": DirectShooting,
     "indirect-shooting": IndirectShooting,
+    "scipy-bvp": ScipyBVP,
 }
 
 

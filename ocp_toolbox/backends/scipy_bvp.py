@@ -1,0 +1,264 @@
+"""Peer: scipy's ``solve_bvp`` on the Euler–Lagrange two-point problem of min J.
+
+A comparison backend (``peer = True``): it hands the optimality conditions (10) to an
+established general-purpose BVP solver instead of solving them with the project's own method.
+
+Problem
+    The optimality conditions (10) of min J = ∫₀ᵀ ½ u_i M^ij(q) u_j dt (eq. 6) as a first-order
+    system in y = (q, q̇, u, u̇, J), 4n + 1 components::
+
+        q' = q̇,  q̇' = q̈(q, q̇, u),  u' = u̇,  u̇' = ü(q, q̇, q̈, u, u̇),  J' = γ(q, u)
+
+    with q̈ the forward dynamics (10a)
+    (:attr:`~ocp_toolbox.equations.OptimalityConditions.forward_dynamics`) and ü from the
+    control equations (10b) (:attr:`~ocp_toolbox.equations.OptimalityConditions.f_control`,
+    which is affine in ü with the identity as coefficient; ü is solved from it with CasADi, not
+    by hand). The last component integrates the cost γ = ½ uᵀM⁻¹u, so the PI is also available
+    as the nodal value J(T) (``info["pi_state"]``), which has the collocation's error control.
+    Boundary conditions: q(0) = q0, q̇(0) = v0, q(T) = qT, q̇(T) = vT, J(0) = 0 (4n + 1). The
+    right-hand side and its Jacobian ∂f/∂y are CasADi functions (AD), mapped over the mesh points;
+    the boundary Jacobians are constant.
+
+Method
+    ``scipy.integrate.solve_bvp``: 4th-order collocation (the 3-point Lobatto IIIA / cubic
+    Hermite–Simpson scheme) with a damped Newton method and mesh refinement by control of the
+    relative residual of the collocation polynomial (Kierzenka & Shampine). The mesh is
+    refined until that residual is below ``tol`` on every interval, or ``max_nodes`` is
+    exceeded. Measured on the shipped problems at T = 1 s (``tests/test_peers.py``):
+    tol = 1e-6 gives PI errors of about 1e-9 relative, tol = 1e-8 about 1e-12, on a few hundred
+    to a few thousand nodes; below tol ≈ 1e-9 the residual estimate reaches rounding and the
+    mesh grows without end, so ``tol`` is refused below 1e-10.
+
+``nodes``
+    Intervals of the initial, uniform mesh (default 50) on which the start is sampled. The
+    accuracy is set by ``tol``, not by ``nodes``: solve_bvp adds nodes where the residual is
+    too large (``Solution.info["mesh_nodes"]`` is the final count, ``t`` the final mesh).
+
+Starts
+    A :class:`~ocp_toolbox.solution.Solution` passed as ``start`` (time-rescaled to this T); else
+    the ``start`` option: ``"cubic"`` (default) or ``"straight"``, the same guesses as the direct
+    backends (q through the boundary values, u from the inverse dynamics (2) along it). J is
+    started at the cumulative trapezoid integral of γ along the start. Like every solver of the
+    optimality conditions it converges to *an* extremal: for long horizons, where there are
+    several, start it from a direct solution.
+
+Trajectories
+    q, q̇, u, u̇ are the components of solve_bvp's C¹ cubic spline (``sol.sol``); q̈ and ü are
+    the derivatives of the q̇ and u̇ components. ``breakpoints`` are the final mesh.
+
+Options
+    tol : float, default 1e-6
+        solve_bvp's ``tol`` (relative residual of the collocation polynomial), >= 1e-10.
+    bc_tol : float, default 1e-10
+        solve_bvp's ``bc_tol`` (absolute boundary residual).
+    max_nodes : int, default 10000
+        solve_bvp's ``max_nodes``.
+    start : {"cubic", "straight"}, default "cubic"
+        Initial guess when no start solution is given.
+    control_form : {"euler_lagrange", "covariant", "auto"}, default "euler_lagrange"
+        Form of the control equations (10b) (:mod:`ocp_toolbox.equations`); the Euler–Lagrange
+        form holds with viscous friction too.
+    verbose : bool, default False
+        solve_bvp's progress report (``verbose = 2``).
+
+Status codes: 0 converged (solve_bvp's status 0), 1 ``max_nodes`` exceeded (solve_bvp's 1),
+2 singular collocation Jacobian (solve_bvp's 2), 3 non-finite values, 5 other failures
+(solve_bvp's 3: the boundary conditions not met to ``bc_tol``); solve_bvp's own status and
+message are in ``info["return_status"]`` and ``message``.
+
+References
+    J. Kierzenka, L. F. Shampine, "A BVP solver based on residual control and the Matlab PSE,"
+    ACM Trans. Math. Softw. 27(3), 299–316, 2001.
+    U. Ascher, R. Mattheij, R. Russell, *Numerical Solution of Boundary Value Problems for
+    Ordinary Differential Equations*, SIAM, 1995.
+    P. Virtanen et al., "SciPy 1.0," Nature Methods 17, 261–272, 2020 (``solve_bvp``).
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import casadi as ca
+import numpy as np
+from scipy.integrate import cumulative_trapezoid, solve_bvp
+
+from ..cache import Cache
+from ..equations import optimality_conditions
+from ..errors import InputError
+from ..problem import Problem
+from ..solution import Solution
+from .base import Backend, Callback, Option
+
+#: below this solve_bvp's residual estimate is rounding and the mesh grows without end
+MIN_TOL = 1e-10
+
+_SYSTEMS = Cache("Euler-Lagrange first-order systems (scipy-bvp)", maxsize=16)
+
+
+class EulerLagrangeSystem:
+    """The first-order system y' = f(y) of the optimality conditions, for solve_bvp.
+
+    y = (q, q̇, u, u̇, J) with 4n + 1 components (see the module docstring). Use
+    :func:`euler_lagrange_system`, which builds one per model and form.
+    """
+
+    def __init__(self, model, form: str = "euler_lagrange"):
+        oc = optimality_conditions(model, form)
+        self.n = n = oc.n
+        self.m = 4 * n + 1
+        self.oc = oc
+        q, dq, u, du = oc.q_sym, oc.dq, oc.u, oc.du
+        ddq = oc.forward_dynamics(q, dq, u)
+        f_c = ca.substitute(oc.f_control, oc.ddq, ddq)
+        # (10b) is affine in ü: ü = ü₀ - (∂f_c/∂ü)⁻¹ f_c(ü₀), exact for any ü₀ (here 0)
+        d_ddu = ca.jacobian(f_c, oc.ddu)
+        f_c0 = ca.substitute(f_c, oc.ddu, ca.SX.zeros(n))
+        if not d_ddu.is_constant():
+            raise InputError("the control equations are not linear in ü with a constant "
+                             "coefficient", model.source, "solver.control_form")
+        ddu = -ca.mtimes(ca.DM(np.linalg.inv(np.asarray(ca.DM(d_ddu)))), f_c0)
+        J = ca.SX.sym("J")
+        y = ca.vertcat(q, dq, u, du, J)
+        f = ca.vertcat(dq, ddq, du, ddu, oc.cost_integrand(q, u))
+        self.rhs = ca.Function("el_rhs", [y], [f], ["y"], ["f"])
+        self.rhs_jacobian = ca.Function("el_rhs_jac", [y], [ca.jacobian(f, y)], ["y"], ["J"])
+        self._maps: dict[tuple[str, int], ca.Function] = {}
+        self._lock = threading.Lock()
+        # constant boundary Jacobians of (q(0), q̇(0), q(T), q̇(T), J(0)) - values
+        self.bc_a = np.zeros((self.m, self.m))
+        self.bc_b = np.zeros((self.m, self.m))
+        for i in range(2 * n):
+            self.bc_a[i, i] = 1.0
+            self.bc_b[2 * n + i, i] = 1.0
+        self.bc_a[4 * n, 4 * n] = 1.0
+
+    def _mapped(self, name: str, size: int) -> ca.Function:
+        with self._lock:
+            key = (name, size)
+            if key not in self._maps:
+                if len(self._maps) > 32:      # solve_bvp changes the mesh size a few times
+                    self._maps.clear()
+                self._maps[key] = getattr(self, name).map(size)
+            return self._maps[key]
+
+    def fun(self, x, Y) -> np.ndarray:
+        """f(y) at every column of Y, (m, k) (solve_bvp's ``fun``)."""
+        return np.asarray(self._mapped("rhs", Y.shape[1])(Y))
+
+    def fun_jac(self, x, Y) -> np.ndarray:
+        """∂f/∂y at every column of Y, (m, m, k) (solve_bvp's ``fun_jac``)."""
+        k, m = Y.shape[1], self.m
+        jac = np.asarray(self._mapped("rhs_jacobian", k)(Y))       # (m, m k), blocks per point
+        return jac.reshape(m, k, m).transpose(0, 2, 1)
+
+    def bc_functions(self, problem: Problem):
+        """solve_bvp's ``bc`` and ``bc_jac`` for the problem's boundary values."""
+        b, n = problem.boundary, self.n
+        target = np.concatenate([b.q0, b.v0, b.qT, b.vT])
+
+        def bc(ya, yb):
+            return np.concatenate([ya[:2 * n], yb[:2 * n], ya[-1:]]) - np.r_[target, 0.0]
+
+        return bc, (lambda ya, yb: (self.bc_a, self.bc_b))
+
+    def start_values(self, problem: Problem, start, x, kind: str = "cubic"):
+        """Y (m, len x) sampled from a Solution or a guess; and the start's label."""
+        from ._ipopt import guess_jet
+        z, label = guess_jet(problem, start, x, kind)            # q, q̇, q̈, u, u̇
+        q, dq, u, du = z[0], z[1], z[3], z[4]
+        gamma = np.asarray(self.oc.cost_integrand.map(x.size)(q, u)).ravel()
+        J = cumulative_trapezoid(gamma, x, initial=0.0)
+        return np.vstack([q, dq, u, du, J]), label
+
+    def solve(self, problem: Problem, x, Y, tol: float, bc_tol: float, max_nodes: int,
+              verbose: int = 0):
+        """scipy's solve_bvp on mesh ``x`` from ``Y``; returns its result object."""
+        bc, bc_jac = self.bc_functions(problem)
+        with np.errstate(all="ignore"):
+            return solve_bvp(self.fun, bc, x, Y, fun_jac=self.fun_jac, bc_jac=bc_jac, tol=tol,
+                             bc_tol=bc_tol, max_nodes=max_nodes, verbose=verbose)
+
+    def trajectories(self, result):
+        """(q_traj, u_traj) callables ``(t, nu)`` from solve_bvp's cubic spline."""
+        n, pp = self.n, result.sol
+        dpp = pp.derivative()
+
+        def part(lo):
+            def traj(t, nu=0):
+                t = np.atleast_1d(t)
+                if nu == 0:
+                    return pp(t)[lo:lo + n]
+                if nu == 1:
+                    return pp(t)[lo + n:lo + 2 * n]
+                if nu == 2:
+                    return dpp(t)[lo + n:lo + 2 * n]
+                raise ValueError(f"derivative order {nu} not available (0..2)")
+            return traj
+        return part(0), part(2 * n)
+
+
+def euler_lagrange_system(model, form: str = "euler_lagrange") -> EulerLagrangeSystem:
+    """The (cached) first-order system of ``model``'s optimality conditions."""
+    return _SYSTEMS.get((model.key, form), lambda: EulerLagrangeSystem(model, form))
+
+
+_STATUS = {0: 0, 1: 1, 2: 2, 3: 5}
+
+
+class ScipyBVP(Backend):
+    """Peer: scipy's solve_bvp on the Euler–Lagrange two-point problem (module docstring)."""
+
+    name = "scipy-bvp"
+    summary = ("peer: scipy.integrate.solve_bvp (4th-order collocation, residual control) on "
+               "the Euler-Lagrange two-point problem (10)")
+    peer = True
+    requires = None           # scipy is a dependency of the toolbox
+    default_nodes = 50
+    nodes_meaning = ("intervals of the initial uniform mesh; solve_bvp refines it until the "
+                     "residual is below `tol` (the accuracy is set by `tol`)")
+    options = (
+        Option("tol", 1e-6, f"solve_bvp's tol: relative residual of the collocation "
+               f"polynomial (>= {MIN_TOL:g}); sets the accuracy", float, positive=True,
+               minimum=MIN_TOL),
+        Option("bc_tol", 1e-10, "solve_bvp's bc_tol: absolute residual of the boundary values",
+               float, positive=True),
+        Option("max_nodes", 10000, "solve_bvp's max_nodes: mesh size at which it gives up",
+               int, minimum=2),
+        Option("start", "cubic", "initial guess without a start solution: the cubic q(t) "
+               "through the boundary values or the straight line, u from (2)", str,
+               choices=("cubic", "straight")),
+        Option("control_form", "euler_lagrange", "form of the control equations (10b)", str,
+               choices=("euler_lagrange", "covariant", "auto"), structural=True),
+        Option("verbose", False, "print solve_bvp's progress (verbose = 2)", bool),
+    )
+
+    def build(self, problem: Problem) -> None:
+        self.system = euler_lagrange_system(self.model, self.opts["control_form"])
+
+    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+        t0 = time.perf_counter()
+        sys_, opts = self.system, self.opts
+        x = np.linspace(0.0, problem.T, self.nodes + 1)
+        Y, label = sys_.start_values(problem, start, x, opts["start"])
+        res = sys_.solve(problem, x, Y, opts["tol"], opts["bc_tol"], opts["max_nodes"],
+                         2 if opts["verbose"] else 0)
+        status = _STATUS.get(int(res.status), 5)
+        if status == 0 and not np.all(np.isfinite(res.y)):
+            status = 3
+        worst = float(np.max(res.rms_residuals)) if res.rms_residuals.size else float("nan")
+        info = {"start": label, "return_status": int(res.status), "mesh_nodes": int(res.x.size),
+                "max_rms_residual": worst, "pi_state": float(res.y[-1, -1]),
+                "tol": opts["tol"], "peer": "scipy.integrate.solve_bvp"}
+        history = [{"iteration": int(res.niter), "mesh_nodes": int(res.x.size),
+                    "max_rms_residual": worst}]
+        if callback is not None:
+            callback(dict(history[0], backend=self.name))
+        q_traj, u_traj = sys_.trajectories(res)
+        message = (f"solve_bvp: {res.message} ({res.x.size} mesh nodes, max relative residual "
+                   f"{worst:.1e}, tol = {opts['tol']:g}; start: {label})")
+        return Solution(backend=self.name, problem=problem, status=status, message=message,
+                        niter=int(res.niter), nodes=self.nodes, t=res.x, q_traj=q_traj,
+                        u_traj=u_traj, breakpoints=res.x,
+                        nodal={"q": res.y[:self.model.dof],
+                               "dq": res.y[self.model.dof:2 * self.model.dof]},
+                        history=history, solve_time_s=time.perf_counter() - t0, info=info)
