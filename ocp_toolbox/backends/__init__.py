@@ -10,6 +10,7 @@ from .collocation import Collocation
 from .direct_shooting import DirectShooting
 from .hermite_fe import CHFE, QHFE
 from .indirect_shooting import IndirectShooting
+from .rockit_peer import Rockit
 from .scipy_bvp import ScipyBVP
 
 BACKENDS: dict[str, type[Backend]] = {
@@ -19,6 +20,7 @@ BACKENDS: dict[str, type[Backend]] = {
     "direct-shooting": DirectShooting,
     "indirect-shooting": IndirectShooting,
     "scipy-bvp": ScipyBVP,
+    "rockit": Rockit,
 }
 
 

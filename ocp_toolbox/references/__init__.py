@@ -143,6 +143,10 @@ def to_markdown(rows, csv_name: str, quick: bool, command: str = "") -> str:
         "smallest PI among the starts listed in `seed_candidates`.", "",
         f"{len(done)} of {len(rows)} cases agree to {AGREEMENT_GOAL:g} or better; the largest "
         f"relative disagreement between the two methods is {worst:.1e}.", "",
+        *_extremals(rows), "",
+        "`bvp_order` and `hs_order` are the orders observed on the unextrapolated values "
+        "(4 expected); `bvp_error_estimate` and `hs_error_estimate` (relative) are the last "
+        "Richardson corrections.", "",
         "| case | T [s] | q0 | qT | PI | agreement | order bvp / hs | seed | status |",
         "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -153,6 +157,20 @@ def to_markdown(rows, csv_name: str, quick: bool, command: str = "") -> str:
             f"{_fmt(r.get('agreement'), '.1e')} | {_fmt(r.get('bvp_order'), '.2f')} / "
             f"{_fmt(r.get('hs_order'), '.2f')} | {r['seed']} | {r['status']} |")
     return "\n".join(lines) + "\n"
+
+
+def _extremals(rows) -> list[str]:
+    """One line naming the cases whose seeds found different extremals."""
+    several = []
+    for r in rows:
+        pis = [float(part.rsplit(" ", 1)[1]) for part in r.get("seed_candidates", "").split("; ")
+               if part and not part.endswith("failed")]
+        if len(pis) > 1 and max(pis) > min(pis) * (1 + 1e-6):
+            several.append(f"{r['case']} ({', '.join(f'{p:.6g}' for p in sorted(set(pis)))})")
+    if not several:
+        return ["Every seed of every case converged to the same extremal."]
+    return [f"Different starts found different extremals (PIs of the seeds) in {len(several)} "
+            f"cases: {'; '.join(several)}. The reference is the smallest."]
 
 
 def _fmt(x, spec) -> str:

@@ -1,0 +1,311 @@
+"""Peer: rockit's MultipleShooting and DirectCollocation on the same minimum-effort problem.
+
+A comparison backend (``peer = True``, ``requires = "peers"``): the problem is handed to
+rockit (the KU Leuven "Rapid Optimal Control Kit", PyPI ``rockit-meco``), written the way its
+documentation writes an optimal control problem, with the same model expressions as every
+backend. Without the extra it is still listed; solving with it raises an InputError that names
+``ocp-toolbox[peers]``.
+
+Problem
+    minimize J = ∫₀ᵀ ½ u_i M^ij(q) u_j dt (eq. 6) subject to q' = q̇, q̇' = q̈(q, q̇, u) from
+    :attr:`~ocp_toolbox.equations.OptimalityConditions.forward_dynamics` (with viscous friction
+    when the model has it), the boundary values and optionally |u_i| ≤ torque_max_i. The
+    integrand is :attr:`~ocp_toolbox.equations.OptimalityConditions.cost_integrand` in
+    ``ocp.integral`` (integrated by the method's own integrator or collocation quadrature). T,
+    the boundary values and the torque bounds are ``ocp.parameter`` s set before each solve,
+    so a sweep in T reuses one transcription.
+
+Choices (what a competent rockit user would do; measured on two_link, T = 1 s, by
+``tests/test_peers.py``)
+    ``method = "collocation"`` (default): ``DirectCollocation(N, M, degree, scheme)``; or
+    ``"multiple-shooting"``: ``MultipleShooting(N, M, intg)``.
+    ``control_order = 1`` (default): the torque is piecewise linear and continuous, rockit's
+    ``ocp.control(order=1)`` written out (u is a state, u̇ the piecewise-constant control). The
+    optimal torque of this problem is smooth and the PI converges as the square of the
+    control's approximation error: rockit's default piecewise-constant control
+    (``control_order = 0``) gives O(h²) (PI error 1.6e-2, 3.9e-3, 9.8e-4 at N = 10, 20, 40 with
+    either method), order 1 O(h⁴) (collocation 3.4e-5, 2.0e-6, 1.2e-7; multiple shooting with
+    RK4 1.0e-3, 6.1e-5, 3.7e-6). Order 2 (u, u̇ states, ü the control) reaches O(h⁶) with
+    collocation, but IPOPT stalls on it at some meshes (N = 20–30 and 50–80: dual infeasibility
+    stuck near 1e-8, maximum iterations), so it is offered, not the default.
+    ``scheme = "legendre"``, ``degree = 3``: the points of the project's ``collocation``
+    backend (rockit's default, Radau of degree 4, gives the same PI error per interval here,
+    with a larger NLP).
+    ``integrator = "rk"``: rockit's own RK4 in expressions, so IPOPT gets exact derivatives by
+    AD (a CasADi integrator such as CVODES gives sensitivities to its tolerance only).
+    ``substeps = 1``: one RK4 step or one collocation polynomial per interval.
+    Solver: IPOPT with ``expand = True`` (the NLP graph expanded to SX, as rockit's examples
+    do for speed), the exact Hessian, ``tol = 1e-10`` and the acceptable-level rule of the
+    project's IPOPT backends (:mod:`ocp_toolbox.backends._ipopt`), so that the comparison
+    differs in the transcription only. The solve is ``ocp.to_function`` (rockit's documented
+    way to solve a problem repeatedly, ``examples/repeated_solve.py``), built once per
+    transcription and IPOPT setting, with T, the boundary values, the torque bounds and the
+    start as inputs: ``ocp.set_initial`` + ``ocp.solve()`` spends seconds per solve in rockit's
+    Python sampling of the guess. Its collocation states start at the node values (rockit's
+    own choice in ``to_function``).
+
+``nodes``
+    Control intervals N (default 40), each with ``substeps`` integrator steps or collocation
+    polynomials; the accuracy follows N (see above).
+
+Trajectories
+    q, q̇ at the integrator grid from ``sol.sample(..., grid="integrator")``, joined by quintic
+    Hermite pieces through (q, q̇, q̈) with q̈ from the forward dynamics at each piece's ends (one-
+    sided where the torque jumps); u is the exact piecewise polynomial of the control chain
+    (constant, linear or quadratic), so ü (and u̇ for order 0) vanish inside the pieces and
+    ‖fᶜ‖ is not meaningful for this backend. ``info["nlp_cost"]`` is rockit's own value of J.
+
+Options
+    method : {"collocation", "multiple-shooting"}, default "collocation"
+    control_order : {0, 1, 2}, default 1
+        Polynomial order of the torque per interval (0 is rockit's piecewise constant).
+    degree : int, default 3; scheme : {"legendre", "radau"}, default "legendre"
+        Collocation polynomial (``method = "collocation"``).
+    integrator : {"rk", "cvodes"}, default "rk"
+        Integrator of ``method = "multiple-shooting"``.
+    substeps : int, default 1
+        rockit's M: integrator steps (shooting) or collocation sub-intervals per interval.
+    tol : float, default 1e-10; max_iterations : int, default 500; acceptable : bool, default
+    True; verbose : bool, default False; start : {"cubic", "straight"}, default "cubic"
+        IPOPT and the start, as for the project's direct backends.
+
+Status codes: those of the direct backends, from IPOPT's return_status (0 converged, 1 maximum
+iterations, 2 singular KKT system, 3 diverged, 4 infeasible, 5 other failures;
+``info["return_status"]``).
+
+References
+    rockit: https://gitlab.kuleuven.be/meco-software/rockit (Gillis, Vandewal, Pipeleers,
+    Swevers, "On the implementation of rockit", KU Leuven MECO, 2020).
+    J. A. E. Andersson et al., "CasADi," Math. Prog. Comp. 11, 2019.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from importlib.util import find_spec
+
+import casadi as ca
+import numpy as np
+
+from .. import hermite
+from ..equations import optimality_conditions
+from ..errors import InputError
+from ..problem import Problem
+from ..solution import Solution
+from ._ipopt import IPOPT_OPTIONS, guess_jet, ipopt_options, map_status
+from .base import Backend, Callback, Option
+
+EXTRA = "peers"
+
+
+def available() -> bool:
+    """Whether rockit (the ``[peers]`` extra) is installed."""
+    return find_spec("rockit") is not None
+
+
+def _require(source: str = "<python>") -> None:
+    if not available():
+        raise InputError("backend 'rockit' is a peer that needs the rockit-meco package: "
+                         f"install ocp-toolbox[{EXTRA}] (pip install 'ocp-toolbox[{EXTRA}]')",
+                         source, "solver.backend")
+
+
+class _PiecewiseQuintic:
+    """q(t) from quintic Hermite pieces on a uniform grid with one-sided data at each end."""
+
+    def __init__(self, t, left, right):
+        self.t, self.left, self.right = t, left, right          # (3, n, pieces) each
+        self.h = t[1] - t[0]
+
+    def __call__(self, t, nu: int = 0) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        e = np.clip(((t - self.t[0]) // self.h).astype(int), 0, self.t.size - 2)
+        s = (t - self.t[e]) / self.h
+        B = hermite.time_basis(5, s, self.h, max_deriv=2)[:, nu]      # (P, side, field)
+        return (np.einsum("pk,knp->np", B[:, 0], self.left[:, :, e])
+                + np.einsum("pk,knp->np", B[:, 1], self.right[:, :, e]))
+
+
+class _PiecewisePolynomial:
+    """u(t) = Σ_i c_i (t − t_j)^i on piece j (coefficients (order + 1, n, pieces))."""
+
+    def __init__(self, t, coef):
+        self.t, self.coef = t, coef
+        self.h = t[1] - t[0]
+
+    def __call__(self, t, nu: int = 0) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        e = np.clip(((t - self.t[0]) // self.h).astype(int), 0, self.t.size - 2)
+        tau = t - self.t[e]
+        out = np.zeros((self.coef.shape[1], t.size))
+        for i in range(nu, self.coef.shape[0]):
+            out += self.coef[i][:, e] * (math.factorial(i) / math.factorial(i - nu)
+                                         * tau ** (i - nu))
+        return out
+
+
+class Rockit(Backend):
+    """Peer: rockit's MultipleShooting or DirectCollocation (see the module docstring)."""
+
+    name = "rockit"
+    summary = ("peer: rockit (rockit-meco) DirectCollocation or MultipleShooting of "
+               "min ∫½uᵀM⁻¹u, IPOPT; needs the [peers] extra")
+    peer = True
+    requires = EXTRA
+    supports_bounds = True
+    default_nodes = 40
+    nodes_meaning = "control intervals N (h = T/N), each with `substeps` steps or polynomials"
+    options = (
+        Option("method", "collocation", "rockit's DirectCollocation or MultipleShooting", str,
+               choices=("collocation", "multiple-shooting"), structural=True),
+        Option("control_order", 1, "polynomial order of the torque per interval (0: rockit's "
+               "piecewise constant; 1, 2: u (and u̇) as states)", int, minimum=0,
+               structural=True),
+        Option("degree", 3, "collocation degree (method = collocation)", int, minimum=1,
+               structural=True),
+        Option("scheme", "legendre", "collocation points (method = collocation)", str,
+               choices=("legendre", "radau"), structural=True),
+        Option("integrator", "rk", "integrator of multiple shooting: rockit's RK4 or CVODES",
+               str, choices=("rk", "cvodes"), structural=True),
+        Option("substeps", 1, "rockit's M: integrator steps or collocation sub-intervals per "
+               "interval", int, minimum=1, structural=True),
+    ) + tuple(dataclasses.replace(o, structural=True) for o in IPOPT_OPTIONS)
+
+    @classmethod
+    def check_problem(cls, problem: Problem) -> None:
+        _require(problem.source)
+        super().check_problem(problem)
+
+    def build(self, problem: Problem) -> None:
+        _require(problem.source)
+        from rockit import DirectCollocation, MultipleShooting, Ocp
+        o, n = self.opts, self.model.dof
+        if o["control_order"] > 2:
+            raise InputError(f"expected 0, 1 or 2, got {o['control_order']}", problem.source,
+                             "solver.control_order")
+        if o["method"] == "collocation" and o["degree"] < o["control_order"]:
+            raise InputError("the collocation degree must be at least control_order",
+                             problem.source, "solver.degree")
+        self.oc = oc = optimality_conditions(self.model)
+        ocp = Ocp()
+        self.T = ocp.parameter()
+        ocp.set_T(self.T)
+        q, v = ocp.state(n), ocp.state(n)
+        chain = [ocp.state(n) for _ in range(o["control_order"])]    # u, u̇ (order 1, 2)
+        top = ocp.control(n)
+        for low, high in zip(chain, chain[1:] + [top]):
+            ocp.set_der(low, high)
+        u = chain[0] if chain else top
+        ocp.set_der(q, v)
+        ocp.set_der(v, oc.forward_dynamics(q, v, u))
+        self.cost = ocp.integral(oc.cost_integrand(q, u))
+        ocp.add_objective(self.cost)
+        self.x0, self.xT = ocp.parameter(2 * n), ocp.parameter(2 * n)
+        ocp.subject_to(ocp.at_t0(ca.vertcat(q, v)) == self.x0)
+        ocp.subject_to(ocp.at_tf(ca.vertcat(q, v)) == self.xT)
+        self.tm = None
+        if self.has_bounds:
+            self.tm = ocp.parameter(n)
+            ocp.subject_to(-self.tm <= (u <= self.tm))
+        if o["method"] == "collocation":
+            method = DirectCollocation(N=self.nodes, M=o["substeps"], degree=o["degree"],
+                                       scheme=o["scheme"])
+        else:
+            method = MultipleShooting(N=self.nodes, M=o["substeps"], intg=o["integrator"])
+        ocp.method(method)
+        self.ocp = ocp
+        self.solve_function = self._solver_function()
+
+    def _solver_function(self) -> ca.Function:
+        """rockit's ``ocp.to_function``: (T, x(0), x(T)[, torque_max], states on the control
+        grid, controls) -> (states and controls on the integrator grid, J). rockit's documented
+        way to solve one problem repeatedly (``examples/repeated_solve.py``); ``ocp.solve()``
+        after ``ocp.set_initial`` spends seconds per solve in rockit's Python sampling of the
+        guess. IPOPT's settings are fixed in it, so they are structural options here."""
+        ocp, n = self.ocp, self.model.dof
+        opts = dict(ipopt_options(self.opts), expand=True)
+        opts.pop("error_on_fail", None)            # Opti reports failures in stats()
+        ocp.solver("ipopt", opts)
+        ocp.set_value(self.T, 1.0)                 # placeholders: the inputs replace them
+        ocp.set_value(self.x0, np.zeros(2 * n))
+        ocp.set_value(self.xT, np.zeros(2 * n))
+        if self.tm is not None:
+            ocp.set_value(self.tm, np.ones(n))
+        ins = [ocp.value(self.T), ocp.value(self.x0), ocp.value(self.xT)]
+        if self.tm is not None:
+            ins.append(ocp.value(self.tm))
+        ins += [ocp.sample(ocp.x, grid="control")[1], ocp.sample(ocp.u, grid="control-")[1]]
+        outs = [ocp.sample(ocp.x, grid="integrator")[1],
+                ocp.sample(ocp.u, grid="integrator")[1], ocp.value(self.cost)]
+        return ocp.to_function("rockit_" + self.opts["method"].replace("-", "_"), ins, outs)
+
+    def _initial_guess(self, problem: Problem, start):
+        """States (nx, N + 1) on the control grid and controls (nu, N); and the label."""
+        N, T = self.nodes, problem.T
+        t = np.linspace(0.0, T, N + 1)
+        z, label = guess_jet(problem, start, t, self.opts["start"])     # q, q̇, q̈, u, u̇
+        jets = [z[3], z[4], np.gradient(z[4], t, axis=1)]                # u, u̇, ü
+        k = self.opts["control_order"]
+        return np.vstack([z[0], z[1]] + jets[:k]), jets[k][:, :N], label
+
+    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+        t0 = time.perf_counter()
+        b = problem.boundary
+        fun = self.solve_function
+        X0, U0, label = self._initial_guess(problem, start)
+        args = [problem.T, np.concatenate([b.q0, b.v0]), np.concatenate([b.qT, b.vT])]
+        if self.tm is not None:
+            args.append(np.asarray(problem.torque_max, float))
+        info = {"start": label, "peer": "rockit", "method": self.opts["method"],
+                "control_order": self.opts["control_order"]}
+        try:
+            X, U, cost = fun(*args, X0, U0)
+            stats = fun.stats()
+            return_status = str(stats.get("return_status", "unknown"))
+            niter = int(stats.get("iter_count", 0))
+            info["nlp_cost"] = float(cost)
+            fields = self._fields(problem.T, np.asarray(X), np.asarray(U))
+        except RuntimeError as exc:           # an evaluation error inside CasADi/IPOPT
+            return_status, niter = f"exception: {exc}".splitlines()[0], 0
+            fields = self._guess_fields(problem, start)
+        info["return_status"] = return_status
+        status = map_status(return_status, self.opts["acceptable"])
+        if status == 0 and not all(np.all(np.isfinite(v)) for v in fields["nodal"].values()):
+            status = 3
+        if callback is not None:
+            callback({"iteration": niter, "backend": self.name, "return_status": return_status})
+        message = (f"rockit {self.opts['method']} + IPOPT: {return_status} after {niter} "
+                   f"iterations (tol = {self.opts['tol']:g}; start: {label})")
+        return Solution(backend=self.name, problem=problem, status=status, message=message,
+                        niter=niter, nodes=self.nodes, solve_time_s=time.perf_counter() - t0,
+                        info=info, **fields)
+
+    # -- trajectories ---------------------------------------------------------------------------
+    def _guess_fields(self, problem: Problem, start) -> dict:
+        K = self.nodes * self.opts["substeps"] + 1
+        t = np.linspace(0.0, problem.T, K)
+        z, _ = guess_jet(problem, start, t, self.opts["start"])
+        k = self.opts["control_order"]
+        jets = [z[3], z[4], np.gradient(z[4], t, axis=1)]
+        return self._fields(problem.T, np.vstack([z[0], z[1]] + jets[:k]), jets[k])
+
+    def _fields(self, T: float, X: np.ndarray, U: np.ndarray) -> dict:
+        """Solution fields from the states X (nx, K) and controls U (nu, K) sampled on the
+        uniform integrator grid of K points (the last control sample repeats the one before)."""
+        n, k = self.model.dof, self.opts["control_order"]
+        t = np.linspace(0.0, T, X.shape[1])
+        h = t[1] - t[0]
+        q, v = X[:n], X[n:2 * n]
+        chain = [X[(2 + i) * n:(3 + i) * n] for i in range(k)]
+        coef = np.stack([c[:, :-1] / math.factorial(i) for i, c in enumerate(chain)]
+                        + [U[:, :-1] / math.factorial(k)])                  # (k + 1, n, K - 1)
+        u_start = coef[0]
+        u_end = sum(coef[i] * h ** i for i in range(k + 1))
+        ddq = lambda Q, V, W: np.asarray(self.oc.map_eval("forward_dynamics", Q, V, W))
+        left = np.stack([q[:, :-1], v[:, :-1], ddq(q[:, :-1], v[:, :-1], u_start)])
+        right = np.stack([q[:, 1:], v[:, 1:], ddq(q[:, 1:], v[:, 1:], u_end)])
+        nodal_u = np.concatenate([u_start, u_end[:, -1:]], axis=1)
+        return {"t": t, "q_traj": _PiecewiseQuintic(t, left, right),
+                "u_traj": _PiecewisePolynomial(t, coef), "breakpoints": t,
+                "nodal": {"q": q, "dq": v, "u": nodal_u}}
