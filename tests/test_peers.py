@@ -69,16 +69,19 @@ def test_scipy_bvp_reproduces_the_references(one_link, two_link, case):
 
 
 def test_scipy_bvp_from_a_direct_solution_on_a_longer_horizon(two_link):
-    """From its cubic start solve_bvp does not converge at T = 3 s (the mesh grows to
-    max_nodes: status 1, no PI); started from a coarse collocation solution it reaches the
-    reference, as every solver of the optimality conditions needs on long horizons."""
+    """From the cubic start solve_bvp does not converge at T = 3 s (the mesh grows to
+    max_nodes: status 1, no PI); from its default start, a coarse collocation solution, it
+    reaches the reference, as solvers of the optimality conditions need on long horizons."""
     problem = two_link.with_horizon(3.0)
-    failed = ot.solve(problem, backend="scipy-bvp", max_nodes=2000)
+    failed = ot.solve(problem, backend="scipy-bvp", start="cubic", max_nodes=2000)
     assert failed.status == 1 and failed.pi is None
     assert "maximum number of mesh nodes" in failed.message
-    seed = ot.solve(problem, backend="collocation", nodes=30)
-    sol = ot.solve(problem, backend="scipy-bvp", start=seed)
+    sol = ot.solve(problem, backend="scipy-bvp")
+    assert sol.info["seed"]["nodes"] == 30 and "collocation" in sol.message
     assert rel(sol, "two_link-T3") < 1.2e-8
+    seed = ot.solve(problem, backend="collocation", nodes=30)
+    again = ot.solve(problem, backend="scipy-bvp", start=seed)      # the same, by hand
+    assert again.pi == pytest.approx(sol.pi, rel=1e-13)
 
 
 def test_scipy_bvp_options_are_checked(two_link):

@@ -36,11 +36,15 @@ Method
 
 Starts
     A :class:`~ocp_toolbox.solution.Solution` passed as ``start`` (time-rescaled to this T); else
-    the ``start`` option: ``"cubic"`` (default) or ``"straight"``, the same guesses as the direct
-    backends (q through the boundary values, u from the inverse dynamics (2) along it). J is
-    started at the cumulative trapezoid integral of γ along the start. Like every solver of the
-    optimality conditions it converges to *an* extremal: for long horizons, where there are
-    several, start it from a direct solution.
+    the ``start`` option. ``"collocation"`` (default) solves the problem first with the
+    ``collocation`` backend on :data:`SEED_INTERVALS_PER_S` intervals per second (its time
+    counts in ``solve_time_s``; ``info["seed"]``): the direct-then-indirect practice for
+    optimality conditions with several extremals (von Stryk & Bulirsch). ``"cubic"`` and
+    ``"straight"`` are the guesses of the direct backends (q through the boundary values, u from
+    the inverse dynamics (2) along it); from them solve_bvp reaches the minimum at T = 1 s, but
+    on two_link at T = 3 s its mesh grows to ``max_nodes`` (status 1, ``tests/test_peers.py``),
+    and elsewhere they can lead it to another extremal. J is started at the cumulative
+    trapezoid integral of γ.
 
 Trajectories
     q, q̇, u, u̇ are the components of solve_bvp's C¹ cubic spline (``sol.sol``); q̈ and ü are
@@ -53,8 +57,8 @@ Options
         solve_bvp's ``bc_tol`` (absolute boundary residual).
     max_nodes : int, default 10000
         solve_bvp's ``max_nodes``.
-    start : {"cubic", "straight"}, default "cubic"
-        Initial guess when no start solution is given.
+    start : {"collocation", "cubic", "straight"}, default "collocation"
+        Initial guess when no start solution is given (see Starts).
     control_form : {"euler_lagrange", "covariant", "auto"}, default "euler_lagrange"
         Form of the control equations (10b) (:mod:`ocp_toolbox.equations`); the Euler–Lagrange
         form holds with viscous friction too.
@@ -91,6 +95,8 @@ from .base import Backend, Callback, Option
 
 #: below this solve_bvp's residual estimate is rounding and the mesh grows without end
 MIN_TOL = 1e-10
+#: resolution of the default start, a collocation solution (Legendre, degree 3)
+SEED_INTERVALS_PER_S = 10
 
 _SYSTEMS = Cache("Euler-Lagrange first-order systems (scipy-bvp)", maxsize=16)
 
@@ -224,9 +230,10 @@ class ScipyBVP(Backend):
                float, positive=True),
         Option("max_nodes", 10000, "solve_bvp's max_nodes: mesh size at which it gives up",
                int, minimum=2),
-        Option("start", "cubic", "initial guess without a start solution: the cubic q(t) "
-               "through the boundary values or the straight line, u from (2)", str,
-               choices=("cubic", "straight")),
+        Option("start", "collocation", "initial guess without a start solution: a coarse "
+               "collocation solution (SEED_INTERVALS_PER_S intervals per second), or the cubic "
+               "q(t) through the boundary values or the straight line with u from (2)", str,
+               choices=("collocation", "cubic", "straight")),
         Option("control_form", "euler_lagrange", "form of the control equations (10b)", str,
                choices=("euler_lagrange", "covariant", "auto"), structural=True),
         Option("verbose", False, "print solve_bvp's progress (verbose = 2)", bool),
@@ -235,20 +242,38 @@ class ScipyBVP(Backend):
     def build(self, problem: Problem) -> None:
         self.system = euler_lagrange_system(self.model, self.opts["control_form"])
 
+    @staticmethod
+    def _seed(problem: Problem, info: dict):
+        """The default start: a coarse collocation solution (its time counts in this solve)."""
+        import math
+        from ..api import solve
+        nodes = SEED_INTERVALS_PER_S * max(1, math.ceil(problem.T - 1e-9))
+        seed = solve(problem, backend="collocation", nodes=nodes)
+        info["seed"] = {"backend": "collocation", "nodes": nodes, "status": seed.status_name,
+                        "pi": seed.pi}
+        # an unconverged seed is still a guess; the cubic would be the alternative
+        return seed
+
     def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
         t0 = time.perf_counter()
         sys_, opts = self.system, self.opts
         x = np.linspace(0.0, problem.T, self.nodes + 1)
+        info: dict = {}
+        if start is None and opts["start"] == "collocation":
+            start = self._seed(problem, info)
         Y, label = sys_.start_values(problem, start, x, opts["start"])
+        if "seed" in info:
+            label = f"collocation solution, N = {info['seed']['nodes']}"
         res = sys_.solve(problem, x, Y, opts["tol"], opts["bc_tol"], opts["max_nodes"],
                          2 if opts["verbose"] else 0)
         status = _STATUS.get(int(res.status), 5)
         if status == 0 and not np.all(np.isfinite(res.y)):
             status = 3
         worst = float(np.max(res.rms_residuals)) if res.rms_residuals.size else float("nan")
-        info = {"start": label, "return_status": int(res.status), "mesh_nodes": int(res.x.size),
-                "max_rms_residual": worst, "pi_state": float(res.y[-1, -1]),
-                "tol": opts["tol"], "peer": "scipy.integrate.solve_bvp"}
+        info.update({"start": label, "return_status": int(res.status),
+                     "mesh_nodes": int(res.x.size),
+                     "max_rms_residual": worst, "pi_state": float(res.y[-1, -1]),
+                     "tol": opts["tol"], "peer": "scipy.integrate.solve_bvp"})
         history = [{"iteration": int(res.niter), "mesh_nodes": int(res.x.size),
                     "max_rms_residual": worst}]
         if callback is not None:
