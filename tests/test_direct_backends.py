@@ -1,7 +1,7 @@
 """The direct backends (collocation, direct-shooting): reference values, rates, bounds, failures.
 
-Reference values are from ``shared/reference/paper.toml`` ("independent"). They are rounded to
-9 (one_link: 8.34153491, ±6e-10 relative), 9 (two_link T = 1) and 7 (two_link T = 3:
+Reference values are those of ``results/references.csv`` (``ocp-toolbox reference``), rounded
+to 9 (one_link: 8.34153491, ±6e-10 relative), 9 (two_link T = 1) and 7 (two_link T = 3:
 16.86269, ±3e-7 relative) significant digits. The tolerances below are set from the errors measured
 at each setting (quoted next to each test), with a margin, not from the 1e-4 acceptance level.
 """

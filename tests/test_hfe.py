@@ -1,9 +1,9 @@
 """The HFE/perturbation backend (CHFE, QHFE) against the reference values.
 
-Reference values are from ``shared/reference/paper.toml`` ("independent": two other methods that
-agree to about 1e-6 or better). The acceptance tolerance 2e-5 (relative) is well above the
-discretization error measured at these resolutions (PI error ~ h^4: 3e-6 for CHFE at N = 60 on
-two_link, T = 1; h^6 for QHFE)."""
+Reference values are ``results/references.csv`` (``ocp-toolbox reference``: two methods
+independent of the backends, which agree to 5e-14 or better), rounded. The acceptance tolerance
+2e-5 (relative) is well above the discretization error measured at these resolutions (PI error
+~ h^4: 3e-6 for CHFE at N = 60 on two_link, T = 1; h^6 for QHFE)."""
 import numpy as np
 import pytest
 

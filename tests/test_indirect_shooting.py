@@ -1,6 +1,6 @@
 """The indirect-shooting backend: shooting on the boundary-value problem (10).
 
-Reference PIs are those of ``shared/reference/paper.toml`` (see test_hfe.py). The tolerances are
+Reference PIs are those of ``results/references.csv`` (see test_hfe.py). The tolerances are
 set from measured errors at the defaults (nodes = 100 output intervals, RK4 with 10 steps each,
 i.e. 1000 steps on [0, 1]): the PI differs from CVODES at 1e-12 by 2e-11 (two_link, T = 1) and
 from the references by 3e-10 and 6e-10, below their printed precision (32.0009123 is ±1.6e-9
@@ -37,7 +37,7 @@ EXACT_PERIOD = 2.0607891710026305
 BACKEND = "indirect-shooting"
 #: two_link (qT = (0.8, 1.0)): single shooting from the cold start fails here with every
 #: damping (scan_failure_horizon; with the default armijo damping every T from 5.0 to 10 s
-#: fails), while CHFE and 16-segment shooting reach the minimum 5.6953 (reference README)
+#: fails), while CHFE and 16-segment shooting reach the minimum 5.6953 (results/references.csv)
 T_SINGLE_FAILS = 5.0
 
 

@@ -75,8 +75,9 @@ def _build(model, N: int):
                            X[:2 * n, 1:], X[2 * n:, 1:], p[0] / N)
     gs = ca.vertcat(ca.vec(R), X[:2 * n, 0] - p[1:1 + 2 * n], X[:2 * n, N] - p[1 + 2 * n:])
     nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(Mid)), "p": p, "f": ca.sum2(C), "g": gs}
-    opts = {"ipopt.tol": IPOPT_TOL, "ipopt.constr_viol_tol": IPOPT_CONSTR_VIOL, "ipopt.max_iter": 1000, "ipopt.print_level": 0,
-            "ipopt.sb": "yes", "print_time": False, "error_on_fail": False}
+    opts = {"ipopt.tol": IPOPT_TOL, "ipopt.constr_viol_tol": IPOPT_CONSTR_VIOL,
+            "ipopt.max_iter": 1000, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            "print_time": False, "error_on_fail": False}
     return ca.nlpsol(f"hs_reference_{N}", "ipopt", nlp, opts), gs.numel()
 
 
