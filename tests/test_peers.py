@@ -86,7 +86,7 @@ def test_scipy_bvp_from_a_direct_solution_on_a_longer_horizon(two_link):
 
 def test_scipy_bvp_options_are_checked(two_link):
     with pytest.raises(InputError, match="tol"):
-        ot.solve(two_link, backend="scipy-bvp", tol=1e-12)    # below the rounding floor
+        ot.solve(two_link, backend="scipy-bvp", tol=1e-10)    # below the rounding floor
     with pytest.raises(InputError, match="control_form"):
         ot.solve(two_link, backend="scipy-bvp", control_form="tensor")
 

@@ -15,8 +15,8 @@ Problem
     the boundary values and the torque bounds are ``ocp.parameter`` s set before each solve,
     so a sweep in T reuses one transcription.
 
-Choices (what a competent rockit user would do; measured on two_link, T = 1 s, by
-``tests/test_peers.py``)
+Choices (what a competent rockit user would do; PI errors measured on two_link, T = 1 s,
+against ``results/references.csv``; ``tests/test_peers.py`` checks the orders)
     ``method = "collocation"`` (default): ``DirectCollocation(N, M, degree, scheme)``; or
     ``"multiple-shooting"``: ``MultipleShooting(N, M, intg)``.
     ``control_order = 1`` (default): the torque is piecewise linear and continuous, rockit's
@@ -74,8 +74,8 @@ iterations, 2 singular KKT system, 3 diverged, 4 infeasible, 5 other failures;
 ``info["return_status"]``).
 
 References
-    rockit: https://gitlab.kuleuven.be/meco-software/rockit (Gillis, Vandewal, Pipeleers,
-    Swevers, "On the implementation of rockit", KU Leuven MECO, 2020).
+    rockit, the Rapid Optimal Control Kit of KU Leuven's MECO group (PyPI ``rockit-meco``,
+    https://gitlab.kuleuven.be/meco-software/rockit; the examples cited ship in the package).
     J. A. E. Andersson et al., "CasADi," Math. Prog. Comp. 11, 2019.
 """
 from __future__ import annotations

@@ -26,8 +26,9 @@ Method
     refined until that residual is below ``tol`` on every interval, or ``max_nodes`` is
     exceeded. Measured on the shipped problems at T = 1 s (``tests/test_peers.py``):
     tol = 1e-6 gives PI errors of about 1e-9 relative, tol = 1e-8 about 1e-12, on a few hundred
-    to a few thousand nodes; below tol ≈ 1e-9 the residual estimate reaches rounding and the
-    mesh grows without end, so ``tol`` is refused below 1e-10.
+    to a few thousand nodes (tol = 1e-9: 2822 nodes on two_link). At tol = 1e-10 the residual
+    estimate reaches rounding on two_link and the mesh grows to any max_nodes given (100 000
+    tried) without converging, so ``tol`` is refused below :data:`MIN_TOL` = 1e-9.
 
 ``nodes``
     Intervals of the initial, uniform mesh (default 50) on which the start is sampled. The
@@ -52,7 +53,7 @@ Trajectories
 
 Options
     tol : float, default 1e-6
-        solve_bvp's ``tol`` (relative residual of the collocation polynomial), >= 1e-10.
+        solve_bvp's ``tol`` (relative residual of the collocation polynomial), >= 1e-9.
     bc_tol : float, default 1e-10
         solve_bvp's ``bc_tol`` (absolute boundary residual).
     max_nodes : int, default 10000
@@ -76,9 +77,13 @@ References
     U. Ascher, R. Mattheij, R. Russell, *Numerical Solution of Boundary Value Problems for
     Ordinary Differential Equations*, SIAM, 1995.
     P. Virtanen et al., "SciPy 1.0," Nature Methods 17, 261–272, 2020 (``solve_bvp``).
+    O. von Stryk, R. Bulirsch, "Direct and indirect methods for trajectory optimization,"
+    Annals of Operations Research 37, 357–373, 1992 (a direct solution as the start of an
+    indirect method).
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -94,7 +99,7 @@ from ..solution import Solution
 from .base import Backend, Callback, Option
 
 #: below this solve_bvp's residual estimate is rounding and the mesh grows without end
-MIN_TOL = 1e-10
+MIN_TOL = 1e-9
 #: resolution of the default start, a collocation solution (Legendre, degree 3)
 SEED_INTERVALS_PER_S = 10
 
@@ -245,10 +250,11 @@ class ScipyBVP(Backend):
     @staticmethod
     def _seed(problem: Problem, info: dict):
         """The default start: a coarse collocation solution (its time counts in this solve)."""
-        import math
-        from ..api import solve
+        from .base import transcription
+        from .collocation import Collocation
         nodes = SEED_INTERVALS_PER_S * max(1, math.ceil(problem.T - 1e-9))
-        seed = solve(problem, backend="collocation", nodes=nodes)
+        options = Collocation.resolve_options(problem.solver.options_for("collocation"))
+        seed = transcription(Collocation, problem, nodes, options).solve(problem)
         info["seed"] = {"backend": "collocation", "nodes": nodes, "status": seed.status_name,
                         "pi": seed.pi}
         # an unconverged seed is still a guess; the cubic would be the alternative

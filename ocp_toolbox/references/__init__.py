@@ -31,6 +31,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..api import solve
 from ..errors import InputError
 from ..io import write_text
 from . import bvp, hermite_simpson
@@ -52,7 +53,6 @@ PROBLEMS = ROOT / "studies" / "problems"
 
 def _seed(problem, case: Case, previous) -> tuple:
     """(seed Solution, its label, the candidates' text) for ``case``."""
-    from ..api import solve
     nodes = SEED_INTERVALS_PER_S * max(1, math.ceil(problem.T - 1e-9))
     starts = [(s, s) for s in SEED_STARTS]
     if previous is not None:
