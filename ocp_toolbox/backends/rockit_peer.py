@@ -93,8 +93,9 @@ from ..equations import optimality_conditions
 from ..errors import InputError
 from ..problem import Problem
 from ..solution import Solution
-from ._ipopt import IPOPT_OPTIONS, guess_jet, ipopt_options, map_status
+from ._ipopt import IPOPT_LOCK, IPOPT_OPTIONS, STARTS, guess_jet, ipopt_options, map_status
 from .base import Backend, Callback, Option
+from .starts import check_start
 
 EXTRA = "peers"
 
@@ -180,7 +181,7 @@ class Rockit(Backend):
     def build(self, problem: Problem) -> None:
         _require(problem.source)
         from rockit import DirectCollocation, MultipleShooting, Ocp
-        o, n = self.opts, self.model.dof
+        o, n = self.structure, self.model.dof
         if o["control_order"] > 2:
             raise InputError(f"expected 0, 1 or 2, got {o['control_order']}", problem.source,
                              "solver.control_order")
@@ -224,7 +225,7 @@ class Rockit(Backend):
         after ``ocp.set_initial`` spends seconds per solve in rockit's Python sampling of the
         guess. IPOPT's settings are fixed in it, so they are structural options here."""
         ocp, n = self.ocp, self.model.dof
-        opts = dict(ipopt_options(self.opts), expand=True)
+        opts = dict(ipopt_options(self.structure), expand=True)
         opts.pop("error_on_fail", None)            # Opti reports failures in stats()
         ocp.solver("ipopt", opts)
         ocp.set_value(self.T, 1.0)                 # placeholders: the inputs replace them
@@ -238,30 +239,32 @@ class Rockit(Backend):
         ins += [ocp.sample(ocp.x, grid="control")[1], ocp.sample(ocp.u, grid="control-")[1]]
         outs = [ocp.sample(ocp.x, grid="integrator")[1],
                 ocp.sample(ocp.u, grid="integrator")[1], ocp.value(self.cost)]
-        return ocp.to_function("rockit_" + self.opts["method"].replace("-", "_"), ins, outs)
+        return ocp.to_function("rockit_" + self.structure["method"].replace("-", "_"), ins, outs)
 
     def _initial_guess(self, problem: Problem, start):
         """States (nx, N + 1) on the control grid and controls (nu, N); and the label."""
         N, T = self.nodes, problem.T
         t = np.linspace(0.0, T, N + 1)
-        z, label = guess_jet(problem, start, t, self.opts["start"])     # q, q̇, q̈, u, u̇
+        z, label = guess_jet(problem, start, t)     # q, q̇, q̈, u, u̇
         jets = [z[3], z[4], np.gradient(z[4], t, axis=1)]                # u, u̇, ü
-        k = self.opts["control_order"]
+        k = self.structure["control_order"]
         return np.vstack([z[0], z[1]] + jets[:k]), jets[k][:, :N], label
 
-    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+    def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
         t0 = time.perf_counter()
         b = problem.boundary
         fun = self.solve_function
+        start = check_start(start, problem, STARTS, opts["start"])
         X0, U0, label = self._initial_guess(problem, start)
         args = [problem.T, np.concatenate([b.q0, b.v0]), np.concatenate([b.qT, b.vT])]
         if self.tm is not None:
             args.append(np.asarray(problem.torque_max, float))
-        info = {"start": label, "peer": "rockit", "method": self.opts["method"],
-                "control_order": self.opts["control_order"]}
+        info = {"start": label, "peer": "rockit", "method": self.structure["method"],
+                "control_order": self.structure["control_order"]}
         try:
-            X, U, cost = fun(*args, X0, U0)
-            stats = fun.stats()
+            with IPOPT_LOCK:               # MUMPS is not re-entrant (see _ipopt)
+                X, U, cost = fun(*args, X0, U0)
+                stats = fun.stats()
             return_status = str(stats.get("return_status", "unknown"))
             niter = int(stats.get("iter_count", 0))
             info["nlp_cost"] = float(cost)
@@ -270,30 +273,30 @@ class Rockit(Backend):
             return_status, niter = f"exception: {exc}".splitlines()[0], 0
             fields = self._guess_fields(problem, start)
         info["return_status"] = return_status
-        status = map_status(return_status, self.opts["acceptable"])
+        status = map_status(return_status, self.structure["acceptable"])
         if status == 0 and not all(np.all(np.isfinite(v)) for v in fields["nodal"].values()):
             status = 3
         if callback is not None:
             callback({"iteration": niter, "backend": self.name, "return_status": return_status})
-        message = (f"rockit {self.opts['method']} + IPOPT: {return_status} after {niter} "
-                   f"iterations (tol = {self.opts['tol']:g}; start: {label})")
+        message = (f"rockit {self.structure['method']} + IPOPT: {return_status} after {niter} "
+                   f"iterations (tol = {self.structure['tol']:g}; start: {label})")
         return Solution(backend=self.name, problem=problem, status=status, message=message,
                         niter=niter, nodes=self.nodes, solve_time_s=time.perf_counter() - t0,
                         info=info, **fields)
 
     # -- trajectories ---------------------------------------------------------------------------
     def _guess_fields(self, problem: Problem, start) -> dict:
-        K = self.nodes * self.opts["substeps"] + 1
+        K = self.nodes * self.structure["substeps"] + 1
         t = np.linspace(0.0, problem.T, K)
-        z, _ = guess_jet(problem, start, t, self.opts["start"])
-        k = self.opts["control_order"]
+        z, _ = guess_jet(problem, start, t)
+        k = self.structure["control_order"]
         jets = [z[3], z[4], np.gradient(z[4], t, axis=1)]
         return self._fields(problem.T, np.vstack([z[0], z[1]] + jets[:k]), jets[k])
 
     def _fields(self, T: float, X: np.ndarray, U: np.ndarray) -> dict:
         """Solution fields from the states X (nx, K) and controls U (nu, K) sampled on the
         uniform integrator grid of K points (the last control sample repeats the one before)."""
-        n, k = self.model.dof, self.opts["control_order"]
+        n, k = self.model.dof, self.structure["control_order"]
         t = np.linspace(0.0, T, X.shape[1])
         h = t[1] - t[0]
         q, v = X[:n], X[n:2 * n]

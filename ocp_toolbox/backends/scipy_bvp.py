@@ -97,6 +97,7 @@ from ..errors import InputError
 from ..problem import Problem
 from ..solution import Solution
 from .base import Backend, Callback, Option
+from .starts import check_start
 
 #: below this solve_bvp's residual estimate is rounding and the mesh grows without end
 MIN_TOL = 1e-9
@@ -172,10 +173,11 @@ class EulerLagrangeSystem:
 
         return bc, (lambda ya, yb: (self.bc_a, self.bc_b))
 
-    def start_values(self, problem: Problem, start, x, kind: str = "cubic"):
-        """Y (m, len x) sampled from a Solution or a guess; and the start's label."""
+    def start_values(self, problem: Problem, start, x):
+        """Y (m, len x) sampled from a Solution or a named guess ("cubic", "straight"); and the
+        start's label."""
         from ._ipopt import guess_jet
-        z, label = guess_jet(problem, start, x, kind)            # q, q̇, q̈, u, u̇
+        z, label = guess_jet(problem, start, x)                  # q, q̇, q̈, u, u̇
         q, dq, u, du = z[0], z[1], z[3], z[4]
         gamma = np.asarray(self.oc.cost_integrand.map(x.size)(q, u)).ravel()
         J = cumulative_trapezoid(gamma, x, initial=0.0)
@@ -245,7 +247,7 @@ class ScipyBVP(Backend):
     )
 
     def build(self, problem: Problem) -> None:
-        self.system = euler_lagrange_system(self.model, self.opts["control_form"])
+        self.system = euler_lagrange_system(self.model, self.structure["control_form"])
 
     @staticmethod
     def _seed(problem: Problem, info: dict):
@@ -260,14 +262,15 @@ class ScipyBVP(Backend):
         # an unconverged seed is still a guess; the cubic would be the alternative
         return seed
 
-    def run(self, problem: Problem, start, callback: Callback | None) -> Solution:
+    def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
         t0 = time.perf_counter()
-        sys_, opts = self.system, self.opts
+        sys_ = self.system
         x = np.linspace(0.0, problem.T, self.nodes + 1)
         info: dict = {}
-        if start is None and opts["start"] == "collocation":
+        start = check_start(start, problem, ("collocation", "cubic", "straight"), opts["start"])
+        if start == "collocation":
             start = self._seed(problem, info)
-        Y, label = sys_.start_values(problem, start, x, opts["start"])
+        Y, label = sys_.start_values(problem, start, x)
         if "seed" in info:
             label = f"collocation solution, N = {info['seed']['nodes']}"
         res = sys_.solve(problem, x, Y, opts["tol"], opts["bc_tol"], opts["max_nodes"],
