@@ -1,32 +1,69 @@
 """Compiled CasADi functions for the hot paths, cached on disk.
 
-:func:`compiled` generates C code for a CasADi function, compiles it once with the system C
-compiler and loads it back with ``casadi.external``. The shared library is cached under
-``$OCP_TOOLBOX_CACHE`` (default ``~/.cache/ocp-toolbox``), keyed by a hash of the generated source
-and the CasADi version, so a later process reuses it without compiling. Compilation is written
-to a temporary file and renamed into place, so concurrent workers are safe.
+A :class:`Bundle` is a list of CasADi functions compiled together into one shared library:
+each function is generated into its own C file, the files are compiled in parallel (one
+compiler process per core, largest first) and linked, and the library is loaded back with
+``casadi.external``. Libraries are cached under ``$OCP_TOOLBOX_CACHE`` (default
+``~/.cache/ocp-toolbox``) and in the process.
 
-When no compiler is found, compilation fails, ``OCP_TOOLBOX_JIT=0`` is set, or the function is
-larger than ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (default 50 000) CasADi instructions, the
-original (interpreted) function is returned; results are identical, only slower.
-``last_status()`` says what happened. The size limit exists because gcc's time grows steeply
-with the generated source: the 2-link bundle (a few thousand instructions) compiles in well under
-a second, while the 6-joint UR5's (over 10⁵ instructions) would take minutes, longer than the
-interpreter needs for a whole solve; ``ocp-toolbox bench`` reports the compile time it measures.
+Cache key
+    The caller may name what is compiled by a content digest (``key``): for the point functions
+    of :mod:`ocp_toolbox.equations`, the model's key, the form of (10b) and a digest of the
+    source files that build the expressions. Looking such a bundle up costs a file test and a
+    ``dlopen``, without generating its C source (half a second for the 6-joint UR5). Without a
+    key, the digest of the generated source is used. The file name adds the CasADi version,
+    the compiler and its flags. A library loaded from disk is checked against the functions it
+    stands for (inputs, outputs, sparsity, and the values at one pseudo-random point to a
+    relative 1e-9), so a stale or damaged file is compiled again, never used. Libraries are
+    written to a temporary file and renamed into place, so concurrent workers are safe.
+
+When compilation is off (``OCP_TOOLBOX_JIT=0``), no compiler is found, compilation fails, or
+the bundle is larger than ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (default 200 000) CasADi
+instructions, the original (interpreted) functions are used; results are identical, only
+slower. :func:`status` says what happened to each function of a bundle.
+
+Compiler flags: ``-O1``. On the 6-joint UR5's point Jacobian (36 000 instructions) gcc 12 takes
+1 s at ``-O0``, 12-15 s at ``-O1`` and 25 s at ``-O2``; the code runs 2.1 times faster at
+``-O1`` than at ``-O0`` and no faster at ``-O2`` (``studies/dof_scaling.py --jit`` measures
+the build). gcc's time is spent in register allocation and grows a little faster than the
+size, so the limit above keeps a bundle's build to about a minute on one core.
+
+Environment
+    ``OCP_TOOLBOX_JIT`` (``1``/``0``, ``on``/``off``, ``true``/``false``, ``yes``/``no``),
+    ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (an integer >= 0), ``OCP_TOOLBOX_CACHE`` (a directory),
+    ``CC`` (the compiler). A value that cannot be read is an InputError naming the variable.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import subprocess
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-_STATUS: dict[str, str] = {}
-_LOADED: dict[str, ca.Function] = {}
+from .cache import cache, digest
+from .errors import ConfigError
+from .validate import env_number
+
+__all__ = ["Bundle", "compiled", "compiled_bundle", "status", "last_status", "cache_dir",
+           "compiler", "jit_enabled", "settings", "FLAGS"]
+
+FLAGS = ("-O1", "-fPIC")
+DEFAULT_MAX_INSTRUCTIONS = 200_000
+_ON, _OFF = ("1", "true", "on", "yes"), ("0", "false", "off", "no")
+
+#: loaded libraries, by the library's key: {name: external Function}
+_LOADED = cache("codegen.loaded", maxsize=None)
+#: what happened to each function, by (bundle key, function name)
+_STATUS = cache("codegen.status", maxsize=None)
+#: the bundle key a function name was last provided by (for :func:`last_status`)
+_LAST = cache("codegen.last", maxsize=None)
+_PENDING = "interpreted (compilation pending)"
 
 
 def cache_dir() -> Path:
@@ -45,70 +82,204 @@ def compiler() -> str | None:
 
 
 def jit_enabled() -> bool:
-    return os.environ.get("OCP_TOOLBOX_JIT", "1").strip().lower() not in ("0", "false", "off", "no")
+    """``OCP_TOOLBOX_JIT`` (default on); a value that is not one of the words is refused."""
+    text = os.environ.get("OCP_TOOLBOX_JIT", "1").strip().lower()
+    if text in _ON or text == "":
+        return True
+    if text in _OFF:
+        return False
+    raise ConfigError(f"expected one of {', '.join(_ON + _OFF)}, got "
+                      f"{os.environ['OCP_TOOLBOX_JIT']!r}", "environment", "OCP_TOOLBOX_JIT")
 
 
+@dataclass(frozen=True)
+class Settings:
+    """The environment's compilation settings, read (and checked) once per bundle."""
+    enabled: bool
+    max_instructions: int
+    cc: str | None
+    directory: Path
+
+
+def settings() -> Settings:
+    """The current settings; raises an InputError naming a variable that cannot be read."""
+    return Settings(jit_enabled(),
+                    env_number("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", DEFAULT_MAX_INSTRUCTIONS, int,
+                               minimum=0),
+                    compiler(), cache_dir())
+
+
+class Bundle:
+    """Functions compiled together into one shared library (see the module docstring).
+
+    Parameters
+    ----------
+    funs : list of casadi.Function
+        With distinct names.
+    key : str, optional
+        A content digest of what the functions compute; default: the digest of their C source.
+
+    The environment is read here, in the caller's thread: a bad value raises at once."""
+
+    def __init__(self, funs: list[ca.Function], key: str | None = None):
+        self.funs = list(funs)
+        self.names = [f.name() for f in self.funs]
+        self.settings = settings()
+        self.size = sum(f.n_instructions() for f in self.funs)
+        self.key = key or digest("source", _sources(self.funs))
+        self.interpreted = {f.name(): f for f in self.funs}
+
+    @property
+    def lib_key(self) -> str:
+        return digest(self.key, self.names, ca.__version__, self.settings.cc, FLAGS)
+
+    @property
+    def target(self) -> Path:
+        return self.settings.directory / f"{'+'.join(self.names)[:80]}_{self.lib_key}.so"
+
+    def _record(self, how: str) -> None:
+        for name in self.names:
+            _STATUS.put((self.key, name), how)
+            _LAST.put(name, self.key)
+
+    def _fallback(self, reason: str) -> dict:
+        self._record(f"interpreted ({reason})")
+        return self.interpreted
+
+    def _refusal(self) -> str | None:
+        s = self.settings
+        if not s.enabled:
+            return "OCP_TOOLBOX_JIT=0"
+        if self.size > s.max_instructions:
+            return (f"{self.size} instructions > OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS = "
+                    f"{s.max_instructions}")
+        if s.cc is None:
+            return "no C compiler found"
+        return None
+
+    def load(self) -> dict | None:
+        """The functions without compiling: from this process, from disk (checked), or the
+        interpreted ones when compilation is not possible; None when it must be compiled."""
+        reason = self._refusal()
+        if reason:
+            return self._fallback(reason)
+        loaded = _LOADED.peek(self.lib_key)
+        if loaded is not None:
+            self._record(f"compiled, cached ({self.target.name})")
+            return loaded
+        if not self.target.exists():
+            return None
+        try:
+            result = self._open()
+        except (OSError, RuntimeError):
+            return None       # unreadable or stale: compile it again
+        self._record(f"compiled, cached ({self.target.name})")
+        return result
+
+    def build(self) -> dict:
+        """Compile (unless :meth:`load` finds it) and load; the interpreted functions if that
+        is impossible."""
+        found = self.load()
+        if found is not None:
+            return found
+        try:
+            _compile(self.funs, self.target, self.settings.cc)
+            result = self._open()
+        except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
+            return self._fallback(f"compilation failed: {str(exc).splitlines()[0][:200]}")
+        self._record(f"compiled ({self.target.name})")
+        return result
+
+    def _open(self) -> dict:
+        result = {name: ca.external(name, str(self.target)) for name in self.names}
+        for fun in self.funs:
+            _check(fun, result[fun.name()])
+        _LOADED.put(self.lib_key, result)
+        return result
+
+
+def _sources(funs) -> bytes:
+    with tempfile.TemporaryDirectory() as tmp:
+        gen = ca.CodeGenerator("bundle.c", {"with_header": False})
+        for f in funs:
+            gen.add(f)
+        gen.generate(tmp + os.sep)
+        return Path(tmp, "bundle.c").read_bytes()
+
+
+def _check(fun: ca.Function, ext: ca.Function) -> None:
+    """Raise RuntimeError unless ``ext`` has ``fun``'s signature and values (one point)."""
+    same = (fun.n_in() == ext.n_in() and fun.n_out() == ext.n_out()
+            and all(fun.sparsity_in(i) == ext.sparsity_in(i) for i in range(fun.n_in()))
+            and all(fun.sparsity_out(i) == ext.sparsity_out(i) for i in range(fun.n_out())))
+    if not same:
+        raise RuntimeError(f"{fun.name()}: the cached library has another signature")
+    rng = np.random.default_rng(20240611)
+    args = [ca.DM(fun.sparsity_in(i), rng.uniform(-1, 1, fun.nnz_in(i)))
+            for i in range(fun.n_in())]
+    for a, b in zip(fun.call(args), ext.call(args)):
+        a, b = np.asarray(a.nonzeros()), np.asarray(b.nonzeros())
+        scale = max(1.0, np.nanmax(np.abs(a), initial=0.0))
+        if not np.allclose(a, b, rtol=1e-9, atol=1e-9 * scale, equal_nan=True):
+            raise RuntimeError(f"{fun.name()}: the cached library computes other values")
+
+
+def _compile(funs, target: Path, cc: str) -> None:
+    """One C file per function, compiled in parallel (largest first), linked into ``target``."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        files = []
+        for f in sorted(funs, key=lambda f: -f.n_instructions()):
+            gen = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
+            gen.add(f)
+            gen.generate(tmp + os.sep)
+            files.append(Path(tmp, f"{f.name()}.c"))
+
+        def run(src: Path) -> Path:
+            obj = src.with_suffix(".o")
+            subprocess.run([cc, *FLAGS, "-c", str(src), "-o", str(obj)], check=True,
+                           capture_output=True, timeout=1800)
+            return obj
+
+        with ThreadPoolExecutor(max(1, min(len(files), os.cpu_count() or 1))) as pool:
+            objs = list(pool.map(run, files))
+        lib = Path(tmp, "lib.so")
+        subprocess.run([cc, "-shared", *map(str, objs), "-o", str(lib), "-lm"], check=True,
+                       capture_output=True, timeout=600)
+        fd, partial = tempfile.mkstemp(dir=target.parent, suffix=".so.part")
+        os.close(fd)
+        try:
+            shutil.copyfile(lib, partial)
+            os.replace(partial, target)
+        finally:
+            if os.path.exists(partial):
+                os.remove(partial)
+
+
+# -- the simple interface ------------------------------------------------------------------------
 def compiled(fun: ca.Function) -> ca.Function:
     """``fun`` compiled to machine code (cached), or ``fun`` itself if that is not possible."""
     return compiled_bundle([fun])[fun.name()]
 
 
-def compiled_bundle(funs: list[ca.Function]) -> dict[str, ca.Function]:
-    """Several functions compiled into one shared library (one compiler run).
+def compiled_bundle(funs: list[ca.Function], key: str | None = None) -> dict[str, ca.Function]:
+    """Several functions compiled into one shared library, waiting for the compiler.
 
     Returns ``{name: function}``, each compiled, or the original functions if compilation is off,
     impossible, or the bundle exceeds the instruction limit."""
-    names = [f.name() for f in funs]
-    interpreted = {f.name(): f for f in funs}
+    return Bundle(funs, key).build()
 
-    def fallback(reason: str):
-        for name in names:
-            _STATUS[name] = f"interpreted ({reason})"
-        return interpreted
 
-    if not jit_enabled():
-        return fallback("OCP_TOOLBOX_JIT=0")
-    limit = int(os.environ.get("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", "50000"))
-    size = sum(f.n_instructions() for f in funs)
-    if size > limit:
-        return fallback(f"{size} instructions > OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS = {limit}")
-    cc = compiler()
-    if cc is None:
-        return fallback("no C compiler found")
-    try:
-        with tempfile.TemporaryDirectory() as tmp:
-            gen = ca.CodeGenerator("bundle.c", {"with_header": False})
-            for f in funs:
-                gen.add(f)
-            gen.generate(tmp + os.sep)
-            source = Path(tmp, "bundle.c").read_bytes()
-        digest = hashlib.sha256(source + ca.__version__.encode()).hexdigest()[:20]
-        if digest in _LOADED:
-            return _LOADED[digest]
-        target = cache_dir() / f"{'+'.join(names)[:80]}_{digest}.so"
-        how = "compiled, cached"
-        if not target.exists():
-            how = "compiled"
-            target.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory() as tmp:
-                src = Path(tmp, "bundle.c")
-                src.write_bytes(source)
-                out = Path(tmp, "lib.so")
-                subprocess.run([cc, "-O2", "-fPIC", "-shared", str(src), "-o", str(out), "-lm"],
-                               check=True, capture_output=True, timeout=600)
-                fd, partial = tempfile.mkstemp(dir=target.parent, suffix=".so.part")
-                os.close(fd)
-                shutil.copyfile(out, partial)
-                os.replace(partial, target)
-        result = {name: ca.external(name, str(target)) for name in names}
-        for name in names:
-            _STATUS[name] = f"{how} ({target.name})"
-        _LOADED[digest] = result
-        return result
-    except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
-        return fallback(f"compilation failed: {str(exc).splitlines()[0][:200]}")
+def status(key: str, name: str) -> str:
+    """How function ``name`` of the bundle ``key`` is provided: compiled, cached, interpreted
+    (with the reason), or pending."""
+    return _STATUS.peek((key, name), _PENDING)
 
 
 def last_status(name: str) -> str:
-    """How the function called ``name`` was last provided: compiled, cached or interpreted."""
-    return _STATUS.get(name, "interpreted (compilation pending)")
+    """How the function called ``name`` was provided by the bundle that provided it last, in
+    any model. Prefer :func:`status` (or ``OptimalityConditions.jit_status``), which names the
+    bundle."""
+    key = _LAST.peek(name)
+    return _PENDING if key is None else status(key, name)
+

@@ -32,13 +32,22 @@ otherwise.
 """
 from __future__ import annotations
 
+import functools
+import inspect
+import threading
+import time
 from functools import cached_property
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from . import codegen
+from . import geometry as geometry_module
+from .cache import Cache, cache, digest
 from .errors import InputError
 from .geometry import Geometry
+from .models import rigid_body
 from .models.base import RobotModel
 
 FORMS = ("auto", "covariant", "euler_lagrange")
@@ -47,6 +56,81 @@ FORMS = ("auto", "covariant", "euler_lagrange")
 def coriolis_term(M: ca.SX, q: ca.SX, dq: ca.SX) -> ca.SX:
     """Γ_ikl q̇^k q̇^l, computed as ∂(M q̇)/∂q q̇ − ½ ∇_q(q̇ᵀ M q̇) (identical to eq. 3)."""
     return ca.jtimes(M @ dq, q, dq) - 0.5 * ca.gradient(ca.dot(dq, M @ dq), q)
+
+
+def _function(build):
+    """A CasADi function of an :class:`OptimalityConditions`, built once on first use, also
+    when two threads ask at once (a property over the instance's thread-safe cache)."""
+    name = build.__name__
+
+    def get(self):
+        return self._functions.get(name, lambda: build(self))
+
+    get.__doc__ = build.__doc__
+    return property(get)
+
+
+def resolve_form(model: RobotModel, form: str = "auto") -> str:
+    """The form of (10b) that ``form`` means for ``model`` ("auto": module docstring)."""
+    if form not in FORMS:
+        raise InputError(f"expected one of {', '.join(FORMS)}, got {form!r}",
+                         None, "solver.control_form")
+    friction = model.viscous_friction is not None and any(model.viscous_friction)
+    if form == "auto":
+        form = "covariant" if (model.dof <= 3 and not friction) else "euler_lagrange"
+    if form == "covariant" and friction:
+        raise InputError("the covariant control equations (10b) assume conservative motion "
+                         "equations; with viscous friction use control_form = "
+                         "'euler_lagrange'", model.source, "solver.control_form")
+    return form
+
+
+class _MassFactor:
+    """Solves with the symbolic mass tensor M(q).
+
+    ``ldl=True``: an LDLᵀ factorization, built once and shared by every solve (M is symmetric
+    positive definite, checked by :meth:`RobotModel.check`, so no pivoting is needed; about n³/6
+    operations against the several times more of a general symbolic solve). ``ldl=False``:
+    CasADi's ``solve`` for every right-hand side, the expressions of the analytic arms, whose
+    golden PIs (results/reference_pi.csv) were computed with them."""
+
+    def __init__(self, M: ca.SX, ldl: bool):
+        self.M, self.ldl = M, ldl
+        if not ldl:
+            return
+        n = M.shape[0]
+        L = [[None] * n for _ in range(n)]
+        D = [None] * n
+        for j in range(n):
+            D[j] = M[j, j] - sum((L[j][k] ** 2 * D[k] for k in range(j)), ca.SX(0))
+            for i in range(j + 1, n):
+                L[i][j] = (M[i, j] - sum((L[i][k] * L[j][k] * D[k] for k in range(j)),
+                                         ca.SX(0))) / D[j]
+        self.L, self.D = L, D
+
+    def _forward(self, b) -> list:
+        """y with L y = b."""
+        y = []
+        for i in range(len(self.D)):
+            y.append(b[i] - sum((self.L[i][k] * y[k] for k in range(i)), ca.SX(0)))
+        return y
+
+    def solve(self, b: ca.SX) -> ca.SX:
+        """M⁻¹ b."""
+        if not self.ldl:
+            return ca.solve(self.M, b)
+        y, n = self._forward(b), len(self.D)
+        x = [None] * n
+        for i in range(n - 1, -1, -1):
+            x[i] = y[i] / self.D[i] - sum((self.L[k][i] * x[k] for k in range(i + 1, n)),
+                                          ca.SX(0))
+        return ca.vertcat(*x)
+
+    def quadratic(self, b: ca.SX) -> ca.SX:
+        """bᵀ M⁻¹ b."""
+        if not self.ldl:
+            return ca.dot(b, ca.solve(self.M, b))
+        return sum((y * y / d for y, d in zip(self._forward(b), self.D)), ca.SX(0))
 
 
 class OptimalityConditions:
@@ -68,19 +152,12 @@ class OptimalityConditions:
     """
 
     def __init__(self, model: RobotModel, form: str = "auto"):
-        if form not in FORMS:
-            raise InputError(f"expected one of {', '.join(FORMS)}, got {form!r}",
-                             None, "solver.control_form")
-        friction = model.viscous_friction is not None and any(model.viscous_friction)
-        if form == "auto":
-            form = "covariant" if (model.dof <= 3 and not friction) else "euler_lagrange"
-        if form == "covariant" and friction:
-            raise InputError("the covariant control equations (10b) assume conservative motion "
-                             "equations; with viscous friction use control_form = "
-                             "'euler_lagrange'", model.source, "solver.control_form")
+        form = resolve_form(model, form)
         self.model = model
         self.form = form
         self.n = n = model.dof
+        #: the model has a recursive inverse dynamics (URDF robots: the RNEA)
+        self.recursive = callable(getattr(model, "inverse_dynamics", None))
         self.geometry = Geometry(model)
         g = self.geometry
         self.z = ca.SX.sym("z", 6 * n)
@@ -90,20 +167,43 @@ class OptimalityConditions:
         self.dq, self.ddq, self.u, self.du, self.ddu = (
             ca.SX.sym(name, n) for name in ("dq", "ddq", "u", "du", "ddu"))
         self.jet = ca.vertcat(q, self.dq, self.ddq, self.u, self.du, self.ddu)
-        self.f_motion = self._motion_lhs(q, self.dq, self.ddq) - self.u
+        f_motion = self._motion_lhs(q, self.dq, self.ddq) - self.u
         if form == "covariant":
-            self.f_control = self._covariant_control()
+            self.f_motion, self.f_control = f_motion, self._covariant_control()
         else:
-            self.f_control = self._euler_lagrange_control()
+            # the Euler-Lagrange graph repeats subexpressions (the kinematics in every sweep):
+            # merged once here, the residual and its Jacobian shrink by 10-15 %
+            r = ca.cse(ca.vertcat(f_motion, self._euler_lagrange_control()))
+            self.f_motion, self.f_control = r[:n], r[n:]
+        self._functions = Cache(f"functions of {type(model).__name__} {form}", maxsize=None)
+        self._maps = Cache(f"maps of {type(model).__name__} {form}", maxsize=64)
+        self._jit_lock = threading.Lock()
+        self._jit: dict = {"thread": None, "result": None, "seconds": None, "key": None}
 
     # -- expressions --------------------------------------------------------------------------
     def _motion_lhs(self, q, dq, ddq) -> ca.SX:
-        """Left side of (2): M q̈ + Γ_ikl q̇^k q̇^l + ∇V (+ F_v q̇)."""
-        g = self.geometry
-        lhs = g.M @ ddq + coriolis_term(g.M, q, dq) + g.grad_V
+        """Left side of (2): M q̈ + Γ_ikl q̇^k q̇^l + ∇V (+ F_v q̇).
+
+        From the model's recursive inverse dynamics when it has one (URDF robots: the RNEA),
+        else from M(q) and V(q) by AD (:func:`coriolis_term`)."""
+        if self.recursive:
+            lhs = self.model.inverse_dynamics(q, dq, ddq)
+        else:
+            g = self.geometry
+            lhs = g.M @ ddq + coriolis_term(g.M, q, dq) + g.grad_V
         if self.model.viscous_friction is not None:
             lhs = lhs + ca.DM(np.asarray(self.model.viscous_friction)) * dq
         return lhs
+
+    def _mass_times(self, q, a) -> ca.SX:
+        """M(q) a (the RNEA without velocity and gravity, when the model has it)."""
+        if self.recursive:
+            return self.model.inverse_dynamics(q, ca.SX.zeros(self.n), a, gravity=False)
+        return self.geometry.M @ a
+
+    @cached_property
+    def _factor(self) -> "_MassFactor":
+        return _MassFactor(self.geometry.M, ldl=self.recursive)
 
     def _covariant_control(self) -> ca.SX:
         g, n = self.geometry, self.n
@@ -131,73 +231,78 @@ class OptimalityConditions:
         return ca.vertcat(*out)
 
     def _euler_lagrange_control(self) -> ca.SX:
-        g = self.geometry
+        """ü − d/dt P + G with w = M⁻¹u held as a symbol while differentiating:
+
+        Φ(q, q̇, a) = wᵀ f(q, q̇, a), f the left side of (2), is affine in a with ∂f/∂a = M, so
+        one reverse sweep of Φ at a = q̈ − w/2 gives both G = (∂f/∂q)ᵀw − ½ wᵀ(∂M/∂q)w and
+        P = (∂f/∂q̇)ᵀw; then dP/dt = ∂P/∂q q̇ + ∂P/∂q̇ q̈ + ∂P/∂w ẇ with
+        ẇ = M⁻¹(u̇ − Ṁ w), Ṁ w = ∂(M w)/∂q q̇. With the RNEA as f this differentiates a graph
+        linear in n and never M(q)'s derivatives."""
+        n = self.n
         q, dq, ddq, u, du, ddu = self.q_sym, self.dq, self.ddq, self.u, self.du, self.ddu
-        w_sym = ca.SX.sym("w", self.n)
-        f = self._motion_lhs(q, dq, ddq)
-        lagr = ca.dot(w_sym, f)
-        w = ca.solve(g.M, u)
-        # P_i = wᵀ ∂f/∂q̇^i with w held fixed, then w = M⁻¹u; P depends on (q, q̇, u) only
-        p = ca.substitute(ca.gradient(lagr, dq), w_sym, w)
-        dp_dt = ca.jtimes(p, q, dq) + ca.jtimes(p, dq, ddq) + ca.jtimes(p, u, du)
-        dq_part = ca.substitute(ca.gradient(lagr, q), w_sym, w)
-        dm_part = ca.vertcat(*[ca.dot(w, dmk @ w) for dmk in g.dM])
-        return ddu - dp_dt + dq_part - 0.5 * dm_part
+        w_s, dw_s = ca.SX.sym("w", n), ca.SX.sym("dw", n)
+        phi = ca.dot(w_s, self._motion_lhs(q, dq, ddq - 0.5 * w_s))
+        grad = ca.gradient(phi, ca.vertcat(q, dq))
+        G, P = grad[:n], grad[n:]
+        dP = ca.jtimes(P, ca.vertcat(q, dq, w_s), ca.vertcat(dq, ddq, dw_s))
+        w = self._factor.solve(u)
+        dw = self._factor.solve(du - ca.jtimes(self._mass_times(q, w_s), q, dq))
+        dw = ca.substitute(dw, w_s, w)
+        return ca.substitute([ddu - dP + G], [w_s, dw_s], [w, dw])[0]
 
     # -- functions ----------------------------------------------------------------------------
-    @cached_property
+    @_function
     def residual(self) -> ca.Function:
         return ca.Function("residual", [self.jet], [ca.vertcat(self.f_motion, self.f_control)],
                            ["z"], ["r"])
 
-    @cached_property
+    @_function
     def residual_jacobian(self) -> ca.Function:
         r = ca.vertcat(self.f_motion, self.f_control)
         return ca.Function("residual_jacobian", [self.jet], [r, ca.jacobian(r, self.jet)],
                            ["z"], ["r", "J"])
 
-    @cached_property
+    @_function
     def motion_residual(self) -> ca.Function:
         return ca.Function("motion_residual", [self.jet], [self.f_motion], ["z"], ["r"])
 
-    @cached_property
+    @_function
     def motion_jacobian(self) -> ca.Function:
         return ca.Function("motion_jacobian", [self.jet],
                            [self.f_motion, ca.jacobian(self.f_motion, self.jet)], ["z"], ["r", "J"])
 
-    @cached_property
+    @_function
     def control_residual(self) -> ca.Function:
         return ca.Function("control_residual", [self.jet], [self.f_control], ["z"], ["r"])
 
-    @cached_property
+    @_function
     def inverse_dynamics(self) -> ca.Function:
         """(q, q̇, q̈) -> u from (2)."""
         q, dq, ddq = self.q_sym, self.dq, self.ddq
         return ca.Function("inverse_dynamics", [q, dq, ddq], [self._motion_lhs(q, dq, ddq)],
                            ["q", "dq", "ddq"], ["u"])
 
-    @cached_property
+    @_function
     def forward_dynamics(self) -> ca.Function:
         """(q, q̇, u) -> q̈ = M⁻¹ (u − Γ q̇ q̇ − ∇V − F_v q̇)."""
         q, dq, u = self.q_sym, self.dq, self.u
-        zero = ca.SX.zeros(self.n)
-        rhs = u - self._motion_lhs(q, dq, zero)
-        return ca.Function("forward_dynamics", [q, dq, u], [ca.solve(self.geometry.M, rhs)],
+        rhs = u - self._motion_lhs(q, dq, ca.SX.zeros(self.n))
+        return ca.Function("forward_dynamics", [q, dq, u], [self._factor.solve(rhs)],
                            ["q", "dq", "u"], ["ddq"])
 
-    @cached_property
+    @_function
     def cost_integrand(self) -> ca.Function:
         """(q, u) -> γ = ½ u_i M^ij(q) u_j, the invariant cost of eq. (6)."""
         q, u = self.q_sym, self.u
-        return ca.Function("cost_integrand", [q, u], [0.5 * ca.dot(u, ca.solve(self.geometry.M, u))],
+        return ca.Function("cost_integrand", [q, u], [0.5 * self._factor.quadratic(u)],
                            ["q", "u"], ["gamma"])
 
-    @cached_property
+    @_function
     def gravity(self) -> ca.Function:
         """q -> ∇V(q) = g(q), the gravity torques."""
         return ca.Function("gravity", [self.q_sym], [self.geometry.grad_V], ["q"], ["g"])
 
-    @cached_property
+    @_function
     def mass_matrix(self) -> ca.Function:
         return ca.Function("mass_matrix", [self.q_sym], [self.geometry.M], ["q"], ["M"])
 
@@ -205,12 +310,21 @@ class OptimalityConditions:
     HOT = ("residual_jacobian", "residual", "motion_jacobian", "motion_residual",
            "cost_integrand")
 
+    # -- compiled code --------------------------------------------------------------------------
+    @cached_property
+    def key(self) -> str:
+        """A content digest of these equations: the model's key, the form and the source of
+        the code that builds them (names the compiled bundle, see :mod:`ocp_toolbox.codegen`)."""
+        return _key(self.model, self.form)
+
     def hot(self, name: str) -> ca.Function:
         """Function ``name`` as fast as it is available *now*, without waiting.
 
-        The first call starts compiling all :data:`HOT` functions to C in a background thread
-        (see :mod:`ocp_toolbox.codegen`); until that finishes, and whenever compilation is not
-        possible, the interpreted function is returned. Results are identical either way."""
+        The first call looks the compiled :data:`HOT` functions up (in the process, then on
+        disk: no code generation) and, when they are not there, starts compiling them in a
+        background thread (see :mod:`ocp_toolbox.codegen`); until that finishes, and whenever
+        compilation is not possible, the interpreted function is returned. Results are
+        identical either way. A bad ``OCP_TOOLBOX_JIT*`` variable raises an InputError here."""
         compiled = self._compiled_bundle(wait=False)
         return compiled.get(name) or getattr(self, name)
 
@@ -219,26 +333,33 @@ class OptimalityConditions:
         return self._compiled_bundle(wait=True).get(name) or getattr(self, name)
 
     def compile_seconds(self) -> float | None:
-        """Wall time the background compilation took (None while pending or never started)."""
-        return self.__dict__.get("_jit", {}).get("seconds")
+        """Wall time the compiled code took to become available: compiling it, or finding it
+        compiled (None while pending or never asked for)."""
+        return self._jit["seconds"]
+
+    def jit_status(self, name: str) -> str:
+        """How :data:`HOT` function ``name`` of *these* equations is provided now: compiled,
+        compiled and cached, interpreted (with the reason) or pending."""
+        return codegen.status(self._jit["key"] or "", name)
 
     def _compiled_bundle(self, wait: bool) -> dict:
-        import threading
-        from .codegen import compiled_bundle
-        state = self.__dict__.setdefault("_jit", {"lock": threading.Lock(), "thread": None,
-                                                  "result": None})
-        with state["lock"]:
+        state = self._jit
+        with self._jit_lock:
             if state["result"] is None and state["thread"] is None:
-                funs = [getattr(self, hot) for hot in self.HOT]
+                t0 = time.perf_counter()
+                bundle = codegen.Bundle([getattr(self, hot) for hot in self.HOT], self.key)
+                state["key"] = bundle.key
+                found = bundle.load()
+                if found is not None:
+                    state["result"], state["seconds"] = found, time.perf_counter() - t0
+                else:
+                    def work():
+                        result = bundle.build()
+                        state["seconds"] = time.perf_counter() - t0
+                        state["result"] = result
 
-                def work():
-                    import time
-                    t0 = time.perf_counter()
-                    state["result"] = compiled_bundle(funs)
-                    state["seconds"] = time.perf_counter() - t0
-
-                state["thread"] = threading.Thread(target=work, name="ocp-jit", daemon=True)
-                state["thread"].start()
+                    state["thread"] = threading.Thread(target=work, name="ocp-jit", daemon=True)
+                    state["thread"].start()
             thread = state["thread"]
         if wait and state["result"] is None and thread is not None:
             thread.join()
@@ -248,15 +369,10 @@ class OptimalityConditions:
         """Function ``name`` mapped over ``size`` points, cached, for vectorized evaluation.
 
         A :data:`HOT` function is mapped from its compiled version once that is ready (see
-        :meth:`hot`); the map is rebuilt once when it becomes available."""
+        :meth:`hot`); the map is rebuilt once when it becomes available. Thread-safe."""
         fun = self.hot(name) if name in self.HOT else getattr(self, name)
-        cache = self.__dict__.setdefault("_maps", {})
-        key = (name, size)
-        if key not in cache or cache[key][0] is not fun:
-            if len(cache) > 64:
-                cache.clear()
-            cache[key] = (fun, fun.map(size))
-        return cache[key][1]
+        return self._maps.get((name, size, fun is not getattr(self, name)),
+                              lambda: fun.map(size))
 
     def map_eval(self, name: str, *args):
         """Function ``name`` at every column of ``args`` (arrays (rows, P)), as arrays (rows, P).
@@ -292,12 +408,36 @@ class OptimalityConditions:
         return outs[0] if len(outs) == 1 else tuple(outs)
 
 
-_CACHE: dict[tuple, OptimalityConditions] = {}
+#: the equations built in this process, by :func:`_key` (model key, form, source digest)
+_CACHE = cache("optimality_conditions", maxsize=32)
+#: files whose source builds the expressions of every model (the model's own are added)
+_SOURCES = (__file__, geometry_module.__file__, rigid_body.__file__)
+
+
+@functools.lru_cache(maxsize=None)
+def _source_digest(paths: tuple[str, ...]) -> str:
+    return digest(*[Path(p).read_bytes() if p and Path(p).is_file() else p for p in paths])
+
+
+def _key(model: RobotModel, form: str) -> str:
+    """Content digest of the equations of ``model`` in ``form``: the model's key and the
+    source files of the code that builds them (this module, the geometry, the rigid-body
+    algorithms and every class of the model)."""
+    files = list(_SOURCES)
+    for klass in type(model).__mro__[:-1]:
+        try:
+            files.append(inspect.getsourcefile(klass))
+        except TypeError:            # a built-in class
+            pass
+    try:
+        model_key = digest(model.key)
+    except TypeError:                # a key of other objects: its text
+        model_key = repr(model.key)
+    return digest("optimality conditions", model_key, form, _source_digest(tuple(files)))
 
 
 def optimality_conditions(model: RobotModel, form: str = "auto") -> OptimalityConditions:
-    """The (cached) optimality conditions of ``model``: built once per model key and form."""
-    key = (model.key, form)
-    if key not in _CACHE:
-        _CACHE[key] = OptimalityConditions(model, form)
-    return _CACHE[key]
+    """The (cached) optimality conditions of ``model``: built once per model key and form
+    (``"auto"`` is resolved first, so it shares the instance of the form it means)."""
+    form = resolve_form(model, form)
+    return _CACHE.get(_key(model, form), lambda: OptimalityConditions(model, form))

@@ -1,38 +1,17 @@
-"""Robots described by a URDF file, read with Pinocchio; M(q) and V(q) built symbolically here.
+"""Robots described by a URDF file, read with Pinocchio; their dynamics built symbolically here.
 
 The PyPI ``pin`` wheel has no CasADi bindings, so the kinematic tree, joint placements, axes and
 inertias are taken from the ``pinocchio.Model`` that Pinocchio's URDF parser builds, and the
-mass tensor M(q) and the potential V(q) are assembled as CasADi ``SX`` expressions by
-:class:`UrdfModel`. They feed the same covariant geometry and optimality conditions (10) as the
-analytic arms; ``tests/test_urdf.py`` checks them against Pinocchio's numerical ``crba``,
-``computeGeneralizedGravity`` and ``rnea``.
-
-Method
-------
-Kinematics: joint i, with parent λ(i), joint placement ``λ(i)X_i`` (a constant rotation R_i⁰ and
-origin p_i in the parent joint's frame) and axis a_i (in its own frame), has its frame at
-``λ(i)X_i · X_J(q_i)`` in the parent's frame: rotation R_i = R_i⁰ Rot(a_i, q_i) and origin p_i for
-a revolute joint, R_i = R_i⁰ and origin p_i + R_i⁰ a_i q_i for a prismatic one.
-
-The mass tensor is the composite-rigid-body algorithm (CRBA; Featherstone, *Rigid Body Dynamics
-Algorithms*, Springer 2008, Sec. 6.2), in each joint's own frame. A composite body is
-(m, h, I): mass, first moment h = Σ m_b c_b and rotational inertia about the frame origin. A
-body's own triple is constant in its joint frame; leaf to root, each subtree's triple is moved
-to the parent frame (x -> R x + p: h -> R h + m p, I -> R I Rᵀ + m(|p|² 1 − p pᵀ) +
-2 (p·Rh) 1 − p (Rh)ᵀ − (Rh) pᵀ) and added there, so the work is linear in the number of bodies.
-Joint j moving its subtree at unit rate gives it the momentum (f, ν) about the frame origin:
-f = a_j × h_j, ν = I_j a_j (revolute) or f = m_j a_j, ν = h_j × a_j (prismatic). Carried up
-the tree (f -> R f, ν -> R ν + p × R f), it gives the column of M::
-
-    M_ij = M_ji = a_iᵀ ν (i revolute) or a_iᵀ f (i prismatic), for i = j and every ancestor i;
-    M_ij = 0 otherwise.
-
-That is O(n d) entries for a tree of depth d, each depending only on the joints it must (for the
-UR5, M does not involve the base joint): the expressions stay small (M of the UR5: 389 CasADi
-instructions), which keeps their second and third derivatives in (10) affordable
-(``studies/dof_scaling.py``). The potential is V(q) = −gᵀ Σ_b m_b c_b(q) (gravity g in world
-coordinates), from the root composites' first moments; its gradient is Pinocchio's generalized
-gravity.
+dynamics are assembled as CasADi ``SX`` expressions by the recursive algorithms of
+:mod:`ocp_toolbox.models.rigid_body`: the mass tensor M(q) by the composite-rigid-body algorithm
+(CRBA), the potential V(q) from the composite first moments, and the inverse dynamics
+M q̈ + Γ q̇ q̇ + ∇V by the recursive Newton–Euler algorithm (RNEA,
+:meth:`UrdfModel.inverse_dynamics`). They feed the same covariant geometry and optimality
+conditions (10) as the analytic arms; with the RNEA, :mod:`ocp_toolbox.equations` never
+differentiates M(q) for the motion equations or the Euler–Lagrange control equations, which
+keeps the point functions small as n grows (``studies/dof_scaling.py``). ``tests/test_urdf.py``
+checks them against Pinocchio's numerical ``crba``, ``computeGeneralizedGravity``, ``rnea`` and
+``computeRNEADerivatives``.
 
 The ``[robot]`` table (``model = "urdf"``)
 ----------------------------------------
@@ -94,8 +73,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from ..cache import cache
 from ..errors import ConfigError, ModelError
 from ..validate import as_float, as_str, as_vector, check_keys
+from . import rigid_body
 from .base import RobotModel
 
 __all__ = ["UrdfModel", "urdf_from_config", "package_file", "SUPPORTED_JOINTS"]
@@ -108,6 +89,8 @@ _PRISMATIC = ("JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismat
 SUPPORTED_JOINTS = ({k: "revolute" for k in _REVOLUTE} | {k: "continuous" for k in _CONTINUOUS}
                     | {k: "prismatic" for k in _PRISMATIC})
 
+#: the traced RNEA of every model content, by (model digest, with gravity)
+_RNEA = cache("urdf.rnea", maxsize=64)
 _PACKAGES = {"example-robot-data": "share/example-robot-data/robots"}
 _DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
 
@@ -362,96 +345,37 @@ class UrdfModel(RobotModel):
         h.update(np.asarray(self.gravity, dtype=float).tobytes())
         return h.hexdigest()
 
-    # -- symbolic kinematics and dynamics -------------------------------------------------------
+    # -- symbolic kinematics and dynamics (ocp_toolbox.models.rigid_body) -----------------------
     def joint_poses(self, q) -> list[tuple[ca.SX, ca.SX]]:
         """World rotation R_i (3 x 3) and origin o_i (3) of every joint frame, as SX of q."""
-        out: list[tuple[ca.SX, ca.SX]] = []
-        for j in self.tree:
-            qi = q[j["v"]]
-            if j["parent"] < 0:
-                R0, o0 = ca.SX.eye(3), ca.SX.zeros(3)
-            else:
-                R0, o0 = out[j["parent"]]
-            Rp = ca.mtimes(R0, ca.DM(j["R"]))
-            o = o0 + ca.mtimes(R0, ca.DM(j["p"]))
-            if j["kind"] == "prismatic":
-                R = Rp
-                o = o + ca.mtimes(Rp, ca.DM(j["axis"])) * qi
-            else:
-                R = ca.mtimes(Rp, _rotation(j["axis"], qi))
-            out.append((R, o))
-        return out
-
-    def _local_transforms(self, q) -> list[tuple[ca.SX, ca.DM | ca.SX]]:
-        """Rotation and origin of every joint frame in its parent's frame: λX_i · X_J(q_i)."""
-        out = []
-        for j in self.tree:
-            qi = q[j["v"]]
-            Rp, p = ca.DM(j["R"]), ca.DM(j["p"])
-            if j["kind"] == "prismatic":
-                out.append((Rp, p + ca.DM(j["R"] @ j["axis"]) * qi))
-            else:   # a rotation about the frame's origin: the origin stays at p
-                out.append((ca.mtimes(Rp, _rotation(j["axis"], qi)), p))
-        return out
-
-    def _composites(self, q):
-        """Local transforms and the composite bodies of every subtree in the joint's frame:
-        (mass, first moment h, rotational inertia about the frame origin)."""
-        tree = self.tree
-        xf = self._local_transforms(q)
-        comp = []
-        for j in tree:
-            m, c = j["mass"], j["lever"]
-            comp.append([m, ca.DM(m * c),
-                         ca.DM(j["inertia"] + m * (c @ c * np.eye(3) - np.outer(c, c)))])
-        for i in range(len(tree) - 1, -1, -1):     # leaf to root: Pinocchio lists parents first
-            lam = tree[i]["parent"]
-            if lam >= 0:
-                m, h, inertia = _transform_inertia(*xf[i], *comp[i])
-                comp[lam][0] += m
-                comp[lam][1] = comp[lam][1] + h
-                comp[lam][2] = comp[lam][2] + inertia
-        return xf, comp
+        return rigid_body.joint_poses(self.tree, q)
 
     def mass_matrix(self, q):
-        """M(q) by the composite-rigid-body algorithm in the joint frames (module docstring).
+        """M(q) by the composite-rigid-body algorithm in the joint frames
+        (:func:`~ocp_toolbox.models.rigid_body.crba`).
 
         The entries of the q order: M[k, l] couples ``joint_names[k]`` and ``joint_names[l]``."""
-        tree = self.tree
-        xf, comp = self._composites(q)
-        n = self.dof
-        M = ca.SX.zeros(n, n)
-        for jx, j in enumerate(tree):
-            a = ca.DM(j["axis"])
-            m, h, inertia = comp[jx]
-            # momentum (linear f, angular nu about the frame origin) of subtree jx per unit rate
-            if j["kind"] == "prismatic":
-                f, nu = m * a, ca.cross(h, a)
-            else:
-                f, nu = ca.cross(a, h), ca.mtimes(inertia, a)
-            ix = jx
-            while True:
-                ai = ca.DM(tree[ix]["axis"])
-                val = ca.dot(ai, f if tree[ix]["kind"] == "prismatic" else nu)
-                M[tree[ix]["v"], j["v"]] = val
-                M[j["v"], tree[ix]["v"]] = val
-                if tree[ix]["parent"] < 0:
-                    break
-                R, p = xf[ix]                       # the force, in the parent's frame
-                f = ca.mtimes(R, f)
-                nu = ca.mtimes(R, nu) + ca.cross(p, f)
-                ix = tree[ix]["parent"]
-        return M
+        return rigid_body.crba(self.tree, q, self.dof)
 
     def potential(self, q):
         """V(q) = −Σ_b m_b gᵀ c_b(q), with the first moments Σ m_b c_b of the composite bodies."""
-        xf, comp = self._composites(q)
-        h_world = ca.SX.zeros(3)
-        for i, j in enumerate(self.tree):
-            if j["parent"] < 0:
-                R, p = xf[i]
-                h_world = h_world + ca.mtimes(R, comp[i][1]) + comp[i][0] * p
-        return -ca.dot(ca.DM(self.gravity), h_world)
+        return rigid_body.potential(self.tree, self.gravity, q)
+
+    def inverse_dynamics(self, q, dq, ddq, gravity: bool = True):
+        """M(q) q̈ + Γ q̇ q̇ + ∇V(q) by the recursive Newton–Euler algorithm
+        (:func:`~ocp_toolbox.models.rigid_body.rnea`), without friction; ``gravity=False``
+        leaves out ∇V. :mod:`ocp_toolbox.equations` uses it instead of differentiating M(q).
+
+        The recursion is traced once per model content (a CasADi function, cached) and inlined
+        here: tracing it costs some 30 ms of Python for the UR5, inlining 0.3 ms."""
+        fun = _RNEA.get((self._digest, gravity), lambda: self._rnea_function(gravity))
+        return fun(q, dq, ddq)
+
+    def _rnea_function(self, gravity: bool) -> ca.Function:
+        q, dq, ddq = (ca.SX.sym(name, self.dof) for name in ("q", "dq", "ddq"))
+        tau = rigid_body.rnea(self.tree, self.gravity if gravity else None, q, dq, ddq,
+                              self.dof)
+        return ca.Function("rnea", [q, dq, ddq], [tau])
 
     # -- Pinocchio conventions (tests, diagnostics) -------------------------------------------
     def pin_configuration(self, q) -> np.ndarray:
@@ -519,22 +443,6 @@ def _is_in_subtree(tree, k: int, root: int) -> bool:
             return True
         k = tree[k]["parent"]
     return False
-
-
-def _transform_inertia(R, p, m, h, inertia):
-    """A body (mass m, first moment h, inertia about the origin) moved by x -> R x + p."""
-    Rh = ca.mtimes(R, h)
-    eye = ca.DM.eye(3)
-    inertia = (ca.mtimes([R, inertia, R.T]) + m * (ca.dot(p, p) * eye - ca.mtimes(p, p.T))
-               + 2 * ca.dot(p, Rh) * eye - ca.mtimes(p, Rh.T) - ca.mtimes(Rh, p.T))
-    return m, Rh + m * p, inertia
-
-
-def _rotation(axis: np.ndarray, angle) -> ca.SX:
-    """Rodrigues' rotation by ``angle`` about the unit ``axis``: 1 + sin θ K + (1 − cos θ) K²."""
-    x, y, z = (float(a) for a in axis)
-    K = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    return ca.SX.eye(3) + ca.sin(angle) * ca.DM(K) + (1 - ca.cos(angle)) * ca.DM(K @ K)
 
 
 # -- the [robot] table ----------------------------------------------------------------------------
