@@ -182,16 +182,28 @@ class Bundle:
         found = self.load()
         if found is not None:
             return found
+        target = self.target
+        partial = None
         try:
-            _compile(self.funs, self.target, self.settings.cc)
-            result = self._open()
+            target.parent.mkdir(parents=True, exist_ok=True)
+            fd, partial = tempfile.mkstemp(dir=target.parent, suffix=".so.part")
+            os.close(fd)
+            _compile(self.funs, Path(partial), self.settings.cc)
+            # loaded under its own new name: a library this process opened from ``target``
+            # before (a stale one) cannot be handed back by the dynamic loader
+            result = self._open(Path(partial))
+            os.replace(partial, target)
         except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
             return self._fallback(f"compilation failed: {str(exc).splitlines()[0][:200]}")
-        self._record(f"compiled ({self.target.name})")
+        finally:
+            if partial is not None and os.path.exists(partial):
+                os.remove(partial)
+        self._record(f"compiled ({target.name})")
         return result
 
-    def _open(self) -> dict:
-        result = {name: ca.external(name, str(self.target)) for name in self.names}
+    def _open(self, path: Path | None = None) -> dict:
+        path = self.target if path is None else path
+        result = {name: ca.external(name, str(path)) for name in self.names}
         for fun in self.funs:
             _check(fun, result[fun.name()])
         _LOADED.put(self.lib_key, result)
@@ -226,7 +238,6 @@ def _check(fun: ca.Function, ext: ca.Function) -> None:
 
 def _compile(funs, target: Path, cc: str) -> None:
     """One C file per function, compiled in parallel (largest first), linked into ``target``."""
-    target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         files = []
         for f in sorted(funs, key=lambda f: -f.n_instructions()):
@@ -243,17 +254,8 @@ def _compile(funs, target: Path, cc: str) -> None:
 
         with ThreadPoolExecutor(max(1, min(len(files), os.cpu_count() or 1))) as pool:
             objs = list(pool.map(run, files))
-        lib = Path(tmp, "lib.so")
-        subprocess.run([cc, "-shared", *map(str, objs), "-o", str(lib), "-lm"], check=True,
+        subprocess.run([cc, "-shared", *map(str, objs), "-o", str(target), "-lm"], check=True,
                        capture_output=True, timeout=600)
-        fd, partial = tempfile.mkstemp(dir=target.parent, suffix=".so.part")
-        os.close(fd)
-        try:
-            shutil.copyfile(lib, partial)
-            os.replace(partial, target)
-        finally:
-            if os.path.exists(partial):
-                os.remove(partial)
 
 
 # -- the simple interface ------------------------------------------------------------------------

@@ -1,8 +1,11 @@
 """Robots from URDF files (ocp_toolbox.models.urdf) against Pinocchio and the analytic arm.
 
-* The symbolic M(q), ∇V(q) and the motion equations (2) agree with Pinocchio's numerical
-  ``crba``, ``computeGeneralizedGravity`` and ``rnea`` to rounding: the tolerance 1e-10 (relative
-  to the largest entry) is far above the measured 1e-16 .. 1e-14.
+* The symbolic M(q), ∇V(q), the motion equations (2) (our RNEA), their derivatives, the forward
+  dynamics and the cost integrand agree with Pinocchio's numerical ``crba``,
+  ``computeGeneralizedGravity``, ``rnea``, ``computeRNEADerivatives`` and ``aba`` to rounding:
+  the tolerance 1e-12 (relative to the largest entry) is far above the measured 1e-17 .. 9e-15.
+* The Euler-Lagrange form of (10b), built on the RNEA, equals the Euler-Lagrange equations of
+  the invariant cost derived independently from the CRBA's M(q) (measured 5e-14, bound 1e-10).
 * ``studies/robots/two_link_arm.urdf`` is the paper's two-link arm: the same equations, hence the
   same discrete solution and PI as two_link.toml to solver tolerance (1e-8 asked; measured
   < 1e-12).
@@ -104,7 +107,9 @@ def _sym(m):
 
 @pytest.mark.parametrize("name", list(MODELS))
 def test_dynamics_agree_with_pinocchio(name, tmp_path):
-    """M = crba, ∇V = computeGeneralizedGravity, (2) = rnea at random states."""
+    """M = crba, ∇V = computeGeneralizedGravity, (2) = rnea (our RNEA), ∂(2)/∂(q, q̇, q̈) =
+    computeRNEADerivatives, the forward dynamics = aba and γ = ½ uᵀ M⁻¹ u at random states, to
+    1e-12 relative to the largest entry (measured: 1e-17 .. 9e-15, rounding)."""
     model = MODELS[name](tmp_path)
     model.check()
     oc = optimality_conditions(model)
@@ -112,20 +117,64 @@ def test_dynamics_agree_with_pinocchio(name, tmp_path):
     data = pm.createData()
     rng = np.random.default_rng(0)
     n = model.dof
-    err = {"crba": 0.0, "gravity": 0.0, "rnea": 0.0}
+    err = dict.fromkeys(("crba", "gravity", "rnea", "d/dq", "d/dv", "d/da", "aba", "cost"), 0.0)
     for _ in range(20):
         q = rng.uniform(-np.pi, np.pi, n)
-        v, a = rng.normal(size=(2, n)) * 2
-        qp = model.pin_configuration(q)
+        v, a, u = rng.normal(size=(3, n)) * 2
+        qp, vp, ap = model.pin_configuration(q), model.pin_velocity(v), model.pin_velocity(a)
         m_pin = model.from_pin_matrix(_sym(pin.crba(pm, data, qp)))
         g_pin = model.from_pin_vector(pin.computeGeneralizedGravity(pm, data, qp))
-        tau = model.from_pin_vector(pin.rnea(pm, data, qp, model.pin_velocity(v),
-                                             model.pin_velocity(a)))
-        for key, ours, ref in (("crba", np.array(oc.mass_matrix(q)), m_pin),
-                               ("gravity", np.array(oc.gravity(q)).ravel(), g_pin),
-                               ("rnea", np.array(oc.inverse_dynamics(q, v, a)).ravel(), tau)):
+        tau = model.from_pin_vector(pin.rnea(pm, data, qp, vp, ap))
+        dq_pin, dv_pin, da_pin = (model.from_pin_matrix(d) for d in
+                                  pin.computeRNEADerivatives(pm, data, qp, vp, ap))
+        acc = model.from_pin_vector(pin.aba(pm, data, qp, vp, model.pin_velocity(u)))
+        z = np.r_[q, v, a, u, np.zeros(2 * n)]
+        jac = np.array(oc.motion_jacobian(z)[1])
+        cost = 0.5 * u @ np.linalg.solve(m_pin, u)
+        for key, ours, ref in (
+                ("crba", np.array(oc.mass_matrix(q)), m_pin),
+                ("gravity", np.array(oc.gravity(q)).ravel(), g_pin),
+                ("rnea", np.array(oc.inverse_dynamics(q, v, a)).ravel(), tau),
+                ("d/dq", jac[:, :n], dq_pin), ("d/dv", jac[:, n:2 * n], dv_pin),
+                ("d/da", jac[:, 2 * n:3 * n], _sym(da_pin)),
+                ("aba", np.array(oc.forward_dynamics(q, v, u)).ravel(), acc),
+                ("cost", float(oc.cost_integrand(q, u)), cost)):
             err[key] = max(err[key], np.abs(ours - ref).max() / max(1.0, np.abs(ref).max()))
-    assert max(err.values()) < 1e-10, err
+    assert max(err.values()) < 1e-12, err
+
+
+@pytest.mark.parametrize("name", ["ur5_reduced", "mixed", "ur5"])
+def test_euler_lagrange_form_is_the_euler_lagrange_equation_of_the_cost(name, tmp_path):
+    """The Euler-Lagrange form of (10b), built on the RNEA, against an independent route: the
+    Euler-Lagrange equations (7) of γ = ½ f M⁻¹ f by AD on a 4-jet of q, with f = M q̈ +
+    ∂(M q̇)/∂q q̇ − ½ ∇(q̇ᵀ M q̇) + ∇V from the CRBA's M(q) and V(q) (no RNEA). Agreement to
+    1e-10 relative to the largest term (measured: up to 5e-14; the 4-jet route differentiates
+    M(q) four times, so its rounding is the larger)."""
+    import casadi as ca
+    from ocp_toolbox.equations import coriolis_term
+    model = MODELS[name](tmp_path)
+    n = model.dof
+    Q = [ca.SX.sym(f"q{k}", n) for k in range(5)]
+
+    def D(expr):
+        return sum(ca.jtimes(expr, Q[k], Q[k + 1]) for k in range(4))
+
+    M, V = model.mass_matrix(Q[0]), model.potential(Q[0])
+    f = M @ Q[2] + coriolis_term(M, Q[0], Q[1]) + ca.gradient(V, Q[0])
+    gamma = 0.5 * ca.dot(f, ca.solve(M, f))
+    el = D(D(ca.gradient(gamma, Q[2]))) - D(ca.gradient(gamma, Q[1])) + ca.gradient(gamma, Q[0])
+    du = D(f)
+    route = ca.Function("el", Q, [el, f, du, D(du)])
+    oc = OptimalityConditions(model, "euler_lagrange")
+    assert oc.recursive
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        jet = list(rng.normal(size=(5, n)))
+        el_v, u, du_v, ddu = (np.array(x).ravel() for x in route(*jet))
+        r = np.array(oc.residual(np.concatenate(jet[:3] + [u, du_v, ddu]))).ravel()
+        scale = max(1.0, np.abs(el_v).max(), np.abs(ddu).max())
+        assert np.abs(r[:n]).max() < 1e-12 * max(1.0, np.abs(u).max())
+        assert np.abs(r[n:] - el_v).max() < 1e-10 * scale
 
 
 @pytest.mark.parametrize("name", ["ur5_reduced", "mixed"])
