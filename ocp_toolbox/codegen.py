@@ -18,15 +18,17 @@ Cache key
     written to a temporary file and renamed into place, so concurrent workers are safe.
 
 When compilation is off (``OCP_TOOLBOX_JIT=0``), no compiler is found, compilation fails, or
-the bundle is larger than ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (default 200 000) CasADi
+the bundle is larger than ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (default 100 000) CasADi
 instructions, the original (interpreted) functions are used; results are identical, only
 slower. :func:`status` says what happened to each function of a bundle.
 
-Compiler flags: ``-O1``. On the 6-joint UR5's point Jacobian (36 000 instructions) gcc 12 takes
-1 s at ``-O0``, 12-15 s at ``-O1`` and 25 s at ``-O2``; the code runs 2.1 times faster at
-``-O1`` than at ``-O0`` and no faster at ``-O2`` (``studies/dof_scaling.py --jit`` measures
-the build). gcc's time is spent in register allocation and grows a little faster than the
-size, so the limit above keeps a bundle's build to about a minute on one core.
+Compiler flags: ``-O1``. For the 6-joint UR5's point Jacobian (36 069 instructions) gcc 12
+took 2 s at ``-O0`` and 15-22 s at ``-O1`` or ``-O2``; the ``-O1`` code evaluated 2-3 times
+faster than the ``-O0`` code and as fast as the ``-O2`` code, as on the 3-joint arm
+(``python studies/dof_scaling.py --flags`` measures it). gcc's time goes to register
+allocation and grows a little faster than a function's size (about 0.4 ms per instruction at
+10⁵), so the default limit keeps a build near a minute; the UR5's whole bundle (45 529
+instructions) builds in 16-19 s, the 3-joint arm's in 3 s (``--speed``).
 
 Environment
     ``OCP_TOOLBOX_JIT`` (``1``/``0``, ``on``/``off``, ``true``/``false``, ``yes``/``no``),
@@ -54,7 +56,7 @@ __all__ = ["Bundle", "compiled", "compiled_bundle", "status", "last_status", "ca
            "compiler", "jit_enabled", "settings", "FLAGS"]
 
 FLAGS = ("-O1", "-fPIC")
-DEFAULT_MAX_INSTRUCTIONS = 200_000
+DEFAULT_MAX_INSTRUCTIONS = 100_000
 _ON, _OFF = ("1", "true", "on", "yes"), ("0", "false", "off", "no")
 
 #: loaded libraries, by the library's key: {name: external Function}

@@ -29,10 +29,29 @@ The control equations come in two equivalent forms:
 
 ``form="auto"`` takes ``"covariant"`` for n ≤ 3 without friction and ``"euler_lagrange"``
 otherwise.
+
+Method (Euler–Lagrange form)
+    Since f is affine in q̈ with ∂f/∂q̈ = M, the scalar Φ = wᵀ f(q, q̇, q̈ − w/2) (w held fixed)
+    has ∂Φ/∂q = wᵀ ∂f/∂q − ½ wᵀ (∂M/∂q) w and ∂Φ/∂q̇ = wᵀ ∂f/∂q̇ =: P, so one reverse sweep
+    of Φ gives both; dP/dt is one forward sweep along (q̇, q̈, ẇ), with
+    ẇ = M⁻¹(u̇ − Ṁ w). When the model has a recursive inverse dynamics (URDF robots:
+    :meth:`~ocp_toolbox.models.urdf.UrdfModel.inverse_dynamics`, the RNEA), f is that
+    recursion, M(q) a = f(q, 0, a) without gravity, and the solves with M use one symbolic
+    LDLᵀ factorization of the CRBA's M(q): nothing differentiates M(q) itself, and the graph
+    grows about linearly with n. For the 6-joint UR5 the point residual has 4 333 CasADi
+    instructions and its Jacobian 36 069 (M(q)-based: 15 650 and 94 444; covariant: 82 430
+    and 428 222); ``studies/dof_scaling.py`` measures them. The analytic arms keep f from
+    M(q) and V(q) by AD and CasADi's solve, so their expressions (and golden PIs) are those of
+    earlier versions.
+
+Caching
+    :func:`optimality_conditions` keeps one instance per content digest (the model's key, the
+    form, and the source of the code that builds the equations) in :mod:`ocp_toolbox.cache`.
+    The functions of :data:`OptimalityConditions.HOT` are compiled together
+    (:mod:`ocp_toolbox.codegen`), found on disk by the same digest.
 """
 from __future__ import annotations
 
-import functools
 import inspect
 import threading
 import time
@@ -414,9 +433,13 @@ _CACHE = cache("optimality_conditions", maxsize=32)
 _SOURCES = (__file__, geometry_module.__file__, rigid_body.__file__)
 
 
-@functools.lru_cache(maxsize=None)
+#: digests of source files, by their paths (read once per process: the code in use)
+_SOURCE_DIGESTS = cache("equations.source digests", maxsize=None)
+
+
 def _source_digest(paths: tuple[str, ...]) -> str:
-    return digest(*[Path(p).read_bytes() if p and Path(p).is_file() else p for p in paths])
+    return _SOURCE_DIGESTS.get(paths, lambda: digest(
+        *[Path(p).read_bytes() if p and Path(p).is_file() else p for p in paths]))
 
 
 def _key(model: RobotModel, form: str) -> str:
