@@ -37,11 +37,13 @@ Environment
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
-from concurrent.futures import ThreadPoolExecutor
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -184,23 +186,18 @@ class Bundle:
         found = self.load()
         if found is not None:
             return found
-        target = self.target
-        partial = None
+        work = None
         try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            fd, partial = tempfile.mkstemp(dir=target.parent, suffix=".so.part")
-            os.close(fd)
-            _compile(self.funs, Path(partial), self.settings.cc)
-            # loaded under its own new name: a library this process opened from ``target``
-            # before (a stale one) cannot be handed back by the dynamic loader
-            result = self._open(Path(partial))
-            os.replace(partial, target)
+            work = _compile(self.funs, self.target, self.settings.cc)
+            # loaded under the build's own name: a library this process opened from the
+            # target's name before (a stale one) cannot be handed back by the dynamic loader
+            result = self._open(work / "lib.so")
         except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
             return self._fallback(f"compilation failed: {str(exc).splitlines()[0][:200]}")
         finally:
-            if partial is not None and os.path.exists(partial):
-                os.remove(partial)
-        self._record(f"compiled ({target.name})")
+            if work is not None:
+                shutil.rmtree(work, ignore_errors=True)
+        self._record(f"compiled ({self.target.name})")
         return result
 
     def _open(self, path: Path | None = None) -> dict:
@@ -238,26 +235,66 @@ def _check(fun: ca.Function, ext: ca.Function) -> None:
             raise RuntimeError(f"{fun.name()}: the cached library computes other values")
 
 
-def _compile(funs, target: Path, cc: str) -> None:
-    """One C file per function, compiled in parallel (largest first), linked into ``target``."""
-    with tempfile.TemporaryDirectory() as tmp:
-        files = []
-        for f in sorted(funs, key=lambda f: -f.n_instructions()):
-            gen = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
-            gen.add(f)
-            gen.generate(tmp + os.sep)
-            files.append(Path(tmp, f"{f.name()}.c"))
+#: the compilation job, a process of its own: it outlives the process that started it (a CLI
+#: run ends long before a large bundle is compiled), installs the library atomically, and
+#: leaves the build directory to that process while it lives (argv: a JSON spec)
+_JOB = """
+import json, os, shutil, subprocess, sys
+from concurrent.futures import ThreadPoolExecutor
+spec = json.loads(sys.argv[1])
+work, cc, flags = spec["work"], spec["cc"], spec["flags"]
 
-        def run(src: Path) -> Path:
-            obj = src.with_suffix(".o")
-            subprocess.run([cc, *FLAGS, "-c", str(src), "-o", str(obj)], check=True,
-                           capture_output=True, timeout=1800)
-            return obj
+def run(src):
+    obj = src[:-2] + ".o"
+    subprocess.run([cc, *flags, "-c", src, "-o", obj], check=True, capture_output=True)
+    return obj
 
-        with ThreadPoolExecutor(max(1, min(len(files), os.cpu_count() or 1))) as pool:
-            objs = list(pool.map(run, files))
-        subprocess.run([cc, "-shared", *map(str, objs), "-o", str(target), "-lm"], check=True,
-                       capture_output=True, timeout=600)
+try:
+    with ThreadPoolExecutor(spec["jobs"]) as pool:
+        objs = list(pool.map(run, spec["sources"]))
+    lib = os.path.join(work, "lib.so")
+    subprocess.run([cc, "-shared", *objs, "-o", lib, "-lm"], check=True, capture_output=True)
+    part = os.path.join(work, "target.part")
+    os.link(lib, part)
+    os.replace(part, spec["target"])
+except subprocess.CalledProcessError as exc:
+    sys.stderr.write((exc.stderr or b"").decode(errors="replace").strip()[-4000:] or str(exc))
+    sys.exit(1)
+finally:
+    if os.getppid() != spec["parent"]:
+        shutil.rmtree(work, ignore_errors=True)
+"""
+_STALE_BUILD_S = 3600.0
+
+
+def _compile(funs, target: Path, cc: str) -> Path:
+    """One C file per function, compiled in parallel (largest first) and linked by a separate
+    process into ``target``; returns the build directory, which holds the library as
+    ``lib.so`` (the caller removes it). Raises OSError or RuntimeError on failure."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    now = time.time()
+    for old in target.parent.glob(".build-*"):      # left by a process that ended mid-build
+        if now - old.stat().st_mtime > _STALE_BUILD_S:
+            shutil.rmtree(old, ignore_errors=True)
+    work = Path(tempfile.mkdtemp(prefix=".build-", dir=target.parent))
+    sources = []
+    for f in sorted(funs, key=lambda f: -f.n_instructions()):
+        gen = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
+        gen.add(f)
+        gen.generate(str(work) + os.sep)
+        sources.append(str(work / f"{f.name()}.c"))
+    spec = {"work": str(work), "cc": cc, "flags": list(FLAGS), "sources": sources,
+            "target": str(target), "jobs": max(1, min(len(sources), os.cpu_count() or 1)),
+            "parent": os.getpid()}
+    job = subprocess.Popen([sys.executable, "-c", _JOB, json.dumps(spec)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                           start_new_session=True)
+    _, err = job.communicate()
+    if job.returncode != 0:
+        lines = err.decode(errors="replace").strip().splitlines()
+        why = [ln for ln in lines if "error" in ln.lower()] or lines[-1:]
+        raise RuntimeError(why[0] if why else f"the compiler job failed ({job.returncode})")
+    return work
 
 
 # -- the simple interface ------------------------------------------------------------------------
