@@ -37,10 +37,11 @@ Method (Euler–Lagrange form)
     ẇ = M⁻¹(u̇ − Ṁ w). When the model has a recursive inverse dynamics (URDF robots:
     :meth:`~ocp_toolbox.models.urdf.UrdfModel.inverse_dynamics`, the RNEA), f is that
     recursion, M(q) a = f(q, 0, a) without gravity, and the solves with M use one symbolic
-    LDLᵀ factorization of the CRBA's M(q): nothing differentiates M(q) itself, and the graph
-    grows about linearly with n. For the 6-joint UR5 the point residual has 4 333 CasADi
-    instructions and its Jacobian 36 069 (M(q)-based: 15 650 and 94 444; covariant: 82 430
-    and 428 222); ``studies/dof_scaling.py`` measures them. The analytic arms keep f from
+    LDLᵀ factorization of the CRBA's M(q): nothing differentiates M(q) itself, and the
+    residual's graph grows about linearly with n (its Jacobian, 2n reverse sweeps of it, about
+    quadratically). For the 6-joint UR5 the point residual has 4 333 CasADi
+    instructions and its Jacobian 36 069, against 81 804 and 425 011 in the covariant form
+    (``studies/dof_scaling.py`` measures them). The analytic arms keep f from
     M(q) and V(q) by AD and CasADi's solve, so their expressions (and golden PIs) are those of
     earlier versions.
 

@@ -79,7 +79,8 @@ SPEED_COLUMNS = ("case", "n", "form", "nodes", "T", "status", "niter", "pi", "re
                  "t_solve_median_s", "t_solve_min_s", "t_newton_median_s", "t_first_s",
                  "t_build_empty_cache_s", "compile_s", "t_first_disk_cache_s",
                  "t_interpreted_median_s", "t_interpreted_newton_median_s",
-                 "jacobian_instructions", "jit", "jit_disk", "load_1min_before",
+                 "jacobian_instructions", "bundle_instructions", "jit", "jit_disk",
+                 "load_1min_before",
                  "load_1min_after")
 
 
@@ -185,6 +186,7 @@ def speed_worker(case: str, mode: str, nodes: int, T: float, repeats: int) -> di
                 "pi": sol.pi, "repeats": repeats, "t_solve_median_s": statistics.median(walls),
                 "t_solve_min_s": min(walls), "t_newton_median_s": statistics.median(newton),
                 "jacobian_instructions": oc.residual_jacobian.n_instructions(),
+                "bundle_instructions": sum(getattr(oc, h).n_instructions() for h in oc.HOT),
                 "jit": sol.info.get("jit")})
     return row
 

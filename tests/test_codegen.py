@@ -175,8 +175,8 @@ def test_two_threads_evaluate_one_model():
 
 def test_urdf_equations_are_smaller_than_the_tensor_form():
     """The 6-joint UR5's point Jacobian with the RNEA-based Euler-Lagrange form: what the
-    compile-time budget and the interpreted speed rest on (measured 36 069 instructions; the
-    M(q)-based form had 94 444, the covariant 428 222)."""
+    compile-time budget and the interpreted speed rest on (measured 36 069 instructions, the
+    covariant form 425 011: ``python studies/dof_scaling.py --cases ur5``)."""
     pytest.importorskip("pinocchio")
     p = ot.load_problem(PROBLEMS / "ur5.toml")
     oc = optimality_conditions(p.model)
