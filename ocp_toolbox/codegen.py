@@ -31,7 +31,7 @@ allocation and grows a little faster than a function's size (about 0.4 ms per in
 instructions) builds in 16-19 s, the 3-joint arm's in 3 s (``--speed``).
 
 Environment
-    ``OCP_TOOLBOX_JIT`` (``1``/``0``, ``on``/``off``, ``true``/``false``, ``yes``/``no``),
+    ``OCP_TOOLBOX_JIT`` (``1``/``0``, ``true``/``false``, ``yes``/``no``, ``on``/``off``),
     ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (an integer >= 0), ``OCP_TOOLBOX_CACHE`` (a directory),
     ``CC`` (the compiler). A value that cannot be read is an InputError naming the variable.
 """
@@ -59,7 +59,7 @@ __all__ = ["Bundle", "compiled", "compiled_bundle", "status", "last_status", "ca
 
 FLAGS = ("-O1", "-fPIC")
 DEFAULT_MAX_INSTRUCTIONS = 100_000
-_ON, _OFF = ("1", "true", "on", "yes"), ("0", "false", "off", "no")
+_ON, _OFF = ("1", "true", "yes", "on"), ("0", "false", "no", "off")   # as validate.env_flag
 
 #: loaded libraries, by the library's key: {name: external Function}
 _LOADED = cache("codegen.loaded", maxsize=None)

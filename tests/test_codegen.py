@@ -122,7 +122,7 @@ def test_instruction_limit_and_off_switch(cache_dir, monkeypatch):
     ("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", "lots", "expected an integer, got 'lots'"),
     ("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", "1e5", "expected an integer, got '1e5'"),
     ("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", "-1", "expected a number >= 0"),
-    ("OCP_TOOLBOX_JIT", "maybe", "expected one of 1, true, on, yes, 0, false, off, no"),
+    ("OCP_TOOLBOX_JIT", "maybe", "expected one of 1, true, yes, on, 0, false, no, off"),
 ])
 def test_bad_environment_variable(var, value, expected, cache_dir, monkeypatch, capsys):
     """Read when compiled code is first asked for; an InputError names the variable."""
