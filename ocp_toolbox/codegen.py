@@ -57,7 +57,9 @@ from .validate import env_number
 __all__ = ["Bundle", "compiled", "compiled_bundle", "status", "last_status", "cache_dir",
            "compiler", "jit_enabled", "settings", "FLAGS"]
 
-FLAGS = ("-O1", "-fPIC")
+#: no fused multiply-add contraction (gcc's default where the target has FMA, e.g. aarch64):
+#: the compiled code rounds operation by operation, as the interpreter's instructions do
+FLAGS = ("-O1", "-ffp-contract=off", "-fPIC")
 DEFAULT_MAX_INSTRUCTIONS = 100_000
 _ON, _OFF = ("1", "true", "yes", "on"), ("0", "false", "no", "off")   # as validate.env_flag
 
