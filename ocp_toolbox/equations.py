@@ -34,16 +34,18 @@ Method (Euler–Lagrange form)
     Since f is affine in q̈ with ∂f/∂q̈ = M, the scalar Φ = wᵀ f(q, q̇, q̈ − w/2) (w held fixed)
     has ∂Φ/∂q = wᵀ ∂f/∂q − ½ wᵀ (∂M/∂q) w and ∂Φ/∂q̇ = wᵀ ∂f/∂q̇ =: P, so one reverse sweep
     of Φ gives both; dP/dt is one forward sweep along (q̇, q̈, ẇ), with
-    ẇ = M⁻¹(u̇ − Ṁ w). When the model has a recursive inverse dynamics (URDF robots:
+    ẇ = M⁻¹(u̇ − Ṁ w). When the model has a recursive inverse dynamics, a method
+    ``inverse_dynamics(q, q̇, q̈, gravity=True)`` giving M q̈ + Γ q̇ q̇ + ∇V (without ∇V when
+    ``gravity`` is False) that agrees with its ``mass_matrix`` and ``potential`` (URDF robots:
     :meth:`~ocp_toolbox.models.urdf.UrdfModel.inverse_dynamics`, the RNEA), f is that
-    recursion, M(q) a = f(q, 0, a) without gravity, and the solves with M use one symbolic
-    LDLᵀ factorization of the CRBA's M(q): nothing differentiates M(q) itself, and the
-    residual's graph grows about linearly with n (its Jacobian, 2n reverse sweeps of it, about
-    quadratically). For the 6-joint UR5 the point residual has 4 333 CasADi
+    recursion (in both forms), M(q) a = f(q, 0, a) without gravity, and the solves with M use
+    one symbolic LDLᵀ factorization of M(q) (the CRBA's): nothing differentiates M(q) itself,
+    and the residual's graph grows about linearly with n (its Jacobian, 2n reverse sweeps of
+    it, about quadratically). For the 6-joint UR5 the point residual has 4 333 CasADi
     instructions and its Jacobian 36 069, against 81 804 and 425 011 in the covariant form
-    (``studies/dof_scaling.py`` measures them). The analytic arms keep f from
-    M(q) and V(q) by AD and CasADi's solve, so their expressions (and golden PIs) are those of
-    earlier versions.
+    (``studies/dof_scaling.py`` measures them). The analytic arms keep f from M(q) and V(q)
+    by AD and CasADi's solve, so their expressions (and golden PIs) are those of earlier
+    versions.
 
 Caching
     :func:`optimality_conditions` keeps one instance per content digest (the model's key, the
