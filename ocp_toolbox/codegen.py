@@ -248,19 +248,27 @@ work, cc, flags = spec["work"], spec["cc"], spec["flags"]
 
 def run(src):
     obj = src[:-2] + ".o"
-    subprocess.run([cc, *flags, "-c", src, "-o", obj], check=True, capture_output=True)
+    subprocess.run([cc, *flags, "-c", src, "-o", obj], check=True, capture_output=True,
+                   timeout=1800)
     return obj
 
 try:
     with ThreadPoolExecutor(spec["jobs"]) as pool:
         objs = list(pool.map(run, spec["sources"]))
     lib = os.path.join(work, "lib.so")
-    subprocess.run([cc, "-shared", *objs, "-o", lib, "-lm"], check=True, capture_output=True)
+    subprocess.run([cc, "-shared", *objs, "-o", lib, "-lm"], check=True, capture_output=True,
+                   timeout=600)
     part = os.path.join(work, "target.part")
-    os.link(lib, part)
+    try:
+        os.link(lib, part)
+    except OSError:              # a file system without hard links
+        shutil.copyfile(lib, part)
     os.replace(part, spec["target"])
 except subprocess.CalledProcessError as exc:
     sys.stderr.write((exc.stderr or b"").decode(errors="replace").strip()[-4000:] or str(exc))
+    sys.exit(1)
+except subprocess.TimeoutExpired as exc:
+    sys.stderr.write(f"error: {exc}")
     sys.exit(1)
 finally:
     if os.getppid() != spec["parent"]:
