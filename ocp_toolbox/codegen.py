@@ -284,9 +284,21 @@ def _compile(funs, target: Path, cc: str) -> Path:
     target.parent.mkdir(parents=True, exist_ok=True)
     now = time.time()
     for old in target.parent.glob(".build-*"):      # left by a process that ended mid-build
-        if now - old.stat().st_mtime > _STALE_BUILD_S:
-            shutil.rmtree(old, ignore_errors=True)
+        try:
+            if now - old.stat().st_mtime > _STALE_BUILD_S:
+                shutil.rmtree(old, ignore_errors=True)
+        except OSError:                               # removed meanwhile by another process
+            pass
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=target.parent))
+    try:
+        _run_job(funs, work, target, cc)
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
+    return work
+
+
+def _run_job(funs, work: Path, target: Path, cc: str) -> None:
     sources = []
     for f in sorted(funs, key=lambda f: -f.n_instructions()):
         gen = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
@@ -304,7 +316,6 @@ def _compile(funs, target: Path, cc: str) -> Path:
         lines = err.decode(errors="replace").strip().splitlines()
         why = [ln for ln in lines if "error" in ln.lower()] or lines[-1:]
         raise RuntimeError(why[0] if why else f"the compiler job failed ({job.returncode})")
-    return work
 
 
 # -- the simple interface ------------------------------------------------------------------------

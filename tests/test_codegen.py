@@ -7,6 +7,7 @@
 * A bad ``OCP_TOOLBOX_JIT*`` variable is one line naming the variable, exit status 2 (issue 16).
 * One model's equations serve several threads at once.
 """
+import shutil
 import sys
 import threading
 
@@ -105,6 +106,18 @@ def test_a_library_that_computes_other_values_is_not_used(cache_dir):
     assert codegen.status(right.key, "residual").startswith("compiled (")
     z = np.random.default_rng(1).normal(size=12)
     assert np.array_equal(np.array(out["residual"](z)), np.array(right.residual(z)))
+
+
+@pytest.mark.skipif(shutil.which("false") is None, reason="no 'false' program")
+def test_a_failing_compiler_leaves_the_interpreter(cache_dir, monkeypatch):
+    """Compilation fails: the interpreted functions, the reason in the status, nothing left in
+    the cache directory."""
+    monkeypatch.setenv("CC", shutil.which("false"))
+    oc = OptimalityConditions(_arm(8))
+    out = codegen.Bundle([oc.residual], oc.key).build()
+    assert out["residual"] is oc.residual
+    assert codegen.status(oc.key, "residual").startswith("interpreted (compilation failed: ")
+    assert not list(cache_dir.iterdir())
 
 
 def test_instruction_limit_and_off_switch(cache_dir, monkeypatch):
