@@ -150,21 +150,10 @@ def test_euler_lagrange_form_is_the_euler_lagrange_equation_of_the_cost(name, tm
     ∂(M q̇)/∂q q̇ − ½ ∇(q̇ᵀ M q̇) + ∇V from the CRBA's M(q) and V(q) (no RNEA). Agreement to
     1e-10 relative to the largest term (measured: up to 5e-14; the 4-jet route differentiates
     M(q) four times, so its rounding is the larger)."""
-    import casadi as ca
-    from ocp_toolbox.equations import coriolis_term
+    from test_geometry import euler_lagrange_of_cost
     model = MODELS[name](tmp_path)
     n = model.dof
-    Q = [ca.SX.sym(f"q{k}", n) for k in range(5)]
-
-    def D(expr):
-        return sum(ca.jtimes(expr, Q[k], Q[k + 1]) for k in range(4))
-
-    M, V = model.mass_matrix(Q[0]), model.potential(Q[0])
-    f = M @ Q[2] + coriolis_term(M, Q[0], Q[1]) + ca.gradient(V, Q[0])
-    gamma = 0.5 * ca.dot(f, ca.solve(M, f))
-    el = D(D(ca.gradient(gamma, Q[2]))) - D(ca.gradient(gamma, Q[1])) + ca.gradient(gamma, Q[0])
-    du = D(f)
-    route = ca.Function("el", Q, [el, f, du, D(du)])
+    route = euler_lagrange_of_cost(model)
     oc = OptimalityConditions(model, "euler_lagrange")
     assert oc.recursive
     rng = np.random.default_rng(7)
