@@ -204,7 +204,7 @@ def check_environment() -> None:
     limits()
     large_allowed()
     env_flag("OCP_TOOLBOX_JIT", True)
-    env_number("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", 50000, int, minimum=0)
+    env_number("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", 100_000, int, minimum=0)
     cache = os.environ.get("OCP_TOOLBOX_CACHE", "")
     if cache:
         try:

@@ -185,7 +185,7 @@ class HermiteFE(Backend):
 
     @property
     def jit_status(self) -> str:
-        return codegen.last_status(self._rj_name) if self.jit else "off"
+        return self.oc.jit_status(self._rj_name) if self.jit else "off"
 
     @contextmanager
     def workspace(self, T: float, linear_solver: str = "banded"):
