@@ -61,7 +61,7 @@ def test_pendulum_period(pendulum):
 
 
 def test_max_iterations_reports_non_convergence(two_link):
-    sol = ot.solve(two_link, backend="chfe", nodes=60, max_iterations=1)
+    sol = ot.solve(two_link, backend="chfe", nodes=60, max_iterations=1, globalization="none")
     assert not sol.converged
     assert sol.status == 1 and sol.status_name == "max_iterations"
     assert "maximum number of iterations" in sol.message

@@ -149,7 +149,8 @@ def test_warm_start_at_T1_needs_fewer_iterations(two_link, two_link_T1):
 # -- failures are results -------------------------------------------------------------------------
 def test_single_shooting_fails_honestly_through_the_cli(capsys):
     code = cli.main(["solve", str(PROBLEMS / "two_link.toml"), "--backend", BACKEND,
-                     "--set", f"boundary.T={T_SINGLE_FAILS}", "--json"])
+                     "--set", f"boundary.T={T_SINGLE_FAILS}",
+                     "--set", "solver.indirect-shooting.globalization=none", "--json"])
     out = json.loads(capsys.readouterr().out)
     assert code == 1
     assert out["converged"] is False and out["pi"] is None and out["status_code"] != 0
@@ -158,7 +159,8 @@ def test_single_shooting_fails_honestly_through_the_cli(capsys):
 
 
 def test_non_convergence_is_reported_with_history(two_link):
-    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, max_iterations=5)
+    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, max_iterations=5,
+                   globalization="none")
     assert sol.status == 1 and not sol.converged
     assert sol.niter == 5 and len(sol.history) == 5
     assert "after 5 Newton iterations" in sol.message
@@ -169,7 +171,8 @@ def test_non_convergence_is_reported_with_history(two_link):
 def test_full_newton_steps_blow_up_and_say_so(two_link):
     # measured: undamped single shooting first fails at T = 2.95 s (the paper's NDSolve: 2.8 s)
     # by blowing up; 3.4 s is past the edge (3.2 s converges again, 3.4 … 10 s all fail)
-    sol = ot.solve(two_link.with_horizon(3.4), backend=BACKEND, damping="none")
+    sol = ot.solve(two_link.with_horizon(3.4), backend=BACKEND, damping="none",
+                   globalization="none")
     assert sol.status == 3, sol.message
     assert "blew up" in sol.message and sol.pi is None
 
@@ -188,7 +191,7 @@ def test_cvodes_failure_is_reported_with_its_diagnosis(two_link, capfd):
     # full steps from the cold start: the second iterate is violent enough that CVODES gives
     # up (max_num_steps lowered from 10000 to keep the test short: same failure, earlier t)
     sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, integrator="cvodes",
-                   damping="none", max_num_steps=1000)
+                   damping="none", max_num_steps=1000, globalization="none")
     assert sol.status == 5 and sol.pi is None
     assert "CVODES" in sol.message and " at t = " in sol.message
     # SUNDIALS' report and CasADi's input dump are captured, not printed
@@ -338,7 +341,7 @@ def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
     integrate = tr._integrate
     monkeypatch.setattr(tr, "_integrate", lambda w, p, what, sens, *buffers:
                         calls.append(sens) or integrate(w, p, what, sens, *buffers))
-    sol = tr.solve(two_link)
+    sol = tr.solve(two_link, globalization="none")
     assert sol.converged and all(h["alpha"] == 1.0 for h in sol.history)
     # the first iteration's trial alone integrates the states only (before: every iteration's)
     assert calls.count(False) == 1

@@ -30,6 +30,8 @@ TINY = """
     name = "tiny"
     backends = ["chfe"]
     starts = ["cold"]
+    [options.chfe]
+    globalization = "none"      # the paper's single Newton iteration (auto solves T = 7)
     [[problem]]
     file = "@PROBLEMS@/two_link.toml"
     T = [1.0, 7.0]
@@ -160,6 +162,8 @@ def test_continuation_halves_failed_steps_and_warm_start_adds_its_source(tmp_pat
         name = "warm"
         backends = ["qhfe"]
         starts = ["continuation", "warm:chfe"]
+        [options.qhfe]
+        globalization = "none"      # the paper's iteration, whose 1 s step fails
         [continuation]
         min_step = 0.05
         [[problem]]
@@ -292,7 +296,7 @@ BAD = {
     "nodes rule": ("per_second = 20", "per_secnd = 20", "[problem[0].nodes.per_secnd]",
                    "unknown key"),
     "bad kind": ('name = "tiny"', 'name = "tiny"\nkind = "plot"', "[kind]", "expected one of"),
-    "bad option": ('starts = ["cold"]', 'starts = ["cold"]\n[options.chfe]\ntol = -1',
+    "bad option": ('globalization = "none"', 'globalization = "none"\ntol = -1',
                    "[options.chfe.tol]", "> 0"),
     "no problems": ("[[problem]]", "[[problemz]]", "[problemz]", "unknown key"),
     "warm with nodes sweep": ('starts = ["cold"]', 'starts = ["warm:qhfe"]',

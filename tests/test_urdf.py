@@ -268,7 +268,8 @@ def test_ur5_backends_agree():
     qs = ca.SX.sym("q", 6)
     wrist = ca.Function("wrist", [qs], [p.model.joint_poses(qs)[4][1]])   # wrist_2's origin
     assert min(np.hypot(*np.array(wrist(qk)).ravel()[:2]) for qk in q.T) > 0.1
-    assert not ot.solve(p, backend="chfe", nodes=60, start="linearized").converged
+    assert not ot.solve(p, backend="chfe", nodes=60, start="linearized",
+                        globalization="none").converged
 
 
 def test_double_pendulum_backends_agree():
@@ -278,7 +279,8 @@ def test_double_pendulum_backends_agree():
     pis = {k: s.pi for k, s in sols.items()}
     assert all(abs(v / pis["qhfe"] - 1) < 1e-7 for v in pis.values()), pis
     # as the problem file says, the default start (linearized about the upright q = 0) fails
-    assert not ot.solve(p, backend="chfe", nodes=60, start="linearized").converged
+    assert not ot.solve(p, backend="chfe", nodes=60, start="linearized",
+                        globalization="none").converged
     # the small-oscillation frequencies about the hanging pose quoted in the problem file
     from ocp_toolbox.geometry import Geometry
     geo = Geometry(p.model)

@@ -226,11 +226,17 @@ class Backend(ABC):
             first, self._solved_once = not self._solved_once, True
         sol.build_time_s = self.build_time_s if first else 0.0
         sol.info.setdefault("reused_transcription", not first)
-        if sol.status == 0:
+        return self.enforce_invariant(sol, opts)
+
+    def enforce_invariant(self, sol: Solution, opts) -> Solution:
+        """Status 0 stands only if the boundary values hold to BOUNDARY_TOL and the backend's
+        residual check passes; otherwise status 5 with the reason (idempotent)."""
+        if sol.status == 0 and not sol.info.get("invariant_checked"):
             why = self._invariant(sol, opts)
             if why is not None:
                 sol.status = 5
                 sol.message = f"not converged: {why} (the backend's test said: {sol.message})"
+            sol.info["invariant_checked"] = True
         return sol
 
     def _invariant(self, sol: Solution, opts) -> str | None:

@@ -82,15 +82,18 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from .. import codegen, hermite
+from .. import hermite
 from ..cache import Cache
 from ..equations import optimality_conditions
+from ..minimality import second_variation
 from ..problem import Problem
-from ..solution import Solution
+from ..solution import Certificate, Lazy, Solution
+from . import globalization
 from .base import Backend, Callback, Option
 from .hfe_structure import build_structure
 from .hfe_workspace import HFEWorkspace
-from .newton import StepTest, damping, newton
+from .newton import NewtonFailure, NewtonResult, StepTest, newton
+from .newton import damping as damping_strategy
 from .starts import check_start
 
 _COMMON_OPTIONS = (
@@ -103,8 +106,12 @@ _COMMON_OPTIONS = (
     Option("last_step", "simplified", "'simplified': the last, confirming perturbation reuses the "
            "factorized Newton matrix once the contraction predicts it below tol; 'newton': every "
            "step exact", str, choices=("simplified", "newton")),
-    Option("damping", "none", "'armijo': backtracking on the residual norm; 'none': full steps",
-           str, choices=("none", "armijo")),
+    Option("damping", "none", "'armijo': backtracking on the residual norm; 'none': full steps "
+           "(with globalization = 'auto', the first attempt's)", str, choices=("none", "armijo")),
+    Option("globalization", "auto", "'auto': Newton from the start, then a descent on the effort "
+           "polished by Newton, until the Jacobi test certifies a local minimum "
+           "(ocp_toolbox.backends.globalization); 'none': the paper's single Newton iteration",
+           str, choices=("auto", "none")),
     Option("linear_solver", "banded", "LAPACK banded LU or SuperLU", str,
            choices=("banded", "splu")),
     Option("control_form", "auto", "form of the control equations (10b)", str,
@@ -208,26 +215,43 @@ class HermiteFE(Backend):
 
     # -- solve --------------------------------------------------------------------------------
     def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
+        if opts["globalization"] == "auto" and not self.is_ivp:
+            return globalization.auto(self, problem, opts, start, callback)
+        sol = self.attempt(problem, opts, start, callback=callback)
+        if sol.converged and not self.is_ivp:   # a free motion has no cost to minimize
+            sol.certificate = Lazy(lambda: self.certify(sol))
+        return sol
+
+    def certify(self, sol: Solution) -> Certificate:
+        """The Jacobi test of a converged solution on this transcription's own Hermite space
+        (:func:`ocp_toolbox.minimality.second_variation`)."""
+        st = self.st
+        X = np.stack([sol.nodal[k] for k in ("q", "dq", "ddq")[:st.nf]]).transpose(2, 0, 1)
+        return second_variation(sol.problem, X, st.N, self.degree)
+
+    def attempt(self, problem: Problem, opts, start, *, damping: str | None = None,
+                max_iterations: int | None = None, callback: Callback | None = None,
+                divergence_factor: float | None = None) -> Solution:
+        """One perturbation (Newton) iteration from ``start`` (Algorithm 2), with the options
+        ``opts`` except where the arguments override them."""
         t0 = time.perf_counter()
         st = self.st
         start = check_start(start, problem, self.starts, opts["start"])
         tn = np.linspace(0.0, problem.T, st.N + 1)
         on_step = None if callback is None else (lambda e: callback(dict(e, backend=self.name)))
+        extra = {} if divergence_factor is None else {"divergence_factor": divergence_factor}
         with self.workspace(problem.T, opts["linear_solver"]) as ws, np.errstate(all="ignore"):
             start_kind, result = "", None
             try:
                 x0, start_kind = ws.start(problem, start, tn)
-            except Exception as exc:        # a singular linearized system: a result, not a raise
-                from .newton import NewtonFailure
-                if not isinstance(exc, NewtonFailure):
-                    raise
-                result = _failed(exc)
+            except NewtonFailure as fail:      # a singular linearized system: a result
+                result = NewtonResult(None, fail.status, fail.message, 0, [])
             if result is None:
                 result = newton(ws, x0, StepTest(opts["tol"], "‖Δq‖"),
-                                damping_strategy=damping(opts["damping"]),
-                                max_iterations=opts["max_iterations"],
+                                damping_strategy=damping_strategy(damping or opts["damping"]),
+                                max_iterations=max_iterations or opts["max_iterations"],
                                 simplified_last=opts["last_step"] == "simplified",
-                                callback=on_step, step_word="perturbation step")
+                                callback=on_step, step_word="perturbation step", **extra)
             xs = result.x
             final_res, final_corr = float("nan"), float("nan")
             if xs is not None and np.all(np.isfinite(xs)):
@@ -284,11 +308,6 @@ class HermiteFE(Backend):
         return Solution(backend=self.name, problem=problem, status=status, message=message,
                         niter=niter, nodes=self.nodes, t=tn, q_traj=q_traj, u_traj=u_traj,
                         nodal=nodal, history=history, solve_time_s=solve_time, info=info)
-
-
-def _failed(fail):
-    from .newton import NewtonResult
-    return NewtonResult(None, fail.status, fail.message, 0, [])
 
 
 class CHFE(HermiteFE):

@@ -170,7 +170,11 @@ from ..solution import Solution
 from .base import Backend, Callback, Option
 from .buffers import BufferedCall, call
 from .integrators import rk4_step
-from .newton import NewtonFailure, Point, ResidualTest, damping, newton
+from ..minimality import certify_path
+from ..solution import Certificate, Lazy
+from . import globalization
+from .newton import NewtonFailure, Point, ResidualTest, newton
+from .newton import damping as damping_strategy
 from .starts import boundary_cubic, check_start, torque_along
 
 
@@ -203,6 +207,10 @@ class IndirectShooting(Backend):
         Option("damping", "armijo", "'armijo': backtracking on ½‖R‖²; 'natural': Deuflhard's "
                "natural monotonicity test; 'none': full steps", str,
                choices=("armijo", "natural", "none")),
+        Option("globalization", "auto", "'auto': Newton from the start, then a descent on the "
+               "effort polished by Newton, until the Jacobi test certifies a local minimum "
+               "(ocp_toolbox.backends.globalization); 'none': one Newton iteration", str,
+               choices=("auto", "none")),
         Option("start", "cubic", "initial guess: u(0), u̇(0) from the inverse dynamics along the "
                "boundary cubic, propagated through the segments; 'cubic_states': the cubic at "
                "every segment start; 'zero': u(0) = u̇(0) = 0, propagated", str,
@@ -430,6 +438,24 @@ class IndirectShooting(Backend):
 
     # -- Newton -------------------------------------------------------------------------------
     def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
+        if opts["globalization"] == "auto" and not self.is_ivp:
+            return globalization.auto(self, problem, opts, start, callback)
+        sol = self.attempt(problem, opts, start, callback=callback)
+        if sol.converged and not self.is_ivp:
+            sol.certificate = Lazy(lambda: self.certify(sol))
+        return sol
+
+    @staticmethod
+    def certify(sol: Solution) -> Certificate:
+        """The Jacobi test of a converged solution on a quintic Hermite space through its
+        integrated samples (:func:`ocp_toolbox.minimality.certify_path`)."""
+        return certify_path(sol)
+
+    def attempt(self, problem: Problem, opts, start, *, damping: str | None = None,
+                max_iterations: int | None = None, callback: Callback | None = None,
+                divergence_factor: float | None = None) -> Solution:
+        """One Newton iteration on the shooting equations from ``start``, with the options
+        ``opts`` except where the arguments override them."""
         t0 = time.perf_counter()
         p = self._params(problem)
         if self.is_ivp:
@@ -445,11 +471,13 @@ class IndirectShooting(Backend):
         w, start_kind = self._start(problem, start)
         system = _ShootingSystem(self, p)
         on_step = None if callback is None else (lambda e: callback(dict(e, backend=self.name)))
+        extra = {} if divergence_factor is None else {"divergence_factor": divergence_factor}
         with np.errstate(all="ignore"):
             result = newton(system, w, ResidualTest(opts["tol"], "max|R|"),
-                            damping_strategy=damping(opts["damping"]),
-                            max_iterations=opts["max_iterations"], callback=on_step,
-                            step_word="Newton iteration", extras=system.extras)
+                            damping_strategy=damping_strategy(damping or opts["damping"]),
+                            max_iterations=max_iterations or opts["max_iterations"],
+                            callback=on_step, step_word="Newton iteration",
+                            extras=system.extras, **extra)
         last = result.point             # the last iterate, integrated with its Jacobian
         R = last.F if last is not None else None
         iters = _iterations(result.niter)

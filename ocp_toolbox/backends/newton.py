@@ -234,7 +234,8 @@ def _plural(k: int, word: str) -> str:
 def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | None = None,
            max_iterations: int = 50, simplified_last: bool = False,
            callback: Callable[[dict], None] | None = None, step_word: str = "Newton step",
-           extras: Callable[[Point], dict] | None = None) -> NewtonResult:
+           extras: Callable[[Point], dict] | None = None,
+           divergence_factor: float = DIVERGENCE_FACTOR) -> NewtonResult:
     """Newton's method on ``system`` from ``x0`` until ``test`` holds.
 
     The stopping test of a :class:`StepTest` applies to the undamped correction ‖Δx‖ (a short
@@ -243,9 +244,11 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
     tol (‖Δ_k‖² < tol ‖Δ_k−1‖), that step is first tried as the simplified correction
     −J(x_k−1)⁻¹F(x_k) with the factors already computed; it is taken, and ends the iteration,
     only if its norm is below tol, else the exact step follows (Deuflhard 2004, Sec. 2.1).
-    ``extras(point)`` adds entries to each history record."""
+    ``extras(point)`` adds entries to each history record; a step above ``divergence_factor``
+    times max(1, the first step) ends the iteration as diverged (status 3)."""
     strategy = damping_strategy or FullStep()
-    run = _Run(system, test, history=[], callback=callback, step_word=step_word)
+    run = _Run(system, test, history=[], callback=callback, step_word=step_word,
+               divergence_factor=divergence_factor)
     x = np.asarray(x0, dtype=float)
     ready, point = None, None
     prev, try_simplified = None, False
@@ -302,6 +305,7 @@ class _Run:
     history: list
     callback: Any
     step_word: str
+    divergence_factor: float = DIVERGENCE_FACTOR
     niter: int = 0
     first_step: float | None = None
     smallest: float = math.inf
@@ -314,7 +318,7 @@ class _Run:
         if self.first_step is None:
             self.first_step = step
         self.smallest = min(self.smallest, step)
-        if step > DIVERGENCE_FACTOR * max(1.0, self.first_step):
+        if step > self.divergence_factor * max(1.0, self.first_step):
             raise NewtonFailure(3, f"the iteration diverged: the step norm grew to {step:.3e} "
                                    f"at iteration {self.niter} (first step "
                                    f"{self.first_step:.3e})")

@@ -94,3 +94,51 @@ def torque_along(oc, path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     q, dq, ddq, dddq = path
     u, du = inverse_dynamics_jet(oc).map(q.shape[1])(q, dq, ddq, dddq)
     return np.asarray(u, dtype=float), np.asarray(du, dtype=float)
+
+
+def inverse_dynamics_jet2(oc):
+    """(q, q̇, q̈, q⃛, q⁗) -> (u, u̇, ü) of ``oc``'s model: the torque along a path and its first
+    two time derivatives, by AD (cached per model)."""
+    import casadi as ca
+
+    def build():
+        n = oc.n
+        q, dq, ddq, d3q, d4q = (ca.SX.sym(s, n) for s in ("q", "dq", "ddq", "d3q", "d4q"))
+        u = oc.inverse_dynamics(q, dq, ddq)
+        x, dx, ddx = ca.vertcat(q, dq, ddq), ca.vertcat(dq, ddq, d3q), ca.vertcat(ddq, d3q, d4q)
+        du = ca.jtimes(u, x, dx)
+        ddu = ca.jtimes(du, x, dx) + ca.jtimes(du, dx, ddx)
+        return ca.Function("inverse_dynamics_jet2", [q, dq, ddq, d3q, d4q], [u, du, ddu])
+    return _JETS.get((oc.model.key, oc.form, "jet2"), build)
+
+
+class TorqueOfPath:
+    """The trajectory u(t) = f(q(t)) of a path (a callable ``(t, nu)`` like the backends'): u,
+    u̇ and ü of the inverse dynamics (2) along a Hermite path with derivatives up to the
+    fourth (a quintic :class:`~ocp_toolbox.hermite.HermiteInterpolant`)."""
+
+    def __init__(self, oc, path):
+        self.oc, self.path = oc, path
+
+    def __call__(self, t, nu: int = 0) -> np.ndarray:
+        return self.derivatives(t, (nu,))[0]
+
+    def derivatives(self, t, nus=(0, 1, 2)) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        jets = self.path.derivatives(t, (0, 1, 2, 3, 4))
+        u = inverse_dynamics_jet2(self.oc).map(t.size)(*jets)
+        u = [np.asarray(a, dtype=float) for a in u]
+        return np.stack([u[nu] for nu in nus])
+
+
+def path_start(problem: Problem, path, label: str) -> Solution:
+    """A start Solution from a path q(t) alone (a quintic Hermite interpolant): u from the inverse
+    dynamics along it. It carries no PI; it only seeds an iteration (``label`` says where the path
+    came from)."""
+    from ..equations import optimality_conditions
+    oc = optimality_conditions(problem.model)
+    return Solution(backend=label, problem=problem, status=5, message=f"start path: {label}",
+                    niter=0, nodes=path.t_nodes.size - 1, t=path.t_nodes, q_traj=path,
+                    u_traj=TorqueOfPath(oc, path), nodal={"q": path.nodal[0]},
+                    metrics={"pi": None, "f_m": None, "f_c": None, "boundary_error": 0.0,
+                             "rms_torque": None})

@@ -1,0 +1,160 @@
+"""``globalization = "auto"``: the toolbox's cold strategy for the indirect backends.
+
+The backends that solve the optimality conditions (10) — chfe, qhfe and indirect-shooting — use
+Newton's method, which converges only from a start near an extremal and then to whichever
+extremal that is. ``globalization = "none"`` is the paper's method as written: one Newton
+iteration from the backend's start. ``"auto"`` (the default) chains, and stops at the first
+certified local minimum:
+
+1. **Newton from the backend's own start** (the paper's linearized system for the Hermite
+   backends, the boundary cubic for shooting; or the start given), first with full steps, then
+   with Armijo damping, each capped at :data:`FIRST_STEPS` steps and stopped early when the
+   steps grow :data:`EARLY_DIVERGENCE` times. A converged result is accepted if the Jacobi test
+   (:mod:`ocp_toolbox.minimality`) certifies it a local minimum.
+2. **Descent on the effort** J[q] over quintic Hermite paths (:mod:`ocp_toolbox.backends.descent`)
+   from the boundary cubic, on nested meshes of 2.5, 5, 10, 20 and 40 elements per second. A
+   descent can only go downhill, so it heads for a minimum, never a saddle. From the second mesh
+   on, the backend's Newton iteration polishes the path (u from the inverse dynamics along it) at
+   the backend's own resolution, capped at :data:`POLISH_STEPS` steps; the first polished
+   solution that the Jacobi test certifies is returned.
+3. Otherwise the run fails (status of the last attempt) and the message lists every attempt; a
+   converged extremal that is not certified is returned as such (its ``minimality`` says so) when
+   nothing better was found.
+
+Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per second):
+Newton from the linearized start converges to the lowest minimum known up to T = 5 s with full
+steps and to 8 s with Armijo damping, then diverges; continuation in T follows the minimal branch
+to a fold at 6.36 s and the minimum at 7 s lies on another branch; the λ-homotopy from the
+linearized system to the full one (natural continuation) stalls at a fold too. The descent from
+the boundary cubic ended at the lowest minimum known at every horizon tried (5 … 100 s, and on
+one_link), and the polish converges once the descent's mesh resolves the motion: 10 elements per
+second up to 60 s, 20 at 100 s, where the free motion of the arm is chaotic and the basin of the
+minimum narrow. ``message`` and ``info["globalization"]`` say what was tried; every Newton step of
+every attempt is in ``history`` with its ``phase``.
+
+The strategy uses no other backend's solution: the descent is a minimization of the problem's own
+cost, and the result is the backend's own discretization of (10), polished by its own Newton
+iteration.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+from ..problem import Problem
+from ..solution import Certificate, Lazy, Solution
+from .descent import initial_path, mesh_sizes, refine
+from .starts import path_start
+
+#: Newton steps allowed to each attempt of phase 1, and to each polish of phase 2
+FIRST_STEPS, POLISH_STEPS = 30, 15
+#: an attempt stops when its step grows this many times over its first (it is diverging)
+EARLY_DIVERGENCE = 1e4
+#: descent: decrement tolerance and steps per mesh
+DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
+#: the polish starts from the second mesh on
+FIRST_POLISH_LEVEL = 1
+
+
+def auto(backend, problem: Problem, opts: dict[str, Any], start,
+         callback: Callable[[dict], None] | None) -> Solution:
+    """Solve with the chain of the module docstring; ``backend`` provides ``attempt`` (one
+    Newton solve) and ``certify`` (the Jacobi test of a converged solution)."""
+    t0 = time.perf_counter()
+    record = _Record(backend.name, callback)
+    max_it = opts["max_iterations"]
+    candidates: list[tuple[Solution, Certificate]] = []
+    last = None
+    for damping in ("none", "armijo"):
+        sol = record.attempt(backend, problem, opts, start, damping, min(FIRST_STEPS, max_it),
+                             f"Newton ({damping} damping) from {_start_label(start, opts)}")
+        last = sol
+        done = record.check(backend, sol, candidates)
+        if done is not None:
+            return record.finish(done, t0)
+        if sol.converged:
+            break                              # an extremal that is no minimum: descend
+    sizes = mesh_sizes(problem.T)
+    path = initial_path(problem, sizes[0])
+    for k, N in enumerate(sizes):
+        path = refine(path, N, DESCENT_TOL, DESCENT_STEPS)
+        lv = path.levels[-1]
+        record.note(f"descent on J over quintic Hermite paths, N = {N}: {lv.iterations} steps, "
+                    f"J_h = {lv.J:.8g}" + ("" if lv.converged else " (not converged)"))
+        if k < FIRST_POLISH_LEVEL:
+            continue
+        seed = path_start(problem, path.interpolant, f"descent (N = {N})")
+        sol = record.attempt(backend, problem, opts, seed, "none", min(POLISH_STEPS, max_it),
+                             f"Newton polish of the descent path (N = {N})")
+        last = sol
+        done = record.check(backend, sol, candidates)
+        if done is not None:
+            return record.finish(done, t0)
+    if candidates:                              # converged, but not certified a minimum
+        sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
+        return record.finish((sol, cert), t0)
+    return record.finish((last, None), t0, failed=True)
+
+
+def _start_label(start, opts) -> str:
+    if isinstance(start, Solution):
+        return f"the given start ({start.backend})"
+    return f"the {start or opts['start']} start"
+
+
+class _Record:
+    """The attempts of one auto solve: their summaries, their history, the callback."""
+
+    def __init__(self, name: str, callback):
+        self.name, self.callback = name, callback
+        self.notes: list[str] = []
+        self.history: list[dict] = []
+        self.attempts = 0
+
+    def note(self, text: str) -> None:
+        self.notes.append(text)
+
+    def attempt(self, backend, problem, opts, start, damping, max_it, label) -> Solution:
+        self.attempts += 1
+        phase = f"attempt {self.attempts}"
+
+        def on_step(entry):
+            entry = dict(entry, phase=phase)
+            self.history.append(entry)
+            if self.callback is not None:
+                self.callback(dict(entry, backend=self.name))
+        sol = backend.attempt(problem, opts, start, damping=damping, max_iterations=max_it,
+                              callback=on_step, divergence_factor=EARLY_DIVERGENCE)
+        backend.enforce_invariant(sol, opts)
+        self.note(f"{label}: {sol.status_name} after {sol.niter} steps"
+                  + ("" if sol.converged else f" ({_short(sol.message)})"))
+        return sol
+
+    def check(self, backend, sol, candidates):
+        """(sol, certificate) if ``sol`` is a certified minimum, else None (kept if converged)."""
+        if not sol.converged:
+            return None
+        cert = backend.certify(sol)
+        self.note(f"  Jacobi test: {cert.verdict}")
+        if cert.verdict == "local-minimum":
+            return sol, cert
+        candidates.append((sol, cert))
+        return None
+
+    def finish(self, chosen, t0, failed: bool = False) -> Solution:
+        sol, cert = chosen
+        if cert is not None:
+            sol.certificate = Lazy.of(cert)
+        sol.history = self.history
+        sol.info["globalization"] = {"strategy": "auto", "attempts": self.attempts,
+                                     "steps": list(self.notes)}
+        outcome = "no attempt converged" if failed else "returned the last converged attempt"
+        head = "; ".join(self.notes)
+        sol.message = f"{sol.message} [auto: {head}{'; ' + outcome if failed else ''}]"
+        sol.solve_time_s = time.perf_counter() - t0
+        return sol
+
+
+def _short(message: str, limit: int = 90) -> str:
+    first = message.split(" (start:")[0]
+    return first if len(first) <= limit else first[:limit - 1] + "…"

@@ -1,0 +1,210 @@
+"""Is an extremal a minimum? The second variation and the Jacobi (conjugate-point) condition.
+
+An extremal of the optimality conditions (10) is a stationary point of the effort
+J[q] = ∫ ½ f(q)ᵀM⁻¹f(q) dt (:mod:`ocp_toolbox.effort`); it can be a minimum, a saddle, or
+degenerate. Legendre's condition holds everywhere (∂²L/∂q̈² = M(q) is positive definite), so
+the extremal is a local minimum exactly when the second variation
+
+    δ²J[η] = ∫ ηᵀ ∇²L η dt   (η = (δq, δq̇, δq̈), δq and δq̇ zero at t = 0 and t = T)
+
+is positive definite, i.e. when there is no point conjugate to t = 0 in (0, T] (Jacobi's
+condition; Gelfand & Fomin §§ 25–29). The test here is its Ritz discretization on a Hermite space:
+
+* the Hessian H of J_h at the extremal, assembled in band storage with the unknowns ordered by
+  node, is factorized by LAPACK's banded Cholesky (``dpbtrf``). Success: δ²J is positive definite
+  on the space, so there is no conjugate point in (0, T]: ``"local-minimum"``.
+* Failure at the leading minor of order k: the variations supported on [0, t_j] (t_j the node of
+  unknown k) already make δ²J negative, and those on a shorter interval do not, so the first
+  conjugate point lies near t_j (Sylvester's law of inertia on the leading blocks is the discrete
+  Morse index theorem). The number of negative eigenvalues of H is the Morse index: the number of
+  conjugate points in (0, T). ``"not-a-minimum"``.
+* The margin is measured by the eigenvalues μ of δ²J relative to its Legendre part,
+  H v = μ G v with G the Gram matrix of ∫ η̈ᵀ M η̈ dt (dimensionless; μ → 0 as a conjugate point
+  approaches T, as at a fold of a branch of extremals): the verdicts above are taken for the
+  shifted pencils H ∓ τG, τ = :data:`MU_TOL`, and an eigenvalue in [−τ, τ] is ``"unknown"``: the
+  discretization cannot decide.
+
+A negative Ritz value proves a negative direction of the continuous δ²J (the Hermite space is a
+subspace of the admissible variations); a positive one is an upper bound of the continuous one,
+exact up to O(h^(2(degree−1))) for the smooth modes, which the margin absorbs.
+
+The test needs the path only (q, q̇, q̈), so it applies to any backend's solution: the Hermite
+backends use their own space (their N and degree), indirect shooting a quintic space through its
+integrated samples.
+
+:func:`brute_force` is an independent check: second differences of J along random admissible
+directions, J evaluated by quadrature of the inverse dynamics.
+
+References
+    I. M. Gelfand, S. V. Fomin, *Calculus of Variations*, Prentice-Hall 1963, §§ 25–29.
+    M. R. Hestenes, *Calculus of Variations and Optimal Control Theory*, Wiley 1966, ch. 2 (the
+    Morse index and the count of conjugate points).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+import scipy.linalg.blas
+import scipy.linalg.lapack
+
+from .effort import Effort
+from .problem import Problem
+from .solution import Certificate
+
+#: |μ| below this (μ the smallest eigenvalue of δ²J in the metric of its Legendre part) is
+#: degenerate: the verdict is "unknown"
+MU_TOL = 1e-8
+
+
+def _band_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
+    return scipy.linalg.blas.dsbmv(ab.shape[0] - 1, 1.0, ab, x, lower=1)
+
+
+def _smallest_generalized(chol: np.ndarray, H: np.ndarray, G: np.ndarray,
+                          shift: float = 0.0) -> float:
+    """The smallest μ of H v = μ G v, with H − shift·G positive definite and ``chol`` its banded
+    Cholesky factor (lower): the largest ν = 1/(μ − shift) of G v = ν (H − shift G) v, by ARPACK's
+    Lanczos iteration in its generalized mode (the factor solves with H − shift G)."""
+    import scipy.sparse.linalg as spla
+    n = chol.shape[1]
+    K = H - shift * G
+
+    def solve(v):
+        y, info = scipy.linalg.lapack.dpbtrs(chol, v, lower=1)
+        return y
+    A = spla.LinearOperator((n, n), matvec=lambda v: _band_matvec(G, v), dtype=float)
+    M = spla.LinearOperator((n, n), matvec=lambda v: _band_matvec(K, v), dtype=float)
+    Minv = spla.LinearOperator((n, n), matvec=solve, dtype=float)
+    try:
+        nu = spla.eigsh(A, k=1, M=M, Minv=Minv, which="LA", tol=1e-8,
+                        v0=np.ones(n), return_eigenvectors=False)[0]
+    except spla.ArpackNoConvergence as exc:   # pragma: no cover - a bound is still a bound
+        nu = exc.eigenvalues[0] if exc.eigenvalues.size else math.nan
+    return shift + 1.0 / nu if nu > 0 else math.inf
+
+
+def second_variation(problem: Problem, q_nodal: np.ndarray, N: int, degree: int) -> Certificate:
+    """The Jacobi test of the extremal whose path has the Hermite nodal values ``q_nodal``
+    (N + 1, nf, n) on N uniform elements of ``degree``: a :class:`Certificate`.
+
+    With the margin τ = :data:`MU_TOL`: H − τG positive definite (banded Cholesky) is a minimum;
+    H + τG not positive definite has Morse index (its count of negative eigenvalues, LAPACK
+    ``dsbevx`` without eigenvectors) conjugate points, the first near the node where its
+    Cholesky fails; in between the pencil has an eigenvalue in [−τ, τ]: degenerate."""
+    E = Effort(problem, N, degree)
+    x = E.from_nodal(q_nodal)
+    with np.errstate(all="ignore"):
+        _, _, H = E.derivatives(x)
+        G = E.legendre(x)
+    space = f"{'cubic' if degree == 3 else 'quintic'} Hermite space, N = {N}"
+    data = {"space": space, "N": N, "degree": degree}
+    if not (np.all(np.isfinite(H)) and np.all(np.isfinite(G))):
+        return Certificate("unknown", f"second variation not finite on the {space}", data)
+    chol, info = scipy.linalg.lapack.dpbtrf(H - MU_TOL * G, lower=1)
+    if info == 0:
+        mu = _smallest_generalized(chol, H, G, shift=MU_TOL)
+        data["mu_min"] = mu
+        return Certificate("local-minimum", f"second variation positive definite on the "
+                           f"{space}: no conjugate point in (0, T] (smallest eigenvalue "
+                           f"relative to the Legendre term μ = {mu:.3g})", data)
+    above = H + MU_TOL * G
+    _, info = scipy.linalg.lapack.dpbtrf(above, lower=1)
+    if info == 0:
+        return Certificate("unknown", f"second variation degenerate on the {space} (an "
+                           f"eigenvalue relative to the Legendre term within ±{MU_TOL:g}): a "
+                           "conjugate point at or near T", data)
+    node = int(E.st.node_of_free[info - 1])
+    t_c = problem.T * node / N
+    neg = scipy.linalg.eigvals_banded(above, lower=True, select="v", select_range=(-np.inf, 0.0))
+    data.update(morse_index=int(neg.size), first_conjugate_point=t_c)
+    return Certificate("not-a-minimum", f"second variation indefinite on the {space}: the first "
+                       f"conjugate point lies near t = {t_c:.4g} s (between "
+                       f"{problem.T * max(node - 1, 0) / N:.4g} and "
+                       f"{problem.T * min(node + 1, N) / N:.4g} s); Morse index {neg.size} "
+                       "(conjugate points in (0, T))", data)
+
+
+def quintic_nodal(solution, N: int) -> np.ndarray:
+    """(q, q̇, q̈) of ``solution`` at N + 1 uniform nodes, shape (N + 1, 3, n): the quintic
+    Hermite path through the solution's own interpolant."""
+    t = np.linspace(0.0, solution.T, N + 1)
+    return np.stack([solution.q(t), solution.dq(t), solution.ddq(t)]).transpose(2, 0, 1)
+
+
+def certify_path(solution, elements_per_second: float = 40.0, min_elements: int = 40) -> Certificate:
+    """The Jacobi test of any solution's path, on a quintic Hermite space of at least
+    ``elements_per_second`` elements per second through its interpolant."""
+    N = max(min_elements, math.ceil(elements_per_second * solution.T))
+    return second_variation(solution.problem, quintic_nodal(solution, N), N, 5)
+
+
+def brute_force(solution, directions: int = 12, eps: float = 1e-3, modes: int | None = None,
+                seed: int = 0, points: int = 20000) -> dict:
+    """Second differences of J along random admissible directions (an independent check).
+
+    J(q) = ∫ ½ f(q)ᵀM⁻¹f(q) dt is evaluated on ``points`` Gauss points from the inverse dynamics
+    of q* + s η, with q* the solution's path and η(t) = b(t)² Σ_k c_k sin(kπt/T),
+    b(t) = t (T − t) / (T/2)² (η and η̇ vanish at both ends), c random, k ≤ ``modes`` (default:
+    enough modes to resolve the motion's oscillations, 4 per second, at least 8). The second
+    difference (J(q* + εη) − 2J(q*) + J(q* − εη)) / ε² is δ²J[η]; over a random subspace, the
+    smallest eigenvalue of the matrix of δ²J in the basis of the directions (by polarization)
+    bounds the smallest eigenvalue of δ²J from above. Returns the smallest generalized value
+    found (relative to ∫ η̈ᵀMη̈) and the count of directions with δ²J[η] < 0."""
+    from .equations import optimality_conditions
+    from .hermite import gauss_points
+    T, problem = solution.T, solution.problem
+    n = problem.n
+    oc = optimality_conditions(problem.model)
+    t, w = gauss_points(np.linspace(0.0, T, points // 6 + 1), 6)
+    base = np.stack([solution.q(t), solution.dq(t), solution.ddq(t)])
+    modes = modes or max(8, int(4 * T))
+    rng = np.random.default_rng(seed)
+    k = np.arange(1, modes + 1)
+    s = t / T
+
+    def direction():
+        c = rng.standard_normal((n, modes)) / k            # smoother on average
+        arg = np.pi * k[:, None] * s[None, :]
+        b = 4 * s * (1 - s)
+        db, ddb = 4 * (1 - 2 * s) / T, -8 / T**2
+        sn, cs = np.sin(arg), np.cos(arg)
+        S = c @ sn
+        dS = c @ (cs * (np.pi * k[:, None] / T))
+        ddS = c @ (-sn * (np.pi * k[:, None] / T) ** 2)
+        B, dB, ddB = b * b, 2 * b * db, 2 * db * db + 2 * b * ddb
+        return np.stack([B * S, dB * S + B * dS, ddB * S + 2 * dB * dS + B * ddS])
+
+    def J(path):
+        u = oc.map_eval("inverse_dynamics", path[0], path[1], path[2])
+        return float(np.sum(w * oc.map_eval("cost_integrand", path[0], u).ravel()))
+
+    def legendre(eta):
+        Mq = [np.asarray(oc.mass_matrix(qq)) for qq in base[0].T[::max(1, t.size // 2000)]]
+        stride = max(1, t.size // 2000)
+        etas = eta[2][:, ::stride]
+        ww = w[::stride] * stride
+        return float(sum(wi * e @ M @ e for wi, e, M in zip(ww, etas.T, Mq)))
+
+    etas = [direction() for _ in range(directions)]
+    J0 = J(base)
+    Q = np.zeros((directions, directions))
+    for i in range(directions):
+        for j in range(i, directions):
+            e = etas[i] + etas[j] if i != j else 2 * etas[i]
+            Q[i, j] = (J(base + eps * e) - 2 * J0 + J(base - eps * e)) / (eps * eps)
+    for i in range(directions):
+        for j in range(i + 1, directions):
+            Q[i, j] = (Q[i, j] - Q[i, i] / 4 - Q[j, j] / 4) / 2      # polarization
+    for i in range(directions):
+        Q[i, i] /= 4
+    Q = np.triu(Q) + np.triu(Q, 1).T
+    Gm = np.array([[0.0] * directions for _ in range(directions)])
+    leg = [legendre(e) for e in etas]
+    for i in range(directions):
+        for j in range(directions):
+            Gm[i, j] = 0.5 * (legendre(etas[i] + etas[j]) - leg[i] - leg[j]) if i != j else leg[i]
+    mu = float(scipy.linalg.eigh(Q, Gm, eigvals_only=True)[0])
+    return {"mu_min": mu, "negative_directions": int(np.sum(np.diag(Q) < 0)),
+            "directions": directions, "modes": modes}
