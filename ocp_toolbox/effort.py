@@ -30,10 +30,8 @@ References
 """
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 
-import casadi as ca
 import numpy as np
 import scipy.sparse
 
@@ -44,24 +42,6 @@ from .equations import optimality_conditions
 from .problem import Problem
 
 _STRUCTURES = cache("effort structures", maxsize=32)
-
-
-def point_functions(oc):
-    """(z ↦ L, z ↦ (L, ∇L, ∇²L)) with z = (q, q̇, q̈) and L = ½ fᵀM⁻¹f, for ``oc``'s model;
-    plus z ↦ M(q) ⊗ (the q̈ block), the Legendre part of the second variation."""
-    q, dq, ddq = oc.q_sym, oc.dq, oc.ddq
-    z = ca.vertcat(q, dq, ddq)
-    f = oc.inverse_dynamics(q, dq, ddq)
-    M = oc.geometry.M
-    L = 0.5 * ca.dot(f, ca.solve(M, f))
-    H, g = ca.hessian(L, z)
-    n = oc.n
-    legendre = ca.SX.zeros(3 * n, 3 * n)
-    legendre[2 * n:, 2 * n:] = M
-    value = ca.Function("effort", [z], [L]).expand()
-    full = ca.Function("effort_derivatives", [z], [L, g, ca.densify(H)]).expand()
-    leg = ca.Function("effort_legendre", [z], [ca.densify(legendre)]).expand()
-    return value, full, leg
 
 
 @dataclass(frozen=True)
@@ -86,9 +66,6 @@ class EffortStructure:
     hess_op: scipy.sparse.csr_matrix   # element Hessians (N d d) -> lower band storage
     grad_op: scipy.sparse.csr_matrix   # element gradients (N d) -> free gradient
     node_of_free: np.ndarray  # node of every free unknown (for conjugate-point locations)
-    value_fun: ca.Function    # L mapped over the N ng points
-    full_fun: ca.Function     # (L, ∇L, ∇²L) mapped
-    legendre_fun: ca.Function
 
     @property
     def d(self) -> int:
@@ -146,17 +123,15 @@ def _build_structure(model, N, degree) -> EffortStructure:
                                                                 (e2 * d + a2)[k2])),
                                       shape=(free.size, N * d))
     grad_op.sum_duplicates()
-    value, full, leg = point_functions(optimality_conditions(model))
-    P = N * ng
     return EffortStructure(
         n=n, N=N, degree=degree, nf=nf, ng=ng, weights=0.5 * wg, basis=basis,
         nu=np.repeat(np.arange(3), n), edofs=edofs, free=free, fixed=fixed, n_dofs=n_dofs,
-        kd=kd, hess_op=hess_op, grad_op=grad_op, node_of_free=free // (nf * n),
-        value_fun=value.map(P), full_fun=full.map(P), legendre_fun=leg.map(P))
+        kd=kd, hess_op=hess_op, grad_op=grad_op, node_of_free=free // (nf * n))
 
 
 class Effort:
-    """J_h of one problem on one mesh: evaluation into buffers of its own (one per thread).
+    """J_h of one problem on one mesh: evaluation into buffers of its own (one object per
+    solve; not to be shared between threads).
 
     Parameters
     ----------
@@ -173,9 +148,12 @@ class Effort:
         self.h = h = T / N
         scale = h ** -st.nu.astype(float)                                        # z = h^-ν z̃
         self.basis = st.basis * scale[None, :, None]                              # (g, 3n, d)
+        # the same as one matrix (d, ng 3n): z of all Gauss points of an element at once
+        self._basis_flat = np.ascontiguousarray(self.basis.transpose(2, 0, 1).reshape(st.d, -1))
         self.w = st.weights * h                                                    # (g,)
         self.xscale = np.tile(np.repeat(h ** np.arange(st.nf, dtype=float), st.n), N + 1)
-        self._calls = threading.local()
+        self.oc = optimality_conditions(problem.model)
+        self._calls: dict = {}
 
     # -- unknowns -----------------------------------------------------------------------------
     def boundary(self) -> np.ndarray:
@@ -207,26 +185,30 @@ class Effort:
     # -- evaluation ---------------------------------------------------------------------------
     def jets(self, x: np.ndarray) -> np.ndarray:
         """z = (q, q̇, q̈) at every Gauss point, shape (N, ng, 3n)."""
-        xe = x[self.st.edofs]                                                     # (N, d)
-        return np.einsum("gzd,ed->egz", self.basis, xe)
+        st = self.st
+        xe = x[st.edofs]                                                          # (N, d)
+        return (xe @ self._basis_flat).reshape(st.N, st.ng, 3 * st.n)
 
-    def _call(self, name: str):
-        calls = self._calls.__dict__
-        if name not in calls:
-            calls[name] = BufferedCall(getattr(self.st, name))
-        return calls[name]
+    def _call(self, name: str) -> BufferedCall:
+        """The point function ``name`` of the equations (compiled once that is ready), mapped
+        over the N ng points, evaluated through buffers of this object's own."""
+        fun = self.oc.mapped(name, self.st.N * self.st.ng)
+        call = self._calls.get(name)
+        if call is None or call.fun is not fun:
+            call = self._calls[name] = BufferedCall(fun)
+        return call
 
     def value(self, x: np.ndarray) -> float:
         """J_h(x̃)."""
         z = self.jets(x)
-        L = self._call("value_fun")(z.reshape(-1, 3 * self.st.n).T)[0]
+        L = self._call("effort")(z.reshape(-1, 3 * self.st.n).T)[0]
         return float(np.sum(L.reshape(self.st.N, self.st.ng) * self.w))
 
     def derivatives(self, x: np.ndarray):
         """(J_h, gradient on the free unknowns, Hessian in lower band storage (kd + 1, n_free))."""
         st = self.st
         z = self.jets(x)
-        L, g, H = self._call("full_fun")(z.reshape(-1, 3 * st.n).T)
+        L, g, H = self._call("effort_derivatives")(z.reshape(-1, 3 * st.n).T)
         J = float(np.sum(L.reshape(st.N, st.ng) * self.w))
         nz = 3 * st.n
         g = (g.T.reshape(st.N, st.ng, nz) * self.w[None, :, None])
@@ -234,14 +216,21 @@ class Effort:
         return J, self._assemble_gradient(g), self._assemble_hessian(H)
 
     def _assemble_gradient(self, g: np.ndarray) -> np.ndarray:
-        ge = np.einsum("gzd,egz->ed", self.basis, g)                              # (N, d)
-        return self.st.grad_op @ ge.ravel()
+        st = self.st
+        ge = g.reshape(st.N, -1) @ self._basis_flat.T                             # (N, d)
+        return st.grad_op @ ge.ravel()
 
     def _assemble_hessian(self, H: np.ndarray) -> np.ndarray:
-        """Σ_g Bᵀ H B per element, into band storage; ``H`` (N, ng, 3n, 3n), weights included."""
-        B = self.basis                                                            # (g, z, d)
-        He = np.einsum("gzd,egzy,gyc->edc", B, H, B, optimize=True)
+        """Σ_g Bᵀ H B per element, into band storage; ``H`` (N, ng, 3n, 3n), weights included.
+        Two matrix products per Gauss point over all elements at once."""
         st = self.st
+        nz, d = 3 * st.n, st.d
+        He = np.zeros((d, st.N, d))
+        for g in range(st.ng):
+            B = self.basis[g]                                                     # (z, d)
+            HB = (H[:, g].reshape(st.N * nz, nz) @ B).reshape(st.N, nz, d)        # H_eg B_g
+            He += (B.T @ HB.transpose(1, 0, 2).reshape(nz, st.N * d)).reshape(d, st.N, d)
+        He = He.transpose(1, 0, 2)
         return (st.hess_op @ He.ravel()).reshape(st.kd + 1, st.n_free, order="F")
 
     def legendre(self, x: np.ndarray) -> np.ndarray:
@@ -249,7 +238,7 @@ class Effort:
         (Legendre) term of the second variation, a metric in which to measure its eigenvalues."""
         st = self.st
         z = self.jets(x)
-        G = self._call("legendre_fun")(z.reshape(-1, 3 * st.n).T)[0]
+        G = self._call("effort_legendre")(z.reshape(-1, 3 * st.n).T)[0]
         nz = 3 * st.n
         G = G.reshape(nz, st.N, st.ng, nz).transpose(1, 2, 0, 3) * self.w[None, :, None, None]
         return self._assemble_hessian(G)

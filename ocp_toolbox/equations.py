@@ -200,7 +200,8 @@ class OptimalityConditions:
         self._functions = Cache(f"functions of {type(model).__name__} {form}", maxsize=None)
         self._maps = Cache(f"maps of {type(model).__name__} {form}", maxsize=64)
         self._jit_lock = threading.Lock()
-        self._jit: dict = {"thread": None, "result": None, "seconds": None, "key": None}
+        self._jit: dict = {group: {"thread": None, "result": None, "seconds": None, "key": None}
+                           for group in ("HOT", "EFFORT")}
 
     # -- expressions --------------------------------------------------------------------------
     def _motion_lhs(self, q, dq, ddq) -> ca.SX:
@@ -328,9 +329,43 @@ class OptimalityConditions:
     def mass_matrix(self) -> ca.Function:
         return ca.Function("mass_matrix", [self.q_sym], [self.geometry.M], ["q"], ["M"])
 
+    # -- the effort J[q] = ∫ ½ f(q)ᵀM⁻¹f(q) dt of a path (ocp_toolbox.effort) ------------------
+    def _effort_parts(self):
+        q, dq, ddq = self.q_sym, self.dq, self.ddq
+        z = ca.vertcat(q, dq, ddq)
+        f = self._motion_lhs(q, dq, ddq)
+        return z, 0.5 * ca.dot(f, ca.solve(self.geometry.M, f))
+
+    @_function
+    def effort(self) -> ca.Function:
+        """z = (q, q̇, q̈) -> L = ½ f(z)ᵀ M(q)⁻¹ f(z), u = f(z) the left side of (2)."""
+        z, L = self._effort_parts()
+        return ca.Function("effort", [z], [L], ["z"], ["L"])
+
+    @_function
+    def effort_derivatives(self) -> ca.Function:
+        """z -> (L, ∇L, ∇²L), the Hessian dense."""
+        z, L = self._effort_parts()
+        H, g = ca.hessian(L, z)
+        return ca.Function("effort_derivatives", [z], [L, g, ca.densify(H)], ["z"],
+                           ["L", "g", "H"])
+
+    @_function
+    def effort_legendre(self) -> ca.Function:
+        """z -> the Legendre part ∂²L/∂q̈² = M(q), placed in the (q̈, q̈) block of a 3n x 3n
+        matrix (the metric of the second-variation test, ocp_toolbox.minimality)."""
+        n = self.n
+        block = ca.SX.zeros(3 * n, 3 * n)
+        block[2 * n:, 2 * n:] = self.geometry.M
+        return ca.Function("effort_legendre", [ca.vertcat(self.q_sym, self.dq, self.ddq)],
+                           [ca.densify(block)], ["z"], ["G"])
+
     #: the functions evaluated on hot paths, compiled together into one library
     HOT = ("residual_jacobian", "residual", "motion_jacobian", "motion_residual",
            "cost_integrand")
+    #: the effort's point functions, compiled in a library of their own (they are needed only
+    #: by the globalization and the minimality test, and they would swell HOT's)
+    EFFORT = ("effort", "effort_derivatives", "effort_legendre")
 
     # -- compiled code --------------------------------------------------------------------------
     @cached_property
@@ -347,29 +382,35 @@ class OptimalityConditions:
         background thread (see :mod:`ocp_toolbox.codegen`); until that finishes, and whenever
         compilation is not possible, the interpreted function is returned. Results are
         identical either way. A bad ``OCP_TOOLBOX_JIT*`` variable raises an InputError here."""
-        compiled = self._compiled_bundle(wait=False)
+        compiled = self._compiled_bundle(wait=False, group=self._group(name))
         return compiled.get(name) or getattr(self, name)
 
     def compiled(self, name: str) -> ca.Function:
         """Function ``name`` compiled (waiting for the compiler), or interpreted if impossible."""
-        return self._compiled_bundle(wait=True).get(name) or getattr(self, name)
+        return self._compiled_bundle(wait=True, group=self._group(name)).get(name) or \
+            getattr(self, name)
 
     def compile_seconds(self) -> float | None:
-        """Wall time the compiled code took to become available: compiling it, or finding it
-        compiled (None while pending or never asked for)."""
-        return self._jit["seconds"]
+        """Wall time the compiled code of :data:`HOT` took to become available: compiling it,
+        or finding it compiled (None while pending or never asked for)."""
+        return self._jit["HOT"]["seconds"]
 
     def jit_status(self, name: str) -> str:
-        """How :data:`HOT` function ``name`` of *these* equations is provided now: compiled,
-        compiled and cached, interpreted (with the reason) or pending."""
-        return codegen.status(self._jit["key"] or "", name)
+        """How function ``name`` of :data:`HOT` or :data:`EFFORT` of *these* equations is
+        provided now: compiled, compiled and cached, interpreted (with the reason) or pending."""
+        return codegen.status(self._jit[self._group(name)]["key"] or "", name)
 
-    def _compiled_bundle(self, wait: bool) -> dict:
-        state = self._jit
+    def _group(self, name: str) -> str:
+        return "EFFORT" if name in self.EFFORT else "HOT"
+
+    def _compiled_bundle(self, wait: bool, group: str = "HOT") -> dict:
+        state = self._jit[group]
         with self._jit_lock:
             if state["result"] is None and state["thread"] is None:
                 t0 = time.perf_counter()
-                bundle = codegen.Bundle([getattr(self, hot) for hot in self.HOT], self.key)
+                names = getattr(self, group)
+                key = self.key if group == "HOT" else f"{self.key}-{group.lower()}"
+                bundle = codegen.Bundle([getattr(self, f) for f in names], key)
                 state["key"] = bundle.key
                 found = bundle.load()
                 if found is not None:
@@ -392,7 +433,7 @@ class OptimalityConditions:
 
         A :data:`HOT` function is mapped from its compiled version once that is ready (see
         :meth:`hot`); the map is rebuilt once when it becomes available. Thread-safe."""
-        fun = self.hot(name) if name in self.HOT else getattr(self, name)
+        fun = self.hot(name) if name in self.HOT + self.EFFORT else getattr(self, name)
         return self._maps.get((name, size, fun is not getattr(self, name)),
                               lambda: fun.map(size))
 

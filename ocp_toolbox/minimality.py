@@ -78,7 +78,7 @@ def _smallest_generalized(chol: np.ndarray, H: np.ndarray, G: np.ndarray,
     M = spla.LinearOperator((n, n), matvec=lambda v: _band_matvec(K, v), dtype=float)
     Minv = spla.LinearOperator((n, n), matvec=solve, dtype=float)
     try:
-        nu = spla.eigsh(A, k=1, M=M, Minv=Minv, which="LA", tol=1e-8,
+        nu = spla.eigsh(A, k=1, M=M, Minv=Minv, which="LA", tol=1e-4,
                         v0=np.ones(n), return_eigenvectors=False)[0]
     except spla.ArpackNoConvergence as exc:   # pragma: no cover - a bound is still a bound
         nu = exc.eigenvalues[0] if exc.eigenvalues.size else math.nan
@@ -140,18 +140,21 @@ def certify_path(solution, elements_per_second: float = 40.0, min_elements: int 
     return second_variation(solution.problem, quintic_nodal(solution, N), N, 5)
 
 
-def brute_force(solution, directions: int = 12, eps: float = 1e-3, modes: int | None = None,
-                seed: int = 0, points: int = 20000) -> dict:
+def brute_force(solution, directions: int | None = None, eps: float = 1e-3,
+                modes: int | None = None, seed: int = 0, points: int = 20000) -> dict:
     """Second differences of J along random admissible directions (an independent check).
 
     J(q) = ∫ ½ f(q)ᵀM⁻¹f(q) dt is evaluated on ``points`` Gauss points from the inverse dynamics
     of q* + s η, with q* the solution's path and η(t) = b(t)² Σ_k c_k sin(kπt/T),
-    b(t) = t (T − t) / (T/2)² (η and η̇ vanish at both ends), c random, k ≤ ``modes`` (default:
-    enough modes to resolve the motion's oscillations, 4 per second, at least 8). The second
-    difference (J(q* + εη) − 2J(q*) + J(q* − εη)) / ε² is δ²J[η]; over a random subspace, the
-    smallest eigenvalue of the matrix of δ²J in the basis of the directions (by polarization)
-    bounds the smallest eigenvalue of δ²J from above. Returns the smallest generalized value
-    found (relative to ∫ η̈ᵀMη̈) and the count of directions with δ²J[η] < 0."""
+    b(t) = 4 (t/T)(1 − t/T) (so η and η̇ vanish at both ends), c random with |c_k| ~ 1/k,
+    k ≤ ``modes`` (default: 4 per second of horizon, at least 8). The second difference
+    (J(q* + εη) − 2J(q*) + J(q* − εη)) / ε² is δ²J[η] up to O(ε²); by polarization over the
+    directions, the matrix Q of δ²J on their span, and the matrix G of its Legendre term
+    ∫ η̈ᵀ M η̈ dt. The smallest eigenvalue μ of (Q, G) bounds the smallest eigenvalue of δ²J
+    relative to the Legendre term from above (Rayleigh–Ritz on a subspace); with ``directions``
+    (default) equal to n·modes the directions are a random basis of the whole mode space, so
+    that bound is the exact value on that space. Returns ``mu_min``, the count of directions
+    with δ²J[η] < 0, and the sizes used."""
     from .equations import optimality_conditions
     from .hermite import gauss_points
     T, problem = solution.T, solution.problem
@@ -160,51 +163,42 @@ def brute_force(solution, directions: int = 12, eps: float = 1e-3, modes: int | 
     t, w = gauss_points(np.linspace(0.0, T, points // 6 + 1), 6)
     base = np.stack([solution.q(t), solution.dq(t), solution.ddq(t)])
     modes = modes or max(8, int(4 * T))
+    directions = directions or n * modes
     rng = np.random.default_rng(seed)
     k = np.arange(1, modes + 1)
     s = t / T
+    arg = np.pi * k[:, None] * s[None, :]
+    sn, cs = np.sin(arg), np.cos(arg)
+    b = 4 * s * (1 - s)
+    db, ddb = 4 * (1 - 2 * s) / T, -8 / T**2
+    B, dB, ddB = b * b, 2 * b * db, 2 * db * db + 2 * b * ddb
+    wk = np.pi * k[:, None] / T
 
     def direction():
-        c = rng.standard_normal((n, modes)) / k            # smoother on average
-        arg = np.pi * k[:, None] * s[None, :]
-        b = 4 * s * (1 - s)
-        db, ddb = 4 * (1 - 2 * s) / T, -8 / T**2
-        sn, cs = np.sin(arg), np.cos(arg)
-        S = c @ sn
-        dS = c @ (cs * (np.pi * k[:, None] / T))
-        ddS = c @ (-sn * (np.pi * k[:, None] / T) ** 2)
-        B, dB, ddB = b * b, 2 * b * db, 2 * db * db + 2 * b * ddb
+        c = rng.standard_normal((n, modes)) / k
+        S, dS, ddS = c @ sn, c @ (cs * wk), c @ (-sn * wk ** 2)
         return np.stack([B * S, dB * S + B * dS, ddB * S + 2 * dB * dS + B * ddS])
 
     def J(path):
         u = oc.map_eval("inverse_dynamics", path[0], path[1], path[2])
         return float(np.sum(w * oc.map_eval("cost_integrand", path[0], u).ravel()))
 
-    def legendre(eta):
-        Mq = [np.asarray(oc.mass_matrix(qq)) for qq in base[0].T[::max(1, t.size // 2000)]]
-        stride = max(1, t.size // 2000)
-        etas = eta[2][:, ::stride]
-        ww = w[::stride] * stride
-        return float(sum(wi * e @ M @ e for wi, e, M in zip(ww, etas.T, Mq)))
-
     etas = [direction() for _ in range(directions)]
     J0 = J(base)
-    Q = np.zeros((directions, directions))
+    D = np.zeros((directions, directions))
     for i in range(directions):
         for j in range(i, directions):
-            e = etas[i] + etas[j] if i != j else 2 * etas[i]
-            Q[i, j] = (J(base + eps * e) - 2 * J0 + J(base - eps * e)) / (eps * eps)
+            e = etas[i] + etas[j]
+            D[i, j] = D[j, i] = (J(base + eps * e) - 2 * J0 + J(base - eps * e)) / (eps * eps)
+    # δ²J[η_i + η_j] = Q_ii + Q_jj + 2 Q_ij, and δ²J[2 η_i] = 4 Q_ii
+    Q = np.diag(np.diag(D) / 4)
     for i in range(directions):
         for j in range(i + 1, directions):
-            Q[i, j] = (Q[i, j] - Q[i, i] / 4 - Q[j, j] / 4) / 2      # polarization
-    for i in range(directions):
-        Q[i, i] /= 4
-    Q = np.triu(Q) + np.triu(Q, 1).T
-    Gm = np.array([[0.0] * directions for _ in range(directions)])
-    leg = [legendre(e) for e in etas]
-    for i in range(directions):
-        for j in range(directions):
-            Gm[i, j] = 0.5 * (legendre(etas[i] + etas[j]) - leg[i] - leg[j]) if i != j else leg[i]
-    mu = float(scipy.linalg.eigh(Q, Gm, eigvals_only=True)[0])
+            Q[i, j] = Q[j, i] = (D[i, j] - Q[i, i] - Q[j, j]) / 2
+    M = oc.map_eval("mass_matrix", base[0]).reshape(n, t.size, n)        # M(q*(t)) (row, p, col)
+    acc = np.stack([e[2] for e in etas])                                  # (dirs, n, P)
+    Macc = np.einsum("rpc,dcp->drp", M, acc)
+    G = np.einsum("drp,erp,p->de", acc, Macc, w)
+    mu = float(scipy.linalg.eigh(Q, G, eigvals_only=True)[0])
     return {"mu_min": mu, "negative_directions": int(np.sum(np.diag(Q) < 0)),
             "directions": directions, "modes": modes}

@@ -47,9 +47,10 @@ from .descent import initial_path, mesh_sizes, refine
 from .starts import path_start
 
 #: Newton steps allowed to each attempt of phase 1, and to each polish of phase 2
-FIRST_STEPS, POLISH_STEPS = 30, 15
-#: an attempt stops when its step grows this many times over its first (it is diverging)
-EARLY_DIVERGENCE = 1e4
+FIRST_STEPS, POLISH_STEPS = 20, 25
+#: an attempt stops when its step grows this many times over its first (it is diverging), or
+#: when three damped steps in a row are shorter than STALL_ALPHA (it is crawling)
+EARLY_DIVERGENCE, STALL_ALPHA = 1e4, 1.0 / 64
 #: descent: decrement tolerance and steps per mesh
 DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
 #: the polish starts from the second mesh on
@@ -124,7 +125,8 @@ class _Record:
             if self.callback is not None:
                 self.callback(dict(entry, backend=self.name))
         sol = backend.attempt(problem, opts, start, damping=damping, max_iterations=max_it,
-                              callback=on_step, divergence_factor=EARLY_DIVERGENCE)
+                              callback=on_step, divergence_factor=EARLY_DIVERGENCE,
+                              stall_alpha=STALL_ALPHA)
         backend.enforce_invariant(sol, opts)
         self.note(f"{label}: {sol.status_name} after {sol.niter} steps"
                   + ("" if sol.converged else f" ({_short(sol.message)})"))

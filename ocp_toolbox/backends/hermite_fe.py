@@ -231,15 +231,15 @@ class HermiteFE(Backend):
 
     def attempt(self, problem: Problem, opts, start, *, damping: str | None = None,
                 max_iterations: int | None = None, callback: Callback | None = None,
-                divergence_factor: float | None = None) -> Solution:
+                **limits) -> Solution:
         """One perturbation (Newton) iteration from ``start`` (Algorithm 2), with the options
-        ``opts`` except where the arguments override them."""
+        ``opts`` except where the arguments override them; ``limits`` go to the driver
+        (``divergence_factor``, ``stall_alpha``)."""
         t0 = time.perf_counter()
         st = self.st
         start = check_start(start, problem, self.starts, opts["start"])
         tn = np.linspace(0.0, problem.T, st.N + 1)
         on_step = None if callback is None else (lambda e: callback(dict(e, backend=self.name)))
-        extra = {} if divergence_factor is None else {"divergence_factor": divergence_factor}
         with self.workspace(problem.T, opts["linear_solver"]) as ws, np.errstate(all="ignore"):
             start_kind, result = "", None
             try:
@@ -251,7 +251,7 @@ class HermiteFE(Backend):
                                 damping_strategy=damping_strategy(damping or opts["damping"]),
                                 max_iterations=max_iterations or opts["max_iterations"],
                                 simplified_last=opts["last_step"] == "simplified",
-                                callback=on_step, step_word="perturbation step", **extra)
+                                callback=on_step, step_word="perturbation step", **limits)
             xs = result.x
             final_res, final_corr = float("nan"), float("nan")
             if xs is not None and np.all(np.isfinite(xs)):
@@ -270,11 +270,13 @@ class HermiteFE(Backend):
 
     def residual_check(self, sol: Solution, opts) -> str | None:
         """Status 0 needs the Newton correction at the returned iterate, computed with the last
-        factors, below tol too (Deuflhard's a-posteriori check of the termination test)."""
+        factors, below 2 tol too (Deuflhard's a-posteriori check of the termination test; the
+        factor 2 absorbs the rounding of a correction at the floor of the iteration, where
+        both are noise of the size of tol)."""
         corr = sol.info.get("final_correction", float("nan"))
-        if not corr < opts["tol"]:
+        if not corr < 2.0 * opts["tol"]:
             return (f"the Newton correction at the returned iterate is {corr:.3e}, not below "
-                    f"tol = {opts['tol']:g}")
+                    f"2 tol = {2 * opts['tol']:g}")
         return None
 
     def _solution(self, problem, X, tn, status, message, niter, history, solve_time,

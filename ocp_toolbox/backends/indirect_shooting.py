@@ -453,9 +453,9 @@ class IndirectShooting(Backend):
 
     def attempt(self, problem: Problem, opts, start, *, damping: str | None = None,
                 max_iterations: int | None = None, callback: Callback | None = None,
-                divergence_factor: float | None = None) -> Solution:
+                **limits) -> Solution:
         """One Newton iteration on the shooting equations from ``start``, with the options
-        ``opts`` except where the arguments override them."""
+        ``opts`` except where the arguments override them; ``limits`` go to the driver."""
         t0 = time.perf_counter()
         p = self._params(problem)
         if self.is_ivp:
@@ -471,13 +471,12 @@ class IndirectShooting(Backend):
         w, start_kind = self._start(problem, start)
         system = _ShootingSystem(self, p)
         on_step = None if callback is None else (lambda e: callback(dict(e, backend=self.name)))
-        extra = {} if divergence_factor is None else {"divergence_factor": divergence_factor}
         with np.errstate(all="ignore"):
             result = newton(system, w, ResidualTest(opts["tol"], "max|R|"),
                             damping_strategy=damping_strategy(damping or opts["damping"]),
                             max_iterations=max_iterations or opts["max_iterations"],
                             callback=on_step, step_word="Newton iteration",
-                            extras=system.extras, **extra)
+                            extras=system.extras, **limits)
         last = result.point             # the last iterate, integrated with its Jacobian
         R = last.F if last is not None else None
         iters = _iterations(result.niter)

@@ -235,7 +235,8 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
            max_iterations: int = 50, simplified_last: bool = False,
            callback: Callable[[dict], None] | None = None, step_word: str = "Newton step",
            extras: Callable[[Point], dict] | None = None,
-           divergence_factor: float = DIVERGENCE_FACTOR) -> NewtonResult:
+           divergence_factor: float = DIVERGENCE_FACTOR,
+           stall_alpha: float | None = None) -> NewtonResult:
     """Newton's method on ``system`` from ``x0`` until ``test`` holds.
 
     The stopping test of a :class:`StepTest` applies to the undamped correction ‖Δx‖ (a short
@@ -245,7 +246,9 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
     −J(x_k−1)⁻¹F(x_k) with the factors already computed; it is taken, and ends the iteration,
     only if its norm is below tol, else the exact step follows (Deuflhard 2004, Sec. 2.1).
     ``extras(point)`` adds entries to each history record; a step above ``divergence_factor``
-    times max(1, the first step) ends the iteration as diverged (status 3)."""
+    times max(1, the first step) ends the iteration as diverged (status 3); with
+    ``stall_alpha``, three damped steps in a row with α below it end it as stalled (status 5:
+    a damped Newton crawling, far from an extremal)."""
     strategy = damping_strategy or FullStep()
     run = _Run(system, test, history=[], callback=callback, step_word=step_word,
                divergence_factor=divergence_factor)
@@ -285,6 +288,10 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
             correction = system.step_norm(dx)
             step = correction if alpha == 1.0 else system.step_norm(alpha * dx)
             run.step(res, step, alpha, extras(point) if extras else {})
+            if stall_alpha is not None and len(run.history) >= 3 and \
+                    all(e["alpha"] < stall_alpha for e in run.history[-3:]):
+                raise NewtonFailure(5, f"the damped iteration stalled (α < {stall_alpha:g} for "
+                                       f"three steps) at iteration {run.niter}")
             if test.after_step(correction):
                 return run.result(x, 0, run.converged_text(correction, False), point)
             try_simplified = (simplified_last and isinstance(test, StepTest) and alpha == 1.0
