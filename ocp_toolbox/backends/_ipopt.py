@@ -66,6 +66,7 @@ from ..equations import optimality_conditions
 from ..problem import Problem
 from ..solution import Solution
 from .base import Backend, Callback, Option
+from .nlp_structure import StagedNLP
 from .starts import boundary_cubic, check_start, straight_line, torque_along
 
 #: IPOPT's linear solver (MUMPS) keeps process-wide state and is not re-entrant, and
@@ -123,6 +124,12 @@ def ipopt_options(opts: dict) -> dict:
     }
 
 
+#: nlpsol settings beside IPOPT's own (see the module docstring, "Tuning")
+NLPSOL_OPTIONS = {
+    # the parameters' multipliers are never used: skip the extra sweep that computes them
+    "calc_lam_p": False,
+}
+
 STARTS = ("cubic", "straight")
 
 
@@ -165,11 +172,16 @@ class IpoptBackend(Backend):
         b = problem.boundary
         return np.concatenate([[b.T], b.q0, b.v0, b.qT, b.vT])
 
-    def set_nlp(self, x, p, f, g, lbg, ubg) -> None:
-        """Register the NLP; ``lbg``/``ubg`` are the constant constraint bounds."""
-        self.nlp = {"x": x, "p": p, "f": f, "g": g}
-        self.nx, self.ng = x.numel(), g.numel()
-        self.lbg0, self.ubg0 = np.asarray(lbg, float), np.asarray(ubg, float)
+    def set_nlp(self, staged: StagedNLP, lbg=None, ubg=None) -> None:
+        """Register the NLP (its stage structure); ``lbg``/``ubg`` are the constant constraint
+        bounds (default: equalities)."""
+        self.staged = staged
+        self.nlp = staged.nlp()
+        self.nx, self.ng = staged.nw, staged.ng
+        zeros = np.zeros(self.ng)
+        self.lbg0 = zeros if lbg is None else np.asarray(lbg, float)
+        self.ubg0 = zeros if ubg is None else np.asarray(ubg, float)
+        self._derivatives = staged.derivative_options()
         self._solvers = Cache(f"{self.name} nlpsol", maxsize=8)
 
     def solver(self, opts) -> tuple[ca.Function, float]:
@@ -181,7 +193,8 @@ class IpoptBackend(Backend):
         def build():
             t0 = time.perf_counter()
             name = self.name.replace("-", "_") + "_ipopt"       # a valid CasADi name
-            solver = ca.nlpsol(name, "ipopt", self.nlp, ipopt_options(opts))
+            solver = ca.nlpsol(name, "ipopt", self.nlp,
+                               {**ipopt_options(opts), **NLPSOL_OPTIONS, **self._derivatives})
             created.append(time.perf_counter() - t0)
             return solver
         solver = self._solvers.get(key, build)

@@ -72,12 +72,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 from numpy.polynomial import Polynomial
+import scipy.sparse as sps
 from scipy.interpolate import PPoly
 
 from ..equations import optimality_conditions
 from ..problem import Problem
 from .base import Option
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
+from .nlp_structure import StageFunctions, StagedNLP
 
 
 def collocation_coefficients(degree: int, scheme: str):
@@ -166,19 +168,34 @@ class Collocation(IpoptBackend):
                                [ca.vertcat(*res, xall @ ca.DM(D) - xn), h * cost])
         # decision matrix W: one column per interval = [x at τ_1..τ_d, u at τ_1..τ_d, x_{k+1}]
         self.nxc, self.nuc = 2 * n * d, n * d
-        nw = self.nxc + self.nuc + 2 * n
-        W = ca.MX.sym("W", nw, N)
-        p, T, q0, v0, qT, vT = self.parameter_symbols()
-        XC, UC, XN = W[:self.nxc, :], W[self.nxc:self.nxc + self.nuc, :], W[-2 * n:, :]
-        XK = ca.horzcat(ca.vertcat(q0, v0), XN[:, :N - 1])
-        G, costs = interval.map(N)(XK, XC, UC, XN, T / N)
-        g = ca.vertcat(ca.vec(G), XN[:, N - 1] - ca.vertcat(qT, vT))
-        zeros = np.zeros(g.numel())
-        self.set_nlp(ca.vec(W), p, ca.sum2(costs), g, zeros, zeros)
-        self.nw = nw
+        self.nw = nw = self.nxc + self.nuc + 2 * n
+        self.interval = interval
         idx = np.arange(nw * N).reshape(N, nw)                 # x index of W[row, k]
         self.u_index = idx[:, self.nxc:self.nxc + self.nuc]    # (N, n d), u fastest over joints
+        self.set_nlp(self._staged(interval))
         self.finish_build()
+
+    def _staged(self, interval) -> StagedNLP:
+        """The NLP as N stages z_k = [x_k; W[:, k]] (x_0 = (q0, v0) from p) and the linear rows
+        x_N = (qT, vT) (see :mod:`ocp_toolbox.backends.nlp_structure`)."""
+        n, N, nw = self.model.dof, self.nodes, self.nw
+        z, h = ca.SX.sym("z", 2 * n + nw), ca.SX.sym("h")
+        o = 2 * n
+        g, c = interval(z[:o], z[o:o + self.nxc], z[o + self.nxc:o + self.nxc + self.nuc],
+                        z[-2 * n:], h)
+        stage = StageFunctions.of("collocation_stage", z, h, g, c)
+        W = ca.MX.sym("W", nw * N)
+        p, T, q0, v0, qT, vT = self.parameter_symbols()
+        last = np.arange(nw - 2 * n, nw)                        # rows of x_{k+1} in W[:, k]
+        xk = np.vstack([nw * N + 1 + np.arange(2 * n)]          # x_0 = (q0, v0) from p
+                       + [(k - 1) * nw + last for k in range(1, N)]).T
+        Z = np.vstack([xk, nw * np.arange(N)[None, :] + np.arange(nw)[:, None]])
+        ng = g.numel()
+        R = ng * np.arange(N)[None, :] + np.arange(ng)[:, None]
+        E = sps.csr_matrix((np.ones(2 * n), (np.arange(2 * n), (N - 1) * nw + last)),
+                           shape=(2 * n, nw * N))
+        linear = (E, ca.vertcat(qT, vT), N * ng + np.arange(2 * n))
+        return StagedNLP(stage, Z, R, T / N, W, p, linear)
 
     # -- times of the unknowns ------------------------------------------------------------------
     def _grid(self, T: float):

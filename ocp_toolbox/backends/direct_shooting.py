@@ -82,6 +82,7 @@ from ..problem import Problem
 from .base import Option
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
 from .integrators import rk4_steps
+from .nlp_structure import StageFunctions, StagedNLP
 
 
 def _cubic_weights(s: np.ndarray, nodes: int) -> np.ndarray:
@@ -107,31 +108,40 @@ class DirectShooting(IpoptBackend):
         n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
         self.oc = optimality_conditions(self.model)
         self.interval, self.interval_states = self._rk4_interval()
-        cvec = ca.SX.sym("c", 4 * n)
-        # decision vector: controls (u_k, u'_k) per node, then the interior node states
-        nc = 2 * n * (N + 1)
-        w = ca.MX.sym("w", nc + 2 * n * (N - 1))
-        Uc = ca.reshape(w[:nc], 2 * n, N + 1)                # column k = [u_k; u'_k]
-        X = ca.reshape(w[nc:], 2 * n, N - 1)
-        p, T, q0, v0, qT, vT = self.parameter_symbols()
-        XK = ca.horzcat(ca.vertcat(q0, v0), X)
-        XN = ca.horzcat(X, ca.vertcat(qT, vT))
-        C = ca.vertcat(Uc[:, :N], Uc[:, 1:])                 # [u_k; u'_k; u_{k+1}; u'_{k+1}]
-        xend, costs = self.interval.map(N)(XK, C, T / N)
-        g = [ca.vec(xend - XN)]
+        self.n_gap = 2 * n * N
+        self.nc = nc = 2 * n * (N + 1)            # controls (u_k, u'_k) per node, then states
         # interior RK4 stage times, where the torque bounds are imposed (see the docstring)
         self.s_bound = np.arange(1, 2 * M) / (2 * M)
+        self.set_nlp(self._staged(nc + 2 * n * (N - 1)))
+        self.finish_build()
+
+    def _staged(self, nw: int) -> StagedNLP:
+        """The NLP as N stages z_k = [x_k; u_k; u'_k; u_{k+1}; u'_{k+1}; x_{k+1}] (x_0, x_N from
+        p): the continuity gap, the torque samples if bounded, the cost (see
+        :mod:`ocp_toolbox.backends.nlp_structure`)."""
+        n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
+        z, h = ca.SX.sym("z", 8 * n), ca.SX.sym("h")
+        xk, c, xn = z[:2 * n], z[2 * n:6 * n], z[6 * n:]
+        xend, cost = self.interval(xk, c, h)
+        g = [xend - xn]
         if self.has_bounds:
             Wb = _cubic_weights(self.s_bound, N)             # (S, 4)
-            c = ca.reshape(cvec, n, 4)
-            ub = ca.Function("u_samples", [cvec], [c @ ca.DM(Wb.T)]).map(N)(C)   # (n, S N)
-            g.append(ca.vec(ub))
-        g = ca.vertcat(*g)
-        self.n_gap = 2 * n * N
-        self.nc = nc
-        # the bound rows get their values per solve (torque_bounds); the gaps are equalities
-        self.set_nlp(w, p, ca.sum2(costs), g, np.zeros(g.numel()), np.zeros(g.numel()))
-        self.finish_build()
+            g.append(ca.vec(ca.reshape(c, n, 4) @ ca.DM(Wb.T)))
+        stage = StageFunctions.of("shooting_stage", z, h, ca.vertcat(*g), cost)
+        w = ca.MX.sym("w", nw)
+        p, T, q0, v0, qT, vT = self.parameter_symbols()
+        nodes = [nw + 1 + np.arange(2 * n)]                  # x_0 = (q0, v0) from p
+        nodes += [self.nc + (m - 1) * 2 * n + np.arange(2 * n) for m in range(1, N)]
+        nodes += [nw + 1 + 2 * n + np.arange(2 * n)]         # x_N = (qT, vT) from p
+        Z = np.vstack([np.vstack(nodes[:-1]).T,
+                       2 * n * np.arange(N)[None, :] + np.arange(4 * n)[:, None],
+                       np.vstack(nodes[1:]).T])
+        gap = self.n_gap // N
+        R = [gap * np.arange(N)[None, :] + np.arange(gap)[:, None]]
+        if self.has_bounds:
+            nb = n * self.s_bound.size
+            R.append(self.n_gap + nb * np.arange(N)[None, :] + np.arange(nb)[:, None])
+        return StagedNLP(stage, Z, np.vstack(R), T / N, w, p)
 
     # -- one shooting interval: (x_k, spline coefficients, h) -> (x(t_k+1), ∫γ), step states --
     def _symbols(self):

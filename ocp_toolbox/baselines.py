@@ -1,0 +1,87 @@
+"""A competent user's own transcription, for the benchmark: CasADi Opti, Hermite–Simpson.
+
+Not a backend. It is what a CasADi user who knows the tool writes in some fifty lines, so that
+``ocp-toolbox bench`` can set the toolbox's tuned ``collocation`` beside it at equal accuracy
+(issue 14: "fair, tuned baselines").
+
+Transcription (Hermite–Simpson, separated form: Betts 2010, Sec. 4.6.6)
+    N uniform intervals, h = T/N; unknowns x_k = (q_k, q̇_k) and u_k at the N + 1 nodes, the
+    midpoint state x_m and the midpoint torque u_m of every interval. Constraints: the Hermite
+    interpolation x_m = (x_k + x_{k+1})/2 + h/8 (f_k − f_{k+1}) and the Simpson defect
+    x_{k+1} = x_k + h/6 (f_k + 4 f_m + f_{k+1}), f = (q̇, forward dynamics (2)); the boundary
+    values. Cost: Simpson's rule of γ = ½ uᵀM⁻¹u (eq. 6). The PI is the NLP's cost (its error
+    decays as h⁴).
+
+What the user gives it (the choices a competent user makes, each the CasADi idiom): T and the
+boundary values are ``opti.parameter`` s, so a sweep in T reuses one Opti; ``expand = True``
+(the NLP as one SX graph); IPOPT with the exact Hessian and the toolbox's tolerance
+(``tol = 1e-10``), quiet; the start is the toolbox's (the cubic through the boundary values, u
+from the inverse dynamics), so both see the same start.
+
+References
+    J. T. Betts, *Practical Methods for Optimal Control and Estimation Using Nonlinear
+    Programming*, 2nd ed., SIAM 2010, Sec. 4.6.6; J. A. E. Andersson et al., "CasADi," Math.
+    Prog. Comp. 11, 2019 (Opti).
+"""
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .backends.starts import boundary_cubic, torque_along
+from .equations import optimality_conditions
+from .problem import Problem
+
+
+class OptiHermiteSimpson:
+    """The Opti transcription of ``problem``'s model with ``N`` intervals; :meth:`solve` takes
+    any problem of the same model (another T, other boundary values) without a rebuild."""
+
+    def __init__(self, problem: Problem, N: int, tol: float = 1e-10):
+        self.N, self.n = N, n = int(N), problem.n
+        self.oc = oc = optimality_conditions(problem.model)
+        opti = self.opti = ca.Opti()
+        X, U = opti.variable(2 * n, N + 1), opti.variable(n, N + 1)
+        Xm, Um = opti.variable(2 * n, N), opti.variable(n, N)
+        self.T, self.x0, self.xT = opti.parameter(), opti.parameter(2 * n), opti.parameter(2 * n)
+        h = self.T / N
+
+        def f(x, u):
+            return ca.vertcat(x[n:, :], oc.forward_dynamics(x[:n, :], x[n:, :], u))
+
+        fk, fm = f(X, U), f(Xm, Um)
+        opti.subject_to(Xm == (X[:, :-1] + X[:, 1:]) / 2 + h / 8 * (fk[:, :-1] - fk[:, 1:]))
+        opti.subject_to(X[:, 1:] == X[:, :-1] + h / 6 * (fk[:, :-1] + 4 * fm + fk[:, 1:]))
+        opti.subject_to(X[:, 0] == self.x0)
+        opti.subject_to(X[:, N] == self.xT)
+        gk = oc.cost_integrand(X[:n, :], U)
+        gm = oc.cost_integrand(Xm[:n, :], Um)
+        opti.minimize(h / 6 * (ca.sum2(gk[:, :-1] + gk[:, 1:]) + 4 * ca.sum2(gm)))
+        opti.solver("ipopt", {"expand": True, "print_time": False, "error_on_fail": False},
+                    {"tol": tol, "print_level": 0, "sb": "yes"})
+        self.vars = X, U, Xm, Um
+
+    def solve(self, problem: Problem) -> dict:
+        """Solve at ``problem``'s T and boundary values from the cubic start: the PI (the NLP's
+        cost), IPOPT's iteration count and return status, and the wall time of the call."""
+        t0 = time.perf_counter()
+        b, N, n, opti = problem.boundary, self.N, self.n, self.opti
+        X, U, Xm, Um = self.vars
+        tk = np.linspace(0.0, problem.T, N + 1)
+        tm = (tk[:-1] + tk[1:]) / 2
+        for (x, u), t in (((X, U), tk), ((Xm, Um), tm)):
+            path = boundary_cubic(problem, t)
+            opti.set_initial(x, np.vstack([path[0], path[1]]))
+            opti.set_initial(u, torque_along(self.oc, path)[0])
+        opti.set_value(self.T, problem.T)
+        opti.set_value(self.x0, np.concatenate([b.q0, b.v0]))
+        opti.set_value(self.xT, np.concatenate([b.qT, b.vT]))
+        sol = opti.solve_limited()          # a failure is a result (error_on_fail = False)
+        stats = opti.stats()
+        ok = bool(stats.get("success"))
+        return {"pi": float(sol.value(opti.f)) if ok else None,
+                "iterations": int(stats.get("iter_count", 0)),
+                "return_status": str(stats.get("return_status")),
+                "wall_time_s": time.perf_counter() - t0}
