@@ -61,6 +61,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from .. import codegen
 from ..cache import Cache
 from ..equations import optimality_conditions
 from ..problem import Problem
@@ -128,6 +129,8 @@ def ipopt_options(opts: dict) -> dict:
 NLPSOL_OPTIONS = {
     # the parameters' multipliers are never used: skip the extra sweep that computes them
     "calc_lam_p": False,
+    # nor the AD of the whole NLP graph for the base class's multiplier recomputation
+    "no_nlp_grad": True,
 }
 
 STARTS = ("cubic", "straight")
@@ -174,27 +177,51 @@ class IpoptBackend(Backend):
 
     def set_nlp(self, staged: StagedNLP, lbg=None, ubg=None) -> None:
         """Register the NLP (its stage structure); ``lbg``/``ubg`` are the constant constraint
-        bounds (default: equalities)."""
+        bounds (default: equalities). Starts compiling the stage functions in the background
+        (see the module docstring, "Tuning")."""
         self.staged = staged
         self.nlp = staged.nlp()
         self.nx, self.ng = staged.nw, staged.ng
         zeros = np.zeros(self.ng)
         self.lbg0 = zeros if lbg is None else np.asarray(lbg, float)
         self.ubg0 = zeros if ubg is None else np.asarray(ubg, float)
-        self._derivatives = staged.derivative_options()
         self._solvers = Cache(f"{self.name} nlpsol", maxsize=8)
+        self._jit = {"staged": None, "status": "interpreted (compilation pending)"}
+        self._jit_thread = threading.Thread(target=self._compile, name="ocp-jit-nlp", daemon=True)
+        self._jit_thread.start()
+
+    def _compile(self) -> None:
+        funs = self.staged.stage.bundle()
+        compiled = codegen.compiled_bundle(funs)
+        status = codegen.last_status(funs[-1].name())
+        if all(compiled[f.name()] is not f for f in funs):
+            self._jit["staged"] = self.staged.with_functions(compiled)
+        self._jit["status"] = status
+
+    def wait_compiled(self) -> str:
+        """Wait for the background compilation of the stage functions; how they are provided
+        (compiled, cached or interpreted, with the reason: :func:`codegen.last_status`)."""
+        self._jit_thread.join()
+        return self._jit["status"]
+
+    def current_nlp(self) -> StagedNLP:
+        """The compiled stage functions once they are ready, the interpreted ones until then
+        (identical results)."""
+        return self._jit["staged"] or self.staged
 
     def solver(self, opts) -> tuple[ca.Function, float]:
         """The ``nlpsol`` for the IPOPT settings in ``opts`` (cached per setting: IPOPT's
         options are fixed when CasADi creates it), and its creation time (0 when reused)."""
-        key = tuple(sorted(ipopt_options(opts).items()))    # what IPOPT is created with
+        staged = self.current_nlp()
+        key = (staged.compiled,) + tuple(sorted(ipopt_options(opts).items()))
         created = []
 
         def build():
             t0 = time.perf_counter()
             name = self.name.replace("-", "_") + "_ipopt"       # a valid CasADi name
-            solver = ca.nlpsol(name, "ipopt", self.nlp,
-                               {**ipopt_options(opts), **NLPSOL_OPTIONS, **self._derivatives})
+            solver = ca.nlpsol(name, "ipopt", staged.nlp(),
+                               {**ipopt_options(opts), **NLPSOL_OPTIONS,
+                                **staged.functions})
             created.append(time.perf_counter() - t0)
             return solver
         solver = self._solvers.get(key, build)
@@ -226,7 +253,7 @@ class IpoptBackend(Backend):
         lbx, ubx, lbg, ubg = self.torque_bounds(problem)
         p = self.parameter_values(problem)
         info: dict = {"start": start_kind, "unknowns": self.nx, "constraints": self.ng,
-                      "solver_setup_s": setup}
+                      "solver_setup_s": setup, "jit": self._jit["status"]}
         history: list[dict] = []
         try:
             with IPOPT_LOCK:

@@ -207,8 +207,8 @@ class Collocation(IpoptBackend):
     def initial_guess(self, problem: Problem, start):
         n, N, d = self.model.dof, self.nodes, self.structure["degree"]
         tk, tc = self._grid(problem.T)
-        zc, label = guess_jet(problem, start, tc.ravel())
-        zn, _ = guess_jet(problem, start, tk[1:])
+        z, label = guess_jet(problem, start, np.concatenate([tc.ravel(), tk[1:]]))  # one pass
+        zc, zn = z[:, :, :N * d], z[:, :, N * d:]
         W = np.zeros((N, self.nw))
         xc = np.concatenate([zc[0], zc[1]]).reshape(2 * n, N, d)      # (2n, N, d)
         W[:, :self.nxc] = xc.transpose(1, 2, 0).reshape(N, -1)

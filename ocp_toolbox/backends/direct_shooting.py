@@ -85,10 +85,15 @@ from .integrators import rk4_steps
 from .nlp_structure import StageFunctions, StagedNLP
 
 
-def _cubic_weights(s: np.ndarray, nodes: int) -> np.ndarray:
-    """Weights of (u_k, u'_k, u_{k+1}, u'_{k+1}) in u(t_k + s h), u' = du/d(t/T), h = T/N."""
+def _cubic_weights(s: np.ndarray, r=None):
+    """Weights of (u_k, u'_k, u_{k+1}, u'_{k+1}) in u(t_k + s h), u' = du/d(t/T), h = T/N:
+    (len s, 4), the derivative columns times r = 1/N (a number, or a CasADi symbol so that the
+    stage functions do not depend on N)."""
     B = hermite.local_basis(3, s)                          # (len s, side, field)
-    return np.stack([B[:, 0, 0], B[:, 0, 1] / nodes, B[:, 1, 0], B[:, 1, 1] / nodes], axis=1)
+    if r is None:
+        return np.stack([B[:, 0, 0], B[:, 0, 1], B[:, 1, 0], B[:, 1, 1]], axis=1)
+    W = ca.DM(_cubic_weights(s))
+    return ca.horzcat(W[:, 0], W[:, 1] * r, W[:, 2], W[:, 3] * r)
 
 
 class DirectShooting(IpoptBackend):
@@ -120,14 +125,14 @@ class DirectShooting(IpoptBackend):
         p): the continuity gap, the torque samples if bounded, the cost (see
         :mod:`ocp_toolbox.backends.nlp_structure`)."""
         n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
-        z, h = ca.SX.sym("z", 8 * n), ca.SX.sym("h")
+        z, h, r = ca.SX.sym("z", 8 * n), ca.SX.sym("h"), ca.SX.sym("r")   # r = 1/N
         xk, c, xn = z[:2 * n], z[2 * n:6 * n], z[6 * n:]
-        xend, cost = self.interval(xk, c, h)
+        xend, cost = self.interval(xk, c, h, r)
         g = [xend - xn]
         if self.has_bounds:
-            Wb = _cubic_weights(self.s_bound, N)             # (S, 4)
-            g.append(ca.vec(ca.reshape(c, n, 4) @ ca.DM(Wb.T)))
-        stage = StageFunctions.of("shooting_stage", z, h, ca.vertcat(*g), cost)
+            Wb = _cubic_weights(self.s_bound, r)             # (S, 4)
+            g.append(ca.vec(ca.reshape(c, n, 4) @ Wb.T))
+        stage = StageFunctions.of("shooting_stage", z, ca.vertcat(h, r), ca.vertcat(*g), cost)
         w = ca.MX.sym("w", nw)
         p, T, q0, v0, qT, vT = self.parameter_symbols()
         nodes = [nw + 1 + np.arange(2 * n)]                  # x_0 = (q0, v0) from p
@@ -141,12 +146,12 @@ class DirectShooting(IpoptBackend):
         if self.has_bounds:
             nb = n * self.s_bound.size
             R.append(self.n_gap + nb * np.arange(N)[None, :] + np.arange(nb)[:, None])
-        return StagedNLP(stage, Z, np.vstack(R), T / N, w, p)
+        return StagedNLP(stage, Z, np.vstack(R), ca.vertcat(T / N, 1.0 / N), w, p)
 
-    # -- one shooting interval: (x_k, spline coefficients, h) -> (x(t_k+1), ∫γ), step states --
+    # -- one shooting interval: (x_k, spline coefficients, h, 1/N) -> (x(t_k+1), ∫γ), states --
     def _symbols(self):
         n = self.model.dof
-        return ca.SX.sym("xk", 2 * n), ca.SX.sym("c", n, 4), ca.SX.sym("h")
+        return ca.SX.sym("xk", 2 * n), ca.SX.sym("c", n, 4), ca.SX.sym("h"), ca.SX.sym("r")
 
     def _rhs(self, x, u, h):
         """d(q, q̇, J)/ds with s = (t − t_k)/h: h (q̇, forward dynamics (2), γ of eq. (6))."""
@@ -156,15 +161,15 @@ class DirectShooting(IpoptBackend):
 
     def _rk4_interval(self):
         n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
-        xk, c, h = self._symbols()
+        xk, c, h, r = self._symbols()
 
         def u_at(s):
-            return c @ ca.DM(_cubic_weights(np.array([s]), N).T)
+            return c @ _cubic_weights(np.array([s]), r).T
 
         steps = rk4_steps(lambda x, s: self._rhs(x, u_at(s), h), ca.vertcat(xk, 0), M)
         x = steps[-1]
         states = [xk] + [xs[:2 * n] for xs in steps]
-        args = [xk, ca.vec(c), h]
+        args = [xk, ca.vec(c), h, r]
         return (ca.Function("shooting_interval", args, [x[:2 * n], x[2 * n]]),
                 ca.Function("shooting_states", args, [ca.horzcat(*states)]))
 
@@ -201,7 +206,7 @@ class DirectShooting(IpoptBackend):
         u_nodal = np.stack([Uc[:n], Uc[n:] / T])              # (2, n, N+1): u, u̇
         u_traj = hermite.HermiteInterpolant(3, tk, u_nodal)
         C = np.vstack([Uc[:, :N], Uc[:, 1:]])
-        S = np.asarray(self.interval_states.map(N)(XK, C, T / N))      # (2n, N (M+1))
+        S = np.asarray(self.interval_states.map(N)(XK, C, T / N, 1.0 / N))      # (2n, N (M+1))
         S = S.reshape(2 * n, N, M + 1)
         xs = np.concatenate([S[:, :, :M].reshape(2 * n, N * M),
                              np.concatenate([b.qT, b.vT])[:, None]], axis=1)

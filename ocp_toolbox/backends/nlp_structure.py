@@ -35,6 +35,7 @@ References
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
@@ -123,6 +124,8 @@ class StagedNLP:
     def __init__(self, stage: StageFunctions, Z, R, s, w, p, linear=None,
                  compiled: dict | None = None):
         self.stage = stage
+        self._args = (stage, Z, R, s, w, p, linear)
+        self.compiled = compiled is not None
         funs = compiled or {f.name(): f for f in stage.bundle()}
         value, grad, jac, hess = (funs[f.name()] for f in stage.bundle())
         self.Z, self.R = np.asarray(Z), np.asarray(R)
@@ -169,13 +172,21 @@ class StagedNLP:
         self.hess = ca.sparsity_cast(hnz, self.hess_sp)
         self.lam_g, self.sigma = lam_g, sigma
 
+    def with_functions(self, compiled: dict) -> "StagedNLP":
+        """The same NLP evaluated by ``compiled`` (name -> function: the stage functions'
+        compiled equivalents, :func:`ocp_toolbox.codegen.compiled_bundle`)."""
+        return StagedNLP(*self._args, compiled=compiled)
+
     # -- what IPOPT is given ----------------------------------------------------------------------
     def nlp(self) -> dict:
         w, p = self.inputs
         return {"x": w, "p": p, "f": self.f, "g": self.g}
 
-    def derivative_options(self) -> dict:
-        """``nlpsol`` options that replace CasADi's automatic NLP derivatives by these."""
+    @cached_property
+    def functions(self) -> dict:
+        """The NLP's functions of (x, p): ``grad_f`` -> (f, ∇f), ``jac_g`` -> (g, ∂g/∂w) and
+        ``hess_lag`` (x, p, σ, λ) -> triu(σ∇²f + Σ λ_i ∇²g_i), under CasADi's IPOPT option
+        names (they replace its automatic NLP derivatives)."""
         w, p = self.inputs
         return {"grad_f": ca.Function("nlp_grad_f", [w, p], [self.f, self.grad],
                                       ["x", "p"], ["f", "grad_f_x"]),
