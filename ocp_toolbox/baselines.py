@@ -85,3 +85,101 @@ class OptiHermiteSimpson:
                 "iterations": int(stats.get("iter_count", 0)),
                 "return_status": str(stats.get("return_status")),
                 "wall_time_s": time.perf_counter() - t0}
+
+
+# -- the measurements behind the direct backends' tuning (for ocp-toolbox bench) -------------------
+#: the settings timed against the shipped one, solver for solver on one NLP (see the docstring of
+#: :mod:`ocp_toolbox.backends._ipopt`, "Tuning"): CasADi's own derivatives of the mapped MX
+#: graph (the former setting), the same expanded to SX, the stage derivatives interpreted,
+#: and IPOPT options, each on top of the shipped setting
+TUNING_VARIANTS = {
+    "casadi derivatives (MX)": ("auto", {}),
+    "casadi derivatives, expand": ("auto", {"expand": True}),
+    "stage derivatives, interpreted": ("interpreted", {}),
+    "shipped": ("shipped", {}),
+    "mumps_scaling 0": ("shipped", {"ipopt.mumps_scaling": 0,
+                                    "ipopt.mumps_permuting_scaling": 0}),
+    "fast_step_computation": ("shipped", {"ipopt.fast_step_computation": "yes"}),
+    "constr_mult_init_max 0": ("shipped", {"ipopt.constr_mult_init_max": 0}),
+    "mumps_pivot_order 0 (AMD)": ("shipped", {"ipopt.mumps_pivot_order": 0}),
+    "mu_strategy adaptive": ("shipped", {"ipopt.mu_strategy": "adaptive"}),
+    "limited-memory Hessian": ("shipped", {"ipopt.hessian_approximation": "limited-memory"}),
+}
+
+
+def tuning_benchmark(problem: Problem, backend: str = "collocation", nodes: int = 10,
+                     rounds: int = 41, variants: dict | None = None) -> list[dict]:
+    """Each setting of :data:`TUNING_VARIANTS` on the same NLP and start, solved in
+    alternation ``rounds`` times (after an untimed solve each): median wall and process times
+    of the IPOPT call, its creation time, iterations, return status and cost."""
+    import os
+    from .api import transcribe
+    from .backends._ipopt import NLPSOL_OPTIONS, ipopt_options
+    tr = transcribe(problem, backend=backend, nodes=nodes)
+    tr.wait_compiled()
+    x0, _ = tr.initial_guess(problem, "cubic")
+    lbx, ubx, lbg, ubg = tr.torque_bounds(problem)
+    args = dict(x0=x0, p=tr.parameter_values(problem), lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    base = ipopt_options(tr.defaults)
+    solvers, created = {}, {}
+    for label, (derivatives, extra) in (variants or TUNING_VARIANTS).items():
+        staged = tr.current_nlp() if derivatives == "shipped" else tr.staged
+        opts = {**base, **(NLPSOL_OPTIONS if derivatives != "auto" else {}), **extra}
+        if derivatives != "auto":
+            opts.update(staged.functions)
+        t0 = time.perf_counter()
+        solvers[label] = ca.nlpsol(f"tuning_{len(solvers)}", "ipopt", staged.nlp(), opts)
+        created[label] = time.perf_counter() - t0
+        solvers[label](**args)
+    wall = {k: [] for k in solvers}
+    cpu = {k: [] for k in solvers}
+    last = {}
+    for _ in range(rounds):
+        for label, solver in solvers.items():
+            c0, t0 = time.process_time(), time.perf_counter()
+            out = solver(**args)
+            wall[label].append(time.perf_counter() - t0)
+            cpu[label].append(time.process_time() - c0)
+            last[label] = (float(out["f"]), solver.stats())
+    load = os.getloadavg()[0]
+    return [{"backend": backend, "problem": problem.name, "T": problem.T, "nodes": nodes,
+             "setting": label, "creation_s": created[label],
+             "median_wall_s": float(np.median(wall[label])),
+             "median_cpu_s": float(np.median(cpu[label])), "solves": rounds,
+             "iterations": int(last[label][1].get("iter_count", -1)),
+             "return_status": str(last[label][1].get("return_status")),
+             "cost": last[label][0], "jit": tr.wait_compiled(), "load_average": load}
+            for label in solvers]
+
+
+def head_to_head(problem: Problem, collocation_nodes: int = 10, opti_nodes: int = 40,
+                 rounds: int = 41) -> list[dict]:
+    """The public ``ot.solve`` of the tuned ``collocation`` against :class:`OptiHermiteSimpson`'s
+    :meth:`~OptiHermiteSimpson.solve`, each the whole call from the cubic start, in
+    alternation (after an untimed solve each): median wall times, iterations and PIs.
+
+    The defaults are the settings at which both reach a PI error of 1e-6 on two_link at T = 1
+    (collocation: N = 10, degree 3; Hermite–Simpson: its error is 1.4e-6 at N = 32, h⁴)."""
+    from .api import solve, transcribe
+    transcribe(problem, backend="collocation", nodes=collocation_nodes).wait_compiled()
+    opti = OptiHermiteSimpson(problem, opti_nodes)
+    runs = {"collocation": lambda: solve(problem, backend="collocation",
+                                         nodes=collocation_nodes),
+            "opti hermite-simpson": lambda: opti.solve(problem)}
+    for run in runs.values():
+        run()
+    times = {k: [] for k in runs}
+    last = {}
+    for _ in range(rounds):
+        for label, run in runs.items():
+            t0 = time.perf_counter()
+            last[label] = run()
+            times[label].append(time.perf_counter() - t0)
+    sol, hs = last["collocation"], last["opti hermite-simpson"]
+    return [{"method": "collocation", "nodes": collocation_nodes, "pi": sol.pi,
+             "iterations": sol.niter, "median_wall_s": float(np.median(times["collocation"])),
+             "solves": rounds},
+            {"method": "opti hermite-simpson", "nodes": opti_nodes, "pi": hs["pi"],
+             "iterations": hs["iterations"],
+             "median_wall_s": float(np.median(times["opti hermite-simpson"])),
+             "solves": rounds}]

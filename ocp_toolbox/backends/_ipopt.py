@@ -191,12 +191,16 @@ class IpoptBackend(Backend):
         self._jit_thread.start()
 
     def _compile(self) -> None:
-        funs = self.staged.stage.bundle()
-        compiled = codegen.compiled_bundle(funs)
-        status = codegen.last_status(funs[-1].name())
-        if all(compiled[f.name()] is not f for f in funs):
+        # two libraries: a Hessian over the instruction limit leaves the others compiled
+        compiled, status = {}, []
+        for funs in (self.staged.stage.bundle()[:3], self.staged.stage.bundle()[3:]):
+            result = codegen.compiled_bundle(funs)
+            compiled.update({f.name(): result[f.name()] for f in funs
+                             if result[f.name()] is not f})
+            status.append(codegen.last_status(funs[-1].name()))
+        if compiled:
             self._jit["staged"] = self.staged.with_functions(compiled)
-        self._jit["status"] = status
+        self._jit["status"] = "; ".join(status)
 
     def wait_compiled(self) -> str:
         """Wait for the background compilation of the stage functions; how they are provided

@@ -126,7 +126,7 @@ class StagedNLP:
         self.stage = stage
         self._args = (stage, Z, R, s, w, p, linear)
         self.compiled = compiled is not None
-        funs = compiled or {f.name(): f for f in stage.bundle()}
+        funs = {f.name(): f for f in stage.bundle()} | (compiled or {})
         value, grad, jac, hess = (funs[f.name()] for f in stage.bundle())
         self.Z, self.R = np.asarray(Z), np.asarray(R)
         self.nz, self.N = self.Z.shape
@@ -173,8 +173,8 @@ class StagedNLP:
         self.lam_g, self.sigma = lam_g, sigma
 
     def with_functions(self, compiled: dict) -> "StagedNLP":
-        """The same NLP evaluated by ``compiled`` (name -> function: the stage functions'
-        compiled equivalents, :func:`ocp_toolbox.codegen.compiled_bundle`)."""
+        """The same NLP evaluated by ``compiled`` (name -> function: compiled equivalents of
+        some or all of the stage functions, :func:`ocp_toolbox.codegen.compiled_bundle`)."""
         return StagedNLP(*self._args, compiled=compiled)
 
     # -- what IPOPT is given ----------------------------------------------------------------------
