@@ -65,8 +65,9 @@ from .. import codegen
 from ..cache import Cache
 from ..equations import optimality_conditions
 from ..problem import Problem
-from ..solution import Solution
+from ..solution import Lazy, Solution
 from .base import Backend, Callback, Option
+from .nlp_second_order import certify
 from .nlp_structure import StagedNLP
 from .starts import boundary_cubic, check_start, straight_line, torque_along
 
@@ -259,11 +260,13 @@ class IpoptBackend(Backend):
         info: dict = {"start": start_kind, "unknowns": self.nx, "constraints": self.ng,
                       "solver_setup_s": setup, "jit": self._jit["status"]}
         history: list[dict] = []
+        multipliers = None
         try:
             with IPOPT_LOCK:
                 res = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
                 stats = solver.stats()
             x = np.asarray(res["x"]).ravel()
+            multipliers = (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
             return_status = str(stats.get("return_status", "unknown"))
             niter = int(stats.get("iter_count", 0))
             info["nlp_cost"] = float(res["f"])
@@ -287,9 +290,13 @@ class IpoptBackend(Backend):
         fields = self.trajectories(problem, x)
         info.update(fields.pop("info", {}))
         solve_time = time.perf_counter() - t0
+        certificate = None
+        if status == 0 and multipliers is not None:
+            bounds = (lbx, ubx, lbg, ubg)
+            certificate = Lazy(lambda: certify(self, problem, x, *multipliers, bounds))
         return Solution(backend=self.name, problem=problem, status=status, message=message,
                         niter=niter, nodes=self.nodes, history=history,
-                        solve_time_s=solve_time, info=info, **fields)
+                        solve_time_s=solve_time, info=info, certificate=certificate, **fields)
 
 
 def _history(stats: dict) -> list[dict]:

@@ -1,0 +1,288 @@
+"""The second-order test of a direct backend's solution: is the NLP's KKT point a local minimum?
+
+At a KKT point w* of min f(w) s.t. c(w) (equalities, bounds) with IPOPT's multipliers
+(``lam_g``, ``lam_x``), let A be the Jacobian of the active constraints (the equalities, the
+torque bounds at their bound) and H = ∇²L the Hessian of the Lagrangian L = f + λᵀg. The point
+is a strict local minimum if ZᵀHZ is positive definite for a basis Z of the null space of A
+(second-order sufficient condition), and not a minimum if ZᵀHZ has a negative eigenvalue on the
+null space of *all* the active constraints (the necessary condition fails), A having full rank
+(Nocedal & Wright 2006, Thms. 12.5, 12.6).
+
+Method: the inertia of the KKT matrix
+    With A (m × n) of full row rank, K = [[H, Aᵀ], [A, 0]] has In(K) = In(ZᵀHZ) + (m, m, 0)
+    (Gould 1985; Sylvester's law of inertia), so ZᵀHZ ≻ 0 exactly when K has n positive and
+    m negative eigenvalues. Z is never formed: K is factorized by a block LDLᵀ in the order of
+    the time intervals. The transcriptions are sums of stages (one per interval,
+    :mod:`ocp_toolbox.backends.nlp_structure`); ordering every unknown by the first stage that
+    uses it and every constraint by its stage makes K block tridiagonal, with blocks of a few
+    dozen rows. The block recursion S_0 = D_0, S_k = D_k − C_k S_{k−1}⁻¹ C_kᵀ is a discrete
+    Riccati recursion, and Haynsworth's inertia additivity gives In(K) = Σ_k In(S_k), each from
+    the eigenvalues of one small dense S_k (so that near-zero pivots are seen, not hidden).
+    The cost is linear in N: about N eigen-decompositions of 40 × 40 matrices.
+
+    When the inertia shows negative curvature, a direction of it is computed (Lanczos on the
+    projected Hessian P H P, P = I − Aᵀ(AAᵀ)⁻¹A, ARPACK) and its curvature dᵀHd/dᵀd (in the
+    Euclidean metric of the NLP's unknowns) is reported with the time span that carries 90 %
+    of |d|².
+
+    Active rows that depend on others (a torque saturated along an arc: more active samples
+    of one interval's cubic than it has coefficients) are reduced to an independent subset,
+    interval by interval (QR with column pivoting). They are linear, so their multipliers,
+    which are then not unique, do not enter ∇²L, and the null space is unchanged.
+
+Verdicts
+    ``local-minimum``: In(K) = (n, m, 0) with every pivot block well conditioned, where the
+    weakly active bounds (at the bound with a multiplier below :data:`MULTIPLIER_TOL`) are left
+    free (the sufficient condition on the larger space). ``not-a-minimum``: negative curvature
+    on the null space of all active constraints, weakly active ones included (a necessary
+    condition fails). ``unknown``: the two disagree (weakly active bounds), a pivot block is
+    near-singular (relative eigenvalue below :data:`SINGULAR_TOL`: degenerate or rank-deficient
+    constraints), fewer negative eigenvalues than constraints (rank-deficient A), or the NLP
+    has more than :data:`MAX_UNKNOWNS` unknowns.
+
+References
+    N. I. M. Gould, "On practical conditions for the existence and uniqueness of solutions to
+    the general equality quadratic programming problem," Math. Prog. 32, 1985; E. V.
+    Haynsworth, "Determination of the inertia of a partitioned Hermitian matrix," Linear Algebra
+    Appl. 1, 1968; J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed., Springer 2006,
+    Sec. 12.5 and 16.2; D. H. Jacobson, D. Q. Mayne, *Differential Dynamic Programming*,
+    Elsevier 1970 (the Riccati recursion and conjugate points of discrete problems).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg
+import scipy.sparse as sps
+import scipy.sparse.linalg as spla
+
+from ..solution import Certificate
+
+#: a bound or inequality counts as strongly active when its multiplier exceeds this, relative
+#: to the largest multiplier (IPOPT leaves inactive ones at about mu / slack, below 1e-9)
+MULTIPLIER_TOL = 1e-6
+#: a bound is at its limit within this relative distance (IPOPT's bound_relax_factor is 1e-8)
+ACTIVE_TOL = 1e-6
+#: a pivot block's eigenvalue below this, relative to the largest entry of K, is a zero
+SINGULAR_TOL = 1e-11
+#: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
+MAX_UNKNOWNS = 400_000
+
+
+def certify(backend, problem, x, lam_g, lam_x, bounds) -> Certificate:
+    """The minimality :class:`Certificate` of the KKT point ``x`` of ``backend``'s NLP (an
+    :class:`~ocp_toolbox.backends._ipopt.IpoptBackend`) with multipliers ``lam_g``, ``lam_x``
+    and ``bounds`` = (lbx, ubx, lbg, ubg)."""
+    nlp = backend.current_nlp()
+    if nlp.nw > MAX_UNKNOWNS:
+        return Certificate("unknown", f"not tested: {nlp.nw} unknowns > {MAX_UNKNOWNS}",
+                           {"unknowns": nlp.nw})
+    p = backend.parameter_values(problem)
+    H, A, g = hessian_and_jacobian(nlp, p, x, lam_g)
+    lbx, ubx, lbg, ubg = (np.asarray(b, float) for b in bounds)
+    strong, weak = active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg)
+    t_break = np.linspace(0.0, problem.T, nlp.N + 1)
+    wide = inertia_test(nlp, H, A, strong, t_break)          # weakly active bounds left free
+    if wide["verdict"] == "local-minimum" or not weak["any"]:
+        return _certificate(wide, nlp, H, A, strong, t_break, weak=False)
+    narrow = inertia_test(nlp, H, A, _union(strong, weak), t_break)
+    if narrow["verdict"] == "not-a-minimum":
+        return _certificate(narrow, nlp, H, A, _union(strong, weak), t_break, weak=True)
+    return Certificate("unknown", f"weakly active bounds ({weak['count']}): positive curvature "
+                       "with them held, not with them free (" + wide["detail"] + ")",
+                       {"weakly_active": weak["count"]})
+
+
+def hessian_and_jacobian(nlp, p, x, lam_g):
+    """∇²L (symmetric, scipy CSC) with σ = 1, the constraint Jacobian (CSR) and g at (x, λ)."""
+    Hu = _csc(nlp.functions["hess_lag"](x, p, 1.0, lam_g))
+    H = Hu + sps.triu(Hu, 1).T
+    g, J = nlp.functions["jac_g"](x, p)
+    return H.tocsc(), _csc(J).tocsr(), np.asarray(g, float).ravel()
+
+
+def _csc(dm) -> sps.csc_matrix:
+    sp = dm.sparsity()
+    return sps.csc_matrix((np.asarray(dm.nonzeros(), float), sp.row(), sp.colind()),
+                          shape=(sp.size1(), sp.size2()))
+
+
+def active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg) -> tuple[dict, dict]:
+    """(strong, weak): the fixed variables and the active rows. ``strong`` has every equality
+    row and the bounds with a significant multiplier; ``weak`` the bounds at their limit with a
+    negligible one."""
+    lam_x, lam_g = np.asarray(lam_x, float).ravel(), np.asarray(lam_g, float).ravel()
+    scale = max(1.0, float(np.max(np.abs(np.r_[lam_g, lam_x]))) if lam_g.size else 1.0)
+    equal = lbg == ubg
+
+    def at_bound(v, lo, hi):
+        tol = ACTIVE_TOL * (1 + np.abs(np.where(np.isfinite(lo), lo, 0)))
+        tol_hi = ACTIVE_TOL * (1 + np.abs(np.where(np.isfinite(hi), hi, 0)))
+        return (v - lo <= tol) | (hi - v <= tol_hi)
+
+    big_x, big_g = np.abs(lam_x) > MULTIPLIER_TOL * scale, np.abs(lam_g) > MULTIPLIER_TOL * scale
+    bx, bg = at_bound(x, lbx, ubx), at_bound(g, lbg, ubg) & ~equal
+    strong = {"vars": bx & big_x, "rows": equal | (bg & big_g)}
+    weak = {"vars": bx & ~big_x, "rows": bg & ~big_g}
+    weak["count"] = int(weak["vars"].sum() + weak["rows"].sum())
+    weak["any"] = weak["count"] > 0
+    return strong, weak
+
+
+def _union(a: dict, b: dict) -> dict:
+    return {"vars": a["vars"] | b["vars"], "rows": a["rows"] | b["rows"]}
+
+
+def owners(nlp) -> np.ndarray:
+    """The block (interval) of every unknown: the first stage that uses it."""
+    owner = np.full(nlp.nw, nlp.N - 1, dtype=int)
+    for k in range(nlp.N - 1, -1, -1):          # the first stage wins
+        z = nlp.Z[:, k]
+        owner[z[z < nlp.nw]] = k
+    return owner
+
+
+def inertia_test(nlp, H, A, active: dict, t_break) -> dict:
+    """The inertia of the KKT matrix of the free unknowns and the active rows, by the block
+    recursion (see the module docstring): a verdict, a detail and the counts."""
+    owner_w = owners(nlp)
+    owner_g = np.full(nlp.ng, -1, dtype=int)
+    for k in range(nlp.N):
+        owner_g[nlp.R[:, k]] = k
+    fw, rows = np.flatnonzero(~active["vars"]), np.flatnonzero(active["rows"])
+    Af = A[rows][:, fw].tocsr()
+    owner_g = owner_g[rows]
+    for i in np.flatnonzero(owner_g < 0):         # a linear row: the block of its last unknown
+        cols = Af.indices[Af.indptr[i]:Af.indptr[i + 1]]
+        owner_g[i] = int(owner_w[fw][cols].max()) if cols.size else 0
+    keep = independent_rows(Af, owner_g)
+    dropped = rows.size - keep.size
+    Af, owner_g, rows = Af[keep], owner_g[keep], rows[keep]
+    n, m = fw.size, rows.size
+    Hf = H[fw][:, fw]
+    K = sps.bmat([[Hf, Af.T], [Af, None]], format="csr")
+    blocks = np.concatenate([owner_w[fw], owner_g])
+    kind = np.concatenate([np.zeros(n, int), np.ones(m, int)])
+    order = np.lexsort((np.arange(n + m), kind, blocks))
+    K = K[order][:, order].tocsr()
+    blocks = blocks[order]
+    coo = K.tocoo()
+    if coo.nnz and np.max(np.abs(blocks[coo.row] - blocks[coo.col])) > 1:
+        return {"verdict": "unknown", "_system": None, "detail": "the KKT matrix is not block tridiagonal in "
+                "the order of the intervals", "unknowns": n, "active": m}
+    out = _recursion(K, blocks, kind[order], n, m, t_break)
+    out["dependent_rows_dropped"] = int(dropped)
+    out["_system"] = (fw, Hf.tocsc(), Af.tocsc())
+    if dropped and out["verdict"] != "unknown":
+        out["detail"] += f"; {dropped} dependent active rows dropped"
+    return out
+
+
+def independent_rows(Af, owner_g, rtol: float = 1e-10) -> np.ndarray:
+    """Indices of an independent subset of the rows of ``Af``, chosen block by block (QR with
+    column pivoting of each block's rows)."""
+    keep = []
+    for k in np.unique(owner_g):
+        rows = np.flatnonzero(owner_g == k)
+        sub = Af[rows]
+        cols = np.unique(sub.indices)
+        M = sub[:, cols].toarray()
+        if M.size == 0:
+            continue
+        R, piv = scipy.linalg.qr(M.T, mode="r", pivoting=True, check_finite=False)
+        d = np.abs(np.diag(R))
+        rank = int(np.sum(d > rtol * d[0])) if d.size and d[0] > 0 else 0
+        keep.append(rows[np.sort(piv[:rank])])
+    return np.sort(np.concatenate(keep)) if keep else np.zeros(0, int)
+
+
+def _recursion(K, blocks, kind, n, m, t_break) -> dict:
+    """Σ In(S_k) over the block recursion; near-zero pivots are counted as zeros and left out
+    of S_k⁻¹ (a pseudo-inverse: the zero modes of dependent constraints do not couple to the
+    next block, so the generalized Schur complement keeps the inertia additive)."""
+    scale = float(np.max(np.abs(K.data))) if K.nnz else 1.0
+    starts = np.flatnonzero(np.r_[True, blocks[1:] != blocks[:-1]])
+    ends = np.r_[starts[1:], blocks.size]
+    pos = neg = zero = 0
+    smallest, first_zero, prev = np.inf, None, None
+    for a, b in zip(starts, ends):
+        D = K[a:b, a:b].toarray()
+        if prev is not None:
+            pa, pb, V, inv_e = prev
+            CV = K[a:b, pa:pb].toarray() @ V
+            D = D - (CV * inv_e) @ CV.T
+        # scipy's LAPACK: numpy's eigh measured 2 ms on a 38 x 38 block once IPOPT had run in
+        # the process (its BLAS threads), scipy's 0.13 ms
+        e, V = scipy.linalg.eigh((D + D.T) / 2, check_finite=False)
+        null = np.abs(e) <= SINGULAR_TOL * scale
+        if null.any() and first_zero is None:
+            first_zero = int(blocks[a])
+        if (~null).any():
+            smallest = min(smallest, float(np.min(np.abs(e[~null]))) / scale)
+        pos += int(np.sum(e[~null] > 0))
+        neg += int(np.sum(e[~null] < 0))
+        zero += int(null.sum())
+        prev = (a, b, V, np.where(null, 0.0, 1.0 / np.where(null, 1.0, e)))
+    out = {"unknowns": n, "active": m, "positive": pos, "negative": neg, "zero": zero,
+           "smallest_pivot": smallest}
+    inertia = f"KKT inertia ({pos}, {neg}, {zero}), {n} unknowns, {m} active constraints"
+    if pos == n:
+        why = "" if not zero else (f"; {zero} zero pivot(s) from dependent active constraints "
+                                   f"(first in interval {first_zero})")
+        out.update(verdict="local-minimum",
+                   detail=f"reduced Hessian of the NLP positive definite: {inertia}; smallest "
+                          f"relative pivot eigenvalue {smallest:.1e}{why}")
+    elif neg > m:
+        out.update(verdict="not-a-minimum",
+                   detail=f"reduced Hessian of the NLP has at least {neg - m} negative "
+                          f"eigenvalue(s): {inertia}")
+    else:
+        k = first_zero if first_zero is not None else 0
+        out.update(verdict="unknown",
+                   detail=f"singular or degenerate: {inertia} (zero pivots, relative < "
+                          f"{SINGULAR_TOL:g}, first in interval {k}, t ∈ "
+                          f"[{t_break[min(k, t_break.size - 2)]:.4g}, "
+                          f"{t_break[min(k + 1, t_break.size - 1)]:.4g}] s)")
+    return out
+
+
+def _certificate(result, nlp, H, A, active, t_break, weak: bool) -> Certificate:
+    data = {k: v for k, v in result.items() if k not in ("verdict", "detail", "_system")}
+    detail = result["detail"]
+    if weak:
+        detail += " (weakly active bounds held at their limits)"
+    if result["verdict"] == "not-a-minimum":
+        found = negative_direction(nlp, *result["_system"], t_break)
+        if found is not None:
+            data.update(found)
+            detail += (f"; most negative curvature found dᵀHd/dᵀd = {found['curvature']:.3e}, "
+                       f"direction concentrated in t ∈ [{found['t_from']:.4g}, "
+                       f"{found['t_to']:.4g}] s")
+    return Certificate(result["verdict"], detail, data)
+
+
+def negative_direction(nlp, free, Hf, Af, t_break, maxiter: int = 3000):
+    """A direction d of the free unknowns ``free`` with Af d = 0 of most negative curvature
+    dᵀHd/dᵀd, by Lanczos (ARPACK) on P H P; None if it does not converge. Where it lives: the
+    interval with the largest share of |d|² and the span of 90 % of it."""
+    AAt = (Af @ Af.T).tocsc()
+    shift = 1e-12 * max(1.0, float(np.max(np.abs(AAt.data))) if AAt.nnz else 1.0)
+    gram = spla.splu((AAt + shift * sps.identity(AAt.shape[0])).tocsc())   # dependent rows
+
+    def project(v):
+        return v - Af.T @ gram.solve(Af @ v)
+
+    op = spla.LinearOperator(Hf.shape, matvec=lambda v: project(Hf @ project(v)),
+                             dtype=float)
+    v0 = project(np.random.default_rng(0).standard_normal(free.size))
+    try:
+        vals, vecs = spla.eigsh(op, k=1, which="SA", v0=v0, maxiter=maxiter, tol=1e-8)
+    except spla.ArpackNoConvergence:
+        return None
+    d = project(vecs[:, 0])
+    curvature = float(d @ (Hf @ d) / (d @ d))
+    share = np.bincount(owners(nlp)[free], weights=d * d, minlength=nlp.N)[:nlp.N]
+    share = share / share.sum()
+    order = np.argsort(share)[::-1]
+    span = order[:np.searchsorted(np.cumsum(share[order]), 0.9) + 1]
+    return {"curvature": curvature, "direction_interval": int(order[0]),
+            "t_from": float(t_break[span.min()]), "t_to": float(t_break[span.max() + 1])}
