@@ -20,10 +20,10 @@ Method: the inertia of the KKT matrix
     the eigenvalues of one small dense S_k (so that near-zero pivots are seen, not hidden).
     The cost is linear in N: about N eigen-decompositions of 40 × 40 matrices.
 
-    When the inertia shows negative curvature, a direction of it is computed (Lanczos on the
-    projected Hessian P H P, P = I − Aᵀ(AAᵀ)⁻¹A, ARPACK) and its curvature dᵀHd/dᵀd (in the
-    Euclidean metric of the NLP's unknowns) is reported with the time span that carries 90 %
-    of |d|².
+    When the inertia shows negative curvature, the directions of it are computed (shift-invert
+    Lanczos, ARPACK, on the (1, 1) block of K⁻¹ = Z(ZᵀHZ)⁻¹Zᵀ, one sparse LU of K) and the
+    most negative curvature dᵀHd/dᵀd (in the Euclidean metric of the NLP's unknowns) is
+    reported with the time span that carries 90 % of |d|².
 
     Active rows that depend on others (a torque saturated along an arc: more active samples
     of one interval's cubic than it has coefficients) are reduced to an independent subset,
@@ -251,7 +251,8 @@ def _certificate(result, nlp, H, A, active, t_break, weak: bool) -> Certificate:
     if weak:
         detail += " (weakly active bounds held at their limits)"
     if result["verdict"] == "not-a-minimum":
-        found = negative_direction(nlp, *result["_system"], t_break)
+        found = negative_direction(nlp, *result["_system"], t_break,
+                                   count=result["negative"] - result["active"])
         if found is not None:
             data.update(found)
             detail += (f"; most negative curvature found dᵀHd/dᵀd = {found['curvature']:.3e}, "
@@ -260,29 +261,46 @@ def _certificate(result, nlp, H, A, active, t_break, weak: bool) -> Certificate:
     return Certificate(result["verdict"], detail, data)
 
 
-def negative_direction(nlp, free, Hf, Af, t_break, maxiter: int = 3000):
-    """A direction d of the free unknowns ``free`` with Af d = 0 of most negative curvature
-    dᵀHd/dᵀd, by Lanczos (ARPACK) on P H P; None if it does not converge. Where it lives: the
-    interval with the largest share of |d|² and the span of 90 % of it."""
-    AAt = (Af @ Af.T).tocsc()
-    shift = 1e-12 * max(1.0, float(np.max(np.abs(AAt.data))) if AAt.nnz else 1.0)
-    gram = spla.splu((AAt + shift * sps.identity(AAt.shape[0])).tocsc())   # dependent rows
-
-    def project(v):
-        return v - Af.T @ gram.solve(Af @ v)
-
-    op = spla.LinearOperator(Hf.shape, matvec=lambda v: project(Hf @ project(v)),
-                             dtype=float)
-    v0 = project(np.random.default_rng(0).standard_normal(free.size))
+def negative_direction(nlp, free, Hf, Af, t_break, count: int = 1):
+    """The directions d of the free unknowns ``free`` with Af d = 0 and negative curvature
+    dᵀHd/dᵀd, by shift-invert Lanczos (ARPACK) on the (1, 1) block of K⁻¹, Z(ZᵀHZ)⁻¹Zᵀ,
+    whose eigenvalues are the 1/μ of ZᵀHZ: the ``count`` most negative of them give every
+    negative μ when ZᵀHZ has at most ``count``. The most negative curvature found, and where
+    its direction lives: the interval with the largest share of |d|² and the span of 90 % of
+    it. None if ARPACK does not converge."""
+    n, m = Hf.shape[0], Af.shape[0]
+    scale = max(1.0, float(np.max(np.abs(Hf.data))) if Hf.nnz else 1.0)
+    # a tiny negative (2, 2) block keeps K invertible when dependent active rows remain
+    K = sps.bmat([[Hf, Af.T], [Af, -1e-13 * scale * sps.identity(m)]], format="csc")
     try:
-        vals, vecs = spla.eigsh(op, k=1, which="SA", v0=v0, maxiter=maxiter, tol=1e-8)
+        lu = spla.splu(K)
+    except RuntimeError:
+        return None
+    op = spla.LinearOperator((n, n), matvec=lambda v: lu.solve(np.r_[v, np.zeros(m)])[:n],
+                             dtype=float)
+    k = int(min(max(count, 1), 6, n - 1))
+    v0 = np.random.default_rng(0).standard_normal(n)
+    try:
+        # 60 Lanczos vectors: with 20 ARPACK measured no convergence on the one_link hold
+        # (T = 2.5 s, the spectrum 1/μ spans -10 ... 3e7), with 40 or more 10 ms
+        vals, vecs = spla.eigsh(op, k=k, which="SA", v0=v0, tol=1e-10, maxiter=2000,
+                                ncv=min(n - 1, 60))
     except spla.ArpackNoConvergence:
         return None
-    d = project(vecs[:, 0])
-    curvature = float(d @ (Hf @ d) / (d @ d))
+    best = None
+    for val, d in zip(vals, vecs.T):
+        if val < 0:
+            curvature = float(d @ (Hf @ d) / (d @ d))
+            if best is None or curvature < best[0]:
+                best = (curvature, d)
+    if best is None:
+        return None
+    curvature, d = best
     share = np.bincount(owners(nlp)[free], weights=d * d, minlength=nlp.N)[:nlp.N]
     share = share / share.sum()
     order = np.argsort(share)[::-1]
     span = order[:np.searchsorted(np.cumsum(share[order]), 0.9) + 1]
     return {"curvature": curvature, "direction_interval": int(order[0]),
-            "t_from": float(t_break[span.min()]), "t_to": float(t_break[span.max() + 1])}
+            "t_from": float(t_break[span.min()]), "t_to": float(t_break[span.max() + 1]),
+            "direction_constraint_residual": float(np.max(np.abs(Af @ d))) if m else 0.0,
+            "direction": (free, d)}
