@@ -177,8 +177,9 @@ def test_agrees_with_feasible_perturbations(backend, nodes, T):
         d[free] = Z @ V[:, 0]
         drop = _cost(tr, problem, _restore(tr, problem, x + eps * d)) - f0
         assert drop < 0
-        # second order: ½ ε² μ (measured within 1 % at ε = 1e-3)
-        assert drop == pytest.approx(0.5 * eps ** 2 * eig[0], rel=0.05)
+        # second order: ½ ε² μ; the third-order remainder is O(ε): measured 7e-5 (collocation)
+        # and 1.0e-4 (direct-shooting) relative at ε = 1e-3, 7e-4 and 1.0e-3 at ε = 1e-2
+        assert drop == pytest.approx(0.5 * eps ** 2 * eig[0], rel=1e-3)
 
 
 # -- what is not certified ---------------------------------------------------------------------------
