@@ -1,6 +1,7 @@
 """The direct backends (collocation, direct-shooting): reference values, rates, bounds, failures.
 
-Reference values are from ``shared/reference/paper.toml`` ("independent"). They are rounded to
+Reference values are the ones the studies carry (``studies/table1.toml`` true_pi,
+``studies/experiments.toml`` reference_pi; README "Backends"). They are rounded to
 9 (one_link: 8.34153491, ±6e-10 relative), 9 (two_link T = 1) and 7 (two_link T = 3:
 16.86269, ±3e-7 relative) significant digits. The tolerances below are set from the errors measured
 at each setting (quoted next to each test), with a margin, not from the 1e-4 acceptance level.

@@ -5,16 +5,55 @@
 decision vector back into trajectories.
 
 The NLP
-    A subclass's :meth:`IpoptBackend.build` calls :meth:`IpoptBackend.set_nlp` with the CasADi
-    expressions of its decision vector ``x``, the cost ``f`` and the constraints ``g`` in terms of
+    A subclass's :meth:`IpoptBackend.build` calls :meth:`IpoptBackend.set_nlp` with its NLP as
+    stages (:class:`~ocp_toolbox.backends.nlp_structure.StagedNLP`: one small SX function of
+    one interval, mapped over the intervals, and the index map of its unknowns) in terms of
     the parameter vector ``p = [T, q0, v0, qT, vT]`` (:meth:`IpoptBackend.parameter_symbols`).
     The horizon and the boundary values are therefore NLP *parameters*: a sweep over T or over
     boundary values reuses one ``nlpsol`` (``Solution.build_time_s == 0``). The torque bounds
     ``|u_i| <= torque_max_i`` are run-time inputs too: simple bounds ``lbx``/``ubx`` on the
     decision variables that *are* torques, or ``lbg``/``ubg`` of linear constraints on torques
     interpolated from them, so that IPOPT's barrier treats them directly and a change of
-    ``torque_max`` does not rebuild either. Derivatives (constraint Jacobian and the exact Hessian
-    of the Lagrangian) are CasADi's AD of that graph.
+    ``torque_max`` does not rebuild either. Derivatives (gradient, constraint Jacobian and the
+    exact Hessian of the Lagrangian) are CasADi's AD of each stage, assembled by a constant
+    scatter and given to IPOPT as its ``grad_f``, ``jac_g`` and ``hess_lag`` functions.
+
+Tuning (issue 14; the numbers: :func:`ocp_toolbox.baselines.tuning_benchmark`, each setting
+against the shipped one on the same NLP, in alternation, medians; figures below measured on
+the 2-core machine shared with other jobs, load average 2.8-2.9, process time, two_link T = 1)
+    * Stage derivatives instead of CasADi's derivatives of the mapped MX graph (the former
+      setting): collocation N = 10 3.0 ms against 5.2 ms, N = 40 7.0 against 14.4 ms,
+      direct-shooting N = 20 19.9 against 43.0 ms; at N = 1000 (collocation) 168 against
+      342 ms. Same iterates: the costs agree to 1e-15 and the goldens
+      (``results/reference_pi.csv``) to 2e-15 relative.
+    * ``expand = True`` (the whole NLP as SX) is as fast per solve at N = 10 (3.4 ms) but its
+      creation grows superlinearly with N (SX sparsity propagation over the whole NLP):
+      0.13-0.19 s at N = 40, 4.5 s at N = 1000 (collocation), 1.7 s at N = 20 and 107 s at
+      N = 1000 (direct shooting); the staged transcription builds in 0.18 s (collocation)
+      and 0.40 s (direct shooting) at N = 1000, solver included, a further solver in
+      1-9 ms: rejected.
+    * CasADi's ``jit`` of the whole NLP: 4-9 s of compilation per N for 0.3 ms a solve at
+      N = 10: rejected. Instead the stage functions, which do not depend on N, are compiled
+      once, in a background thread (:mod:`ocp_toolbox.codegen`, cached on disk; interpreted
+      until then, identical results): collocation N = 10 3.0 against 3.4 ms interpreted, N = 40
+      7.0 against 8.5 ms, N = 1000 168 against 207 ms; 0.36 s of compilation for two_link. The
+      direct-shooting stage Hessian (RK4, 68 000 instructions for two_link, 860 000 for
+      ur5_arm3) is above the JIT limit and stays interpreted (with
+      ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` raised it compiles in 23-48 s and evaluates 4.6x
+      faster); its value, gradient and Jacobian are compiled apart.
+    * ``no_nlp_grad`` and ``calc_lam_p = False``: the base class's multiplier recomputation,
+      never used, is not built (it would need AD of the whole graph).
+    * IPOPT options, each on top of the shipped setting: ``mu_strategy adaptive``,
+      ``fast_step_computation``, ``constr_mult_init_max 0``, ``mumps_pivot_order 0`` changed
+      nothing beyond the noise of the alternation (±10 %: the NLP has no inequalities
+      unless bounded, so the barrier strategy does not matter); ``mumps_scaling 0`` saves 12 %
+      at T = 1 but fails at T = 50 s (two_link, N = 500: 501 iterations against 154);
+      ``hessian_approximation limited-memory`` takes 59-62 iterations against 4 (20-30x
+      slower) and fails on direct shooting (500 iterations); ``linear_solver spral`` is 3x
+      slower than MUMPS. None is kept: the tolerances and IPOPT's defaults are as before, so
+      the accuracy is unchanged.
+    * Warm starts stay primal (a ``start`` Solution of any backend carries no NLP
+      multipliers for IPOPT's ``warm_start_init_point``).
 
 Solver creation
     One ``nlpsol("ipopt")`` per transcription and per set of IPOPT settings (tol, max_iterations,

@@ -17,6 +17,11 @@ Discretization
     (Gauss or Radau weights). The collocation equations and the cost are one CasADi function of
     one interval, mapped over the N intervals (``Function.map``).
 
+    The NLP is handed to IPOPT as stages (:mod:`ocp_toolbox.backends.nlp_structure`): stage k
+    is that interval function of z_k = [x_k; W[:, k]], and the gradient, Jacobian and Hessian
+    of the Lagrangian are its AD, assembled (tuning and its measurements:
+    :mod:`ocp_toolbox.backends._ipopt`).
+
     q0, v0 fix x_0; qT, vT enter as the equality x_N = (qT, vT). T and the boundary values are
     NLP parameters and the torque bounds are simple bounds on the control unknowns, so a sweep in
     T (or in boundary values, or in torque_max) reuses the solver. The torque bounds hold at the
@@ -38,7 +43,9 @@ Accuracy (measured; ``tests/test_direct_backends.py``, README "Backends")
     collocation points is O(h^d); ‖fᶜ‖ (19) involves ü of the degree d − 1 control polynomial
     and converges slowly: it is a diagnostic here, not a measure of the transcription's accuracy.
     Like any local NLP method, IPOPT returns a local minimum; for long horizons (several
-    extremals, see ``shared/reference/README.md``) start from a neighbouring solution.
+    extremals, ``results/stiffness_limit/``) start from a neighbouring solution.
+    ``Solution.minimality`` says whether the NLP's solution is a strict local minimum
+    (:mod:`ocp_toolbox.backends.nlp_second_order`).
 
 Options
     scheme : {"legendre", "radau"}, default "legendre"
@@ -55,6 +62,11 @@ Options
         IPOPT's iteration log.
     start : {"cubic", "straight"}, default "cubic"
         Initial guess when no start solution is given (:mod:`ocp_toolbox.backends._ipopt`).
+
+Minimality (``Solution.minimality``)
+    The reduced Hessian of the NLP's Lagrangian on the null space of the active constraints,
+    by the inertia of the KKT matrix (:mod:`ocp_toolbox.backends.nlp_second_order`): 0.5 s at
+    N = 1000 on two_link (22 000 unknowns, 16 000 constraints).
 
 Status codes: 0 converged, 1 IPOPT's maximum iterations, 2 error in step computation (singular
 KKT system), 3 diverging iterates / invalid numbers, 4 infeasible problem detected, 5 other

@@ -25,6 +25,10 @@ Integration
     coefficients: one spline mode is invisible to the integrator and the cost, and the u between
     the samples is arbitrary.
 
+    IPOPT gets the NLP as stages (:mod:`ocp_toolbox.backends.nlp_structure`): stage k is the
+    interval of z_k = [x_k; u_k; u'_k; u_{k+1}; u'_{k+1}; x_{k+1}] with the constants (h, 1/N),
+    so that one compiled library serves every N (tuning: :mod:`ocp_toolbox.backends._ipopt`).
+
     The nodal states x_1 … x_{N−1} are unknowns; x_0 = (q0, v0) is substituted and the last
     continuity condition reads x̃_N(h) = (qT, vT). T and the boundary values are NLP parameters,
     so continuation in T reuses the solver (``Solution.build_time_s == 0``).
@@ -61,6 +65,10 @@ Options
         IPOPT's iteration log.
     start : {"cubic", "straight"}, default "cubic"
         Initial guess when no start solution is given (:mod:`ocp_toolbox.backends._ipopt`).
+
+Minimality (``Solution.minimality``)
+    As for ``collocation``: the inertia of the KKT matrix
+    (:mod:`ocp_toolbox.backends.nlp_second_order`).
 
 Status codes: as for ``collocation`` (:mod:`ocp_toolbox.backends._ipopt`): 0 converged,
 1 maximum iterations, 2 error in step computation, 3 diverging iterates, 4 infeasible problem

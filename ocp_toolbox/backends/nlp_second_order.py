@@ -63,7 +63,9 @@ MULTIPLIER_TOL = 1e-6
 #: a bound is at its limit within this relative distance (IPOPT's bound_relax_factor is 1e-8)
 ACTIVE_TOL = 1e-6
 #: a pivot block's eigenvalue below this, relative to the largest entry of K, is a zero
-SINGULAR_TOL = 1e-11
+#: (measured: the zeros of dependent active rows at 1e-17 to 1e-22; the smallest genuine
+#: pivots at 2.5e-11, two_link direct shooting at T = 90 s, N = 900)
+SINGULAR_TOL = 1e-14
 #: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
 MAX_UNKNOWNS = 400_000
 
