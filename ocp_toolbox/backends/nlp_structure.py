@@ -59,7 +59,7 @@ class StageFunctions:
         sigma = ca.SX.sym("sigma")
         lagrangian = sigma * c + ca.dot(lam, g)
         return cls(ca.Function(f"{name}_value", [z, s], [g, c]),
-                   ca.Function(f"{name}_grad", [z, s], [ca.gradient(c, z)]),
+                   ca.Function(f"{name}_grad", [z, s], [ca.densify(ca.gradient(c, z))]),
                    ca.Function(f"{name}_jac", [z, s], [ca.jacobian(g, z)]),
                    ca.Function(f"{name}_hess", [z, s, lam, sigma],
                                [ca.hessian(lagrangian, z)[0]]))
@@ -68,8 +68,8 @@ class StageFunctions:
         return [self.value, self.grad, self.jac, self.hess]
 
 
-def _scatter(local: ca.Sparsity, rows: np.ndarray, cols: np.ndarray, valid: np.ndarray,
-             shape: tuple[int, int], extra: tuple[np.ndarray, np.ndarray] | None = None):
+def _scatter(rows: np.ndarray, cols: np.ndarray, valid: np.ndarray, shape: tuple[int, int],
+             extra: tuple[np.ndarray, np.ndarray] | None = None):
     """The global sparsity and the 0/1 matrix S with nz_global = S @ [vec(local nz); extra].
 
     ``rows``/``cols`` (nnz_local, N) are the global positions of every local nonzero of every
@@ -148,8 +148,7 @@ class StagedNLP:
         # ∇f: local gradients summed into w
         valid = self.Z < self.nw
         rows = self.Z
-        sp, S = _scatter(ca.Sparsity.dense(self.nz, 1), rows, np.zeros_like(rows), valid,
-                         (self.nw, 1))
+        sp, S = _scatter(rows, np.zeros_like(rows), valid, (self.nw, 1))
         grad_nz = ca.mtimes(S, ca.vec(grad.map(self.N)(Zm, s)))
         self.grad = ca.densify(ca.sparsity_cast(grad_nz, sp))
         # ∂g/∂w: local Jacobians placed at (R_k, Z_k), the linear rows' constant entries
@@ -157,7 +156,7 @@ class StagedNLP:
         lr, lc = (np.asarray(v) for v in lsp.get_triplet())
         jrows, jcols = self.R[lr, :], self.Z[lc, :]
         extra = (np.asarray(lin_rows, int)[E.row], E.col)
-        self.jac_sp, S = _scatter(lsp, jrows, jcols, jcols < self.nw, (self.ng, self.nw), extra)
+        self.jac_sp, S = _scatter(jrows, jcols, jcols < self.nw, (self.ng, self.nw), extra)
         jnz = ca.vertcat(_nonzeros(jac.map(self.N)(Zm, s)), ca.DM(E.data))
         self.jac = ca.sparsity_cast(ca.mtimes(S, jnz), self.jac_sp)
         # triu(∇²L): local Hessians summed at (Z_k, Z_k), upper triangle only
@@ -167,7 +166,7 @@ class StagedNLP:
         hr, hc = (np.asarray(v) for v in hsp.get_triplet())
         hrows, hcols = self.Z[hr, :], self.Z[hc, :]
         keep = (hrows < self.nw) & (hcols < self.nw) & (hrows <= hcols)
-        self.hess_sp, S = _scatter(hsp, hrows, hcols, keep, (self.nw, self.nw))
+        self.hess_sp, S = _scatter(hrows, hcols, keep, (self.nw, self.nw))
         hnz = ca.mtimes(S, _nonzeros(hess.map(self.N)(Zm, s, Lam, sigma)))
         self.hess = ca.sparsity_cast(hnz, self.hess_sp)
         self.lam_g, self.sigma = lam_g, sigma
