@@ -101,7 +101,7 @@ import casadi as ca
 import numpy as np
 
 from .. import codegen
-from ..cache import Cache
+from ..cache import Cache, cache
 from ..equations import optimality_conditions
 from ..problem import Problem
 from ..solution import Lazy, Solution
@@ -165,6 +165,10 @@ def ipopt_options(opts: dict) -> dict:
     }
 
 
+#: the stage functions and their compiled versions, per model and structure (not per N)
+STAGES = cache("direct-backend stage functions", maxsize=32)
+COMPILED_STAGES = cache("direct-backend compiled stage functions", maxsize=32)
+
 #: nlpsol settings beside IPOPT's own (see the module docstring, "Tuning")
 NLPSOL_OPTIONS = {
     # the parameters' multipliers are never used: skip the extra sweep that computes them
@@ -215,6 +219,15 @@ class IpoptBackend(Backend):
         b = problem.boundary
         return np.concatenate([[b.T], b.q0, b.v0, b.qT, b.vT])
 
+    def cached_stages(self, build):
+        """``build()`` (the stage functions, which depend on the model and the structural
+        options, not on N) once per process for every N (:data:`STAGES`)."""
+        return STAGES.get(self._stage_key(), build)
+
+    def _stage_key(self) -> tuple:
+        return (self.name, self.model.key, tuple(sorted(self.structure.items())),
+                self.has_bounds)
+
     def set_nlp(self, staged: StagedNLP, lbg=None, ubg=None) -> None:
         """Register the NLP (its stage structure); ``lbg``/``ubg`` are the constant constraint
         bounds (default: equalities). Starts compiling the stage functions in the background
@@ -231,6 +244,12 @@ class IpoptBackend(Backend):
         self._jit_thread.start()
 
     def _compile(self) -> None:
+        compiled, status = COMPILED_STAGES.get(self._stage_key(), self._compile_stages)
+        if compiled:
+            self._jit["staged"] = self.staged.with_functions(compiled)
+        self._jit["status"] = status
+
+    def _compile_stages(self) -> tuple[dict, str]:
         # two libraries: a Hessian over the instruction limit leaves the others compiled
         compiled, status = {}, []
         for funs in (self.staged.stage.bundle()[:3], self.staged.stage.bundle()[3:]):
@@ -238,9 +257,7 @@ class IpoptBackend(Backend):
             compiled.update({f.name(): result[f.name()] for f in funs
                              if result[f.name()] is not f})
             status.append(codegen.last_status(funs[-1].name()))
-        if compiled:
-            self._jit["staged"] = self.staged.with_functions(compiled)
-        self._jit["status"] = "; ".join(status)
+        return compiled, "; ".join(status)
 
     def wait_compiled(self) -> str:
         """Wait for the background compilation of the stage functions; how they are provided

@@ -160,9 +160,22 @@ class Collocation(IpoptBackend):
 
     def build(self, problem: Problem) -> None:
         n, N, d = self.model.dof, self.nodes, self.structure["degree"]
-        self.oc = oc = optimality_conditions(self.model)
+        self.oc = optimality_conditions(self.model)
         self.tau, C, D, w = collocation_coefficients(d, self.structure["scheme"])
-        # one interval: x_k, collocation states, controls, next node, h
+        # decision matrix W: one column per interval = [x at τ_1..τ_d, u at τ_1..τ_d, x_{k+1}]
+        self.nxc, self.nuc = 2 * n * d, n * d
+        self.nw = nw = self.nxc + self.nuc + 2 * n
+        self.interval, stage = self.cached_stages(lambda: self._stage_functions(C, D, w))
+        idx = np.arange(nw * N).reshape(N, nw)                 # x index of W[row, k]
+        self.u_index = idx[:, self.nxc:self.nxc + self.nuc]    # (N, n d), u fastest over joints
+        self.set_nlp(self._staged(stage))
+        self.finish_build()
+
+    def _stage_functions(self, C, D, w):
+        """The interval function (x_k, collocation states, controls, x_{k+1}, h) -> (collocation
+        and continuity residuals, cost) and the stage functions of z = [x_k; W[:, k]]; they do
+        not depend on N."""
+        n, d, oc = self.model.dof, self.structure["degree"], self.oc
         xk = ca.SX.sym("xk", 2 * n)
         xc = ca.SX.sym("xc", 2 * n, d)
         uc = ca.SX.sym("uc", n, d)
@@ -178,31 +191,23 @@ class Collocation(IpoptBackend):
         interval = ca.Function("collocation_interval",
                                [xk, ca.vec(xc), ca.vec(uc), xn, h],
                                [ca.vertcat(*res, xall @ ca.DM(D) - xn), h * cost])
-        # decision matrix W: one column per interval = [x at τ_1..τ_d, u at τ_1..τ_d, x_{k+1}]
-        self.nxc, self.nuc = 2 * n * d, n * d
-        self.nw = nw = self.nxc + self.nuc + 2 * n
-        self.interval = interval
-        idx = np.arange(nw * N).reshape(N, nw)                 # x index of W[row, k]
-        self.u_index = idx[:, self.nxc:self.nxc + self.nuc]    # (N, n d), u fastest over joints
-        self.set_nlp(self._staged(interval))
-        self.finish_build()
-
-    def _staged(self, interval) -> StagedNLP:
-        """The NLP as N stages z_k = [x_k; W[:, k]] (x_0 = (q0, v0) from p) and the linear rows
-        x_N = (qT, vT) (see :mod:`ocp_toolbox.backends.nlp_structure`)."""
-        n, N, nw = self.model.dof, self.nodes, self.nw
-        z, h = ca.SX.sym("z", 2 * n + nw), ca.SX.sym("h")
+        z = ca.SX.sym("z", 2 * n + self.nw)
         o = 2 * n
         g, c = interval(z[:o], z[o:o + self.nxc], z[o + self.nxc:o + self.nxc + self.nuc],
                         z[-2 * n:], h)
-        stage = StageFunctions.of("collocation_stage", z, h, g, c)
+        return interval, StageFunctions.of("collocation_stage", z, h, g, c)
+
+    def _staged(self, stage: StageFunctions) -> StagedNLP:
+        """The NLP as N stages z_k = [x_k; W[:, k]] (x_0 = (q0, v0) from p) and the linear rows
+        x_N = (qT, vT) (see :mod:`ocp_toolbox.backends.nlp_structure`)."""
+        n, N, nw = self.model.dof, self.nodes, self.nw
+        ng = stage.value.size1_out(0)                          # rows of one stage
         W = ca.MX.sym("W", nw * N)
         p, T, q0, v0, qT, vT = self.parameter_symbols()
         last = np.arange(nw - 2 * n, nw)                        # rows of x_{k+1} in W[:, k]
         xk = np.vstack([nw * N + 1 + np.arange(2 * n)]          # x_0 = (q0, v0) from p
                        + [(k - 1) * nw + last for k in range(1, N)]).T
         Z = np.vstack([xk, nw * np.arange(N)[None, :] + np.arange(nw)[:, None]])
-        ng = g.numel()
         R = ng * np.arange(N)[None, :] + np.arange(ng)[:, None]
         E = sps.csr_matrix((np.ones(2 * n), (np.arange(2 * n), (N - 1) * nw + last)),
                            shape=(2 * n, nw * N))

@@ -120,27 +120,34 @@ class DirectShooting(IpoptBackend):
     def build(self, problem: Problem) -> None:
         n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
         self.oc = optimality_conditions(self.model)
-        self.interval, self.interval_states = self._rk4_interval()
         self.n_gap = 2 * n * N
         self.nc = nc = 2 * n * (N + 1)            # controls (u_k, u'_k) per node, then states
         # interior RK4 stage times, where the torque bounds are imposed (see the docstring)
         self.s_bound = np.arange(1, 2 * M) / (2 * M)
-        self.set_nlp(self._staged(nc + 2 * n * (N - 1)))
+        self.interval, self.interval_states, stage = self.cached_stages(self._stage_functions)
+        self.set_nlp(self._staged(stage, nc + 2 * n * (N - 1)))
         self.finish_build()
 
-    def _staged(self, nw: int) -> StagedNLP:
-        """The NLP as N stages z_k = [x_k; u_k; u'_k; u_{k+1}; u'_{k+1}; x_{k+1}] (x_0, x_N from
-        p): the continuity gap, the torque samples if bounded, the cost (see
-        :mod:`ocp_toolbox.backends.nlp_structure`)."""
-        n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
-        z, h, r = ca.SX.sym("z", 8 * n), ca.SX.sym("h"), ca.SX.sym("r")   # r = 1/N
+    def _stage_functions(self):
+        """The interval functions (:meth:`_rk4_interval`) and the stage functions of
+        z = [x_k; u_k; u'_k; u_{k+1}; u'_{k+1}; x_{k+1}]: the continuity gap, the torque
+        samples if bounded, the cost; none depends on N (r = 1/N is an input)."""
+        n = self.model.dof
+        interval, states = self._rk4_interval()
+        z, h, r = ca.SX.sym("z", 8 * n), ca.SX.sym("h"), ca.SX.sym("r")
         xk, c, xn = z[:2 * n], z[2 * n:6 * n], z[6 * n:]
-        xend, cost = self.interval(xk, c, h, r)
+        xend, cost = interval(xk, c, h, r)
         g = [xend - xn]
         if self.has_bounds:
             Wb = _cubic_weights(self.s_bound, r)             # (S, 4)
             g.append(ca.vec(ca.reshape(c, n, 4) @ Wb.T))
         stage = StageFunctions.of("shooting_stage", z, ca.vertcat(h, r), ca.vertcat(*g), cost)
+        return interval, states, stage
+
+    def _staged(self, stage: StageFunctions, nw: int) -> StagedNLP:
+        """The NLP as N stages (x_0, x_N from p; see
+        :mod:`ocp_toolbox.backends.nlp_structure`)."""
+        n, N = self.model.dof, self.nodes
         w = ca.MX.sym("w", nw)
         p, T, q0, v0, qT, vT = self.parameter_symbols()
         nodes = [nw + 1 + np.arange(2 * n)]                  # x_0 = (q0, v0) from p
