@@ -193,8 +193,10 @@ def scaling_dof(quick: bool, repeats: int) -> list[dict]:
 
 @contextmanager
 def _empty_compile_cache():
-    """Cold conditions: no cached equations or transcriptions, an empty compile cache."""
-    with tempfile.TemporaryDirectory() as tmp:
+    """Cold conditions: no cached equations or transcriptions, an empty compile cache (a
+    detached compile job may still be writing into it when the block ends: the directory is
+    then left for the system to clean)."""
+    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as tmp:
         old = os.environ.get("OCP_TOOLBOX_CACHE")
         os.environ["OCP_TOOLBOX_CACHE"] = tmp
         try:

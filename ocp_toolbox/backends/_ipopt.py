@@ -5,16 +5,55 @@
 decision vector back into trajectories.
 
 The NLP
-    A subclass's :meth:`IpoptBackend.build` calls :meth:`IpoptBackend.set_nlp` with the CasADi
-    expressions of its decision vector ``x``, the cost ``f`` and the constraints ``g`` in terms of
+    A subclass's :meth:`IpoptBackend.build` calls :meth:`IpoptBackend.set_nlp` with its NLP as
+    stages (:class:`~ocp_toolbox.backends.nlp_structure.StagedNLP`: one small SX function of
+    one interval, mapped over the intervals, and the index map of its unknowns) in terms of
     the parameter vector ``p = [T, q0, v0, qT, vT]`` (:meth:`IpoptBackend.parameter_symbols`).
     The horizon and the boundary values are therefore NLP *parameters*: a sweep over T or over
     boundary values reuses one ``nlpsol`` (``Solution.build_time_s == 0``). The torque bounds
     ``|u_i| <= torque_max_i`` are run-time inputs too: simple bounds ``lbx``/``ubx`` on the
     decision variables that *are* torques, or ``lbg``/``ubg`` of linear constraints on torques
     interpolated from them, so that IPOPT's barrier treats them directly and a change of
-    ``torque_max`` does not rebuild either. Derivatives (constraint Jacobian and the exact Hessian
-    of the Lagrangian) are CasADi's AD of that graph.
+    ``torque_max`` does not rebuild either. Derivatives (gradient, constraint Jacobian and the
+    exact Hessian of the Lagrangian) are CasADi's AD of each stage, assembled by a constant
+    scatter and given to IPOPT as its ``grad_f``, ``jac_g`` and ``hess_lag`` functions.
+
+Tuning (issue 14; the numbers: :func:`ocp_toolbox.baselines.tuning_benchmark`, each setting
+against the shipped one on the same NLP, in alternation, medians; figures below measured on
+the 2-core machine shared with other jobs, load average 2.8-2.9, process time, two_link T = 1)
+    * Stage derivatives instead of CasADi's derivatives of the mapped MX graph (the former
+      setting): collocation N = 10 3.0 ms against 5.2 ms, N = 40 7.0 against 14.4 ms,
+      direct-shooting N = 20 19.9 against 43.0 ms; at N = 1000 (collocation) 168 against
+      342 ms. Same iterates: the costs agree to 1e-15 and the goldens
+      (``results/reference_pi.csv``) to 2e-15 relative.
+    * ``expand = True`` (the whole NLP as SX) is as fast per solve at N = 10 (3.4 ms) but its
+      creation grows superlinearly with N (SX sparsity propagation over the whole NLP):
+      0.13-0.19 s at N = 40, 4.5 s at N = 1000 (collocation), 1.7 s at N = 20 and 107 s at
+      N = 1000 (direct shooting); the staged transcription builds in 0.18 s (collocation)
+      and 0.40 s (direct shooting) at N = 1000, solver included, a further solver in
+      1-9 ms: rejected.
+    * CasADi's ``jit`` of the whole NLP: 4-9 s of compilation per N for 0.3 ms a solve at
+      N = 10: rejected. Instead the stage functions, which do not depend on N, are compiled
+      once, in a background thread (:mod:`ocp_toolbox.codegen`, cached on disk; interpreted
+      until then, identical results): collocation N = 10 3.0 against 3.4 ms interpreted, N = 40
+      7.0 against 8.5 ms, N = 1000 168 against 207 ms; 0.36 s of compilation for two_link. The
+      direct-shooting stage Hessian (RK4, 68 000 instructions for two_link, 860 000 for
+      ur5_arm3) is above the JIT limit and stays interpreted (with
+      ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` raised it compiles in 23-48 s and evaluates 4.6x
+      faster); its value, gradient and Jacobian are compiled apart.
+    * ``no_nlp_grad`` and ``calc_lam_p = False``: the base class's multiplier recomputation,
+      never used, is not built (it would need AD of the whole graph).
+    * IPOPT options, each on top of the shipped setting: ``mu_strategy adaptive``,
+      ``fast_step_computation``, ``constr_mult_init_max 0``, ``mumps_pivot_order 0`` changed
+      nothing beyond the noise of the alternation (±10 %: the NLP has no inequalities
+      unless bounded, so the barrier strategy does not matter); ``mumps_scaling 0`` saves 12 %
+      at T = 1 but fails at T = 50 s (two_link, N = 500: 501 iterations against 154);
+      ``hessian_approximation limited-memory`` takes 59-62 iterations against 4 (20-30x
+      slower) and fails on direct shooting (500 iterations); ``linear_solver spral`` is 3x
+      slower than MUMPS. None is kept: the tolerances and IPOPT's defaults are as before, so
+      the accuracy is unchanged.
+    * Warm starts stay primal (a ``start`` Solution of any backend carries no NLP
+      multipliers for IPOPT's ``warm_start_init_point``).
 
 Solver creation
     One ``nlpsol("ipopt")`` per transcription and per set of IPOPT settings (tol, max_iterations,
@@ -61,11 +100,14 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..cache import Cache
+from .. import codegen
+from ..cache import Cache, cache
 from ..equations import optimality_conditions
 from ..problem import Problem
-from ..solution import Solution
+from ..solution import Lazy, Solution
 from .base import Backend, Callback, Option
+from .nlp_second_order import certify
+from .nlp_structure import StagedNLP
 from .starts import boundary_cubic, check_start, straight_line, torque_along
 
 #: IPOPT's linear solver (MUMPS) keeps process-wide state and is not re-entrant, and
@@ -123,6 +165,18 @@ def ipopt_options(opts: dict) -> dict:
     }
 
 
+#: the stage functions and their compiled versions, per model and structure (not per N)
+STAGES = cache("direct-backend stage functions", maxsize=32)
+COMPILED_STAGES = cache("direct-backend compiled stage functions", maxsize=32)
+
+#: nlpsol settings beside IPOPT's own (see the module docstring, "Tuning")
+NLPSOL_OPTIONS = {
+    # the parameters' multipliers are never used: skip the extra sweep that computes them
+    "calc_lam_p": False,
+    # nor the AD of the whole NLP graph for the base class's multiplier recomputation
+    "no_nlp_grad": True,
+}
+
 STARTS = ("cubic", "straight")
 
 
@@ -165,23 +219,70 @@ class IpoptBackend(Backend):
         b = problem.boundary
         return np.concatenate([[b.T], b.q0, b.v0, b.qT, b.vT])
 
-    def set_nlp(self, x, p, f, g, lbg, ubg) -> None:
-        """Register the NLP; ``lbg``/``ubg`` are the constant constraint bounds."""
-        self.nlp = {"x": x, "p": p, "f": f, "g": g}
-        self.nx, self.ng = x.numel(), g.numel()
-        self.lbg0, self.ubg0 = np.asarray(lbg, float), np.asarray(ubg, float)
+    def cached_stages(self, build):
+        """``build()`` (the stage functions, which depend on the model and the structural
+        options, not on N) once per process for every N (:data:`STAGES`)."""
+        return STAGES.get(self._stage_key(), build)
+
+    def _stage_key(self) -> tuple:
+        return (self.name, self.model.key, tuple(sorted(self.structure.items())),
+                self.has_bounds)
+
+    def set_nlp(self, staged: StagedNLP, lbg=None, ubg=None) -> None:
+        """Register the NLP (its stage structure); ``lbg``/``ubg`` are the constant constraint
+        bounds (default: equalities). Starts compiling the stage functions in the background
+        (see the module docstring, "Tuning")."""
+        self.staged = staged
+        self.nlp = staged.nlp()
+        self.nx, self.ng = staged.nw, staged.ng
+        zeros = np.zeros(self.ng)
+        self.lbg0 = zeros if lbg is None else np.asarray(lbg, float)
+        self.ubg0 = zeros if ubg is None else np.asarray(ubg, float)
         self._solvers = Cache(f"{self.name} nlpsol", maxsize=8)
+        self._jit = {"staged": None, "status": "interpreted (compilation pending)"}
+        self._jit_thread = threading.Thread(target=self._compile, name="ocp-jit-nlp", daemon=True)
+        self._jit_thread.start()
+
+    def _compile(self) -> None:
+        compiled, status = COMPILED_STAGES.get(self._stage_key(), self._compile_stages)
+        if compiled:
+            self._jit["staged"] = self.staged.with_functions(compiled)
+        self._jit["status"] = status
+
+    def _compile_stages(self) -> tuple[dict, str]:
+        # two libraries: a Hessian over the instruction limit leaves the others compiled
+        compiled, status = {}, []
+        for funs in (self.staged.stage.bundle()[:3], self.staged.stage.bundle()[3:]):
+            result = codegen.compiled_bundle(funs)
+            compiled.update({f.name(): result[f.name()] for f in funs
+                             if result[f.name()] is not f})
+            status.append(codegen.last_status(funs[-1].name()))
+        return compiled, "; ".join(status)
+
+    def wait_compiled(self) -> str:
+        """Wait for the background compilation of the stage functions; how they are provided
+        (compiled, cached or interpreted, with the reason: :func:`codegen.last_status`)."""
+        self._jit_thread.join()
+        return self._jit["status"]
+
+    def current_nlp(self) -> StagedNLP:
+        """The compiled stage functions once they are ready, the interpreted ones until then
+        (identical results)."""
+        return self._jit["staged"] or self.staged
 
     def solver(self, opts) -> tuple[ca.Function, float]:
         """The ``nlpsol`` for the IPOPT settings in ``opts`` (cached per setting: IPOPT's
         options are fixed when CasADi creates it), and its creation time (0 when reused)."""
-        key = tuple(sorted(ipopt_options(opts).items()))    # what IPOPT is created with
+        staged = self.current_nlp()
+        key = (staged.compiled,) + tuple(sorted(ipopt_options(opts).items()))
         created = []
 
         def build():
             t0 = time.perf_counter()
             name = self.name.replace("-", "_") + "_ipopt"       # a valid CasADi name
-            solver = ca.nlpsol(name, "ipopt", self.nlp, ipopt_options(opts))
+            solver = ca.nlpsol(name, "ipopt", staged.nlp(),
+                               {**ipopt_options(opts), **NLPSOL_OPTIONS,
+                                **staged.functions})
             created.append(time.perf_counter() - t0)
             return solver
         solver = self._solvers.get(key, build)
@@ -213,13 +314,15 @@ class IpoptBackend(Backend):
         lbx, ubx, lbg, ubg = self.torque_bounds(problem)
         p = self.parameter_values(problem)
         info: dict = {"start": start_kind, "unknowns": self.nx, "constraints": self.ng,
-                      "solver_setup_s": setup}
+                      "solver_setup_s": setup, "jit": self._jit["status"]}
         history: list[dict] = []
+        multipliers = None
         try:
             with IPOPT_LOCK:
                 res = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
                 stats = solver.stats()
             x = np.asarray(res["x"]).ravel()
+            multipliers = (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
             return_status = str(stats.get("return_status", "unknown"))
             niter = int(stats.get("iter_count", 0))
             info["nlp_cost"] = float(res["f"])
@@ -243,9 +346,13 @@ class IpoptBackend(Backend):
         fields = self.trajectories(problem, x)
         info.update(fields.pop("info", {}))
         solve_time = time.perf_counter() - t0
+        certificate = None
+        if status == 0 and multipliers is not None:
+            bounds = (lbx, ubx, lbg, ubg)
+            certificate = Lazy(lambda: certify(self, problem, x, *multipliers, bounds))
         return Solution(backend=self.name, problem=problem, status=status, message=message,
                         niter=niter, nodes=self.nodes, history=history,
-                        solve_time_s=solve_time, info=info, **fields)
+                        solve_time_s=solve_time, info=info, certificate=certificate, **fields)
 
 
 def _history(stats: dict) -> list[dict]:

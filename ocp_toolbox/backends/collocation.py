@@ -17,6 +17,11 @@ Discretization
     (Gauss or Radau weights). The collocation equations and the cost are one CasADi function of
     one interval, mapped over the N intervals (``Function.map``).
 
+    The NLP is handed to IPOPT as stages (:mod:`ocp_toolbox.backends.nlp_structure`): stage k
+    is that interval function of z_k = [x_k; W[:, k]], and the gradient, Jacobian and Hessian
+    of the Lagrangian are its AD, assembled (tuning and its measurements:
+    :mod:`ocp_toolbox.backends._ipopt`).
+
     q0, v0 fix x_0; qT, vT enter as the equality x_N = (qT, vT). T and the boundary values are
     NLP parameters and the torque bounds are simple bounds on the control unknowns, so a sweep in
     T (or in boundary values, or in torque_max) reuses the solver. The torque bounds hold at the
@@ -38,7 +43,9 @@ Accuracy (measured; ``tests/test_direct_backends.py``, README "Backends")
     collocation points is O(h^d); ‖fᶜ‖ (19) involves ü of the degree d − 1 control polynomial
     and converges slowly: it is a diagnostic here, not a measure of the transcription's accuracy.
     Like any local NLP method, IPOPT returns a local minimum; for long horizons (several
-    extremals, see ``shared/reference/README.md``) start from a neighbouring solution.
+    extremals, ``results/stiffness_limit/``) start from a neighbouring solution.
+    ``Solution.minimality`` says whether the NLP's solution is a strict local minimum
+    (:mod:`ocp_toolbox.backends.nlp_second_order`).
 
 Options
     scheme : {"legendre", "radau"}, default "legendre"
@@ -56,6 +63,11 @@ Options
     start : {"cubic", "straight"}, default "cubic"
         Initial guess when no start solution is given (:mod:`ocp_toolbox.backends._ipopt`).
 
+Minimality (``Solution.minimality``)
+    The reduced Hessian of the NLP's Lagrangian on the null space of the active constraints,
+    by the inertia of the KKT matrix (:mod:`ocp_toolbox.backends.nlp_second_order`): 0.5 s at
+    N = 1000 on two_link (22 000 unknowns, 16 000 constraints).
+
 Status codes: 0 converged, 1 IPOPT's maximum iterations, 2 error in step computation (singular
 KKT system), 3 diverging iterates / invalid numbers, 4 infeasible problem detected, 5 other
 IPOPT failures; ``info["return_status"]`` holds IPOPT's return_status (see
@@ -72,12 +84,14 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 from numpy.polynomial import Polynomial
+import scipy.sparse as sps
 from scipy.interpolate import PPoly
 
 from ..equations import optimality_conditions
 from ..problem import Problem
 from .base import Option
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
+from .nlp_structure import StageFunctions, StagedNLP
 
 
 def collocation_coefficients(degree: int, scheme: str):
@@ -146,9 +160,22 @@ class Collocation(IpoptBackend):
 
     def build(self, problem: Problem) -> None:
         n, N, d = self.model.dof, self.nodes, self.structure["degree"]
-        self.oc = oc = optimality_conditions(self.model)
+        self.oc = optimality_conditions(self.model)
         self.tau, C, D, w = collocation_coefficients(d, self.structure["scheme"])
-        # one interval: x_k, collocation states, controls, next node, h
+        # decision matrix W: one column per interval = [x at τ_1..τ_d, u at τ_1..τ_d, x_{k+1}]
+        self.nxc, self.nuc = 2 * n * d, n * d
+        self.nw = nw = self.nxc + self.nuc + 2 * n
+        self.interval, stage = self.cached_stages(lambda: self._stage_functions(C, D, w))
+        idx = np.arange(nw * N).reshape(N, nw)                 # x index of W[row, k]
+        self.u_index = idx[:, self.nxc:self.nxc + self.nuc]    # (N, n d), u fastest over joints
+        self.set_nlp(self._staged(stage))
+        self.finish_build()
+
+    def _stage_functions(self, C, D, w):
+        """The interval function (x_k, collocation states, controls, x_{k+1}, h) -> (collocation
+        and continuity residuals, cost) and the stage functions of z = [x_k; W[:, k]]; they do
+        not depend on N."""
+        n, d, oc = self.model.dof, self.structure["degree"], self.oc
         xk = ca.SX.sym("xk", 2 * n)
         xc = ca.SX.sym("xc", 2 * n, d)
         uc = ca.SX.sym("uc", n, d)
@@ -164,21 +191,28 @@ class Collocation(IpoptBackend):
         interval = ca.Function("collocation_interval",
                                [xk, ca.vec(xc), ca.vec(uc), xn, h],
                                [ca.vertcat(*res, xall @ ca.DM(D) - xn), h * cost])
-        # decision matrix W: one column per interval = [x at τ_1..τ_d, u at τ_1..τ_d, x_{k+1}]
-        self.nxc, self.nuc = 2 * n * d, n * d
-        nw = self.nxc + self.nuc + 2 * n
-        W = ca.MX.sym("W", nw, N)
+        z = ca.SX.sym("z", 2 * n + self.nw)
+        o = 2 * n
+        g, c = interval(z[:o], z[o:o + self.nxc], z[o + self.nxc:o + self.nxc + self.nuc],
+                        z[-2 * n:], h)
+        return interval, StageFunctions.of("collocation_stage", z, h, g, c)
+
+    def _staged(self, stage: StageFunctions) -> StagedNLP:
+        """The NLP as N stages z_k = [x_k; W[:, k]] (x_0 = (q0, v0) from p) and the linear rows
+        x_N = (qT, vT) (see :mod:`ocp_toolbox.backends.nlp_structure`)."""
+        n, N, nw = self.model.dof, self.nodes, self.nw
+        ng = stage.value.size1_out(0)                          # rows of one stage
+        W = ca.MX.sym("W", nw * N)
         p, T, q0, v0, qT, vT = self.parameter_symbols()
-        XC, UC, XN = W[:self.nxc, :], W[self.nxc:self.nxc + self.nuc, :], W[-2 * n:, :]
-        XK = ca.horzcat(ca.vertcat(q0, v0), XN[:, :N - 1])
-        G, costs = interval.map(N)(XK, XC, UC, XN, T / N)
-        g = ca.vertcat(ca.vec(G), XN[:, N - 1] - ca.vertcat(qT, vT))
-        zeros = np.zeros(g.numel())
-        self.set_nlp(ca.vec(W), p, ca.sum2(costs), g, zeros, zeros)
-        self.nw = nw
-        idx = np.arange(nw * N).reshape(N, nw)                 # x index of W[row, k]
-        self.u_index = idx[:, self.nxc:self.nxc + self.nuc]    # (N, n d), u fastest over joints
-        self.finish_build()
+        last = np.arange(nw - 2 * n, nw)                        # rows of x_{k+1} in W[:, k]
+        xk = np.vstack([nw * N + 1 + np.arange(2 * n)]          # x_0 = (q0, v0) from p
+                       + [(k - 1) * nw + last for k in range(1, N)]).T
+        Z = np.vstack([xk, nw * np.arange(N)[None, :] + np.arange(nw)[:, None]])
+        R = ng * np.arange(N)[None, :] + np.arange(ng)[:, None]
+        E = sps.csr_matrix((np.ones(2 * n), (np.arange(2 * n), (N - 1) * nw + last)),
+                           shape=(2 * n, nw * N))
+        linear = (E, ca.vertcat(qT, vT), N * ng + np.arange(2 * n))
+        return StagedNLP(stage, Z, R, T / N, W, p, linear)
 
     # -- times of the unknowns ------------------------------------------------------------------
     def _grid(self, T: float):
@@ -190,8 +224,8 @@ class Collocation(IpoptBackend):
     def initial_guess(self, problem: Problem, start):
         n, N, d = self.model.dof, self.nodes, self.structure["degree"]
         tk, tc = self._grid(problem.T)
-        zc, label = guess_jet(problem, start, tc.ravel())
-        zn, _ = guess_jet(problem, start, tk[1:])
+        z, label = guess_jet(problem, start, np.concatenate([tc.ravel(), tk[1:]]))  # one pass
+        zc, zn = z[:, :, :N * d], z[:, :, N * d:]
         W = np.zeros((N, self.nw))
         xc = np.concatenate([zc[0], zc[1]]).reshape(2 * n, N, d)      # (2n, N, d)
         W[:, :self.nxc] = xc.transpose(1, 2, 0).reshape(N, -1)

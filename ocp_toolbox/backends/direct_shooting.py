@@ -25,6 +25,10 @@ Integration
     coefficients: one spline mode is invisible to the integrator and the cost, and the u between
     the samples is arbitrary.
 
+    IPOPT gets the NLP as stages (:mod:`ocp_toolbox.backends.nlp_structure`): stage k is the
+    interval of z_k = [x_k; u_k; u'_k; u_{k+1}; u'_{k+1}; x_{k+1}] with the constants (h, 1/N),
+    so that one compiled library serves every N (tuning: :mod:`ocp_toolbox.backends._ipopt`).
+
     The nodal states x_1 … x_{N−1} are unknowns; x_0 = (q0, v0) is substituted and the last
     continuity condition reads x̃_N(h) = (qT, vT). T and the boundary values are NLP parameters,
     so continuation in T reuses the solver (``Solution.build_time_s == 0``).
@@ -62,6 +66,10 @@ Options
     start : {"cubic", "straight"}, default "cubic"
         Initial guess when no start solution is given (:mod:`ocp_toolbox.backends._ipopt`).
 
+Minimality (``Solution.minimality``)
+    As for ``collocation``: the inertia of the KKT matrix
+    (:mod:`ocp_toolbox.backends.nlp_second_order`).
+
 Status codes: as for ``collocation`` (:mod:`ocp_toolbox.backends._ipopt`): 0 converged,
 1 maximum iterations, 2 error in step computation, 3 diverging iterates, 4 infeasible problem
 detected, 5 other IPOPT failure; ``info["return_status"]`` is IPOPT's return_status.
@@ -82,12 +90,18 @@ from ..problem import Problem
 from .base import Option
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
 from .integrators import rk4_steps
+from .nlp_structure import StageFunctions, StagedNLP
 
 
-def _cubic_weights(s: np.ndarray, nodes: int) -> np.ndarray:
-    """Weights of (u_k, u'_k, u_{k+1}, u'_{k+1}) in u(t_k + s h), u' = du/d(t/T), h = T/N."""
+def _cubic_weights(s: np.ndarray, r=None):
+    """Weights of (u_k, u'_k, u_{k+1}, u'_{k+1}) in u(t_k + s h), u' = du/d(t/T), h = T/N:
+    (len s, 4), the derivative columns times r = 1/N (a number, or a CasADi symbol so that the
+    stage functions do not depend on N)."""
     B = hermite.local_basis(3, s)                          # (len s, side, field)
-    return np.stack([B[:, 0, 0], B[:, 0, 1] / nodes, B[:, 1, 0], B[:, 1, 1] / nodes], axis=1)
+    if r is None:
+        return np.stack([B[:, 0, 0], B[:, 0, 1], B[:, 1, 0], B[:, 1, 1]], axis=1)
+    W = ca.DM(_cubic_weights(s))
+    return ca.horzcat(W[:, 0], W[:, 1] * r, W[:, 2], W[:, 3] * r)
 
 
 class DirectShooting(IpoptBackend):
@@ -106,37 +120,53 @@ class DirectShooting(IpoptBackend):
     def build(self, problem: Problem) -> None:
         n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
         self.oc = optimality_conditions(self.model)
-        self.interval, self.interval_states = self._rk4_interval()
-        cvec = ca.SX.sym("c", 4 * n)
-        # decision vector: controls (u_k, u'_k) per node, then the interior node states
-        nc = 2 * n * (N + 1)
-        w = ca.MX.sym("w", nc + 2 * n * (N - 1))
-        Uc = ca.reshape(w[:nc], 2 * n, N + 1)                # column k = [u_k; u'_k]
-        X = ca.reshape(w[nc:], 2 * n, N - 1)
-        p, T, q0, v0, qT, vT = self.parameter_symbols()
-        XK = ca.horzcat(ca.vertcat(q0, v0), X)
-        XN = ca.horzcat(X, ca.vertcat(qT, vT))
-        C = ca.vertcat(Uc[:, :N], Uc[:, 1:])                 # [u_k; u'_k; u_{k+1}; u'_{k+1}]
-        xend, costs = self.interval.map(N)(XK, C, T / N)
-        g = [ca.vec(xend - XN)]
+        self.n_gap = 2 * n * N
+        self.nc = nc = 2 * n * (N + 1)            # controls (u_k, u'_k) per node, then states
         # interior RK4 stage times, where the torque bounds are imposed (see the docstring)
         self.s_bound = np.arange(1, 2 * M) / (2 * M)
-        if self.has_bounds:
-            Wb = _cubic_weights(self.s_bound, N)             # (S, 4)
-            c = ca.reshape(cvec, n, 4)
-            ub = ca.Function("u_samples", [cvec], [c @ ca.DM(Wb.T)]).map(N)(C)   # (n, S N)
-            g.append(ca.vec(ub))
-        g = ca.vertcat(*g)
-        self.n_gap = 2 * n * N
-        self.nc = nc
-        # the bound rows get their values per solve (torque_bounds); the gaps are equalities
-        self.set_nlp(w, p, ca.sum2(costs), g, np.zeros(g.numel()), np.zeros(g.numel()))
+        self.interval, self.interval_states, stage = self.cached_stages(self._stage_functions)
+        self.set_nlp(self._staged(stage, nc + 2 * n * (N - 1)))
         self.finish_build()
 
-    # -- one shooting interval: (x_k, spline coefficients, h) -> (x(t_k+1), ∫γ), step states --
+    def _stage_functions(self):
+        """The interval functions (:meth:`_rk4_interval`) and the stage functions of
+        z = [x_k; u_k; u'_k; u_{k+1}; u'_{k+1}; x_{k+1}]: the continuity gap, the torque
+        samples if bounded, the cost; none depends on N (r = 1/N is an input)."""
+        n = self.model.dof
+        interval, states = self._rk4_interval()
+        z, h, r = ca.SX.sym("z", 8 * n), ca.SX.sym("h"), ca.SX.sym("r")
+        xk, c, xn = z[:2 * n], z[2 * n:6 * n], z[6 * n:]
+        xend, cost = interval(xk, c, h, r)
+        g = [xend - xn]
+        if self.has_bounds:
+            Wb = _cubic_weights(self.s_bound, r)             # (S, 4)
+            g.append(ca.vec(ca.reshape(c, n, 4) @ Wb.T))
+        stage = StageFunctions.of("shooting_stage", z, ca.vertcat(h, r), ca.vertcat(*g), cost)
+        return interval, states, stage
+
+    def _staged(self, stage: StageFunctions, nw: int) -> StagedNLP:
+        """The NLP as N stages (x_0, x_N from p; see
+        :mod:`ocp_toolbox.backends.nlp_structure`)."""
+        n, N = self.model.dof, self.nodes
+        w = ca.MX.sym("w", nw)
+        p, T, q0, v0, qT, vT = self.parameter_symbols()
+        nodes = [nw + 1 + np.arange(2 * n)]                  # x_0 = (q0, v0) from p
+        nodes += [self.nc + (m - 1) * 2 * n + np.arange(2 * n) for m in range(1, N)]
+        nodes += [nw + 1 + 2 * n + np.arange(2 * n)]         # x_N = (qT, vT) from p
+        Z = np.vstack([np.vstack(nodes[:-1]).T,
+                       2 * n * np.arange(N)[None, :] + np.arange(4 * n)[:, None],
+                       np.vstack(nodes[1:]).T])
+        gap = self.n_gap // N
+        R = [gap * np.arange(N)[None, :] + np.arange(gap)[:, None]]
+        if self.has_bounds:
+            nb = n * self.s_bound.size
+            R.append(self.n_gap + nb * np.arange(N)[None, :] + np.arange(nb)[:, None])
+        return StagedNLP(stage, Z, np.vstack(R), ca.vertcat(T / N, 1.0 / N), w, p)
+
+    # -- one shooting interval: (x_k, spline coefficients, h, 1/N) -> (x(t_k+1), ∫γ), states --
     def _symbols(self):
         n = self.model.dof
-        return ca.SX.sym("xk", 2 * n), ca.SX.sym("c", n, 4), ca.SX.sym("h")
+        return ca.SX.sym("xk", 2 * n), ca.SX.sym("c", n, 4), ca.SX.sym("h"), ca.SX.sym("r")
 
     def _rhs(self, x, u, h):
         """d(q, q̇, J)/ds with s = (t − t_k)/h: h (q̇, forward dynamics (2), γ of eq. (6))."""
@@ -146,15 +176,15 @@ class DirectShooting(IpoptBackend):
 
     def _rk4_interval(self):
         n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
-        xk, c, h = self._symbols()
+        xk, c, h, r = self._symbols()
 
         def u_at(s):
-            return c @ ca.DM(_cubic_weights(np.array([s]), N).T)
+            return c @ _cubic_weights(np.array([s]), r).T
 
         steps = rk4_steps(lambda x, s: self._rhs(x, u_at(s), h), ca.vertcat(xk, 0), M)
         x = steps[-1]
         states = [xk] + [xs[:2 * n] for xs in steps]
-        args = [xk, ca.vec(c), h]
+        args = [xk, ca.vec(c), h, r]
         return (ca.Function("shooting_interval", args, [x[:2 * n], x[2 * n]]),
                 ca.Function("shooting_states", args, [ca.horzcat(*states)]))
 
@@ -191,7 +221,7 @@ class DirectShooting(IpoptBackend):
         u_nodal = np.stack([Uc[:n], Uc[n:] / T])              # (2, n, N+1): u, u̇
         u_traj = hermite.HermiteInterpolant(3, tk, u_nodal)
         C = np.vstack([Uc[:, :N], Uc[:, 1:]])
-        S = np.asarray(self.interval_states.map(N)(XK, C, T / N))      # (2n, N (M+1))
+        S = np.asarray(self.interval_states.map(N)(XK, C, T / N, 1.0 / N))      # (2n, N (M+1))
         S = S.reshape(2 * n, N, M + 1)
         xs = np.concatenate([S[:, :, :M].reshape(2 * n, N * M),
                              np.concatenate([b.qT, b.vT])[:, None]], axis=1)
