@@ -68,7 +68,7 @@ def test_two_link_reference(two_link_T1):
     sol = two_link_T1
     assert sol.converged, sol.message
     assert abs(sol.pi / PI_TWO_LINK_T1 - 1) < 1e-8
-    assert sol.f_m < 1e-6 and sol.f_c < 1e-5          # measured 3.8e-8, 5.5e-7 (h = 1/100 s)
+    assert sol.f_m < 1e-6 and sol.f_c < 1e-5          # measured 6.7e-8, 4.8e-7 (1000 steps)
     assert sol.metrics["boundary_error"] <= 1e-9
     assert sol.info["integrator"] == "rk4" and sol.info["segments"] == 1
     assert len(sol.info["u0"]) == 2 and len(sol.info["du0"]) == 2
@@ -92,13 +92,25 @@ def test_cvodes_agrees_with_rk4(two_link, two_link_T1):
     np.testing.assert_allclose(cv.info["u0"], two_link_T1.info["u0"], rtol=1e-7)
 
 
-def test_output_interpolant_is_fourth_order_in_the_accelerations(two_link, two_link_T1):
-    """‖fᵐ‖ and ‖fᶜ‖ measure the quintic interpolant's q̈, ü: O(h⁴), so halving h divides them
-    by ~16 (measured 15.8 and 15.9 from 50 to 100 intervals; the integrated samples are exact
-    to the RK4 error)."""
-    coarse = ot.solve(two_link, backend=BACKEND, nodes=50)
-    assert coarse.converged and two_link_T1.nodes == 100
-    assert coarse.f_m / two_link_T1.f_m > 12 and coarse.f_c / two_link_T1.f_c > 12
+def test_nodes_sets_the_output_grid_only(two_link, two_link_T1):
+    """The interpolants pass through every RK4 step, so PI, ‖fᵐ‖ and ‖fᶜ‖ do not depend on
+    nodes (with nodes = 1 they once gave PI 27.011 for 32.0009): identical to the last bit at
+    nodes = 1, 7 and 100; nodes sets Solution.t only."""
+    for nodes in (1, 7):
+        sol = ot.solve(two_link, backend=BACKEND, nodes=nodes)
+        assert sol.converged and sol.t.size == nodes + 1
+        assert (sol.pi, sol.f_m, sol.f_c) == (two_link_T1.pi, two_link_T1.f_m, two_link_T1.f_c)
+        np.testing.assert_allclose(sol.nodal["q"][:, -1], two_link_T1.nodal["q"][:, -1],
+                                   atol=1e-12)
+
+
+def test_residuals_fall_with_the_steps(two_link, two_link_T1):
+    """‖fᵐ‖ and ‖fᶜ‖ of the interpolant through the RK4 steps fall as (T/steps)³: halving the
+    step divides them by 8 (measured 8.00 and 8.00 from 500 to 1000 steps), while the PI
+    moves by RK4's error (measured 3.2e-10)."""
+    coarse = ot.solve(two_link, backend=BACKEND, steps=500)
+    assert coarse.converged and two_link_T1.info["rk4_steps"] == 1000
+    assert 7 < coarse.f_m / two_link_T1.f_m < 9 and 7 < coarse.f_c / two_link_T1.f_c < 9
     assert abs(coarse.pi / two_link_T1.pi - 1) < 1e-9
 
 

@@ -33,7 +33,7 @@ Sensitivities
 Integrators (option ``integrator``)
     ``"rk4"`` (default): the classical 4th-order Runge–Kutta method with fixed steps, written
     as CasADi expressions: ``steps`` (default 1000) steps over [0, T], rounded up to a whole
-    number per output interval, so the accuracy does not depend on ``nodes``.
+    number per segment (⌈steps / K⌉), whatever ``nodes`` is.
     ``"cvodes"``: SUNDIALS CVODES (BDF) with ``abstol`` = ``reltol`` = 1e-12 on the state and
     its sensitivities. Measured on two_link: RK4's PI differs from CVODES's by 2e-11 at T = 1,
     and in a scan of T = 1 … 5.8 s single shooting converged and failed at the same T with both,
@@ -46,17 +46,23 @@ Integrators (option ``integrator``)
 
 Meaning of ``nodes``
     The number of uniform output intervals over [0, T] (default 100), rounded up to a multiple
-    of ``segments``. It sets the output resolution only; the integration error is set by
-    ``steps`` (RK4, decaying as (T/steps)⁴) or by ``abstol``/``reltol`` (CVODES).
+    of ``segments``: ``Solution.t`` and ``Solution.nodal``. It sets the output resolution only;
+    the PI, ‖fᵐ‖ and ‖fᶜ‖ do not depend on it. The integration error is set by ``steps`` (RK4,
+    decaying as (T/steps)⁴) or by ``abstol``/``reltol`` (CVODES).
 
 Trajectory callables
-    At every output sample the integrated (q, q̇, u, u̇) are completed by q̈ and ü from the
-    right-hand side above (the exact derivatives of the integrated trajectory), and q_traj,
-    u_traj are the quintic Hermite interpolants (:class:`ocp_toolbox.hermite.HermiteInterpolant`,
-    degree 5) of (q, q̇, q̈) and (u, u̇, ü). Their error is O(h⁶) in q, u and O(h⁴) in q̈, ü,
-    h = T/nodes: :mod:`ocp_toolbox.metrics` then measures PI, ‖fᵐ‖ and ‖fᶜ‖ of the shooting
-    solution, with ‖fᵐ‖, ‖fᶜ‖ being the interpolation error (two_link, T = 1, defaults:
-    3.8e-8 and 5.5e-7, falling as h⁴). At interior segment starts the samples are the
+    The integration samples every segment at ⌈steps / K⌉ uniform points (the RK4 steps; for
+    CVODES its output points). At every sample the integrated (q, q̇, u, u̇) are completed by q̈
+    and ü from the right-hand side above (the exact derivatives of the integrated trajectory),
+    and q_traj, u_traj are the quintic Hermite interpolants
+    (:class:`ocp_toolbox.hermite.HermiteInterpolant`, degree 5) of (q, q̇, q̈) and (u, u̇, ü)
+    through every sample, which are also the ``breakpoints``; the output nodal values are the
+    interpolants at the output grid. :mod:`ocp_toolbox.metrics` then measures PI, ‖fᵐ‖ and ‖fᶜ‖
+    of the shooting solution; the residuals fall as (T/steps)³ (two_link, T = 1, defaults:
+    ‖fᵐ‖ = 6.7e-8, ‖fᶜ‖ = 4.8e-7, 8.0 times more at 500 steps:
+    ``tests/test_indirect_shooting.py``). Until
+    this was so, the interpolants used only the output samples, and ``nodes = 1`` gave PI 27.011
+    for 32.0009. At interior segment starts the samples are the
     unknowns x(t_k), which match the integrated x(t_k⁻) to ``tol``.
 
 Starts (option ``start``)
@@ -111,11 +117,12 @@ Options
         Number of shooting segments K (1 = single shooting).
     integrator : {"rk4", "cvodes"}, default "rk4"
     steps : int, default 1000
-        RK4 steps over [0, T] (at least this many: ⌈steps / intervals⌉ per output interval).
+        RK4 steps over [0, T] (at least this many: ⌈steps / K⌉ per segment); also the samples
+        of CVODES's output.
     abstol, reltol : float, default 1e-12
         CVODES tolerances (state and sensitivities).
     max_num_steps : int, default 10000
-        CVODES steps allowed per output interval.
+        CVODES steps allowed between two samples.
     tol : float, default 1e-9
         Termination threshold on max|R|.
     max_iterations : int, default 50
@@ -193,10 +200,11 @@ class IndirectShooting(Backend):
                structural=True),
         Option("reltol", 1e-12, "CVODES relative tolerance", float, positive=True,
                structural=True),
-        Option("max_num_steps", 10000, "CVODES steps allowed per output interval", int,
+        Option("max_num_steps", 10000, "CVODES steps allowed between two samples", int,
                minimum=1, structural=True),
-        Option("steps", 1000, "RK4 steps over [0, T], rounded up to a whole number per output "
-               "interval", int, minimum=1, structural=True),
+        Option("steps", 1000, "RK4 steps over [0, T] (CVODES: output samples), rounded up to a "
+               "whole number per segment; they set the accuracy", int, minimum=1,
+               structural=True),
         Option("tol", 1e-9, "stop when max|continuity defects, q(T) − qT, q̇(T) − vT| ≤ tol",
                float, positive=True),
         Option("max_iterations", 50, "maximum number of Newton iterations", int, minimum=1),
@@ -217,9 +225,12 @@ class IndirectShooting(Backend):
         self.oc = oc = optimality_conditions(self.model, self.structure["control_form"])
         K = 1 if self.is_ivp else self.structure["segments"]
         self.K = K
-        self.m = m = max(1, math.ceil(self.nodes / K))     # output intervals per segment
-        self.intervals = K * m
-        self.substeps = max(1, math.ceil(self.structure["steps"] / self.intervals))   # RK4 only
+        # the samples of a segment are its RK4 steps (CVODES: its output points), ⌈steps / K⌉
+        # of them whatever nodes is: nodes sets the output grid only, not the PI (metrics)
+        self.m = m = max(1, math.ceil(self.structure["steps"] / K))   # samples per segment
+        self.samples = K * m
+        self.intervals = K * max(1, math.ceil(self.nodes / K))       # output intervals
+        self.substeps = 1                                             # RK4 steps per sample
         q, dq, u, du = (ca.SX.sym(s, n) for s in ("q", "dq", "u", "du"))
         if self.is_ivp:
             x = ca.vertcat(q, dq)
@@ -237,7 +248,7 @@ class IndirectShooting(Backend):
             acc = ca.vertcat(ddq, ddu)
         self.nx = nx = x.numel()
         self.fun_acc = ca.Function("acceleration", [x], [acc])    # (q̈[, ü]) at a state
-        self.fun_acc_map = self.fun_acc.map(self.intervals + 1)   # at every output sample
+        self.fun_acc_map = self.fun_acc.map(self.samples + 1)     # at every sample
         Tp = ca.SX.sym("T")
         ode = (Tp / K) * rhs                                      # d x / d τ on one segment
         self.integrator_name = self.structure["integrator"]
@@ -395,7 +406,7 @@ class IndirectShooting(Backend):
         if not np.any(bad):
             return ""
         j = int(np.argmax(bad)) + 1                    # samples start at t_1
-        return f" before t = {T * j / self.intervals:.4g} s"
+        return f" before t = {T * j / self.samples:.4g} s"
 
     def _residual(self, X0, XS, p) -> np.ndarray:
         """Continuity defects (segment-major) and the terminal errors q(T) − qT, q̇(T) − vT."""
@@ -426,7 +437,7 @@ class IndirectShooting(Backend):
     def _integrator_label(self) -> str:
         if self.integrator_name == "cvodes":
             return f"CVODES (abstol {self.structure['abstol']:g}, reltol {self.structure['reltol']:g})"
-        return f"RK4 ({self.intervals * self.substeps} steps)"
+        return f"RK4 ({self.samples * self.substeps} steps)"
 
     # -- Newton -------------------------------------------------------------------------------
     def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
@@ -492,7 +503,7 @@ class IndirectShooting(Backend):
     def _finish(self, problem, traj, w, status, message, niter, history, t0, extra) -> Solution:
         n, K, m, T = problem.n, self.K, self.m, problem.T
         Ns = K * m
-        t = np.linspace(0.0, T, Ns + 1)
+        ts = np.linspace(0.0, T, Ns + 1)                  # every sample (RK4 step)
         if traj is not None:
             X0, XS = traj[0], traj[1].reshape(self.nx, K, m)
             # segment starts (the unknowns) at t_k, then the integrated samples
@@ -504,27 +515,28 @@ class IndirectShooting(Backend):
         else:   # nothing was integrated: no trajectory to report
             X = np.full((self.nx, Ns + 1), np.nan)
             A = np.full((self.nx // 2, Ns + 1), np.nan)
-        q_nodal = np.stack([X[:n], X[n:2 * n], A[:n]])
-        q_traj = hermite.HermiteInterpolant(5, t, q_nodal)
-        nodal = {"q": X[:n], "dq": X[n:2 * n], "ddq": A[:n]}
+        # the interpolants pass through every sample; nodes sets only the output grid t
+        t = np.linspace(0.0, T, self.intervals + 1)
+        q_traj = hermite.HermiteInterpolant(5, ts, np.stack([X[:n], X[n:2 * n], A[:n]]))
+        nodal = dict(zip(("q", "dq", "ddq"), q_traj.derivatives(t)))
         u_traj = None
         info = {"segments": K, "integrator": self.integrator_name,
-                "control_form": self.oc.form, "output_intervals": Ns, "unknowns": self.nw}
+                "control_form": self.oc.form, "output_intervals": self.intervals,
+                "samples": Ns, "unknowns": self.nw}
         if self.integrator_name == "rk4":
             info["rk4_steps"] = Ns * self.substeps
         if not self.is_ivp:
-            u_nodal = np.stack([X[2 * n:3 * n], X[3 * n:], A[n:]])
-            u_traj = hermite.HermiteInterpolant(5, t, u_nodal)
-            nodal.update(u=u_nodal[0], du=u_nodal[1], ddu=u_nodal[2])
+            u_traj = hermite.HermiteInterpolant(5, ts, np.stack([X[2 * n:3 * n], X[3 * n:],
+                                                                 A[n:]]))
+            nodal.update(zip(("u", "du", "ddu"), u_traj.derivatives(t)))
             # u(0), u̇(0) of the last accepted iterate identify the extremal of (10) found
             info["u0"] = w[:n].tolist()
             info["du0"] = w[n:2 * n].tolist()
         info.update(extra)
         return Solution(backend=self.name, problem=problem, status=status, message=message,
                         niter=niter, nodes=self.nodes, t=t, q_traj=q_traj, u_traj=u_traj,
-                        nodal=nodal, history=history,
+                        breakpoints=ts, nodal=nodal, history=history,
                         solve_time_s=time.perf_counter() - t0, info=info)
-
 
     def _cvodes_reason(self, exc: Exception, log: list, T: float) -> str:
         """CVODES's own diagnosis ("At t = τ, ...") in physical time, else CasADi's error."""
