@@ -12,7 +12,8 @@ from .solution import Solution
 
 def resolve(problem: Problem, backend: str | None = None, nodes: int | None = None,
             **options: Any):
-    """The backend class, resolution and full options that :func:`solve` would use."""
+    """The backend class, resolution and full options that :func:`solve` would use at a
+    fixed resolution (``nodes``, else the problem file's, else the backend's default)."""
     name = problem.solver.backend if backend is None else backend   # "" is a mistake
     cls = backend_class(name)
     opts = problem.solver.options_for(name)
@@ -20,8 +21,7 @@ def resolve(problem: Problem, backend: str | None = None, nodes: int | None = No
     opts = cls.resolve_options(opts, "<python>")
     if nodes is None:
         nodes = problem.solver.nodes_for(name) or cls.default_nodes
-    if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 1:
-        raise InputError(f"expected an integer >= 1, got {nodes!r}", "<python>", "solver.nodes")
+    _check_nodes(nodes)
     cls.check_problem(problem)
     return cls, int(nodes), opts
 
@@ -37,6 +37,7 @@ def transcribe(problem: Problem, backend: str | None = None, nodes: int | None =
 
 def solve(problem: Problem, backend: str | None = None, nodes: int | None = None,
           start: Solution | str | None = None, callback: Callback | None = None,
+          pi_tol: float | None = None, max_nodes: int | None = None,
           **options: Any) -> Solution:
     """Solve ``problem`` with one backend and return its :class:`~ocp_toolbox.solution.Solution`.
 
@@ -48,18 +49,52 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
         A name in ``ocp_toolbox.backends.BACKENDS``; default: the problem file's
         ``solver.backend``.
     nodes : int, optional
-        The resolution (what it counts depends on the backend; see ``ocp-toolbox backends``).
-        Default: the problem file's, else the backend's default.
+        A fixed resolution (what it counts depends on the backend; see ``ocp-toolbox
+        backends``). For indirect shooting it sets the output grid only; its accuracy is set
+        by the option ``steps``.
     start : Solution or str, optional
         A solution (of any backend, any T) to start from, time-rescaled to this T; or the name
         of one of the backend's own starts.
     callback : callable, optional
         Called with a dict after every iteration (verbose output, logging).
+    pi_tol : float, optional
+        The relative PI error to meet, 1e-12 <= pi_tol <= 0.1: the backend refines its
+        resolution until its estimate is below it (:mod:`ocp_toolbox.backends.accuracy`).
+        Giving it and ``nodes`` (indirect shooting: ``steps``) is refused.
+    max_nodes : int, optional
+        The largest resolution a pi_tol solve tries (default: the problem file's
+        ``[solver] max_nodes``, else the backend's ``max_resolution``); beyond it the solve
+        ends in status 1.
     **options
         Backend options, overriding the problem file's.
+
+    Resolution: the call's ``nodes`` (``steps``) or ``pi_tol``, else the problem file's
+    (``[solver.<backend>]`` before ``[solver]``), else ``pi_tol = 1e-6``. A solution at a
+    fixed resolution has its error estimate too, computed on first access
+    (``solution.pi_error_estimate``).
 
     The call never raises because a backend did not converge: check ``solution.converged``,
     ``status`` and ``message``. Bad input raises :class:`~ocp_toolbox.errors.InputError`.
     """
-    cls, nodes, opts = resolve(problem, backend, nodes, **options)
-    return transcription(cls, problem, nodes, opts).solve_with(problem, opts, start, callback)
+    from .backends import accuracy
+    name = problem.solver.backend if backend is None else backend   # "" is a mistake
+    cls = backend_class(name)
+    given = problem.solver.options_for(name)
+    given.update(options)
+    opts = cls.resolve_options(given, "<python>")
+    plan = accuracy.plan(cls, problem, name, nodes, pi_tol, max_nodes, options, opts)
+    if plan.nodes is not None:
+        _check_nodes(plan.nodes)
+    cls.check_problem(problem)
+    if plan.pi_tol is not None:
+        return accuracy.solve_to_tolerance(cls, problem, plan.nodes, opts, plan.pi_tol,
+                                           plan.max_nodes, start, callback)
+    sol = transcription(cls, problem, plan.nodes, opts).solve_with(problem, opts, start,
+                                                                   callback)
+    accuracy.attach_estimate(cls, problem, plan.nodes, opts, sol)
+    return sol
+
+
+def _check_nodes(nodes) -> None:
+    if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 1:
+        raise InputError(f"expected an integer >= 1, got {nodes!r}", "<python>", "solver.nodes")

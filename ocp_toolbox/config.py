@@ -279,21 +279,51 @@ def _solver(table: Mapping, source: str) -> SolverSettings:
         nodes = as_int(table["nodes"], source, "solver.nodes", minimum=1, maximum=MAX_NODES)
     options: dict[str, dict] = {}
     backend_nodes: dict[str, int] = {}
+    accuracy: dict[str, dict] = {}
     top = {}
     for key, value in table.items():
         if key in ("backend", "nodes"):
             continue
         if key in BACKENDS and isinstance(value, Mapping):
             value = dict(value)
+            accuracy[key] = _accuracy_keys(value, source, f"solver.{key}", key)
             if "nodes" in value:
                 backend_nodes[key] = as_int(value.pop("nodes"), source, f"solver.{key}.nodes",
                                             minimum=1, maximum=MAX_NODES)
             options[key] = backend_class(key).validate_options(value, source, f"solver.{key}")
         else:
             top[key] = value
+    if "nodes" in table:
+        top["nodes"] = nodes            # for the check of pi_tol against it
+    accuracy[""] = _accuracy_keys(top, source, "solver", backend)
+    top.pop("nodes", None)
     if top:
         merged = dict(top)
         merged.update(options.get(backend, {}))
         options[backend] = backend_class(backend).validate_options(merged, source, "solver")
+    per = {b: a for b, a in accuracy.items() if b}
     return SolverSettings(backend=backend, nodes=nodes, options=options,
-                          backend_nodes=backend_nodes)
+                          backend_nodes=backend_nodes, pi_tol=accuracy[""].get("pi_tol"),
+                          backend_pi_tol={b: a["pi_tol"] for b, a in per.items() if "pi_tol" in a},
+                          max_nodes=accuracy[""].get("max_nodes"),
+                          backend_max_nodes={b: a["max_nodes"] for b, a in per.items()
+                                             if "max_nodes" in a})
+
+
+def _accuracy_keys(table: dict, source: str, section: str, backend: str) -> dict:
+    """Take ``pi_tol`` and ``max_nodes`` out of a solver table, checked: pi_tol beside the
+    resolution that sets the accuracy (``nodes``, or indirect shooting's ``steps``) in the same
+    table is a contradiction."""
+    from .backends import accuracy, backend_class
+    out = {}
+    if "pi_tol" in table:
+        out["pi_tol"] = accuracy.check_pi_tol(table.pop("pi_tol"), source, f"{section}.pi_tol")
+        res = accuracy.resolution_key(backend_class(backend))
+        if res in table:
+            raise ConfigError(f"give {section}.{res} (a fixed resolution) or pi_tol (the "
+                              f"resolution chosen to meet it), not both", source,
+                              f"{section}.pi_tol")
+    if "max_nodes" in table:
+        out["max_nodes"] = accuracy.check_max_nodes(table.pop("max_nodes"), source,
+                                                    f"{section}.max_nodes")
+    return out

@@ -51,7 +51,7 @@ class Boundary:
 
 @dataclass(frozen=True)
 class SolverSettings:
-    """The ``[solver]`` table: the default backend, nodes and per-backend options.
+    """The ``[solver]`` table: the default backend, nodes, pi_tol and per-backend options.
 
     ``options[backend]`` holds the options given for that backend, either at the top level of
     ``[solver]`` (they belong to ``backend``) or in a sub-table ``[solver.<backend>]``.
@@ -63,6 +63,19 @@ class SolverSettings:
 
     #: per-backend ``nodes`` given in ``[solver.<backend>]``
     backend_nodes: dict[str, int] = field(default_factory=dict)
+    #: ``[solver] pi_tol`` (every backend without a resolution of its own in the file) and
+    #: ``[solver] max_nodes``; per backend in ``[solver.<backend>]``
+    pi_tol: float | None = None
+    backend_pi_tol: dict[str, float] = field(default_factory=dict)
+    max_nodes: int | None = None
+    backend_max_nodes: dict[str, int] = field(default_factory=dict)
+
+    def pi_tol_for(self, backend: str) -> float | None:
+        """``[solver.<backend>] pi_tol``, else ``[solver] pi_tol``, else None."""
+        return self.backend_pi_tol.get(backend, self.pi_tol)
+
+    def max_nodes_for(self, backend: str) -> int | None:
+        return self.backend_max_nodes.get(backend, self.max_nodes)
 
     def options_for(self, backend: str) -> dict[str, Any]:
         return dict(self.options.get(backend, {}))

@@ -115,6 +115,15 @@ class Backend(ABC):
     nodes_meaning: ClassVar[str] = "mesh intervals"
     supports_bounds: ClassVar[bool] = False
     supports_ivp: ClassVar[bool] = False
+    #: the order p of the PI's error in the resolution, ~ R^-p (None: unknown; see
+    #: :mod:`~ocp_toolbox.backends.accuracy`, which estimates the error and meets pi_tol)
+    pi_order: ClassVar[int | None] = None
+    #: the option that sets the accuracy (None: ``nodes``)
+    resolution_option: ClassVar[str | None] = None
+    #: the first resolution of a pi_tol solve: max(first, ceil(per_second * T))
+    pi_tol_start: ClassVar[tuple[int, float]] = (4, 4.0)
+    #: the default of ``max_nodes``, the largest resolution a pi_tol solve tries
+    max_resolution: ClassVar[int] = 2000
 
     def __init__(self, problem: Problem, nodes: int, options: Mapping[str, Any]):
         self.nodes = int(nodes)
@@ -175,6 +184,15 @@ class Backend(ABC):
         memory, seconds = cls.estimate(problem, nodes, options)
         guards.check_size(f"backend {cls.name!r} with nodes = {nodes}", memory=memory,
                           seconds=seconds, source=problem.source, key="solver.nodes")
+
+    @classmethod
+    def order_of_pi(cls, options: Mapping[str, Any]) -> int | None:
+        """The order p of the PI's error with these (full) options; None: no estimate."""
+        return cls.pi_order
+
+    @classmethod
+    def no_estimate_reason(cls) -> str:
+        return "its PI error has no known order in a resolution"
 
     @classmethod
     def check_problem(cls, problem: Problem) -> None:

@@ -137,12 +137,19 @@ class Collocation(IpoptBackend):
                "IPOPT with exact Hessian")
     default_nodes = 40
     nodes_meaning = "collocation intervals N (h = T/N), each with `degree` points"
+    pi_tol_start = (3, 3.0)
     options = (
         Option("scheme", "legendre", "collocation points: Gauss-Legendre or Radau IIA", str,
                choices=("legendre", "radau"), structural=True),
         Option("degree", 3, "degree of the state polynomial = collocation points per interval",
                int, minimum=1, structural=True),
     ) + IPOPT_OPTIONS
+
+    @classmethod
+    def order_of_pi(cls, options) -> int:
+        """The order of the collocation quadrature: 2d (Gauss-Legendre), 2d - 1 (Radau)."""
+        d = int(options["degree"])
+        return 2 * d if options["scheme"] == "legendre" else 2 * d - 1
 
     def build(self, problem: Problem) -> None:
         n, N, d = self.model.dof, self.nodes, self.structure["degree"]

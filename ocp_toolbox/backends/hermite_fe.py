@@ -131,6 +131,7 @@ class HermiteFE(Backend):
     degree = 3
     default_nodes = 50
     nodes_meaning = "finite elements N (h = T/N; N + 1 nodes)"
+    max_resolution = 6400
     supports_ivp = True
     starts = ("linearized", "straight")
 
@@ -297,6 +298,8 @@ class CHFE(HermiteFE):
     name = "chfe"
     summary = "cubic Hermite time finite elements + perturbation (Newton), Gauss collocation"
     degree = 3
+    pi_order = 4
+    pi_tol_start = (6, 6.0)
     options = _COMMON_OPTIONS
 
 
@@ -306,6 +309,9 @@ class QHFE(HermiteFE):
     name = "qhfe"
     summary = "quintic Hermite time finite elements + perturbation (Newton), Gauss collocation"
     degree = 5
+    pi_order = 6
+    pi_tol_start = (3, 3.0)
+    max_resolution = 3200
     options = _COMMON_OPTIONS + (
         Option("quintic_closure", "start", "where the 2n closing equations of the quintic "
                "system are collocated: t = 0 or t = T", str, choices=("start", "end"),

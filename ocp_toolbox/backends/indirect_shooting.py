@@ -191,6 +191,10 @@ class IndirectShooting(Backend):
                      "the RK4 steps are set by the option steps")
     supports_bounds = False
     supports_ivp = True
+    pi_order = 4                        # RK4, in steps
+    resolution_option = "steps"
+    pi_tol_start = (20, 20.0)
+    max_resolution = 64000
     options = (
         Option("segments", 1, "number of shooting segments K (1 = single shooting)", int,
                minimum=1, structural=True),
@@ -218,6 +222,14 @@ class IndirectShooting(Backend):
         Option("control_form", "auto", "form of the control equations (10b)", str,
                choices=("auto", "covariant", "euler_lagrange"), structural=True),
     )
+
+    @classmethod
+    def order_of_pi(cls, options) -> int | None:
+        return cls.pi_order if options["integrator"] == "rk4" else None
+
+    @classmethod
+    def no_estimate_reason(cls) -> str:
+        return "with integrator = 'cvodes' the error is set by abstol and reltol, not by steps"
 
     # -- structure ----------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:

@@ -1,0 +1,354 @@
+"""A-posteriori estimates of the PI error, and solves to a requested PI tolerance (``pi_tol``).
+
+Both rest on one fact: the PI (6) of every backend converges at a known order p in its
+resolution R (elements or intervals N, or the RK4 ``steps`` of indirect shooting), measured
+on the shipped arms (``results/bench/work_precision.csv``; ``tests/test_accuracy.py``):
+
+=====================  ==================================  =================================
+backend                R                                    p (PI error ~ R^-p)
+=====================  ==================================  =================================
+``chfe``               elements N                           4 (as q and u: h^4)
+``qhfe``               elements N                           6 (as q and u: h^6)
+``collocation``        intervals N                          2d (Legendre), 2d - 1 (Radau)
+``direct-shooting``    intervals N (``substeps`` fixed)     4 (RK4)
+``indirect-shooting``  RK4 ``steps`` (``nodes``: output)    4 (RK4); CVODES: no estimate
+=====================  ==================================  =================================
+
+The estimate of a solution at a fixed resolution (``Solution.pi_error_estimate``)
+    The backend solves the problem again at 2R, started from the solution itself, and
+    ``pi_error_estimate = |J_R - J_2R| / (1 - 2^-p) / |J_2R|`` (Richardson's estimate of the
+    coarser value's error). The finer solve is used, not a coarser one, because it needs no
+    asymptotic regime: the estimate is at least (1 - e_2R/e_R) times the true error e_R, so it
+    falls below a tenth of it only if the doubled resolution gains less than 10 %. That
+    matters where the PI error is not monotone in R: on two_link at T = 10 s the optimal motion
+    swings the second link to 2.7 rad and the two-point problem is badly conditioned (an error
+    in q of 4e-3 at N = 82 collocation intervals, 0.58 rad at N = 40), so the local truncation
+    errors, of either sign, are amplified by sensitivities that change with the mesh, and the
+    PI error jumps from 8e-7 at N = 82 to 9.6e-6 at N = 83 long before the h^6 regime (N ≳ 160).
+    Computed on first access; it costs one solve at 2R from a converged start (the Hermite
+    backends: 1-3 Newton steps; IPOPT: a warm-started NLP twice the size; indirect shooting: a
+    second transcription at 2 steps and 1-2 Newton iterations) and the PI of the finer
+    solution. If that solve fails, ``pi_error_estimate`` is None and ``error_estimate_method``
+    says why.
+
+The indicator (``Solution.error_estimate``)
+    Per interval e of ``Solution.t`` (element, collocation or shooting interval, or output
+    interval), the share of the estimate: |∫_e γ_R dt - ∫_e γ_ref dt| times the estimate's
+    factor, divided by |J_ref|, with γ = ½ uᵀM⁻¹u the integrand of (6) and "ref" the finer (or,
+    for ``pi_tol``, the previous level's) solution, integrated on the union of both meshes. The
+    indicators add up to at least the estimate; the large ones mark where to refine.
+
+``pi_tol`` (:func:`solve_to_tolerance`)
+    Uniform refinement on a sequence of levels R_0 = max(first, ⌈per_second · T⌉) (the
+    backend's ``pi_tol_start``), R_1 = 2 R_0, then R_k+1 = R_k (est_k / (σ pi_tol))^(1/p),
+    σ = :data:`SAFETY`, kept within [1.5 R_k, 4 R_k]; each level starts from the previous
+    level's converged solution of the same backend (the first from ``start``). With the
+    level ratio r_k = R_k / R_k-1 and Δ_k = J_k - J_k-1, level k ≥ 2 has the estimate
+
+        est_k = max(|Δ_k|, ρ_k |Δ_k-1|) / (r_k^p - 1) / |J_k|,
+
+    ρ_k the ratio Δ_k / Δ_k-1 that the order predicts: the second term guards against two
+    levels whose errors cancel by chance, the first against convergence slower than the order.
+    The first level k ≥ 2 with est_k ≤ pi_tol is returned, with ``pi_error_estimate = est_k``.
+    A level that does not converge is left out and the next one doubles R (two failures in a
+    row end the solve with the last failure). When the next level would exceed ``max_nodes``
+    (default: the backend's ``max_resolution``) or the size guards (:mod:`ocp_toolbox.guards`),
+    the solve ends in status 1 with the estimate reached. ``info["pi_tol"]`` and the message
+    record the levels; ``solve_time_s`` and ``build_time_s`` are the totals over the levels.
+
+References
+    L. F. Richardson, "The deferred approach to the limit," Phil. Trans. R. Soc. A 226, 1927.
+    U. Ascher, R. Mattheij, R. Russell, *Numerical Solution of Boundary Value Problems for ODEs*,
+    SIAM 1995, Sec. 9.3 (error estimation and mesh selection, as in COLSYS).
+    J. Kierzenka, L. F. Shampine, "A BVP solver based on residual control and the MATLAB PSE,"
+    ACM TOMS 27, 2001 (scipy's ``solve_bvp``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from ..problem import Problem
+from ..solution import ErrorEstimate, Lazy, Solution
+
+#: the tolerance when neither the call nor the problem file gives ``nodes`` or ``pi_tol``
+DEFAULT_PI_TOL = 1e-6
+#: the range of pi_tol: below 1e-12 the PI's quadrature and the solvers' tolerances in double
+#: precision do not resolve it; above 0.1 it is not an accuracy requirement but a typing mistake
+PI_TOL_MIN, PI_TOL_MAX = 1e-12, 1e-1
+#: the next level aims at this fraction of pi_tol
+SAFETY = 0.5
+#: bounds of the ratio of two levels
+MIN_RATIO, MAX_RATIO = 1.5, 4.0
+
+
+# -- input ------------------------------------------------------------------------------------
+def check_pi_tol(value: Any, source: str = "<python>", key: str = "pi_tol") -> float:
+    """pi_tol as a float in [PI_TOL_MIN, PI_TOL_MAX]; an InputError naming ``key`` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise InputError(f"expected a relative PI tolerance (a number), got "
+                         f"{type(value).__name__} {value!r}", source, key)
+    value = float(value)
+    if not math.isfinite(value) or value <= 0:
+        raise InputError(f"expected a relative PI tolerance > 0, got {value}", source, key)
+    if not PI_TOL_MIN <= value <= PI_TOL_MAX:
+        raise InputError(f"expected {PI_TOL_MIN:g} <= pi_tol <= {PI_TOL_MAX:g} (a relative PI "
+                         f"error; below {PI_TOL_MIN:g} double precision and the solvers' "
+                         f"tolerances do not resolve it), got {value:g}", source, key)
+    return value
+
+
+def check_max_nodes(value: Any, source: str = "<python>", key: str = "max_nodes") -> int:
+    from ..validate import MAX_NODES
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or \
+            not 1 <= value <= MAX_NODES:
+        raise InputError(f"expected an integer 1 <= max_nodes <= {MAX_NODES:g}, got {value!r}",
+                         source, key)
+    return int(value)
+
+
+def resolution_key(cls) -> str:
+    """The name of what sets the accuracy: ``nodes``, or the backend's option (``steps``)."""
+    return cls.resolution_option or "nodes"
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """How :func:`ocp_toolbox.solve` runs: at a fixed ``nodes`` (pi_tol None) or to pi_tol."""
+
+    nodes: int
+    pi_tol: float | None
+    max_nodes: int | None
+
+
+def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Mapping,
+         opts: Mapping, source: str = "<python>") -> Plan:
+    """The resolution rule of a solve (the module docstring of :mod:`ocp_toolbox.api`):
+    the call's ``nodes`` (or ``steps``) or ``pi_tol`` first, else the problem file's, else
+    pi_tol = :data:`DEFAULT_PI_TOL` (a fixed default resolution for a backend without a known
+    order). Both in the call is refused, naming ``pi_tol``."""
+    key = resolution_key(cls)
+    call_res = nodes if key == "nodes" else options.get(key)
+    solver = problem.solver
+    if max_nodes is None:
+        max_nodes = solver.max_nodes_for(name)
+    else:
+        max_nodes = check_max_nodes(max_nodes, source)
+    order = cls.order_of_pi(opts)
+    if pi_tol is not None:
+        pi_tol = check_pi_tol(pi_tol, source)
+        if call_res is not None:
+            raise InputError(f"give {key} (a fixed resolution) or pi_tol (the resolution chosen "
+                             f"to meet it), not both", source, "pi_tol")
+    elif call_res is None:
+        file_res = (solver.nodes_for(name) if key == "nodes"
+                    else solver.options_for(name).get(key))
+        file_tol = solver.pi_tol_for(name)
+        if name in solver.backend_pi_tol or (file_res is None and file_tol is not None):
+            pi_tol = file_tol
+        elif file_res is None and order is not None:
+            pi_tol = DEFAULT_PI_TOL
+    if pi_tol is not None and order is None:
+        raise InputError(f"backend {cls.name!r} has no PI error estimate with these options "
+                         f"({cls.no_estimate_reason()}); give {key} instead", source, "pi_tol")
+    if key != "nodes" or pi_tol is None:
+        nodes = nodes if nodes is not None else (solver.nodes_for(name) or cls.default_nodes)
+    return Plan(nodes=nodes, pi_tol=pi_tol, max_nodes=max_nodes)
+
+
+# -- one solve at a resolution ----------------------------------------------------------------
+def resolution_of(cls, nodes: int, opts: Mapping) -> int:
+    key = cls.resolution_option
+    return int(nodes if key is None else opts[key])
+
+
+def solve_at(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int, start,
+             callback=None) -> Solution:
+    """One solve of ``cls`` at ``resolution`` (nodes, or the resolution option)."""
+    from .base import transcription
+    opts = dict(opts)
+    if cls.resolution_option is None:
+        nodes = resolution
+    else:
+        opts[cls.resolution_option] = int(resolution)
+    return transcription(cls, problem, nodes, opts).solve_with(problem, opts, start, callback)
+
+
+def detached(sol: Solution) -> Solution:
+    """A copy of a solution without its lazy annotations (a start that holds no workspace and
+    does not refer back to ``sol``)."""
+    metrics = dict(sol.metrics) if sol.metrics.computed else None
+    return dataclasses.replace(sol, metrics=metrics, certificate=None, estimate=None,
+                               nodal={k: np.array(v) for k, v in sol.nodal.items()},
+                               history=[], info={})
+
+
+# -- estimates ----------------------------------------------------------------------------------
+def interval_integrals(sol: Solution, other: Solution, edges: np.ndarray) -> np.ndarray:
+    """∫_e (γ_sol - γ_other) dt for every interval e of ``edges``, on the union of the meshes."""
+    from ..equations import optimality_conditions
+    from ..metrics import quadrature_grid
+    T = sol.T
+    bp = np.union1d(np.union1d(sol.breakpoints, other.breakpoints), edges)
+    t, w = quadrature_grid(bp, T)
+    oc = optimality_conditions(sol.problem.model)
+    with np.errstate(all="ignore"):
+        g = [np.ravel(oc.map_eval("cost_integrand", s.q(t), s.u(t))) for s in (sol, other)]
+    which = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, edges.size - 2)
+    return np.bincount(which, weights=w * (g[0] - g[1]), minlength=edges.size - 1)
+
+
+def indicator(sol: Solution, other: Solution, factor: float) -> np.ndarray:
+    """Per interval of ``sol.t``: |∫_e γ_sol - ∫_e γ_other| · factor / |J_other|."""
+    edges = np.asarray(sol.t, dtype=float)
+    return np.abs(interval_integrals(sol, other, edges)) * factor / abs(other.pi)
+
+
+def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Solution) -> ErrorEstimate:
+    p = cls.order_of_pi(opts)
+    if p is None:
+        return ErrorEstimate(None, f"none: {cls.no_estimate_reason()}")
+    key, R = resolution_key(cls), resolution_of(cls, nodes, opts)
+    method = (f"Richardson against the solve at {key} = {2 * R} (twice {R}) from this "
+              f"solution, order {p}")
+    try:
+        fine = solve_at(cls, problem, nodes, opts, 2 * R, start)
+    except InputError as exc:          # the size guards refuse the finer solve
+        return ErrorEstimate(None, f"not estimated: {exc}")
+    if not fine.converged or fine.pi is None or not fine.pi:
+        return ErrorEstimate(None, f"not estimated: the solve at {key} = {2 * R} did not "
+                                   f"converge ({fine.message})")
+    factor = 1.0 / (1.0 - 2.0 ** -p)
+    est = abs(start.pi - fine.pi) * factor / abs(fine.pi)
+    return ErrorEstimate(est, method, indicator(start, fine, factor))
+
+
+def attach_estimate(cls, problem: Problem, nodes: int, opts: Mapping, sol: Solution) -> None:
+    """Give a converged fixed-resolution solution its lazy estimate (module docstring)."""
+    if sol.status != 0 or sol.estimate is not None:
+        return
+    start, opts = detached(sol), dict(opts)
+    sol.estimate = Lazy(lambda: _fixed_estimate(cls, problem, nodes, opts, start))
+
+
+# -- pi_tol -----------------------------------------------------------------------------------
+@dataclasses.dataclass
+class _Level:
+    resolution: int
+    sol: Solution
+    estimate: float | None = None
+
+    def record(self) -> dict:
+        s = self.sol
+        return {"resolution": self.resolution, "status": s.status_name,
+                "pi": s.pi if s.converged else None, "estimate": self.estimate,
+                "iterations": s.niter, "solve_time_s": s.solve_time_s,
+                "build_time_s": s.build_time_s}
+
+
+def level_estimate(levels: list[_Level], p: int) -> tuple[float, float]:
+    """(est_k, the factor 1 / (r_k^p - 1)) of the last of three or more converged levels."""
+    a, b, c = levels[-3:]
+    Ra, Rb, Rc = (float(x.resolution) for x in (a, b, c))
+    d_prev, d_last = b.sol.pi - a.sol.pi, c.sol.pi - b.sol.pi
+    rho = (Rb ** -p - Rc ** -p) / (Ra ** -p - Rb ** -p)      # Δ_k / Δ_k-1 at order p
+    factor = 1.0 / ((Rc / Rb) ** p - 1.0)
+    return max(abs(d_last), rho * abs(d_prev)) * factor / abs(c.sol.pi), factor
+
+
+def two_level_estimate(levels: list[_Level], p: int) -> float:
+    a, b = levels[-2:]
+    r = b.resolution / a.resolution
+    return abs(b.sol.pi - a.sol.pi) / (r ** p - 1.0) / abs(b.sol.pi)
+
+
+def next_resolution(R: int, est: float | None, pi_tol: float, p: int) -> int:
+    if est is None or not math.isfinite(est):
+        return 2 * R
+    ratio = (max(est, 1e-300) / (SAFETY * pi_tol)) ** (1.0 / p)
+    return int(math.ceil(R * min(MAX_RATIO, max(MIN_RATIO, ratio))))
+
+
+def first_resolution(cls, T: float) -> int:
+    first, per_second = cls.pi_tol_start
+    return max(int(first), int(math.ceil(per_second * T - 1e-9)))
+
+
+def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol: float,
+                       max_nodes: int | None, start=None, callback=None) -> Solution:
+    """Solve ``problem`` with ``cls`` at the resolutions the module docstring describes until
+    the PI estimate is below ``pi_tol``; ``max_nodes`` bounds the resolution (status 1)."""
+    p = cls.order_of_pi(opts)
+    limit = max_nodes or cls.max_resolution
+    key = resolution_key(cls)
+    levels: list[_Level] = []
+    good: list[_Level] = []
+    R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
+    while True:
+        if R > limit:
+            stop = f"the next level, {key} = {R}, exceeds max_nodes = {limit}"
+            break
+        try:
+            sol = solve_at(cls, problem, nodes, opts, R, prev, callback)
+        except InputError as exc:      # the size guards
+            if not levels:
+                raise
+            stop = f"the next level, {key} = {R}, is refused by the size guards ({exc.detail})"
+            break
+        level = _Level(R, sol)
+        levels.append(level)
+        if not sol.converged or sol.pi is None:
+            failures += 1
+            if failures == 2:
+                break
+            R = 2 * R
+            continue
+        failures, prev = 0, sol
+        good.append(level)
+        if len(good) >= 3:
+            level.estimate, factor = level_estimate(good, p)
+            if level.estimate <= pi_tol:
+                return _finish(levels, good, p, pi_tol, limit, key, factor, "")
+        elif len(good) == 2:
+            level.estimate = two_level_estimate(good, p)
+        R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
+    return _finish(levels, good, p, pi_tol, limit, key, None, stop)
+
+
+def _finish(levels, good, p, pi_tol, limit, key, factor, stop) -> Solution:
+    """The last level's Solution with the record of all levels (module docstring)."""
+    last = levels[-1]
+    sol = last.sol
+    tried = ", ".join(str(lv.resolution) + ("" if lv.sol.converged else " (failed)")
+                      for lv in levels)
+    record = {"pi_tol": pi_tol, "order": p, "resolution": key, "max_nodes": limit,
+              "levels": [lv.record() for lv in levels]}
+    sol.solve_time_s = sum(lv.sol.solve_time_s for lv in levels)
+    sol.build_time_s = sum(lv.sol.build_time_s for lv in levels)
+    est = good[-1].estimate if good else None
+    if factor is not None:
+        indic = indicator(sol, good[-2].sol, factor)
+        sol.estimate = Lazy.of(ErrorEstimate(est, f"Richardson over the levels {key} = "
+                                             f"{tried}, order {p}", indic))
+        sol.message += (f"; pi_tol = {pi_tol:g} met at {key} = {last.resolution} (estimate "
+                        f"{est:.2e}; levels {key} = {tried})")
+        record["met"] = True
+    else:
+        record["met"] = False
+        reached = f"estimate reached {est:.2e} at {key} = {good[-1].resolution}" \
+            if est is not None else "no estimate reached"
+        why = stop or "two levels in a row did not converge"
+        if sol.converged:
+            sol.status = 1
+            sol.estimate = None
+        sol.message = (f"pi_tol = {pi_tol:g} not met: {why}; {reached} (levels {key} = "
+                       f"{tried}); last level: {sol.message}")
+    record["estimate"] = est
+    sol.info["pi_tol"] = record
+    return sol
