@@ -96,7 +96,8 @@ def check_pi_tol(value: Any, source: str = "<python>", key: str = "pi_tol") -> f
                          f"{type(value).__name__} {value!r}", source, key)
     value = float(value)
     if not math.isfinite(value) or value <= 0:
-        raise InputError(f"expected a relative PI tolerance > 0, got {value}", source, key)
+        raise InputError(f"expected a finite relative PI tolerance > 0, got {value}", source,
+                         key)
     if not PI_TOL_MIN <= value <= PI_TOL_MAX:
         raise InputError(f"expected {PI_TOL_MIN:g} <= pi_tol <= {PI_TOL_MAX:g} (a relative PI "
                          f"error; below {PI_TOL_MIN:g} double precision and the solvers' "

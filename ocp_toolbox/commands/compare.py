@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from ..cli import add_problem_arguments, check_backend_list, check_nodes, load_from_args, \
     print_json
-from .solve import add_allow_large
+from .solve import add_allow_large, add_pi_tol, check_pi_tol_flag
 
 NAME = "compare"
 HELP = "run every backend on one problem and tabulate PI, ‖fᵐ‖, ‖fᶜ‖, iterations and times"
@@ -17,16 +17,18 @@ def add_arguments(p) -> None:
     p.add_argument("--backends", help="comma-separated subset (default: all registered)")
     p.add_argument("--nodes", type=int, help="resolution for every backend (default: each "
                                              "backend's from the file, else its default)")
+    add_pi_tol(p)
     p.add_argument("--json", action="store_true", help="print one JSON list of solve objects")
     add_allow_large(p)
 
 
-def compare(problem, backends=None, nodes=None) -> list[dict]:
+def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
     """Solve ``problem`` with each backend; refused combinations are reported, not raised.
 
     Returns the ``Solution.to_dict()`` of every run (``status`` ``"refused"`` with the reason
     when a backend cannot treat the problem, e.g. torque bounds on an indirect method), with
-    ``note`` set when a converged PI is more than 1 % above the best PI of the comparison."""
+    ``note`` set when a converged PI is more than 1 % above the best PI of the comparison.
+    ``nodes`` and ``pi_tol`` are passed to every backend (see :func:`ocp_toolbox.solve`)."""
     from ..api import solve
     from ..backends import BACKENDS, backend_class
     from ..errors import InputError
@@ -40,13 +42,17 @@ def compare(problem, backends=None, nodes=None) -> list[dict]:
     for name, cls in zip(backends, classes):
         try:
             cls.check_problem(problem)
+            if pi_tol is not None and cls.order_of_pi(
+                    cls.resolve_options(problem.solver.options_for(name))) is None:
+                raise InputError(f"no PI error estimate for pi_tol ({cls.no_estimate_reason()})",
+                                 problem.source, "pi_tol")
         except InputError as exc:
             rows.append({"problem": problem.name, "backend": name, "status": "refused",
                          "converged": False, "pi": None, "f_m": None, "f_c": None,
                          "iterations": 0, "nodes": None, "T": problem.T, "build_time_s": 0.0,
                          "solve_time_s": 0.0, "message": exc.detail})
             continue
-        rows.append(solve(problem, backend=name, nodes=nodes).to_dict())
+        rows.append(solve(problem, backend=name, nodes=nodes, pi_tol=pi_tol).to_dict())
     pis = [r["pi"] for r in rows if r["converged"] and r["pi"] is not None]
     best = min(pis) if pis else None
     for r in rows:
@@ -74,9 +80,11 @@ def run(args) -> int:
     from ..guards import allow_large
     names = check_backend_list(args.backends)
     check_nodes(args.nodes)
+    from ..backends import BACKENDS
+    check_pi_tol_flag(args, names or list(BACKENDS))
     problem = load_from_args(args)
     with allow_large(args.allow_large):
-        rows = compare(problem, names, args.nodes)
+        rows = compare(problem, names, args.nodes, args.pi_tol)
     if args.json:
         print_json(rows)
     else:

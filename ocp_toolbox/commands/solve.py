@@ -20,7 +20,9 @@ def add_arguments(p) -> None:
     add_problem_arguments(p)
     p.add_argument("--backend", help="backend name (default: the file's solver.backend); see "
                                      "'ocp-toolbox backends'")
-    p.add_argument("--nodes", type=int, help="resolution (default: the file's solver.nodes)")
+    p.add_argument("--nodes", type=int, help="a fixed resolution (default: the file's "
+                                             "solver.nodes, else --pi-tol's rule)")
+    add_pi_tol(p)
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--plot", metavar="FILE", help="write q, q̇ and u against t (PNG, PDF, SVG)")
     p.add_argument("--verbose", "-v", action="store_true",
@@ -32,6 +34,26 @@ def add_arguments(p) -> None:
                    help="sample period of --save, s (default: [controller] sample_time, else "
                         "0.0025)")
     add_allow_large(p)
+
+
+def add_pi_tol(p) -> None:
+    p.add_argument("--pi-tol", type=float, metavar="TOL",
+                   help="the relative PI error to meet (1e-12 ... 0.1): the resolution is "
+                        "refined until the backend's estimate is below it (default without "
+                        "--nodes and without nodes or pi_tol in the file: 1e-6)")
+
+
+def check_pi_tol_flag(args, backends) -> None:
+    """--pi-tol checked (a number in range, and not with a --nodes that sets the accuracy of
+    one of ``backends``) before the problem is read."""
+    if args.pi_tol is None:
+        return
+    from ..backends import BACKENDS, accuracy
+    from ..errors import InputError
+    accuracy.check_pi_tol(args.pi_tol, "--pi-tol", "")
+    if args.nodes is not None and any(BACKENDS[b].resolution_option is None for b in backends):
+        raise InputError("give --nodes (a fixed resolution) or --pi-tol (the resolution chosen "
+                         "to meet it), not both", "--pi-tol")
 
 
 def add_allow_large(p) -> None:
@@ -77,6 +99,7 @@ def _run(args) -> int:
     check_nodes(args.nodes)
     _check_outputs(args)
     problem = load_from_args(args)
+    check_pi_tol_flag(args, [backend or problem.solver.backend])
     if args.save:
         from ..tracking import sample_time_of
         if args.sample is not None:
@@ -96,7 +119,8 @@ def _run(args) -> int:
             fields = "  ".join(f"{k} {v:.3e}" if isinstance(v, float) else f"{k} {v}"
                                for k, v in info.items())
             print(fields, file=sys.stderr)
-    sol = solve(problem, backend=backend, nodes=args.nodes, callback=callback)
+    sol = solve(problem, backend=backend, nodes=args.nodes, callback=callback,
+                pi_tol=args.pi_tol)
     if args.save:
         from ..tracking import sample_time_of, save_plan
         if sol.converged:

@@ -32,7 +32,10 @@ def case_hash(obj) -> str:
 
 
 def nodes_choices(entry: ProblemEntry, backend: str) -> list:
-    """A list of NodesRule (one per nodes value of a sweep, or one rule; [None]: default)."""
+    """A list of NodesRule (one per nodes value or PI tolerance of a sweep, or one rule;
+    [None]: default). ``backend_nodes`` comes before the entry's ``pi_tol``."""
+    if entry.pi_tol is not None and backend not in entry.backend_nodes:
+        return [NodesRule(pi_tol=tol) for tol in entry.pi_tol]
     spec = entry.backend_nodes.get(backend, entry.nodes)
     if spec is None:
         return [None]
@@ -110,6 +113,9 @@ class _Expansion:
                  start, opts, [cont.max_step, cont.min_step], list(dep_ids)]
         if stop:
             ident.append(["stop_after", stop])
+        pi_tol = rule.pi_tol if rule is not None else None
+        if pi_tol is not None:          # (the ids of fixed-resolution cases stay as they were)
+            ident.append(["pi_tol", pi_tol])
         static, msg = static_status(entry, backend)
         return Case(case_id=case_hash(ident), order=0, group=entry.label, problem=entry.name,
                     problem_file=str(entry.file),
@@ -117,7 +123,7 @@ class _Expansion:
                     else "",
                     backend=backend, T=float(T), qT=qT, nodes=nodes,
                     nodes_rule=(tuple(rule.key()) if rule is not None and rule.fixed is None
-                                else None),
+                                and pi_tol is None else None), pi_tol=pi_tol,
                     start=start, options=json.dumps(opts, sort_keys=True), role=role,
                     after=after, warm_from=warm_from, reference=reference, chain=chain,
                     max_step=cont.max_step, min_step=cont.min_step, stop_after=stop,

@@ -62,14 +62,20 @@ class NodesRule:
     per_second: float | None = None
     min: int = 1
     max: int | None = None
+    #: instead of a resolution, the PI tolerance the backend chooses its resolution for
+    pi_tol: float | None = None
 
-    def __call__(self, T: float) -> int:
+    def __call__(self, T: float) -> int | None:
+        if self.pi_tol is not None:
+            return None
         if self.fixed is not None:
             return self.fixed
         n = max(self.min, math.ceil(self.per_second * T - 1e-9))
         return n if self.max is None else min(n, self.max)
 
     def describe(self) -> str:
+        if self.pi_tol is not None:
+            return f"pi_tol = {self.pi_tol:g}"
         if self.fixed is not None:
             return f"N = {self.fixed}"
         text = f"N = ceil({self.per_second:g}·T)"
@@ -80,6 +86,8 @@ class NodesRule:
         return text
 
     def key(self):
+        if self.pi_tol is not None:
+            return ["pi_tol", self.pi_tol]
         return None if self.fixed is not None else [self.per_second, self.min, self.max]
 
 
@@ -228,3 +236,17 @@ def nodes(value, src, key):
         return vals
     return NodesRule(fixed=as_int(value, src, key, minimum=1))
 
+
+
+def pi_tols(value, src, key) -> tuple[float, ...]:
+    """``pi_tol`` of a [[problem]]: a number or a list of numbers (a sweep), each a relative PI
+    tolerance (:func:`ocp_toolbox.backends.accuracy.check_pi_tol`)."""
+    from ..backends.accuracy import check_pi_tol
+    items = value if isinstance(value, list) else [value]
+    if not items:
+        raise ConfigError("expected a number or a non-empty list of numbers", src, key)
+    out = tuple(check_pi_tol(v, src, f"{key}[{i}]" if isinstance(value, list) else key)
+                for i, v in enumerate(items))
+    if len(set(out)) != len(out):
+        raise ConfigError("the values repeat", src, key)
+    return out

@@ -29,6 +29,7 @@ A study file names problems, backends, sweeps and start strategies::
     T = { start = 1, stop = 12, step = 1 }      # or a number, or a list of numbers and ranges
     qT = [[0.8, 1.0], [1.1, 1.2]]    # optional sweep of q(T)
     nodes = { per_second = 40, min = 60 }       # or an integer, or a list of integers (a sweep)
+    # pi_tol = [1e-6, 1e-8]          # instead of nodes: each backend meets the PI tolerance
     backend_nodes = { collocation = 100 }       # per-backend nodes, same forms
     overrides = { "robot.viscous_friction" = [0.1, 0.1] }   # dotted keys, as --set
     continuation = { max_step = 0.1 }
@@ -86,7 +87,7 @@ _TOP_KEYS = ("name", "description", "kind", "backends", "starts", "options", "ex
              "samples", "continuation", "stop_after_failures", "reference", "analysis", "paper",
              "problem")
 _PROBLEM_KEYS = ("file", "label", "T", "qT", "nodes", "backend_nodes", "overrides",
-                 "continuation")
+                 "continuation", "pi_tol")
 
 
 @dataclass(frozen=True)
@@ -105,6 +106,7 @@ class ProblemEntry:
     backend_nodes: dict
     continuation: Continuation
     is_ivp: bool
+    pi_tol: tuple[float, ...] | None = None   # a sweep of PI tolerances instead of nodes
 
 
 @dataclass(frozen=True)
@@ -137,6 +139,7 @@ class Case:
     static_status: str | None = None      # "unavailable" / "unsupported": not run
     static_message: str = ""
     extra: str = ""                # JSON of a kind's own parameters of the case (tracking)
+    pi_tol: float | None = None    # the PI tolerance the backend meets (nodes is then None)
 
     @property
     def deps(self) -> tuple[str, ...]:
@@ -292,6 +295,11 @@ def _problem_entry(table, i, src, base, cont_default, backends) -> ProblemEntry:
         qT = tuple(tuple(as_vector(v, src, f"{pre}.qT[{j}]", problem.n).tolist())
                    for j, v in enumerate(raw))
     nodes = fields.nodes(table["nodes"], src, f"{pre}.nodes") if "nodes" in table else None
+    pi_tol = fields.pi_tols(table["pi_tol"], src, f"{pre}.pi_tol") if "pi_tol" in table \
+        else None
+    if pi_tol is not None and nodes is not None:
+        raise ConfigError("give nodes (a fixed resolution) or pi_tol (the resolution each "
+                          "backend chooses to meet it), not both", src, f"{pre}.pi_tol")
     bn = {}
     for b, v in require_table(table.get("backend_nodes", {}), src, f"{pre}.backend_nodes").items():
         fields.check_backend(b, src, f"{pre}.backend_nodes.{b}")
@@ -307,7 +315,7 @@ def _problem_entry(table, i, src, base, cont_default, backends) -> ProblemEntry:
     return ProblemEntry(index=i, label=label, file=file, name=problem.name,
                         problem_hash=problems.problem_hash(file, overrides, problem),
                         overrides=overrides, T=T, qT=qT, nodes=nodes, backend_nodes=bn,
-                        continuation=cont, is_ivp=problem.is_ivp)
+                        continuation=cont, is_ivp=problem.is_ivp, pi_tol=pi_tol)
 
 
 # -- the problems of entries and cases -----------------------------------------------------------

@@ -64,6 +64,8 @@ def solution_row(case: Case, sol, **values) -> dict:
     cols.pop("problem", None)              # the case's name of it (the same problem)
     cols.pop("T", None)
     cols["nodes"] = int(case.nodes if case.nodes is not None else sol.nodes)
+    if case.pi_tol is not None:          # a column only in the studies that sweep pi_tol
+        cols["pi_tol"] = case.pi_tol
     row = _row(case, **cols)
     row.update(values)
     return row
@@ -102,7 +104,8 @@ def _solve(case: Case, T: float, start):
     from ..api import solve
     problem = case_problem(case) if T == case.T else case_problem(case).with_boundary(T=T)
     opts = json.loads(case.options or "{}")
-    return solve(problem, backend=case.backend, nodes=case.nodes_at(T), start=start, **opts)
+    return solve(problem, backend=case.backend, nodes=case.nodes_at(T), start=start,
+                 pi_tol=case.pi_tol, **opts)
 
 
 def _continue(case: Case, prev):
