@@ -137,7 +137,7 @@ class Collocation(IpoptBackend):
                "IPOPT with exact Hessian")
     default_nodes = 40
     nodes_meaning = "collocation intervals N (h = T/N), each with `degree` points"
-    pi_tol_start = (3, 3.0)
+    pi_tol_start = (5, 5.0)
     options = (
         Option("scheme", "legendre", "collocation points: Gauss-Legendre or Radau IIA", str,
                choices=("legendre", "radau"), structural=True),

@@ -99,7 +99,7 @@ class DirectShooting(IpoptBackend):
     default_nodes = 40
     nodes_meaning = "shooting intervals N (h = T/N), each with `substeps` RK4 steps"
     pi_order = 4
-    pi_tol_start = (4, 5.0)
+    pi_tol_start = (4, 4.0)
     options = (
         Option("substeps", 4, "RK4 steps per shooting interval (>= 2, see the docstring)", int,
                minimum=2, structural=True),
