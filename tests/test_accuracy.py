@@ -1,0 +1,307 @@
+"""Accuracy you can ask for (issue 13): the PI error estimate of every Solution and pi_tol.
+
+True errors are measured against ``results/references.csv`` (``ocp-toolbox reference``: scipy's
+``solve_bvp`` on the Euler–Lagrange problem (10) with Richardson extrapolation, and a
+Hermite–Simpson transcription solved by IPOPT as a second opinion; the two agree to 5e-14 on
+every case used here), which none of the backends under test computed. Its cases are the shipped
+arms at T = 1 … 10 s, experiment 2, and seeded random boundary values that no other test
+contains.
+
+A converged PI more than :data:`SAME_EXTREMAL` away from the reference is another extremal of
+the problem (a local method from a cold start; ``results/references.csv`` lists the PIs its
+seeds found), not a discretization error: such a case is counted apart, and on the shipped
+problems there must be none. Indirect shooting is held to the targets where it converges
+(two_link up to about 4 s from its cubic start). The Hermite backends' Newton iteration does
+not converge from the paper's linearized start on two_link beyond about 3.5-5 s (README): there
+they start from a collocation solution, as the README recommends; every later level of a pi_tol
+solve starts from the previous level of the same backend.
+
+The default run checks a subset; ``pytest -m slow`` runs every case, backend and tolerance.
+"""
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+import ocp_toolbox as ot
+from ocp_toolbox.backends import accuracy
+from ocp_toolbox.config import problem_from_dict
+from ocp_toolbox.errors import InputError
+from ocp_toolbox.problem import SolverSettings
+
+from conftest import ROOT  # noqa: E402
+
+REFERENCES = ROOT / "results" / "references.csv"
+BACKENDS = ("chfe", "qhfe", "collocation", "direct-shooting", "indirect-shooting")
+#: a converged PI this far (relative) from the reference is on another extremal
+SAME_EXTREMAL = 1e-3
+#: the targets: pi_error_estimate is never below this fraction of the true error
+UNDER = 0.1
+
+
+def _references() -> dict:
+    with REFERENCES.open(encoding="utf-8") as f:
+        return {r["case"]: r for r in csv.DictReader(f)
+                if r["status"] == "ok" and r["problem"] in ("one_link", "two_link")}
+
+
+REFS = _references()
+FAST_CASES = ("two_link-T1", "one_link-random7")
+
+
+def problem_of(row):
+    """The case's problem with an empty [solver] table (the shipped files give chfe nodes)."""
+    overrides = {"boundary.T": float(row["T"])}
+    for key in ("q0", "v0", "qT", "vT"):
+        overrides[f"boundary.{key}"] = json.loads(row[key])
+    p = ot.load_problem(ROOT / "studies" / "problems" / f"{row['problem']}.toml",
+                        overrides=overrides)
+    return dataclasses.replace(p, solver=SolverSettings())
+
+
+def start_for(backend, problem, row):
+    if backend in ("chfe", "qhfe") and row["problem"] == "two_link" and problem.T > 3.5:
+        seed = row["seed"].split()[-1]          # "collocation N=160 from straight"
+        return ot.solve(problem, backend="collocation", nodes=20 * math.ceil(problem.T),
+                        start=seed)
+    return None
+
+
+def outcome(case, backend, pi_tol):
+    """("met" | "other extremal" | "not converged", solution, true relative error)."""
+    row = REFS[case]
+    problem = problem_of(row)
+    sol = ot.solve(problem, backend=backend, pi_tol=pi_tol,
+                   start=start_for(backend, problem, row))
+    if not sol.converged:
+        return "not converged", sol, None
+    err = abs(sol.pi - float(row["pi"])) / float(row["pi"])
+    return ("other extremal" if err > SAME_EXTREMAL else "met"), sol, err
+
+
+def check(case, backend, pi_tol) -> str:
+    what, sol, err = outcome(case, backend, pi_tol)
+    tol = accuracy.DEFAULT_PI_TOL if pi_tol is None else pi_tol
+    if what == "not converged":
+        assert backend == "indirect-shooting", f"{case} {backend}: {sol.message}"
+        return what
+    shipped = REFS[case]["origin"] != "random" and not REFS[case]["origin"].startswith("random")
+    assert what == "met" or not shipped, f"{case} {backend}: PI {sol.pi} is another extremal"
+    if what == "met":
+        assert sol.info["pi_tol"]["met"] and sol.info["pi_tol"]["pi_tol"] == tol
+        assert err <= tol, f"{case} {backend} pi_tol {tol:g}: true error {err:.2e}"
+        assert sol.pi_error_estimate >= UNDER * err, \
+            f"{case} {backend}: estimate {sol.pi_error_estimate:.2e}, true error {err:.2e}"
+    return what
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("pi_tol", [1e-6, 1e-8])
+@pytest.mark.parametrize("case", FAST_CASES)
+def test_pi_tol_is_met(case, backend, pi_tol):
+    """True relative error <= pi_tol and the estimate >= a tenth of it (subset)."""
+    assert check(case, backend, pi_tol) == "met"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_pi_tol_is_met_on_every_reference_case(backend):
+    """Every case of results/references.csv (shipped arms at T = 1..10 s, experiment 2, 16
+    seeded random boundary values), pi_tol = 1e-6, 1e-8 and the default (neither nodes nor
+    pi_tol: the Defaults target). Measured (this sweep, before it was a test): every case on
+    the reference extremal met its tolerance; the smallest estimate / true error was 0.46
+    (qhfe, two_link-random5)."""
+    counts = {}
+    for case in REFS:
+        for pi_tol in (1e-6, 1e-8, None):
+            what = check(case, backend, pi_tol)
+            counts[what] = counts.get(what, 0) + 1
+    assert counts.get("met", 0) >= (20 if backend == "indirect-shooting" else 80), counts
+
+
+def test_defaults_are_pi_tol_1e6():
+    """Neither nodes nor pi_tol, nowhere: pi_tol = 1e-6 (the shipped files give nodes)."""
+    row = REFS["two_link-T3"]
+    for backend in ("chfe", "collocation"):
+        sol = ot.solve(problem_of(row), backend=backend)
+        assert sol.info["pi_tol"]["pi_tol"] == 1e-6 and sol.info["pi_tol"]["met"]
+        assert abs(sol.pi / float(row["pi"]) - 1) <= 1e-6
+    # the problem file's nodes: the fixed resolution it gives (chfe, nodes = 60)
+    shipped = ot.load_problem(ROOT / "studies" / "problems" / "two_link.toml")
+    fixed = ot.solve(shipped)
+    assert fixed.nodes == 60 and "pi_tol" not in fixed.info
+    # ... but only for the file's backend: collocation has no nodes there
+    assert ot.solve(shipped, backend="collocation").info["pi_tol"]["pi_tol"] == 1e-6
+
+
+# -- the estimate at a fixed resolution ----------------------------------------------------------
+COARSE = {"chfe": {"nodes": 10}, "qhfe": {"nodes": 4}, "collocation": {"nodes": 5},
+          "direct-shooting": {"nodes": 8}, "indirect-shooting": {"steps": 50}}
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_estimate_at_a_fixed_resolution(backend):
+    """Richardson against the solve at twice the resolution: on two_link at T = 1 s (errors
+    1e-7..1e-5, in the asymptotic regime) within 30 % of the true error; computed only when
+    asked; the indicator has one entry per interval of Solution.t and sums to the estimate
+    or more."""
+    row = REFS["two_link-T1"]
+    sol = ot.solve(problem_of(row), backend=backend, **COARSE[backend])
+    assert sol.converged and "pi_tol" not in sol.info
+    assert not sol.estimate.computed
+    err = abs(sol.pi / float(row["pi"]) - 1)
+    est = sol.pi_error_estimate
+    assert sol.estimate.computed and "Richardson" in sol.error_estimate_method
+    assert 0.7 * err <= est <= 1.3 * err, (est, err)
+    ind = sol.error_estimate
+    assert ind.shape == (sol.t.size - 1,) and np.all(ind >= 0)
+    assert ind.sum() >= 0.999 * est
+    assert sol.to_dict()["pi_error_estimate"] == est
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_fixed_estimate_on_every_reference_case(backend):
+    """The estimate at a resolution proportional to T (errors about 1e-9..1e-4) is never
+    below a tenth of the true error, where the error is above the solvers' floor (1e-10)."""
+    per_second = {"chfe": 8, "qhfe": 4, "collocation": 5, "direct-shooting": 6,
+                  "indirect-shooting": 40}[backend]
+    key = accuracy.resolution_key(ot.backends.BACKENDS[backend])
+    checked = 0
+    for case, row in REFS.items():
+        problem = problem_of(row)
+        R = max(4, math.ceil(per_second * problem.T))
+        sol = ot.solve(problem, backend=backend, start=start_for(backend, problem, row),
+                       **{key: R})
+        if not sol.converged:
+            continue
+        err = abs(sol.pi / float(row["pi"]) - 1)
+        if err > SAME_EXTREMAL or err < 1e-10 or sol.pi_error_estimate is None:
+            continue
+        assert sol.pi_error_estimate >= UNDER * err, (case, sol.pi_error_estimate, err)
+        checked += 1
+    assert checked >= 10
+
+
+def test_the_estimate_of_a_failed_run_is_none():
+    row = REFS["two_link-T1"]
+    sol = ot.solve(problem_of(row), backend="chfe", nodes=20, max_iterations=1)
+    assert not sol.converged
+    assert sol.pi_error_estimate is None and sol.error_estimate is None
+
+
+def test_no_estimate_with_cvodes():
+    """indirect shooting with CVODES: steps set no accuracy, so no default pi_tol, no
+    estimate, and pi_tol is refused."""
+    p = problem_of(REFS["two_link-T1"])
+    sol = ot.solve(p, backend="indirect-shooting", integrator="cvodes")
+    assert sol.converged and "pi_tol" not in sol.info
+    assert sol.pi_error_estimate is None and "abstol" in sol.error_estimate_method
+    with pytest.raises(InputError, match="no PI error estimate"):
+        ot.solve(p, backend="indirect-shooting", integrator="cvodes", pi_tol=1e-8)
+
+
+# -- pi_tol: the levels, the guard, the precedence -------------------------------------------------
+def test_levels_start_from_the_previous_level():
+    sol = ot.solve(problem_of(REFS["two_link-T1"]), backend="chfe", pi_tol=1e-8)
+    levels = sol.info["pi_tol"]["levels"]
+    assert len(levels) >= 3 and [lv["resolution"] for lv in levels][:2] == [6, 12]
+    assert sol.nodes == levels[-1]["resolution"]
+    assert "start: solution of chfe" in sol.message and "pi_tol = 1e-08 met" in sol.message
+    assert sol.solve_time_s >= sum(lv["solve_time_s"] for lv in levels) * 0.999
+
+
+def test_unreachable_tolerance_ends_in_status_1():
+    """max_nodes bounds the levels: status 1, the estimate reached, no PI, no hang."""
+    p = problem_of(REFS["two_link-T1"])
+    sol = ot.solve(p, backend="chfe", pi_tol=1e-12, max_nodes=100)
+    assert sol.status == 1 and sol.pi is None and sol.pi_error_estimate is None
+    assert "pi_tol = 1e-12 not met" in sol.message and "max_nodes = 100" in sol.message
+    assert sol.info["pi_tol"]["met"] is False and sol.info["pi_tol"]["estimate"] > 1e-12
+
+
+def test_size_guards_end_a_pi_tol_solve(monkeypatch):
+    monkeypatch.setenv("OCP_TOOLBOX_MAX_MEMORY", "3M")
+    sol = ot.solve(problem_of(REFS["two_link-T1"]), backend="chfe", pi_tol=1e-12)
+    assert sol.status == 1 and "refused by the size guards" in sol.message
+
+
+def _problem(solver: dict):
+    data = {"robot": {"model": "two_link", "theta": [2.351, 0.084, 0.102, 38.465, 1.825]},
+            "boundary": {"T": 1.0, "q0": [0, 0], "v0": [0, 0], "qT": [0.8, 1.0],
+                         "vT": [0, 0]},
+            "solver": solver}
+    return problem_from_dict(data, source="p.toml")
+
+
+def test_precedence_of_nodes_and_pi_tol():
+    plan = lambda p, b, **kw: accuracy.plan(  # noqa: E731
+        ot.backends.BACKENDS[b], p, b, kw.pop("nodes", None), kw.pop("pi_tol", None), None,
+        kw, ot.backends.BACKENDS[b].resolve_options({**p.solver.options_for(b), **kw}))
+    p = _problem({"backend": "chfe", "pi_tol": 1e-8, "collocation": {"nodes": 30}})
+    assert plan(p, "chfe").pi_tol == 1e-8                   # [solver] pi_tol
+    assert plan(p, "qhfe").pi_tol == 1e-8                   # ... for every backend
+    assert plan(p, "collocation") == accuracy.Plan(30, None, None)   # its own nodes first
+    assert plan(p, "chfe", nodes=20) == accuracy.Plan(20, None, None)  # the call first
+    p = _problem({"backend": "chfe", "nodes": 40, "qhfe": {"pi_tol": 1e-9}})
+    assert plan(p, "chfe") == accuracy.Plan(40, None, None)
+    assert plan(p, "chfe", pi_tol=1e-7).pi_tol == 1e-7      # the call's pi_tol first
+    assert plan(p, "qhfe").pi_tol == 1e-9
+    assert plan(p, "collocation").pi_tol == accuracy.DEFAULT_PI_TOL
+    # indirect shooting: nodes is the output grid, steps the resolution
+    assert plan(p, "indirect-shooting", nodes=7, pi_tol=1e-8) == accuracy.Plan(7, 1e-8, None)
+    with pytest.raises(InputError, match=r"\[pi_tol\]: give steps"):
+        plan(p, "indirect-shooting", steps=500, pi_tol=1e-8)
+    with pytest.raises(InputError, match=r"\[pi_tol\]: give nodes"):
+        ot.solve(p, backend="qhfe", nodes=8, pi_tol=1e-8)
+
+
+@pytest.mark.parametrize("value", [0, -1e-8, float("nan"), float("inf"), 0.5, 1e-13, "1e-8",
+                                   True])
+def test_bad_pi_tol_from_python(value):
+    p = problem_of(REFS["two_link-T1"])
+    with pytest.raises(InputError, match=r"\[pi_tol\]"):
+        ot.solve(p, backend="chfe", pi_tol=value)
+
+
+def test_bad_max_nodes_from_python():
+    with pytest.raises(InputError, match=r"\[max_nodes\]"):
+        ot.solve(problem_of(REFS["two_link-T1"]), backend="chfe", pi_tol=1e-8, max_nodes=0)
+
+
+# -- studies and benchmarks ------------------------------------------------------------------------
+def test_pi_tol_is_a_study_sweep_axis(tmp_path):
+    from ocp_toolbox.studies.loader import load_study
+    problem = ROOT / "studies" / "problems" / "two_link.toml"
+    (tmp_path / "s.toml").write_text(f'backends = ["chfe", "collocation"]\n[[problem]]\n'
+                                     f'file = "{problem}"\nT = [1.0, 2.0]\n'
+                                     f'pi_tol = [1e-6, 1e-8]\nbackend_nodes = '
+                                     f'{{ collocation = 20 }}\n', encoding="utf-8")
+    cases = load_study(tmp_path / "s.toml").cases()
+    chfe = [c for c in cases if c.backend == "chfe"]
+    assert sorted((c.T, c.pi_tol) for c in chfe) == [(1.0, 1e-8), (1.0, 1e-6), (2.0, 1e-8),
+                                                      (2.0, 1e-6)]
+    assert all(c.nodes is None for c in chfe) and len({c.case_id for c in chfe}) == 4
+    colloc = [c for c in cases if c.backend == "collocation"]   # backend_nodes first
+    assert [(c.nodes, c.pi_tol) for c in colloc] == [(20, None), (20, None)]
+    (tmp_path / "bad.toml").write_text(f'backends = ["chfe"]\n[[problem]]\nfile = "{problem}"\n'
+                                       f'nodes = 20\npi_tol = 1e-8\n', encoding="utf-8")
+    with pytest.raises(InputError, match=r"\[problem\[0\]\.pi_tol\]: give nodes"):
+        load_study(tmp_path / "bad.toml")
+
+
+def test_bench_functions():
+    p = problem_of(REFS["one_link-T1"])
+    ref = float(REFS["one_link-T1"]["pi"])
+    # results/bench/work_precision.csv: 2.8e-6 at N = 4, 7.2e-7 at N = 5
+    assert accuracy.smallest_uniform(p, "qhfe", 1e-6, ref) == 5
+    cost = accuracy.pi_tol_cost(p, "qhfe", 1e-6, ref, repeats=1)
+    assert cost["converged"] and cost["achieved"] <= 1e-6 and cost["ratio"] > 0
+    rows = accuracy.work_precision(p, ["chfe"], [1e-6, 1e-8], ref, repeats=1)
+    assert [r["pi_tol"] for r in rows] == [1e-6, 1e-8]
+    assert all(r["converged"] and r["achieved"] <= r["pi_tol"] for r in rows)
