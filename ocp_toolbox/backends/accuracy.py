@@ -4,15 +4,27 @@ Both rest on one fact: the PI (6) of every backend converges at a known order p 
 resolution R (elements or intervals N, or the RK4 ``steps`` of indirect shooting), measured
 on the shipped arms (``results/bench/work_precision.csv``; ``tests/test_accuracy.py``):
 
-=====================  ==================================  =================================
-backend                R                                    p (PI error ~ R^-p)
-=====================  ==================================  =================================
-``chfe``               elements N                           4 (as q and u: h^4)
-``qhfe``               elements N                           6 (as q and u: h^6)
-``collocation``        intervals N                          2d (Legendre), 2d - 1 (Radau)
-``direct-shooting``    intervals N (``substeps`` fixed)     4 (RK4)
-``indirect-shooting``  RK4 ``steps`` (``nodes``: output)    4 (RK4); CVODES: no estimate
-=====================  ==================================  =================================
+=====================  ================================  ======================  ==========
+backend                R                                 p (PI error ~ R^-p)     max_nodes
+=====================  ================================  ======================  ==========
+``chfe``               elements N                        4 (as q and u: h^4)     6400
+``qhfe``               elements N                        6 (as q and u: h^6)     3200
+``collocation``        intervals N                       2d (Legendre), 2d - 1   2000
+                                                         (Radau)
+``direct-shooting``    intervals N (``substeps`` fixed)  4 (RK4)                 2000
+``indirect-shooting``  RK4 ``steps`` (``nodes``: output  4 (RK4); CVODES: none   64000
+                       grid)
+=====================  ================================  ======================  ==========
+
+``max_nodes`` (the default of the largest R a pi_tol solve tries: the backend's
+``max_resolution``) is a guard against a tolerance that cannot be met, not a measured limit;
+the size guards (:mod:`ocp_toolbox.guards`) apply to every level as well. The first level of a
+pi_tol solve is R_0 = max(first, ⌈per_second · T⌉) (the backend's ``pi_tol_start``): chfe
+(6, 6/s), qhfe (3, 3/s), collocation (5, 5/s), direct-shooting (4, 4/s), indirect-shooting
+(20, 20 steps/s). IPOPT's cold start finds a local minimum that depends on the mesh, and the
+later levels keep it: for the two IPOPT backends these are the rates at which it finds the
+minimum on every shipped problem at T = 1 … 10 s (measured: collocation at 3/s ends on another
+extremal at one_link, T = 8 s, N = 24; direct shooting at 5/s at experiment 2, N = 15).
 
 The estimate of a solution at a fixed resolution (``Solution.pi_error_estimate``)
     The backend solves the problem again at 2R, started from the solution itself, and
