@@ -60,9 +60,7 @@ Trajectory callables
     interpolants at the output grid. :mod:`ocp_toolbox.metrics` then measures PI, ‖fᵐ‖ and ‖fᶜ‖
     of the shooting solution; the residuals fall as (T/steps)³ (two_link, T = 1, defaults:
     ‖fᵐ‖ = 6.7e-8, ‖fᶜ‖ = 4.8e-7, 8.0 times more at 500 steps:
-    ``tests/test_indirect_shooting.py``). Until
-    this was so, the interpolants used only the output samples, and ``nodes = 1`` gave PI 27.011
-    for 32.0009. At interior segment starts the samples are the
+    ``tests/test_indirect_shooting.py``). At interior segment starts the samples are the
     unknowns x(t_k), which match the integrated x(t_k⁻) to ``tol``.
 
 Starts (option ``start``)
