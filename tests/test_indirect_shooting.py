@@ -35,6 +35,8 @@ PI_ONE_LINK_T1 = 8.34153491
 PI_TWO_LINK_T1 = 32.0009123
 EXACT_PERIOD = 2.0607891710026305
 BACKEND = "indirect-shooting"
+# nodes = 100 (the default output grid) keeps the fixed default steps = 1000 that these tests
+# measure; without nodes, steps or pi_tol a solve meets pi_tol = 1e-6 (tests/test_accuracy.py)
 #: two_link (qT = (0.8, 1.0)): single shooting from the cold start fails here with every
 #: damping (scan_failure_horizon; with the default armijo damping every T from 5.0 to 10 s
 #: fails), while CHFE and 16-segment shooting reach the minimum 5.6953 (reference README)
@@ -43,7 +45,7 @@ T_SINGLE_FAILS = 5.0
 
 @pytest.fixture(scope="module")
 def two_link_T1(two_link):
-    return ot.solve(two_link, backend=BACKEND)
+    return ot.solve(two_link, backend=BACKEND, nodes=100)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +59,7 @@ def chfe_long(two_link):
 
 # -- reference values -----------------------------------------------------------------------------
 def test_one_link_reference(one_link):
-    sol = ot.solve(one_link, backend=BACKEND)
+    sol = ot.solve(one_link, backend=BACKEND, nodes=100)
     assert sol.converged, sol.message
     assert abs(sol.pi / PI_ONE_LINK_T1 - 1) < 1e-8
     assert sol.f_m < 1e-7 and sol.f_c < 1e-6          # measured 2.7e-9, 2.5e-8 (h = 1/100 s)
@@ -127,7 +129,7 @@ def test_explicit_right_hand_side_solves_the_optimality_conditions(two_link):
 
 
 def test_euler_lagrange_form_gives_the_same_solution(two_link, two_link_T1):
-    el = ot.solve(two_link, backend=BACKEND, control_form="euler_lagrange")
+    el = ot.solve(two_link, backend=BACKEND, nodes=100, control_form="euler_lagrange")
     assert el.converged and el.info["control_form"] == "euler_lagrange"
     assert abs(el.pi / two_link_T1.pi - 1) < 1e-10
 
@@ -135,8 +137,8 @@ def test_euler_lagrange_form_gives_the_same_solution(two_link, two_link_T1):
 # -- structure reuse, warm starts -----------------------------------------------------------------
 def test_sweep_in_T_reuses_the_transcription(two_link):
     clear_cache()
-    first = ot.solve(two_link, backend=BACKEND)
-    second = ot.solve(two_link.with_horizon(1.2), backend=BACKEND)
+    first = ot.solve(two_link, backend=BACKEND, nodes=100)
+    second = ot.solve(two_link.with_horizon(1.2), backend=BACKEND, nodes=100)
     assert first.build_time_s > 0
     assert second.build_time_s == 0 and second.info["reused_transcription"]
     assert second.converged
@@ -144,7 +146,7 @@ def test_sweep_in_T_reuses_the_transcription(two_link):
 
 def test_warm_start_from_chfe_where_the_cold_start_fails(two_link, chfe_long):
     p, chfe = two_link.with_horizon(T_SINGLE_FAILS), chfe_long
-    warm = ot.solve(p, backend=BACKEND, start=chfe)
+    warm = ot.solve(p, backend=BACKEND, nodes=100, start=chfe)
     assert warm.converged, warm.message
     assert warm.niter <= 3 and "chfe" in warm.info["start"]
     # the same extremal (the minimum): CHFE's PI error at N = 60 T is ~1e-8 (h^4)
@@ -153,7 +155,7 @@ def test_warm_start_from_chfe_where_the_cold_start_fails(two_link, chfe_long):
 
 def test_warm_start_at_T1_needs_fewer_iterations(two_link, two_link_T1):
     chfe = ot.solve(two_link, backend="chfe", nodes=60)
-    warm = ot.solve(two_link, backend=BACKEND, start=chfe)
+    warm = ot.solve(two_link, backend=BACKEND, nodes=100, start=chfe)
     assert warm.converged and warm.niter < two_link_T1.niter
     assert abs(warm.pi / two_link_T1.pi - 1) < 1e-10
 
@@ -170,7 +172,8 @@ def test_single_shooting_fails_honestly_through_the_cli(capsys):
 
 
 def test_non_convergence_is_reported_with_history(two_link):
-    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, max_iterations=5)
+    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, nodes=100,
+                   max_iterations=5)
     assert sol.status == 1 and not sol.converged
     assert sol.niter == 5 and len(sol.history) == 5
     assert "after 5 Newton iterations" in sol.message
@@ -181,13 +184,14 @@ def test_non_convergence_is_reported_with_history(two_link):
 def test_full_newton_steps_blow_up_and_say_so(two_link):
     # measured: undamped single shooting first fails at T = 2.95 s (the paper's NDSolve: 2.8 s)
     # by blowing up; 3.4 s is past the edge (3.2 s converges again, 3.4 … 10 s all fail)
-    sol = ot.solve(two_link.with_horizon(3.4), backend=BACKEND, damping="none")
+    sol = ot.solve(two_link.with_horizon(3.4), backend=BACKEND, nodes=100, damping="none")
     assert sol.status == 3, sol.message
     assert "blew up" in sol.message and sol.pi is None
 
 
 def test_multiple_shooting_reaches_the_minimum_where_single_shooting_fails(two_link, chfe_long):
-    multi = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, segments=16)
+    multi = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, nodes=100,
+                     segments=16)
     assert multi.converged, multi.message
     assert multi.info["unknowns"] == 4 + 8 * 15 and multi.info["output_intervals"] == 112
     assert "propagated" in multi.info["start"]

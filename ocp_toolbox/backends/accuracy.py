@@ -142,10 +142,11 @@ class Plan:
 
 def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Mapping,
          opts: Mapping, source: str = "<python>") -> Plan:
-    """The resolution rule of a solve (the module docstring of :mod:`ocp_toolbox.api`):
-    the call's ``nodes`` (or ``steps``) or ``pi_tol`` first, else the problem file's, else
-    pi_tol = :data:`DEFAULT_PI_TOL` (a fixed default resolution for a backend without a known
-    order). Both in the call is refused, naming ``pi_tol``."""
+    """The resolution rule of a solve (:func:`ocp_toolbox.solve`): the call's ``nodes`` (or
+    ``steps``) or ``pi_tol`` first, else the problem file's, else pi_tol =
+    :data:`DEFAULT_PI_TOL` (a fixed default resolution for a backend without a known order).
+    Both in the call is refused, naming ``pi_tol``; for indirect shooting, whose ``nodes`` is
+    the output grid, nodes with pi_tol is allowed and nodes alone keeps the fixed ``steps``."""
     key = resolution_key(cls)
     call_res = nodes if key == "nodes" else options.get(key)
     solver = problem.solver
@@ -153,15 +154,20 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
         max_nodes = solver.max_nodes_for(name)
     else:
         max_nodes = check_max_nodes(max_nodes, source)
-    order = cls.order_of_pi(opts)
+    order = None if problem.is_ivp else cls.order_of_pi(opts)
+    if pi_tol is not None and problem.is_ivp:
+        raise InputError("an initial-value problem has no PI (6) for pi_tol to bound; give "
+                         f"{key}", source, "pi_tol")
     if pi_tol is not None:
         pi_tol = check_pi_tol(pi_tol, source)
         if call_res is not None:
             raise InputError(f"give {key} (a fixed resolution) or pi_tol (the resolution chosen "
                              f"to meet it), not both", source, "pi_tol")
-    elif call_res is None:
-        file_res = (solver.nodes_for(name) if key == "nodes"
-                    else solver.options_for(name).get(key))
+    elif call_res is None and nodes is None:
+        # (for indirect shooting a given nodes, the output grid, also asks for the fixed
+        # resolution: its steps, given or default)
+        file_res = solver.nodes_for(name) if key == "nodes" else \
+            (solver.options_for(name).get(key) or solver.nodes_for(name))
         file_tol = solver.pi_tol_for(name)
         if name in solver.backend_pi_tol or (file_res is None and file_tol is not None):
             pi_tol = file_tol
@@ -225,6 +231,8 @@ def indicator(sol: Solution, other: Solution, factor: float) -> np.ndarray:
 
 def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Solution) -> ErrorEstimate:
     p = cls.order_of_pi(opts)
+    if problem.is_ivp:
+        return ErrorEstimate(None, "none: an initial-value problem has no PI")
     if p is None:
         return ErrorEstimate(None, f"none: {cls.no_estimate_reason()}")
     key, R = resolution_key(cls), resolution_of(cls, nodes, opts)
