@@ -98,6 +98,11 @@ PI_TOL_MIN, PI_TOL_MAX = 1e-12, 1e-1
 SAFETY = 0.5
 #: bounds of the ratio of two levels
 MIN_RATIO, MAX_RATIO = 1.5, 4.0
+#: parts of every mesh interval in the quadrature of a level's PI (:func:`quadrature_pi`)
+LEVEL_SUBINTERVALS = 4
+#: the 6-point Gauss-Legendre rule on [0, 1]: nodes, weights
+_GAUSS6 = tuple(np.array(a) for a in (lambda x, w: ((x + 1) / 2, w / 2))(
+    *np.polynomial.legendre.leggauss(6)))
 
 
 # -- input ------------------------------------------------------------------------------------
@@ -223,10 +228,31 @@ def interval_integrals(sol: Solution, other: Solution, edges: np.ndarray) -> np.
     return np.bincount(which, weights=w * (g[0] - g[1]), minlength=edges.size - 1)
 
 
+def quadrature_pi(sol: Solution) -> float:
+    """The PI (6) of ``sol``: a 6-point Gauss rule on each of :data:`LEVEL_SUBINTERVALS` equal
+    parts of every interval between its breakpoints (what a pi_tol level needs, at a fraction
+    of the cost of the full metrics, whose residuals it does not compute). It agrees with
+    ``sol.pi`` (:mod:`ocp_toolbox.metrics`, at least 200 intervals) to 2e-14 relative with 3
+    parts on every backend at the first pi_tol levels of two_link (T = 1, 3 s, random case 5)
+    and one_link (T = 10 s), measured; 4 are used."""
+    from ..equations import optimality_conditions
+    bp = np.asarray(sol.breakpoints, dtype=float)
+    sub = LEVEL_SUBINTERVALS
+    fine = np.r_[(bp[:-1, None] + np.diff(bp)[:, None] * np.arange(sub)[None, :] / sub).ravel(),
+                 bp[-1]]
+    h = np.diff(fine)[:, None]
+    t = (fine[:-1, None] + h * _GAUSS6[0][None, :]).ravel()
+    w = (h * _GAUSS6[1][None, :]).ravel()
+    oc = optimality_conditions(sol.problem.model)
+    with np.errstate(all="ignore"):
+        gamma = oc.map_eval("cost_integrand", sol.q(t), sol.u(t))
+    return float(np.sum(w * np.ravel(gamma)))
+
+
 def indicator(sol: Solution, other: Solution, factor: float) -> np.ndarray:
     """Per interval of ``sol.t``: |∫_e γ_sol - ∫_e γ_other| · factor / |J_other|."""
     edges = np.asarray(sol.t, dtype=float)
-    return np.abs(interval_integrals(sol, other, edges)) * factor / abs(other.pi)
+    return np.abs(interval_integrals(sol, other, edges)) * factor / abs(quadrature_pi(other))
 
 
 def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Solution) -> ErrorEstimate:
@@ -242,11 +268,12 @@ def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Soluti
         fine = solve_at(cls, problem, nodes, opts, 2 * R, start)
     except InputError as exc:          # the size guards refuse the finer solve
         return ErrorEstimate(None, f"not estimated: {exc}")
-    if not fine.converged or fine.pi is None or not fine.pi:
+    fine_pi = quadrature_pi(fine) if fine.converged else float("nan")
+    if not fine_pi or not math.isfinite(fine_pi):
         return ErrorEstimate(None, f"not estimated: the solve at {key} = {2 * R} did not "
                                    f"converge ({fine.message})")
     factor = 1.0 / (1.0 - 2.0 ** -p)
-    est = abs(start.pi - fine.pi) * factor / abs(fine.pi)
+    est = abs(quadrature_pi(start) - fine_pi) * factor / abs(fine_pi)
     return ErrorEstimate(est, method, indicator(start, fine, factor))
 
 
@@ -264,11 +291,12 @@ class _Level:
     resolution: int
     sol: Solution
     estimate: float | None = None
+    pi: float | None = None          # quadrature_pi of a converged level
 
     def record(self) -> dict:
         s = self.sol
         return {"resolution": self.resolution, "status": s.status_name,
-                "pi": s.pi if s.converged else None, "estimate": self.estimate,
+                "pi": self.pi, "estimate": self.estimate,
                 "iterations": s.niter, "solve_time_s": s.solve_time_s,
                 "build_time_s": s.build_time_s}
 
@@ -277,16 +305,16 @@ def level_estimate(levels: list[_Level], p: int) -> tuple[float, float]:
     """(est_k, the factor 1 / (r_k^p - 1)) of the last of three or more converged levels."""
     a, b, c = levels[-3:]
     Ra, Rb, Rc = (float(x.resolution) for x in (a, b, c))
-    d_prev, d_last = b.sol.pi - a.sol.pi, c.sol.pi - b.sol.pi
+    d_prev, d_last = b.pi - a.pi, c.pi - b.pi
     rho = (Rb ** -p - Rc ** -p) / (Ra ** -p - Rb ** -p)      # Δ_k / Δ_k-1 at order p
     factor = 1.0 / ((Rc / Rb) ** p - 1.0)
-    return max(abs(d_last), rho * abs(d_prev)) * factor / abs(c.sol.pi), factor
+    return max(abs(d_last), rho * abs(d_prev)) * factor / abs(c.pi), factor
 
 
 def two_level_estimate(levels: list[_Level], p: int) -> float:
     a, b = levels[-2:]
     r = b.resolution / a.resolution
-    return abs(b.sol.pi - a.sol.pi) / (r ** p - 1.0) / abs(b.sol.pi)
+    return abs(b.pi - a.pi) / (r ** p - 1.0) / abs(b.pi)
 
 
 def next_resolution(R: int, est: float | None, pi_tol: float, p: int) -> int:
@@ -324,7 +352,9 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
             break
         level = _Level(R, sol)
         levels.append(level)
-        if not sol.converged or sol.pi is None:
+        if sol.converged:
+            level.pi = quadrature_pi(sol)
+        if not sol.converged or not level.pi or not math.isfinite(level.pi):
             failures += 1
             if failures == 2:
                 break
@@ -354,9 +384,9 @@ def _finish(levels, good, p, pi_tol, limit, key, factor, stop) -> Solution:
     sol.build_time_s = sum(lv.sol.build_time_s for lv in levels)
     est = good[-1].estimate if good else None
     if factor is not None:
-        indic = indicator(sol, good[-2].sol, factor)
-        sol.estimate = Lazy.of(ErrorEstimate(est, f"Richardson over the levels {key} = "
-                                             f"{tried}, order {p}", indic))
+        method = f"Richardson over the levels {key} = {tried}, order {p}"
+        mine, prev = detached(sol), detached(good[-2].sol)   # the indicator: when asked
+        sol.estimate = Lazy(lambda: ErrorEstimate(est, method, indicator(mine, prev, factor)))
         sol.message += (f"; pi_tol = {pi_tol:g} met at {key} = {last.resolution} (estimate "
                         f"{est:.2e}; levels {key} = {tried})")
         record["met"] = True
