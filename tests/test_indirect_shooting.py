@@ -35,6 +35,8 @@ PI_ONE_LINK_T1 = 8.34153491
 PI_TWO_LINK_T1 = 32.0009123
 EXACT_PERIOD = 2.0607891710026305
 BACKEND = "indirect-shooting"
+# nodes = 100 (the default output grid) keeps the fixed default steps = 1000 that these tests
+# measure; without nodes, steps or pi_tol a solve meets pi_tol = 1e-6 (tests/test_accuracy.py)
 #: two_link (qT = (0.8, 1.0)): single shooting from the cold start fails here with every
 #: damping (scan_failure_horizon; with the default armijo damping every T from 5.0 to 10 s
 #: fails), while CHFE and 16-segment shooting reach the minimum 5.6953 (results/references.csv)
@@ -43,7 +45,7 @@ T_SINGLE_FAILS = 5.0
 
 @pytest.fixture(scope="module")
 def two_link_T1(two_link):
-    return ot.solve(two_link, backend=BACKEND)
+    return ot.solve(two_link, backend=BACKEND, nodes=100)
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +59,7 @@ def chfe_long(two_link):
 
 # -- reference values -----------------------------------------------------------------------------
 def test_one_link_reference(one_link):
-    sol = ot.solve(one_link, backend=BACKEND)
+    sol = ot.solve(one_link, backend=BACKEND, nodes=100)
     assert sol.converged, sol.message
     assert abs(sol.pi / PI_ONE_LINK_T1 - 1) < 1e-8
     assert sol.f_m < 1e-7 and sol.f_c < 1e-6          # measured 2.7e-9, 2.5e-8 (h = 1/100 s)
@@ -68,7 +70,7 @@ def test_two_link_reference(two_link_T1):
     sol = two_link_T1
     assert sol.converged, sol.message
     assert abs(sol.pi / PI_TWO_LINK_T1 - 1) < 1e-8
-    assert sol.f_m < 1e-6 and sol.f_c < 1e-5          # measured 3.8e-8, 5.5e-7 (h = 1/100 s)
+    assert sol.f_m < 1e-6 and sol.f_c < 1e-5          # measured 6.7e-8, 4.8e-7 (1000 steps)
     assert sol.metrics["boundary_error"] <= 1e-9
     assert sol.info["integrator"] == "rk4" and sol.info["segments"] == 1
     assert len(sol.info["u0"]) == 2 and len(sol.info["du0"]) == 2
@@ -92,13 +94,25 @@ def test_cvodes_agrees_with_rk4(two_link, two_link_T1):
     np.testing.assert_allclose(cv.info["u0"], two_link_T1.info["u0"], rtol=1e-7)
 
 
-def test_output_interpolant_is_fourth_order_in_the_accelerations(two_link, two_link_T1):
-    """‖fᵐ‖ and ‖fᶜ‖ measure the quintic interpolant's q̈, ü: O(h⁴), so halving h divides them
-    by ~16 (measured 15.8 and 15.9 from 50 to 100 intervals; the integrated samples are exact
-    to the RK4 error)."""
-    coarse = ot.solve(two_link, backend=BACKEND, nodes=50)
-    assert coarse.converged and two_link_T1.nodes == 100
-    assert coarse.f_m / two_link_T1.f_m > 12 and coarse.f_c / two_link_T1.f_c > 12
+def test_nodes_sets_the_output_grid_only(two_link, two_link_T1):
+    """The interpolants pass through every RK4 step, so PI, ‖fᵐ‖ and ‖fᶜ‖ do not depend on
+    nodes (with nodes = 1 they once gave PI 27.011 for 32.0009): identical to the last bit at
+    nodes = 1, 7 and 100; nodes sets Solution.t only."""
+    for nodes in (1, 7):
+        sol = ot.solve(two_link, backend=BACKEND, nodes=nodes)
+        assert sol.converged and sol.t.size == nodes + 1
+        assert (sol.pi, sol.f_m, sol.f_c) == (two_link_T1.pi, two_link_T1.f_m, two_link_T1.f_c)
+        np.testing.assert_allclose(sol.nodal["q"][:, -1], two_link_T1.nodal["q"][:, -1],
+                                   atol=1e-12)
+
+
+def test_residuals_fall_with_the_steps(two_link, two_link_T1):
+    """‖fᵐ‖ and ‖fᶜ‖ of the interpolant through the RK4 steps fall as (T/steps)³: halving the
+    step divides them by 8 (measured 8.00 and 8.00 from 500 to 1000 steps), while the PI
+    moves by RK4's error (measured 3.2e-10)."""
+    coarse = ot.solve(two_link, backend=BACKEND, steps=500)
+    assert coarse.converged and two_link_T1.info["rk4_steps"] == 1000
+    assert 7 < coarse.f_m / two_link_T1.f_m < 9 and 7 < coarse.f_c / two_link_T1.f_c < 9
     assert abs(coarse.pi / two_link_T1.pi - 1) < 1e-9
 
 
@@ -115,7 +129,7 @@ def test_explicit_right_hand_side_solves_the_optimality_conditions(two_link):
 
 
 def test_euler_lagrange_form_gives_the_same_solution(two_link, two_link_T1):
-    el = ot.solve(two_link, backend=BACKEND, control_form="euler_lagrange")
+    el = ot.solve(two_link, backend=BACKEND, nodes=100, control_form="euler_lagrange")
     assert el.converged and el.info["control_form"] == "euler_lagrange"
     assert abs(el.pi / two_link_T1.pi - 1) < 1e-10
 
@@ -123,8 +137,8 @@ def test_euler_lagrange_form_gives_the_same_solution(two_link, two_link_T1):
 # -- structure reuse, warm starts -----------------------------------------------------------------
 def test_sweep_in_T_reuses_the_transcription(two_link):
     clear_cache()
-    first = ot.solve(two_link, backend=BACKEND)
-    second = ot.solve(two_link.with_horizon(1.2), backend=BACKEND)
+    first = ot.solve(two_link, backend=BACKEND, nodes=100)
+    second = ot.solve(two_link.with_horizon(1.2), backend=BACKEND, nodes=100)
     assert first.build_time_s > 0
     assert second.build_time_s == 0 and second.info["reused_transcription"]
     assert second.converged
@@ -132,7 +146,7 @@ def test_sweep_in_T_reuses_the_transcription(two_link):
 
 def test_warm_start_from_chfe_where_the_cold_start_fails(two_link, chfe_long):
     p, chfe = two_link.with_horizon(T_SINGLE_FAILS), chfe_long
-    warm = ot.solve(p, backend=BACKEND, start=chfe)
+    warm = ot.solve(p, backend=BACKEND, nodes=100, start=chfe)
     assert warm.converged, warm.message
     assert warm.niter <= 3 and "chfe" in warm.info["start"]
     # the same extremal (the minimum): CHFE's PI error at N = 60 T is ~1e-8 (h^4)
@@ -141,7 +155,7 @@ def test_warm_start_from_chfe_where_the_cold_start_fails(two_link, chfe_long):
 
 def test_warm_start_at_T1_needs_fewer_iterations(two_link, two_link_T1):
     chfe = ot.solve(two_link, backend="chfe", nodes=60)
-    warm = ot.solve(two_link, backend=BACKEND, start=chfe)
+    warm = ot.solve(two_link, backend=BACKEND, nodes=100, start=chfe)
     assert warm.converged and warm.niter < two_link_T1.niter
     assert abs(warm.pi / two_link_T1.pi - 1) < 1e-10
 
@@ -159,8 +173,8 @@ def test_single_shooting_fails_honestly_through_the_cli(capsys):
 
 
 def test_non_convergence_is_reported_with_history(two_link):
-    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, max_iterations=5,
-                   globalization="none")
+    sol = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, nodes=100,
+                   max_iterations=5, globalization="none")
     assert sol.status == 1 and not sol.converged
     assert sol.niter == 5 and len(sol.history) == 5
     assert "after 5 Newton iterations" in sol.message
@@ -171,14 +185,15 @@ def test_non_convergence_is_reported_with_history(two_link):
 def test_full_newton_steps_blow_up_and_say_so(two_link):
     # measured: undamped single shooting first fails at T = 2.95 s (the paper's NDSolve: 2.8 s)
     # by blowing up; 3.4 s is past the edge (3.2 s converges again, 3.4 … 10 s all fail)
-    sol = ot.solve(two_link.with_horizon(3.4), backend=BACKEND, damping="none",
+    sol = ot.solve(two_link.with_horizon(3.4), backend=BACKEND, nodes=100, damping="none",
                    globalization="none")
     assert sol.status == 3, sol.message
     assert "blew up" in sol.message and sol.pi is None
 
 
 def test_multiple_shooting_reaches_the_minimum_where_single_shooting_fails(two_link, chfe_long):
-    multi = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, segments=16)
+    multi = ot.solve(two_link.with_horizon(T_SINGLE_FAILS), backend=BACKEND, nodes=100,
+                     segments=16)
     assert multi.converged, multi.message
     assert multi.info["unknowns"] == 4 + 8 * 15 and multi.info["output_intervals"] == 112
     assert "propagated" in multi.info["start"]
