@@ -30,6 +30,7 @@ References
 """
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -129,9 +130,28 @@ def _build_structure(model, N, degree) -> EffortStructure:
         kd=kd, hess_op=hess_op, grad_op=grad_op, node_of_free=free // (nf * n))
 
 
+_MESHES = cache("effort meshes", maxsize=64)
+#: evaluation buffers, one set per thread (a BufferedCall must not be shared between threads)
+_THREAD_BUFFERS = threading.local()
+
+
+def _mesh(st: EffortStructure, h: float):
+    """The h-dependent, read-only data of a mesh: the scaled basis (also as one matrix
+    (d, ng 3n), z at all Gauss points of an element at once), the weights and the scaling of
+    the unknowns x̃ = X h^k."""
+    scale = h ** -st.nu.astype(float)                                            # z = h^-ν z̃
+    basis = st.basis * scale[None, :, None]                                      # (g, 3n, d)
+    flat = np.ascontiguousarray(basis.transpose(2, 0, 1).reshape(st.d, -1))
+    w = st.weights * h
+    xscale = np.tile(np.repeat(h ** np.arange(st.nf, dtype=float), st.n), st.N + 1)
+    for a in (basis, flat, w, xscale):
+        a.setflags(write=False)
+    return basis, flat, w, xscale
+
+
 class Effort:
-    """J_h of one problem on one mesh: evaluation into buffers of its own (one object per
-    solve; not to be shared between threads).
+    """J_h of one problem on one mesh (cheap to create: the mesh data are cached, and the
+    evaluation buffers are the calling thread's own).
 
     Parameters
     ----------
@@ -146,14 +166,9 @@ class Effort:
         self.st = st = effort_structure(problem.model, N, degree)
         self.T = T = problem.T
         self.h = h = T / N
-        scale = h ** -st.nu.astype(float)                                        # z = h^-ν z̃
-        self.basis = st.basis * scale[None, :, None]                              # (g, 3n, d)
-        # the same as one matrix (d, ng 3n): z of all Gauss points of an element at once
-        self._basis_flat = np.ascontiguousarray(self.basis.transpose(2, 0, 1).reshape(st.d, -1))
-        self.w = st.weights * h                                                    # (g,)
-        self.xscale = np.tile(np.repeat(h ** np.arange(st.nf, dtype=float), st.n), N + 1)
+        self.basis, self._basis_flat, self.w, self.xscale = _MESHES.get(
+            (problem.model.key, N, degree, h), lambda: _mesh(st, h))
         self.oc = optimality_conditions(problem.model)
-        self._calls: dict = {}
 
     # -- unknowns -----------------------------------------------------------------------------
     def boundary(self) -> np.ndarray:
@@ -191,11 +206,14 @@ class Effort:
 
     def _call(self, name: str) -> BufferedCall:
         """The point function ``name`` of the equations (compiled once that is ready), mapped
-        over the N ng points, evaluated through buffers of this object's own."""
+        over the N ng points, evaluated through buffers of the calling thread's own."""
         fun = self.oc.mapped(name, self.st.N * self.st.ng)
-        call = self._calls.get(name)
+        calls = _THREAD_BUFFERS.__dict__.setdefault("calls", {})
+        call = calls.get(id(fun))
         if call is None or call.fun is not fun:
-            call = self._calls[name] = BufferedCall(fun)
+            if len(calls) > 64:
+                calls.clear()
+            call = calls[id(fun)] = BufferedCall(fun)
         return call
 
     def value(self, x: np.ndarray) -> float:

@@ -503,8 +503,22 @@ def _key(model: RobotModel, form: str) -> str:
     return digest("optimality conditions", model_key, form, _source_digest(tuple(files)))
 
 
+_BY_MODEL = cache("optimality conditions by model key", maxsize=64)
+
+
 def optimality_conditions(model: RobotModel, form: str = "auto") -> OptimalityConditions:
     """The (cached) optimality conditions of ``model``: built once per model key and form
-    (``"auto"`` is resolved first, so it shares the instance of the form it means)."""
-    form = resolve_form(model, form)
-    return _CACHE.get(_key(model, form), lambda: OptimalityConditions(model, form))
+    (``"auto"`` is resolved first, so it shares the instance of the form it means). The content
+    digest that names them (the model's key and the source of this code, see :func:`_key`) is
+    computed once per model key and form in a process: the source does not change while it
+    runs."""
+    try:
+        fast = (type(model), model.key, form)
+        hash(fast)
+    except TypeError:                # an unhashable key: the content digest every time
+        fast = None
+
+    def find():
+        resolved = resolve_form(model, form)
+        return _CACHE.get(_key(model, resolved), lambda: OptimalityConditions(model, resolved))
+    return find() if fast is None else _BY_MODEL.get(fast, find)

@@ -21,6 +21,8 @@ from functools import lru_cache
 import numpy as np
 from numpy.polynomial import Polynomial as P
 
+from .cache import cache, digest
+
 DEGREES = (3, 5)
 
 
@@ -143,24 +145,49 @@ class HermiteInterpolant:
     def derivatives(self, t, nus=(0, 1, 2)) -> np.ndarray:
         """d^ν/dt^ν at the times ``t`` for every ν in ``nus``, shape (len(nus), n, len(t)).
 
-        One element search and one power basis serve every ν (the metrics need ν = 0, 1, 2
-        at ~10³ points after every solve)."""
+        Each ν is one sparse product of the nodal data with an evaluation operator that
+        depends only on the node times and ``t`` and is cached by their content (the metrics
+        ask for ν = 0, 1, 2 on the same quadrature grid after every solve of a sweep)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        tn = self.t_nodes
-        e = np.clip(np.searchsorted(tn, t, side="right") - 1, 0, tn.size - 2)
-        h = tn[e + 1] - tn[e]
-        s = (t - tn[e]) / h
-        powers = np.vander(s, self.degree + 1, increasing=True)          # (P, degree+1)
-        nf = fields(self.degree)
-        left = self.nodal[:, :, e]                                       # (nf, n, P)
-        right = self.nodal[:, :, e + 1]
-        out = np.empty((len(nus), self.nodal.shape[1], t.size))
+        n = self.nodal.shape[1]
+        flat = self._flat_nodal()                                          # ((N+1) nf, n)
+        out = np.empty((len(nus), n, t.size))
+        key = (self.degree, digest(self.t_nodes), digest(t))
         for j, nu in enumerate(nus):
-            shape = powers @ _coefficients(self.degree, nu).reshape(self.degree + 1, 2 * nf)
-            scale = h[:, None] ** (np.arange(nf)[None, :] - nu)          # (P, nf)
-            out[j] = (np.einsum("pk,knp->np", shape[:, :nf] * scale, left)
-                      + np.einsum("pk,knp->np", shape[:, nf:] * scale, right))
+            W = _OPERATORS.get(key + (nu,), lambda nu=nu: _evaluation_operator(
+                self.degree, self.t_nodes, t, nu))
+            out[j] = (W @ flat).T
         return out
+
+    def _flat_nodal(self) -> np.ndarray:
+        flat = self.__dict__.get("_flat")
+        if flat is None:
+            flat = self._flat = np.ascontiguousarray(
+                self.nodal.transpose(2, 0, 1).reshape(-1, self.nodal.shape[1]))
+        return flat
+
+
+_OPERATORS = cache("Hermite evaluation operators", maxsize=256)
+
+
+def _evaluation_operator(degree: int, tn: np.ndarray, t: np.ndarray, nu: int):
+    """The CSR matrix W with d^ν q/dt^ν (t_p) = Σ W[p, node nf + k] · (k-th derivative at node)."""
+    import scipy.sparse
+    nf = fields(degree)
+    e = np.clip(np.searchsorted(tn, t, side="right") - 1, 0, tn.size - 2)
+    h = tn[e + 1] - tn[e]
+    s = (t - tn[e]) / h
+    powers = np.vander(s, degree + 1, increasing=True)                   # (P, degree+1)
+    shape = powers @ _coefficients(degree, nu).reshape(degree + 1, 2 * nf)
+    scale = h[:, None] ** (np.arange(nf)[None, :] - nu)                  # (P, nf)
+    vals = np.concatenate([shape[:, :nf] * scale, shape[:, nf:] * scale], axis=1)   # (P, 2 nf)
+    cols = np.concatenate([e[:, None] * nf + np.arange(nf), (e[:, None] + 1) * nf
+                           + np.arange(nf)], axis=1)
+    rows = np.repeat(np.arange(t.size), 2 * nf)
+    W = scipy.sparse.csr_matrix((vals.ravel(), (rows, cols.ravel())),
+                                shape=(t.size, tn.size * nf))
+    W.sum_duplicates()
+    return W
 
 
 def hfe_norm(fun, t_breaks, degree: int, h: float, points: int = 8) -> float:
@@ -177,10 +204,18 @@ def hfe_norm(fun, t_breaks, degree: int, h: float, points: int = 8) -> float:
     return float(np.sqrt(total))
 
 
+@lru_cache(maxsize=None)
+def _leggauss(points: int):
+    x, w = np.polynomial.legendre.leggauss(points)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def gauss_points(t_breaks, points: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss–Legendre nodes and weights with ``points`` nodes on each interval of ``t_breaks``."""
     tb = np.asarray(t_breaks, dtype=float)
-    x, w = np.polynomial.legendre.leggauss(points)
+    x, w = _leggauss(points)
     a, b = tb[:-1, None], tb[1:, None]
     t = 0.5 * (a + b) + 0.5 * (b - a) * x[None, :]
     ww = 0.5 * (b - a) * w[None, :]

@@ -126,6 +126,19 @@ def second_variation(problem: Problem, q_nodal: np.ndarray, N: int, degree: int)
                        "(conjugate points in (0, T))", data)
 
 
+def positive_definite(problem: Problem, q_nodal: np.ndarray, N: int, degree: int) -> bool:
+    """Whether the second variation is positive definite on the Hermite space (one banded
+    Cholesky of H, no margin and no conjugate-point location): the quick form of
+    :func:`second_variation` that the globalization uses to accept an extremal; the full test
+    remains the solution's certificate."""
+    E = Effort(problem, N, degree)
+    with np.errstate(all="ignore"):
+        _, _, H = E.derivatives(E.from_nodal(q_nodal))
+    if not np.all(np.isfinite(H)):
+        return False
+    return scipy.linalg.lapack.dpbtrf(H, lower=1)[1] == 0
+
+
 def quintic_nodal(solution, N: int) -> np.ndarray:
     """(q, q̇, q̈) of ``solution`` at N + 1 uniform nodes, shape (N + 1, 3, n): the quintic
     Hermite path through the solution's own interpolant."""
@@ -133,11 +146,18 @@ def quintic_nodal(solution, N: int) -> np.ndarray:
     return np.stack([solution.q(t), solution.dq(t), solution.ddq(t)]).transpose(2, 0, 1)
 
 
+def path_space(solution, elements_per_second: float = 40.0, min_elements: int = 40):
+    """(quintic nodal values, N) of the Hermite space through any solution's interpolant, with
+    at least ``elements_per_second`` elements per second."""
+    N = max(min_elements, math.ceil(elements_per_second * solution.T))
+    return quintic_nodal(solution, N), N
+
+
 def certify_path(solution, elements_per_second: float = 40.0, min_elements: int = 40) -> Certificate:
     """The Jacobi test of any solution's path, on a quintic Hermite space of at least
     ``elements_per_second`` elements per second through its interpolant."""
-    N = max(min_elements, math.ceil(elements_per_second * solution.T))
-    return second_variation(solution.problem, quintic_nodal(solution, N), N, 5)
+    X, N = path_space(solution, elements_per_second, min_elements)
+    return second_variation(solution.problem, X, N, 5)
 
 
 def brute_force(solution, directions: int | None = None, eps: float = 1e-3,

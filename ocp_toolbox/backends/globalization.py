@@ -60,7 +60,8 @@ FIRST_POLISH_LEVEL = 1
 def auto(backend, problem: Problem, opts: dict[str, Any], start,
          callback: Callable[[dict], None] | None) -> Solution:
     """Solve with the chain of the module docstring; ``backend`` provides ``attempt`` (one
-    Newton solve) and ``certify`` (the Jacobi test of a converged solution)."""
+    Newton solve), ``is_minimum`` (the quick Jacobi test: the second variation positive
+    definite) and ``certify`` (the full test, which becomes the solution's lazy certificate)."""
     t0 = time.perf_counter()
     record = _Record(backend.name, callback)
     max_it = opts["max_iterations"]
@@ -136,6 +137,10 @@ class _Record:
         """(sol, certificate) if ``sol`` is a certified minimum, else None (kept if converged)."""
         if not sol.converged:
             return None
+        if backend.is_minimum(sol):
+            self.note("  Jacobi test: positive definite")
+            sol.certificate = Lazy(lambda: backend.certify(sol))
+            return sol, None
         cert = backend.certify(sol)
         self.note(f"  Jacobi test: {cert.verdict}")
         if cert.verdict == "local-minimum":

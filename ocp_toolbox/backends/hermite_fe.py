@@ -85,7 +85,7 @@ import numpy as np
 from .. import hermite
 from ..cache import Cache
 from ..equations import optimality_conditions
-from ..minimality import second_variation
+from ..minimality import positive_definite, second_variation
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from . import globalization
@@ -223,12 +223,18 @@ class HermiteFE(Backend):
             sol.certificate = Lazy(lambda: self.certify(sol))
         return sol
 
+    def _path(self, sol: Solution) -> np.ndarray:
+        keys = ("q", "dq", "ddq")[:self.st.nf]
+        return np.stack([sol.nodal[k] for k in keys]).transpose(2, 0, 1)
+
     def certify(self, sol: Solution) -> Certificate:
         """The Jacobi test of a converged solution on this transcription's own Hermite space
         (:func:`ocp_toolbox.minimality.second_variation`)."""
-        st = self.st
-        X = np.stack([sol.nodal[k] for k in ("q", "dq", "ddq")[:st.nf]]).transpose(2, 0, 1)
-        return second_variation(sol.problem, X, st.N, self.degree)
+        return second_variation(sol.problem, self._path(sol), self.st.N, self.degree)
+
+    def is_minimum(self, sol: Solution) -> bool:
+        """The quick form of :meth:`certify` (positive definiteness only)."""
+        return positive_definite(sol.problem, self._path(sol), self.st.N, self.degree)
 
     def attempt(self, problem: Problem, opts, start, *, damping: str | None = None,
                 max_iterations: int | None = None, callback: Callback | None = None,

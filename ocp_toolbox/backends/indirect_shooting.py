@@ -175,7 +175,7 @@ from ..solution import Solution
 from .base import Backend, Callback, Option
 from .buffers import BufferedCall, call
 from .integrators import rk4_step
-from ..minimality import certify_path
+from ..minimality import certify_path, path_space, positive_definite
 from ..solution import Certificate, Lazy
 from . import globalization
 from .newton import NewtonFailure, Point, ResidualTest, newton
@@ -471,6 +471,12 @@ class IndirectShooting(Backend):
         """The Jacobi test of a converged solution on a quintic Hermite space through its
         integrated samples (:func:`ocp_toolbox.minimality.certify_path`)."""
         return certify_path(sol)
+
+    @staticmethod
+    def is_minimum(sol: Solution) -> bool:
+        """The quick form of :meth:`certify` (positive definiteness only)."""
+        X, N = path_space(sol)
+        return positive_definite(sol.problem, X, N, 5)
 
     def attempt(self, problem: Problem, opts, start, *, damping: str | None = None,
                 max_iterations: int | None = None, callback: Callback | None = None,
