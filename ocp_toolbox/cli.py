@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as exc:   # --help, --version, or a usage error (status 2)
         return int(exc.code or 0)
     try:
-        from .validate import check_environment
+        from .environment import check_environment
         check_environment()
         return int(args._run(args))
     except InputError as exc:

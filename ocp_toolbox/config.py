@@ -9,7 +9,7 @@ A problem file has the tables::
     [constraints]  torque_max = [...]   (optional; direct backends only)
 
 and optionally ``name`` and ``description`` strings. Further tables (``[plant]``,
-``[controller]``) are validated by the modules that register them in :data:`EXTRA_SECTIONS`.
+``[controller]``) are validated by the modules that :data:`SECTIONS` names.
 
 Every error is a :class:`~ocp_toolbox.errors.ConfigError` naming the file, the key and what was
 expected. Beyond types and sizes, every number must lie in a plausible range (T in 1e-3 s ..
@@ -36,7 +36,18 @@ from .validate import (MAX_NODES, MAX_POSITION, MAX_TORQUE, MAX_VELOCITY, as_hor
                        as_str, as_vector, check_keys, require_table)
 
 #: name -> validator(table, source) -> validated value, for tables owned by other modules
-EXTRA_SECTIONS: dict[str, Callable[[Mapping, str, Path], Any]] = {}
+SECTIONS: dict[str, str] = {
+    "plant": "ocp_toolbox.tracking.tables:validate_plant_table",
+    "controller": "ocp_toolbox.tracking.tables:validate_controller_table",
+}
+
+
+def section_validator(name: str) -> Callable[[Mapping, str, Path], Any]:
+    """The validator ``(table, source, base_dir) -> value`` of the owned table ``name``,
+    imported on first use (a declared table, not a registration at import time)."""
+    import importlib
+    module, function = SECTIONS[name].split(":")
+    return getattr(importlib.import_module(module), function)
 
 #: the largest input file read (a problem, study or golden file is a few kilobytes)
 MAX_INPUT_BYTES = 16 * 1024 ** 2
@@ -222,7 +233,7 @@ def problem_from_dict(data: Mapping, source: str = "<python>", base_dir: Path | 
 
 
 def _build(data: dict, source: str, base_dir: Path, name: str | None) -> Problem:
-    check_keys(data, list(_TOP_KEYS) + list(EXTRA_SECTIONS), source, "")
+    check_keys(data, list(_TOP_KEYS) + list(SECTIONS), source, "")
     for key in ("robot", "boundary"):
         if key not in data:
             raise ConfigError("missing table", source, key)
@@ -242,9 +253,10 @@ def _build(data: dict, source: str, base_dir: Path, name: str | None) -> Problem
                                    positive=True, bound=MAX_TORQUE, unit="N m or N")
     solver = _solver(require_table(data.get("solver", {}), source, "solver"), source)
     tables = {}
-    for key, validate in EXTRA_SECTIONS.items():
+    for key in SECTIONS:
         if key in data:
-            tables[key] = validate(require_table(data[key], source, key), source, base_dir)
+            tables[key] = section_validator(key)(require_table(data[key], source, key), source,
+                                                 base_dir)
     label = data.get("name", name or "problem")
     as_str(label, source, "name")
     if "description" in data:

@@ -152,12 +152,18 @@ class HermiteInterpolant:
         n = self.nodal.shape[1]
         flat = self._flat_nodal()                                          # ((N+1) nf, n)
         out = np.empty((len(nus), n, t.size))
-        key = (self.degree, digest(self.t_nodes), digest(t))
+        key = (self.degree, self._nodes_digest(), _digest_of_times(t))
         for j, nu in enumerate(nus):
             W = _OPERATORS.get(key + (nu,), lambda nu=nu: _evaluation_operator(
                 self.degree, self.t_nodes, t, nu))
             out[j] = (W @ flat).T
         return out
+
+    def _nodes_digest(self) -> str:
+        d = self.__dict__.get("_tn_digest")
+        if d is None:
+            d = self._tn_digest = digest(self.t_nodes)
+        return d
 
     def _flat_nodal(self) -> np.ndarray:
         flat = self.__dict__.get("_flat")
@@ -168,6 +174,22 @@ class HermiteInterpolant:
 
 
 _OPERATORS = cache("Hermite evaluation operators", maxsize=256)
+_TIMES: dict[int, tuple] = {}
+
+
+def _digest_of_times(t: np.ndarray) -> str:
+    """digest(t), remembered for read-only arrays (the cached quadrature grids), which are kept
+    alive by the memo itself so that their id cannot be reused."""
+    if t.flags.writeable:
+        return digest(t)
+    hit = _TIMES.get(id(t))
+    if hit is not None and hit[0] is t:
+        return hit[1]
+    if len(_TIMES) > 256:
+        _TIMES.clear()
+    d = digest(t)
+    _TIMES[id(t)] = (t, d)
+    return d
 
 
 def _evaluation_operator(degree: int, tn: np.ndarray, t: np.ndarray, nu: int):

@@ -19,7 +19,6 @@ tensor form (10b) where it is used), whatever form a backend solved with.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import brentq
@@ -28,8 +27,6 @@ from .cache import cache, digest
 from .equations import optimality_conditions
 from .hermite import gauss_points
 
-if TYPE_CHECKING:
-    from .solution import Solution
 
 MIN_INTERVALS = 20
 GAUSS_POINTS = 6
@@ -59,8 +56,10 @@ def _grid(bp, T):
     return t, w
 
 
-def evaluate(solution: "Solution") -> dict:
-    """All measures of ``solution``; non-finite values come out as NaN, never as an error."""
+def evaluate(solution: "Solution", known: dict | None = None) -> dict:
+    """All measures of ``solution``; non-finite values come out as NaN, never as an error.
+    ``known`` holds measures computed already (the boundary error of the converged
+    invariant), which are not computed again."""
     problem = solution.problem
     oc = optimality_conditions(problem.model)
     T = problem.T
@@ -84,7 +83,9 @@ def evaluate(solution: "Solution") -> dict:
             out["pi"] = float(np.sum(w * gamma.ravel()))
         u = z[3 * n:4 * n]
         out["rms_torque"] = float(np.sqrt(np.sum(w * np.sum(u**2, axis=0)) / T))
-        out["boundary_error"] = boundary_error(solution)
+        out["boundary_error"] = (known or {}).get("boundary_error")
+        if out["boundary_error"] is None:
+            out["boundary_error"] = boundary_error(solution)
     return out
 
 
@@ -92,7 +93,11 @@ def boundary_error(solution: "Solution") -> float:
     """Largest violation of the prescribed boundary values."""
     b = solution.problem.boundary
     ends = np.array([0.0, b.T])
-    q, dq = solution.q(ends), solution.dq(ends)
+    traj = solution.q_traj
+    if hasattr(traj, "derivatives"):          # both in one evaluation (HermiteInterpolant)
+        q, dq = traj.derivatives(ends, (0, 1))
+    else:
+        q, dq = solution.q(ends), solution.dq(ends)
     errs = [q[:, 0] - b.q0, dq[:, 0] - b.v0]
     if not b.is_ivp:
         errs += [q[:, 1] - b.qT, dq[:, 1] - b.vT]

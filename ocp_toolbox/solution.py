@@ -66,7 +66,7 @@ class LazyMetrics(Mapping):
             with self._lock:
                 if not self._complete:
                     from .metrics import evaluate
-                    computed = evaluate(self._solution)
+                    computed = evaluate(self._solution, self._values)
                     computed.update(self._values)
                     self._values, self._complete = computed, True
         return self._values

@@ -188,27 +188,3 @@ def env_flag(name: str, default: bool) -> bool:
     raise ConfigError(f"expected one of {', '.join(_TRUE + _FALSE)}, got "
                       f"{os.environ[name]!r}", "environment", name)
 
-
-def check_environment() -> None:
-    """Read every environment variable of the project once, so that a bad value is refused
-    at the start of a command (one line naming the variable) rather than deep in a solve:
-    ``OCP_TOOLBOX_MAX_MEMORY``, ``OCP_TOOLBOX_MAX_SECONDS``, ``OCP_TOOLBOX_ALLOW_LARGE``
-    (:mod:`ocp_toolbox.guards`), ``OCP_TOOLBOX_JIT``, ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` and
-    ``OCP_TOOLBOX_CACHE`` (:mod:`ocp_toolbox.codegen`; a directory that exists or can be
-    created, else compiled code would silently never be cached)."""
-    import os
-
-    from .errors import InputError
-    from .guards import large_allowed, limits
-    from .io import check_output_path
-    limits()
-    large_allowed()
-    env_flag("OCP_TOOLBOX_JIT", True)
-    env_number("OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS", 100_000, int, minimum=0)
-    cache = os.environ.get("OCP_TOOLBOX_CACHE", "")
-    if cache:
-        try:
-            check_output_path(cache, directory=True)
-        except InputError as exc:
-            raise ConfigError(f"{cache}: {exc.detail}", "environment",
-                              "OCP_TOOLBOX_CACHE") from None

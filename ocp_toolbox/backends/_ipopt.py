@@ -120,9 +120,9 @@ ACCEPTABLE_CONSTR_VIOL = 1e-6
 
 IPOPT_OPTIONS = (
     Option("tol", 1e-10, "IPOPT's convergence tolerance (tol) on the scaled NLP error", float,
-           positive=True),
+           positive=True, maximum=1e-4),
     Option("max_iterations", 500, "IPOPT's maximum number of iterations (max_iter)", int,
-           minimum=1),
+           minimum=1, maximum=100000),
     Option("acceptable", True, "count IPOPT's Solved_To_Acceptable_Level as converged", bool),
     Option("verbose", False, "print IPOPT's iteration log (print_level 5) and timings", bool),
     Option("start", "cubic", "initial guess without a start solution: the cubic q(t) through "

@@ -35,7 +35,8 @@ from ..cache import cache
 from ..errors import ConfigError, InputError
 from ..problem import Problem
 from ..solution import Solution
-from ..validate import as_bool, as_float, as_int, as_str, check_environment
+from ..environment import check_environment
+from ..validate import as_bool, as_float, as_int, as_str
 
 #: a converged solution meets every boundary value to this (rad, rad/s)
 BOUNDARY_TOL = 1e-8
@@ -72,17 +73,54 @@ class Option:
                               + (f" ({self.doc})" if self.kind is float else ""), source, key)
         return value
 
-    def describe(self) -> str:
-        """The option's line in ``ocp-toolbox backends`` and the generated docstrings."""
-        rng = ""
+    def signature(self) -> str:
+        """``name : kind, default value[, range]`` (the first line of its documentation)."""
         if self.choices:
-            rng = " {" + ", ".join(map(repr, self.choices)) + "}"
-        elif self.minimum is not None or self.maximum is not None or self.positive:
-            lo = "0 <" if self.positive else (f"{self.minimum:g} <=" if self.minimum is not None
-                                              else "")
-            hi = f"<= {self.maximum:g}" if self.maximum is not None else ""
-            rng = f" ({' '.join(x for x in (lo, 'x', hi) if x)})" if (lo or hi) else ""
-        return f"{self.name} ({self.kind.__name__}, default {self.default!r}){rng}: {self.doc}"
+            kind = "{" + ", ".join(map(repr, self.choices)) + "}"
+        else:
+            kind = self.kind.__name__
+        lo = "0 < " if self.positive else (f"{self.minimum:g} <= " if self.minimum is not None
+                                           else "")
+        hi = f" <= {self.maximum:g}" if self.maximum is not None else ""
+        extra = f", {lo}{self.name}{hi}" if (lo or hi) else ""
+        structural = ", structural" if self.structural else ""
+        return f"{self.name} : {kind}, default {self.default!r}{extra}{structural}"
+
+    def describe(self) -> str:
+        """The option's line in ``ocp-toolbox backends``."""
+        return f"{self.signature()}: {self.doc}"
+
+
+def options_section(options: tuple[Option, ...], indent: str = "    ") -> str:
+    """The numpydoc-style list of ``options``, generated from their declarations (written once:
+    the docstrings and ``ocp-toolbox backends`` show the same text). A *structural* option shapes
+    the transcription: a change builds (and caches) another one."""
+    import textwrap
+    lines = []
+    for o in options:
+        lines.append(indent + o.signature())
+        lines += textwrap.wrap(o.doc[:1].upper() + o.doc[1:] + ".", width=92,
+                               initial_indent=indent * 2, subsequent_indent=indent * 2)
+    return "\n".join(lines)
+
+
+def document_options(doc: str | None, *classes: type["Backend"]) -> str | None:
+    """A module docstring with its ``{options}`` placeholder replaced by the generated option
+    list of ``classes`` (options they share are listed once)."""
+    if doc is None or "{options}" not in doc:
+        return doc
+    seen, options = set(), []
+    for cls in classes:
+        for o in cls.options:
+            if o.name not in seen:
+                seen.add(o.name)
+                options.append(o)
+    text = options_section(tuple(options)).lstrip()
+    only = [f"``{o.name}`` ({cls.name} only)" for cls in classes for o in cls.options
+            if len(classes) > 1 and not all(o in c.options for c in classes)]
+    if only:
+        text += "\n\n    Not shared: " + ", ".join(dict.fromkeys(only)) + "."
+    return doc.replace("{options}", text, 1)
 
 
 Callback = Callable[[dict], None]
@@ -107,6 +145,12 @@ class Backend(ABC):
     supports_ivp : bool
         Whether initial-value problems (no qT, vT) are accepted.
     """
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if cls.options and cls.__doc__ and "\nOptions\n" not in cls.__doc__:
+            cls.__doc__ = (cls.__doc__.rstrip() + "\n\n    Options\n    -------\n"
+                           + options_section(cls.options, "    "))
 
     name: ClassVar[str] = ""
     summary: ClassVar[str] = ""
@@ -181,9 +225,16 @@ class Backend(ABC):
 
     @classmethod
     def check_size(cls, problem: Problem, nodes: int, options: Mapping[str, Any]) -> None:
+        """Refuse, before anything is built, a size whose estimate exceeds the guards' limits;
+        the message names ``nodes`` and every structural option set away from its default."""
         memory, seconds = cls.estimate(problem, nodes, options)
-        guards.check_size(f"backend {cls.name!r} with nodes = {nodes}", memory=memory,
-                          seconds=seconds, source=problem.source, key="solver.nodes")
+        sizes = [f"nodes = {nodes}"] + [f"{o.name} = {options[o.name]}" for o in cls.options
+                                         if o.structural and o.name in options
+                                         and options[o.name] != o.default
+                                         and o.kind in (int, float)]
+        key = "solver.nodes" if len(sizes) == 1 else f"solver.{sizes[-1].split(' =')[0]}"
+        guards.check_size(f"backend {cls.name!r} with {', '.join(sizes)}", memory=memory,
+                          seconds=seconds, source=problem.source, key=key)
 
     @classmethod
     def order_of_pi(cls, options: Mapping[str, Any]) -> int | None:

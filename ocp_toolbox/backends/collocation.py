@@ -48,20 +48,7 @@ Accuracy (measured; ``tests/test_direct_backends.py``, README "Backends")
     (:mod:`ocp_toolbox.backends.nlp_second_order`).
 
 Options
-    scheme : {"legendre", "radau"}, default "legendre"
-        Collocation points (Gauss–Legendre or Radau IIA, end point included).
-    degree : int, default 3
-        Degree d of the state polynomial = number of collocation points per interval.
-    tol : float, default 1e-10
-        IPOPT's ``tol``.
-    max_iterations : int, default 500
-        IPOPT's ``max_iter``.
-    acceptable : bool, default True
-        Whether IPOPT's ``Solved_To_Acceptable_Level`` counts as converged.
-    verbose : bool, default False
-        IPOPT's iteration log.
-    start : {"cubic", "straight"}, default "cubic"
-        Initial guess when no start solution is given (:mod:`ocp_toolbox.backends._ipopt`).
+    {options}
 
 Minimality (``Solution.minimality``)
     The reduced Hessian of the NLP's Lagrangian on the null space of the active constraints,
@@ -89,7 +76,7 @@ from scipy.interpolate import PPoly
 
 from ..equations import optimality_conditions
 from ..problem import Problem
-from .base import Option
+from .base import Option, document_options
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
 from .nlp_structure import StageFunctions, StagedNLP
 
@@ -155,8 +142,9 @@ class Collocation(IpoptBackend):
     options = (
         Option("scheme", "legendre", "collocation points: Gauss-Legendre or Radau IIA", str,
                choices=("legendre", "radau"), structural=True),
-        Option("degree", 3, "degree of the state polynomial = collocation points per interval",
-               int, minimum=1, structural=True),
+        Option("degree", 3, "degree of the state polynomial = collocation points per interval "
+               "(CasADi's collocation points exist up to degree 9)", int, minimum=1, maximum=9,
+               structural=True),
     ) + IPOPT_OPTIONS
 
     @classmethod
@@ -164,6 +152,15 @@ class Collocation(IpoptBackend):
         """The order of the collocation quadrature: 2d (Gauss-Legendre), 2d - 1 (Radau)."""
         d = int(options["degree"])
         return 2 * d if options["scheme"] == "legendre" else 2 * d - 1
+
+    @classmethod
+    def estimate(cls, problem, nodes, options):
+        """Memory and time of the NLP: N intervals of 3nd + 2n unknowns and 2n(d + 1)
+        constraints; MUMPS' factors of the KKT matrix (banded in time) dominate."""
+        n, d = problem.n, options.get("degree", 3)
+        block = 3 * n * d + 2 * n + 2 * n * (d + 1)
+        memory = 8.0 * nodes * block * block * 20
+        return memory, 2e-8 * nodes * block ** 3 * 50         # some 50 IPOPT iterations
 
     def build(self, problem: Problem) -> None:
         n, N, d = self.model.dof, self.nodes, self.structure["degree"]
@@ -273,3 +270,6 @@ class Collocation(IpoptBackend):
                 "t_collocation": tc.ravel(), "u_collocation": uc.reshape(-1, n).T}
         return {"t": tk, "q_traj": q_traj, "u_traj": u_traj, "breakpoints": tk, "nodal": nodal,
                 "info": info}
+
+
+__doc__ = document_options(__doc__, Collocation)

@@ -53,18 +53,7 @@ Accuracy (measured; ``tests/test_direct_backends.py``, README "Backends")
     instead of 16.863 (README); start from a neighbouring solution when in doubt.
 
 Options
-    substeps : int, default 4
-        Runge–Kutta steps M per shooting interval, M >= 2.
-    tol : float, default 1e-10
-        IPOPT's ``tol``.
-    max_iterations : int, default 500
-        IPOPT's ``max_iter``.
-    acceptable : bool, default True
-        Whether IPOPT's ``Solved_To_Acceptable_Level`` counts as converged.
-    verbose : bool, default False
-        IPOPT's iteration log.
-    start : {"cubic", "straight"}, default "cubic"
-        Initial guess when no start solution is given (:mod:`ocp_toolbox.backends._ipopt`).
+    {options}
 
 Minimality (``Solution.minimality``)
     As for ``collocation``: the inertia of the KKT matrix
@@ -87,7 +76,7 @@ import numpy as np
 from .. import hermite
 from ..equations import optimality_conditions
 from ..problem import Problem
-from .base import Option
+from .base import Option, document_options
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
 from .integrators import rk4_steps
 from .nlp_structure import StageFunctions, StagedNLP
@@ -116,8 +105,16 @@ class DirectShooting(IpoptBackend):
     pi_tol_start = (4, 4.0)
     options = (
         Option("substeps", 4, "RK4 steps per shooting interval (>= 2, see the docstring)", int,
-               minimum=2, structural=True),
+               minimum=2, maximum=200, structural=True),
     ) + IPOPT_OPTIONS
+
+    @classmethod
+    def estimate(cls, problem, nodes, options):
+        """Memory and time of the NLP: N intervals of 4n unknowns, each with M RK4 substeps whose
+        expression graph and exact Hessian grow as M."""
+        n, M = problem.n, options.get("substeps", 4)
+        memory = 8.0 * nodes * (16 * n * n * 20 + 200 * n * M) + 8.0 * 4000 * n * M
+        return memory, 1e-7 * nodes * M * n * n * 200 + 1e-4 * M * n * n
 
     def build(self, problem: Problem) -> None:
         n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
@@ -240,3 +237,6 @@ class DirectShooting(IpoptBackend):
                 "max_continuity_gap": float(np.max(np.abs(gaps))) if gaps.size else 0.0}
         return {"t": tk, "q_traj": q_traj, "u_traj": u_traj, "breakpoints": tf, "nodal": nodal,
                 "info": info}
+
+
+__doc__ = document_options(__doc__, DirectShooting)

@@ -43,26 +43,7 @@ Iteration (Algorithm 2)
     taken and the exact step follows. ``last_step = "newton"`` takes every step exactly.
 
 Options
-    tol : float, default 1e-10
-        Termination threshold on ‖Δq‖₃ or ‖Δq‖₅ (rad · s^½).
-    max_iterations : int, default 50
-        Maximum number of perturbation (Newton) steps after the first iterate.
-    start : {"linearized", "straight"}, default "linearized"
-        Initial iterate when no solution is given: the paper's linearized system, or the
-        straight line from q0 to qT (q0 + v0 t for an initial-value problem) with u from the
-        inverse dynamics (2). A :class:`~ocp_toolbox.solution.Solution` passed as ``start`` is
-        used instead, time-rescaled to this T (continuation in T, or a start from another backend).
-    last_step : {"simplified", "newton"}, default "simplified"
-        How the last, confirming perturbation is computed (see Iteration above).
-    damping : {"none", "armijo"}, default "none"
-        ``"armijo"`` halves the step until the collocation residual's 2-norm decreases
-        sufficiently (at most 30 halvings); ``"none"`` is the paper's full step.
-    linear_solver : {"banded", "splu"}, default "banded"
-        LAPACK banded LU (``scipy.linalg.solve_banded``) or SuperLU (``scipy.sparse.linalg.splu``).
-    control_form : {"auto", "covariant", "euler_lagrange"}, default "auto"
-        Form of the control equations (10b); see :mod:`ocp_toolbox.equations`.
-    quintic_closure : {"start", "end"}, QHFE only, default "start"
-        Where the two extra equation sets that square the quintic system are collocated.
+    {options}
 
 Status codes: 0 converged, 1 maximum iterations, 2 singular Newton matrix, 3 non-finite values
 (see :mod:`ocp_toolbox.solution`).
@@ -89,7 +70,7 @@ from ..minimality import positive_definite, second_variation
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from . import globalization
-from .base import Backend, Callback, Option
+from .base import Backend, Callback, Option, document_options
 from .hfe_structure import build_structure
 from .hfe_workspace import HFEWorkspace
 from .newton import NewtonFailure, NewtonResult, StepTest, newton
@@ -344,3 +325,6 @@ class QHFE(HermiteFE):
                "system are collocated: t = 0 or t = T", str, choices=("start", "end"),
                structural=True),
     )
+
+
+__doc__ = document_options(__doc__, CHFE, QHFE)

@@ -111,25 +111,7 @@ Initial-value problems
     iteration; ``segments`` is ignored).
 
 Options
-    segments : int, default 1
-        Number of shooting segments K (1 = single shooting).
-    integrator : {"rk4", "cvodes"}, default "rk4"
-    steps : int, default 1000
-        RK4 steps over [0, T] (at least this many: ⌈steps / K⌉ per segment); also the samples
-        of CVODES's output.
-    abstol, reltol : float, default 1e-12
-        CVODES tolerances (state and sensitivities).
-    max_num_steps : int, default 10000
-        CVODES steps allowed between two samples.
-    tol : float, default 1e-9
-        Termination threshold on max|R|.
-    max_iterations : int, default 50
-        Newton iterations.
-    damping : {"armijo", "natural", "none"}, default "armijo"
-    start : {"cubic", "cubic_states", "zero"}, default "cubic"
-        Initial guess when no start Solution is given.
-    control_form : {"auto", "covariant", "euler_lagrange"}, default "auto"
-        Form of (10b) (see :mod:`ocp_toolbox.equations`).
+    {options}
 
 Status codes: 0 terminal conditions met; 1 maximum number of Newton iterations; 2 singular
 Newton matrix; 3 non-finite values (the integration blew up; the message gives the time);
@@ -172,7 +154,7 @@ from .. import hermite
 from ..equations import optimality_conditions
 from ..problem import Problem
 from ..solution import Solution
-from .base import Backend, Callback, Option
+from .base import Backend, Callback, Option, document_options
 from .buffers import BufferedCall, call
 from .integrators import rk4_step
 from ..minimality import certify_path, path_space, positive_definite
@@ -199,21 +181,23 @@ class IndirectShooting(Backend):
     max_resolution = 64000
     options = (
         Option("segments", 1, "number of shooting segments K (1 = single shooting)", int,
-               minimum=1, structural=True),
+               minimum=1, maximum=100000, structural=True),
         Option("integrator", "rk4", "fixed-step RK4 or CVODES (adaptive BDF)", str,
                choices=("cvodes", "rk4"), structural=True),
         Option("abstol", 1e-12, "CVODES absolute tolerance", float, positive=True,
-               structural=True),
+               maximum=1e-3, structural=True),
         Option("reltol", 1e-12, "CVODES relative tolerance", float, positive=True,
-               structural=True),
+               maximum=1e-3, structural=True),
         Option("max_num_steps", 10000, "CVODES steps allowed between two samples", int,
-               minimum=1, structural=True),
+               minimum=1, maximum=10**8, structural=True),
         Option("steps", 1000, "RK4 steps over [0, T] (CVODES: output samples), rounded up to a "
-               "whole number per segment; they set the accuracy", int, minimum=1,
+               "whole number per segment; they set the accuracy", int, minimum=1, maximum=10**8,
                structural=True),
-        Option("tol", 1e-9, "stop when max|continuity defects, q(T) − qT, q̇(T) − vT| ≤ tol",
-               float, positive=True),
-        Option("max_iterations", 50, "maximum number of Newton iterations", int, minimum=1),
+        Option("tol", 1e-9, "stop when max|continuity defects, q(T) − qT, q̇(T) − vT| ≤ tol "
+               "(at most 1e-8: a converged solution meets its boundary values to 1e-8)",
+               float, positive=True, maximum=1e-8),
+        Option("max_iterations", 50, "maximum number of Newton iterations", int, minimum=1,
+               maximum=100000),
         Option("damping", "armijo", "'armijo': backtracking on ½‖R‖²; 'natural': Deuflhard's "
                "natural monotonicity test; 'none': full steps", str,
                choices=("armijo", "natural", "none")),
@@ -236,6 +220,16 @@ class IndirectShooting(Backend):
     @classmethod
     def no_estimate_reason(cls) -> str:
         return "with integrator = 'cvodes' the error is set by abstol and reltol, not by steps"
+
+    @classmethod
+    def estimate(cls, problem, nodes, options):
+        """Memory and time: 4n states and their (4n)² sensitivities at every RK4 step of the
+        output, K segments of unknowns (a dense LU of 4nK), and some 30 Newton iterations."""
+        nx, K = 4 * problem.n, options.get("segments", 1)
+        steps = max(options.get("steps", 1000), nodes)
+        memory = 8.0 * (steps * nx * 3 + K * nx * nx * 3 + (nx * K) ** 2 * 2)
+        seconds = 30 * (1e-7 * steps * nx * nx * nx + 1e-10 * (nx * K) ** 3)
+        return memory, seconds
 
     # -- structure ----------------------------------------------------------------------------
     def build(self, problem: Problem) -> None:
@@ -704,3 +698,6 @@ def _redirected_stderr():
             tmp.seek(0)
             log.append(buffer.getvalue())
             log.append(tmp.read().decode(errors="replace"))
+
+
+__doc__ = document_options(__doc__, IndirectShooting)

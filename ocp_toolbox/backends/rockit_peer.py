@@ -56,18 +56,7 @@ Trajectories
     ‖fᶜ‖ is not meaningful for this backend. ``info["nlp_cost"]`` is rockit's own value of J.
 
 Options
-    method : {"collocation", "multiple-shooting"}, default "collocation"
-    control_order : {0, 1, 2}, default 1
-        Polynomial order of the torque per interval (0 is rockit's piecewise constant).
-    degree : int, default 3; scheme : {"legendre", "radau"}, default "legendre"
-        Collocation polynomial (``method = "collocation"``).
-    integrator : {"rk", "cvodes"}, default "rk"
-        Integrator of ``method = "multiple-shooting"``.
-    substeps : int, default 1
-        rockit's M: integrator steps (shooting) or collocation sub-intervals per interval.
-    tol : float, default 1e-10; max_iterations : int, default 500; acceptable : bool, default
-    True; verbose : bool, default False; start : {"cubic", "straight"}, default "cubic"
-        IPOPT and the start, as for the project's direct backends.
+    {options}
 
 Status codes: those of the direct backends, from IPOPT's return_status (0 converged, 1 maximum
 iterations, 2 singular KKT system, 3 diverged, 4 infeasible, 5 other failures;
@@ -94,7 +83,7 @@ from ..errors import InputError
 from ..problem import Problem
 from ..solution import Solution
 from ._ipopt import IPOPT_LOCK, IPOPT_OPTIONS, STARTS, guess_jet, ipopt_options, map_status
-from .base import Backend, Callback, Option
+from .base import Backend, Callback, Option, document_options
 from .starts import check_start
 
 EXTRA = "peers"
@@ -312,3 +301,6 @@ class Rockit(Backend):
         return {"t": t, "q_traj": _PiecewiseQuintic(t, left, right),
                 "u_traj": _PiecewisePolynomial(t, coef), "breakpoints": t,
                 "nodal": {"q": q, "dq": v, "u": nodal_u}}
+
+
+__doc__ = document_options(__doc__, Rockit)

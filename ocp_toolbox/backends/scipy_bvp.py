@@ -52,19 +52,7 @@ Trajectories
     the derivatives of the q̇ and u̇ components. ``breakpoints`` are the final mesh.
 
 Options
-    tol : float, default 1e-6
-        solve_bvp's ``tol`` (relative residual of the collocation polynomial), >= 1e-9.
-    bc_tol : float, default 1e-10
-        solve_bvp's ``bc_tol`` (absolute boundary residual).
-    max_nodes : int, default 10000
-        solve_bvp's ``max_nodes``.
-    start : {"collocation", "cubic", "straight"}, default "collocation"
-        Initial guess when no start solution is given (see Starts).
-    control_form : {"euler_lagrange", "covariant", "auto"}, default "euler_lagrange"
-        Form of the control equations (10b) (:mod:`ocp_toolbox.equations`); the Euler–Lagrange
-        form holds with viscous friction too.
-    verbose : bool, default False
-        solve_bvp's progress report (``verbose = 2``).
+    {options}
 
 Status codes: 0 converged (solve_bvp's status 0), 1 ``max_nodes`` exceeded (solve_bvp's 1),
 2 singular collocation Jacobian (solve_bvp's 2), 3 non-finite values, 5 other failures
@@ -96,7 +84,7 @@ from ..equations import optimality_conditions
 from ..errors import InputError
 from ..problem import Problem
 from ..solution import Solution
-from .base import Backend, Callback, Option
+from .base import Backend, Callback, Option, document_options
 from .starts import check_start
 
 #: below this solve_bvp's residual estimate is rounding and the mesh grows without end
@@ -296,3 +284,6 @@ class ScipyBVP(Backend):
                         nodal={"q": res.y[:self.model.dof],
                                "dq": res.y[self.model.dof:2 * self.model.dof]},
                         history=history, solve_time_s=time.perf_counter() - t0, info=info)
+
+
+__doc__ = document_options(__doc__, ScipyBVP)

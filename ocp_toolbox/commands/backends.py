@@ -24,6 +24,5 @@ def run(args) -> int:
         print(f"  nodes = {cls.nodes_meaning} (default {cls.default_nodes})"
               + (f"; supports {', '.join(flags)}" if flags else ""))
         for o in cls.options:
-            choices = f" {{{', '.join(o.choices)}}}" if o.choices else ""
-            print(f"  {o.name} = {o.default!r}{choices}: {o.doc}")
+            print(f"  {o.describe()}")
     return 0

@@ -7,7 +7,7 @@ Section V-A, sampled with a zero-order hold as on the paper's platform (2.5 ms).
 One concept a module:
 
 * :mod:`.tables` — the ``[plant]`` and ``[controller]`` tables of a problem file (keys,
-  defaults, checks; registered in :data:`ocp_toolbox.config.EXTRA_SECTIONS`);
+  defaults, checks; declared in :data:`ocp_toolbox.config.SECTIONS`);
 * :mod:`.plant` — the simulated robot: model and parameter errors, friction, disturbance;
 * :mod:`.controller` — the control law of Section V-A and its gains;
 * :mod:`.plan` — :class:`Plan`, the reference motion, and its CSV/NPZ files;

@@ -1,6 +1,6 @@
 """The ``[plant]`` and ``[controller]`` tables of a problem file: their keys, defaults and checks.
 
-Both are registered in :data:`ocp_toolbox.config.EXTRA_SECTIONS` when this module is imported
+Both are declared in :data:`ocp_toolbox.config.SECTIONS` when this module is imported
 (``import ocp_toolbox`` does it), so that :func:`ocp_toolbox.load_problem` validates them with
 the rest of the file and every error names the file and the key. Vector lengths depend on the
 model and are checked when the plant and controller are built (:meth:`Plant.from_problem`,
@@ -14,7 +14,6 @@ from typing import Any
 
 import numpy as np
 
-from .. import config as _config
 from ..errors import ConfigError, InputError
 from ..validate import (as_bool, as_float, as_int, as_str, as_vector, check_keys,
                         require_table)
@@ -62,7 +61,7 @@ def per_joint(value: np.ndarray | None, n: int, source: str, key: str,
 
 
 def validate_plant_table(table: Mapping, source: str, base_dir: Path = Path(".")) -> dict:
-    """Validate ``[plant]`` (registered in :data:`ocp_toolbox.config.EXTRA_SECTIONS`).
+    """Validate ``[plant]`` (declared in :data:`ocp_toolbox.config.SECTIONS`).
 
     Keys (all optional)
     -------------------
@@ -156,7 +155,7 @@ def _validate_disturbance(table: Mapping, source: str) -> dict:
 
 
 def validate_controller_table(table: Mapping, source: str, base_dir: Path = Path(".")) -> dict:
-    """Validate ``[controller]`` (registered in :data:`ocp_toolbox.config.EXTRA_SECTIONS`).
+    """Validate ``[controller]`` (declared in :data:`ocp_toolbox.config.SECTIONS`).
 
     Keys
     ----
@@ -207,6 +206,3 @@ def validate_controller_table(table: Mapping, source: str, base_dir: Path = Path
                                     choices=FEEDFORWARDS)
     return out
 
-
-_config.EXTRA_SECTIONS.setdefault("plant", validate_plant_table)
-_config.EXTRA_SECTIONS.setdefault("controller", validate_controller_table)
