@@ -10,7 +10,6 @@ from .config import load_problem, problem_from_dict
 from .errors import ConfigError, InputError, ModelError
 from .problem import Boundary, Problem
 from .solution import Solution
-from . import tracking as _tracking  # noqa: F401,E402  registers [plant], [controller]
 
 __version__ = "0.1.0"
 

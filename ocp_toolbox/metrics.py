@@ -56,7 +56,7 @@ def _grid(bp, T):
     return t, w
 
 
-def evaluate(solution: "Solution", known: dict | None = None) -> dict:
+def evaluate(solution, known: dict | None = None) -> dict:
     """All measures of ``solution``; non-finite values come out as NaN, never as an error.
     ``known`` holds measures computed already (the boundary error of the converged
     invariant), which are not computed again."""
@@ -89,7 +89,7 @@ def evaluate(solution: "Solution", known: dict | None = None) -> dict:
     return out
 
 
-def boundary_error(solution: "Solution") -> float:
+def boundary_error(solution) -> float:
     """Largest violation of the prescribed boundary values."""
     b = solution.problem.boundary
     ends = np.array([0.0, b.T])
@@ -104,7 +104,7 @@ def boundary_error(solution: "Solution") -> float:
     return float(np.max(np.abs(np.concatenate(errs))))
 
 
-def oscillation_period(solution: "Solution", component: int = 0, center: float = 0.0) -> float:
+def oscillation_period(solution, component: int = 0, center: float = 0.0) -> float:
     """Period of a free oscillation from the crossings of q_component = center.
 
     Crossings are bracketed on a grid of 50 points per mesh interval and refined with Brent's

@@ -7,18 +7,13 @@ from the references by 3e-10 and 6e-10, below their printed precision (32.000912
 relative); ‖fᵐ‖, ‖fᶜ‖ are the O(h⁴) error of the quintic Hermite output interpolant
 (two_link: 3.8e-8 and 5.5e-7 at h = 1/100 s).
 
-Regenerate the failure-horizon scan of the issue's closing note with::
-
-    python tests/test_indirect_shooting.py scan [DAMPING]   # the table (10-20 min per damping)
-    python -m pytest -m slow tests/test_indirect_shooting.py
-
-and the integrator timings of the module docstring with
-``python tests/test_indirect_shooting.py bench``.
+The failure-horizon scan and the integrator timings are measurements, not tests: they live in
+``studies/indirect_shooting_scan.py`` (``scan [DAMPING]``, ``bench``; results in
+``results/indirect_shooting/``); ``python -m pytest -m slow`` runs the scan as a check.
 """
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -241,109 +236,20 @@ def test_pendulum_free_motion(pendulum):
 
 
 # -- the failure-horizon scan (slow) -------------------------------------------------------------
-def _chfe_minimum(problem, previous=None):
-    """CHFE at N = 60 T from its linearized start, else continued from ``previous``."""
-    N = int(round(60 * problem.T))
-    sol = ot.solve(problem, backend="chfe", nodes=N)
-    if not sol.converged and previous is not None:
-        sol = ot.solve(problem, backend="chfe", nodes=N, start=previous)
-    return sol if sol.converged else None
-
-
-def scan_failure_horizon(segments=(1, 4, 16), T_values=None, refine=0.05, stop_after=3,
-                         problem=None, verbose=True, nodes=None, **options):
-    """Scan T for two_link (qT = (0.8, 1.0), cold default start) and find where shooting fails.
-
-    For each K in ``segments``, T runs over ``T_values`` (default 1.0, 1.2, …, 10.0) until
-    ``stop_after`` consecutive failures; the interval before the first failure is then refined
-    with step ``refine``. Every converged PI is compared with CHFE at N = 60 T (cold, else
-    continued along the scan) to tell the minimum from another extremal. ``nodes`` and
-    ``options`` go to the backend (default: its defaults).
-
-    Returns ``{K: {"first_failure": T or None, "rows": [...]}}``, each row a dict with T,
-    status, niter, pi, chfe_pi, same_as_chfe, time_s, message. ``same_as_chfe`` uses
-    |ΔPI| < 1e-4 PI: the discretization errors of both are below 1e-6 (CHFE: h⁴ at 60 elements
-    per second; shooting: the output interpolant at long T), while distinct extremals differ by
-    O(1) (e.g. 6.22 against 3.33 at T = 8.8 s).
-    """
-    problem = problem or ot.load_problem(PROBLEMS / "two_link.toml")
-    if T_values is None:
-        T_values = np.round(np.arange(1.0, 10.0 + 1e-9, 0.2), 6)
-    chfe_cache: dict[float, object] = {}
-
-    def chfe(T):
-        if T not in chfe_cache:
-            prev = [s for t, s in sorted(chfe_cache.items()) if t < T and s is not None]
-            chfe_cache[T] = _chfe_minimum(problem.with_horizon(T), prev[-1] if prev else None)
-        return chfe_cache[T]
-
-    def run(K, T):
-        t0 = time.perf_counter()
-        sol = ot.solve(problem.with_horizon(float(T)), backend=BACKEND, segments=K,
-                       nodes=nodes, **options)
-        ref = chfe(float(T))
-        row = {"K": K, "T": float(T), "status": sol.status, "niter": sol.niter, "pi": sol.pi,
-               "chfe_pi": ref.pi if ref is not None else None,
-               "u0": sol.info.get("u0"), "time_s": time.perf_counter() - t0,
-               "message": sol.message}
-        row["same_as_chfe"] = (None if sol.pi is None or row["chfe_pi"] is None
-                               else abs(sol.pi - row["chfe_pi"]) < 1e-4 * row["chfe_pi"])
-        if verbose:
-            pi = "-" if sol.pi is None else f"{sol.pi:.8g}"
-            ref_pi = "-" if row["chfe_pi"] is None else f"{row['chfe_pi']:.8g}"
-            print(f"K={K:2d} T={T:5.2f} status={sol.status} it={sol.niter:2d} PI={pi:>12} "
-                  f"CHFE={ref_pi:>12} same={row['same_as_chfe']} {row['time_s']:.1f}s | "
-                  f"{sol.message[:90]}", flush=True)
-        return row
-
-    out = {}
-    for K in segments:
-        rows, misses = [], 0
-        for T in T_values:
-            rows.append(run(K, T))
-            misses = misses + 1 if rows[-1]["status"] != 0 else 0
-            if misses >= stop_after:
-                break
-        failed = [r["T"] for r in rows if r["status"] != 0]
-        first = failed[0] if failed else None
-        if first is not None and refine and first > T_values[0]:
-            prev = max(r["T"] for r in rows if r["T"] < first)
-            for T in np.round(np.arange(prev + refine, first - 1e-9, refine), 6):
-                rows.append(run(K, T))
-            failed = sorted(r["T"] for r in rows if r["status"] != 0)
-            first = failed[0]
-        out[K] = {"first_failure": first, "rows": sorted(rows, key=lambda r: r["T"])}
-        if verbose:
-            print(f"K={K}: first failure at T = {first}", flush=True)
-    return out
-
-
 @pytest.mark.slow
 def test_failure_horizon_scan():
-    result = scan_failure_horizon()
+    """The scan of studies/indirect_shooting_scan.py: every converged run reports a PI, every
+    failed one none; multiple shooting reaches at least as far as single shooting."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("scan", PROBLEMS.parent / "indirect_shooting_scan.py")
+    scan = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(scan)
+    result = scan.scan_failure_horizon(verbose=False)
     for K, res in result.items():
         for row in res["rows"]:
             assert (row["pi"] is None) == (row["status"] != 0)
     first = {K: res["first_failure"] or np.inf for K, res in result.items()}
-    # multiple shooting reaches at least as far as single shooting
     assert first[16] >= first[1]
-
-
-def benchmark_integrators(T_values=(1.0, 5.0), segments=(1, 16), repeats=3):
-    """Solve time per Newton iteration (best of ``repeats``) for RK4 and CVODES, two_link."""
-    problem = ot.load_problem(PROBLEMS / "two_link.toml")
-    for T in T_values:
-        for K in segments:
-            for integrator in ("rk4", "cvodes"):
-                p = problem.with_horizon(T)
-                ot.solve(p, backend=BACKEND, segments=K, integrator=integrator)   # build
-                sols = [ot.solve(p, backend=BACKEND, segments=K, integrator=integrator)
-                        for _ in range(repeats)]
-                best = min(s.solve_time_s for s in sols)
-                s = sols[0]
-                print(f"T = {T:g} s, K = {K:2d}, {integrator:6s}: status {s.status}, "
-                      f"{s.niter} iterations, {best:.3f} s, "
-                      f"{1e3 * best / max(1, s.niter):.1f} ms per iteration, PI {s.pi}")
 
 
 def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
@@ -362,14 +268,3 @@ def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
     assert calls.count(False) == 1
     # with sensitivities: the start, the iterate of iteration 1 and the trials 2…niter
     assert calls.count(True) == sol.niter + 1
-
-
-if __name__ == "__main__":
-    import sys
-    if sys.argv[1:2] == ["bench"]:
-        benchmark_integrators()
-    else:
-        # the whole range (no early stop), to see recoveries and other extremals past the edge
-        scan_failure_horizon(stop_after=10**6,
-                             **({"damping": sys.argv[2]} if len(sys.argv) > 2 else {}))
-

@@ -174,7 +174,7 @@ class DirectShooting(IpoptBackend):
         return h * ca.vertcat(v, oc.forward_dynamics(q, v, u), oc.cost_integrand(q, u))
 
     def _rk4_interval(self):
-        n, N, M = self.model.dof, self.nodes, self.structure["substeps"]
+        n, M = self.model.dof, self.structure["substeps"]
         xk, c, h, r = self._symbols()
 
         def u_at(s):
@@ -188,7 +188,7 @@ class DirectShooting(IpoptBackend):
                 ca.Function("shooting_states", args, [ca.horzcat(*states)]))
 
     def initial_guess(self, problem: Problem, start):
-        n, N, T = self.model.dof, self.nodes, problem.T
+        N, T = self.nodes, problem.T
         tk = np.linspace(0.0, T, N + 1)
         z, label = guess_jet(problem, start, tk)
         Uc = np.concatenate([z[3], T * z[4]])                  # (2n, N+1)

@@ -35,13 +35,10 @@ Integrators (option ``integrator``)
     as CasADi expressions: ``steps`` (default 1000) steps over [0, T], rounded up to a whole
     number per segment (⌈steps / K⌉), whatever ``nodes`` is.
     ``"cvodes"``: SUNDIALS CVODES (BDF) with ``abstol`` = ``reltol`` = 1e-12 on the state and
-    its sensitivities. Measured on two_link: RK4's PI differs from CVODES's by 2e-11 at T = 1,
-    and in a scan of T = 1 … 5.8 s single shooting converged and failed at the same T with both,
-    after nearly the same numbers of iterations (33 against 34 at 4.8 s).
-    CVODES is as fast as RK4 for K = 1 at T = 1 (about 30 ms per Newton iteration), but its
-    cost grows with T, K and with poor iterates that make (10) stiff (T = 5: 386 against 51 ms
-    for K = 1, 237 against 44 ms for K = 16; ``python tests/test_indirect_shooting.py bench``),
-    while RK4's is fixed; hence RK4 is the default.
+    its sensitivities. RK4 is the default because its cost per Newton iteration is fixed, while
+    CVODES's grows with T, K and with poor iterates that make (10) stiff; the two agree to the
+    RK4 error (``tests/test_indirect_shooting.py``), and ``python
+    studies/indirect_shooting_scan.py bench`` times them side by side.
     CVODES failures are reported with its own diagnosis and the time it reached.
 
 Meaning of ``nodes``
@@ -58,10 +55,9 @@ Trajectory callables
     (:class:`ocp_toolbox.hermite.HermiteInterpolant`, degree 5) of (q, q̇, q̈) and (u, u̇, ü)
     through every sample, which are also the ``breakpoints``; the output nodal values are the
     interpolants at the output grid. :mod:`ocp_toolbox.metrics` then measures PI, ‖fᵐ‖ and ‖fᶜ‖
-    of the shooting solution; the residuals fall as (T/steps)³ (two_link, T = 1, defaults:
-    ‖fᵐ‖ = 6.7e-8, ‖fᶜ‖ = 4.8e-7, 8.0 times more at 500 steps:
-    ``tests/test_indirect_shooting.py``). At interior segment starts the samples are the
-    unknowns x(t_k), which match the integrated x(t_k⁻) to ``tol``.
+    of the shooting solution; the residuals fall as (T/steps)³ (``tests/test_indirect_shooting.py``
+    measures it). At interior segment starts the samples are the unknowns x(t_k), which match
+    the integrated x(t_k⁻) to ``tol``.
 
 Starts (option ``start``)
     ``"cubic"`` (default): u(0), u̇(0) from ``inverse_dynamics`` along the cubic q_c(t) that
@@ -71,10 +67,9 @@ Starts (option ``start``)
     (10) from x(0) through the segments, so that the first iterate is the single-shooting
     trajectory; where that integration fails, the cubic's state (q_c, q̇_c, u and u̇ from the
     inverse dynamics) is used and the propagation restarts there. ``"cubic_states"``: the
-    cubic's state at every segment start, without propagation (measured on two_link with
-    K = 4: fails at T = 1.6 s and converges to non-minimal extremals at 2.2 and 3.6 s, PI 70.2
-    and 52.0 against 12.5 and 8.15; ``scan_failure_horizon(segments=(4,),
-    start="cubic_states")`` in the test module). ``"zero"``: u(0) = u̇(0) = 0, propagated.
+    cubic's state at every segment start, without propagation (a poorer start than the
+    propagated one: ``studies/indirect_shooting_scan.py`` compares them). ``"zero"``:
+    u(0) = u̇(0) = 0, propagated.
     A :class:`~ocp_toolbox.solution.Solution` of any backend may be passed instead: it is
     time-rescaled to this T (:meth:`Solution.rescaled_jet`) and sampled at the segment starts.
 
@@ -88,23 +83,12 @@ Newton iteration
       correction (invariant to the scaling of the equations);
     * ``"none"``: full steps, as a plain shooting code does.
 
-    Measured on two_link, qT = (0.8, 1.0), cold start, defaults otherwise, T = 1.0, 1.2, … 10 s
-    refined by 0.05 s before the first failure (``python tests/test_indirect_shooting.py scan
-    [armijo|natural|none]``), the first T that fails is, for K = 1, 4, 16 segments:
-
-    ========  =======  =======  =======
-    damping    K = 1    K = 4   K = 16
-    ========  =======  =======  =======
-    armijo     4.2 s    6.4 s    6.8 s
-    natural    4.9 s    4.8 s   6.25 s
-    none      2.95 s   4.45 s   4.65 s
-    ========  =======  =======  =======
-
-    (the paper's NDSolve shooting failed beyond 2.8 s). Past the edge a few isolated T still
-    converge (armijo: K = 1 at 4.4–4.8 s, K = 16 at 7.0–7.4 s); nothing converges beyond
-    7.4 s. Every run that converged with armijo or without damping reached the minimum (the PI
-    of CHFE at N = 60 T where CHFE converged, and of collocation at 7.4 s); natural damping
-    also converged once to another extremal (K = 1, T = 8.8 s: PI 6.22 against 3.33).
+    With ``globalization = "auto"`` (the default) this iteration is the first attempt of
+    :mod:`ocp_toolbox.backends.globalization`; ``"none"`` is the single iteration of a plain
+    shooting code. The longest horizon each setting reaches from the cold start, and which
+    extremal it finds, are measured by ``ocp-toolbox study studies/stiffness_limit.toml``
+    (``results/stiffness_limit/``) and, per damping and number of segments, by ``python
+    studies/indirect_shooting_scan.py scan`` (``results/indirect_shooting/``).
 
 Initial-value problems
     Without qT, vT the free motion (10a) with u = 0 is integrated from (q(0), q̇(0)) (no Newton
@@ -135,33 +119,25 @@ References
 """
 from __future__ import annotations
 
-import io
 import math
-import os
 import re
-import sys
-import tempfile
-import threading
 import time
-import warnings
-from contextlib import contextmanager
 
 import casadi as ca
 import numpy as np
-import scipy.linalg
 
 from .. import hermite
 from ..equations import optimality_conditions
+from ..minimality import certify_path, path_space, positive_definite
 from ..problem import Problem
-from ..solution import Solution
+from ..solution import Certificate, Lazy, Solution
+from . import globalization
 from .base import Backend, Callback, Option, document_options
 from .buffers import BufferedCall, call
 from .integrators import rk4_step
-from ..minimality import certify_path, path_space, positive_definite
-from ..solution import Certificate, Lazy
-from . import globalization
-from .newton import NewtonFailure, Point, ResidualTest, newton
+from .newton import NewtonFailure, ResidualTest, newton
 from .newton import damping as damping_strategy
+from .shooting_system import ShootingSystem, captured_stderr, first_line, iterations
 from .starts import boundary_cubic, check_start, torque_along
 
 
@@ -370,7 +346,7 @@ class IndirectShooting(Backend):
         for k in range(1, self.K):
             try:
                 if self.integrator_name == "cvodes":
-                    with _captured_stderr():
+                    with captured_stderr():
                         xe = call(self.seg, X[:, k - 1], T)[0][:, -1]
                 else:
                     xe = call(self.seg, X[:, k - 1], T)[0][:, -1]
@@ -401,7 +377,7 @@ class IndirectShooting(Backend):
         log: list[str] = []
         try:
             if self.integrator_name == "cvodes":
-                with _captured_stderr() as log:
+                with captured_stderr() as log:
                     out = call(X0, Trow)
             else:
                 out = call(X0, Trow)
@@ -490,7 +466,7 @@ class IndirectShooting(Backend):
             return self._finish(problem, traj, np.zeros(0), status, message, 0, [], t0, {})
         start = check_start(start, problem, self.starts, opts["start"])
         w, start_kind = self._start(problem, start)
-        system = _ShootingSystem(self, p)
+        system = ShootingSystem(self, p)
         on_step = None if callback is None else (lambda e: callback(dict(e, backend=self.name)))
         with np.errstate(all="ignore"):
             result = newton(system, w, ResidualTest(opts["tol"], "max|R|"),
@@ -500,7 +476,7 @@ class IndirectShooting(Backend):
                             extras=system.extras, **limits)
         last = result.point             # the last iterate, integrated with its Jacobian
         R = last.F if last is not None else None
-        iters = _iterations(result.niter)
+        iters = iterations(result.niter)
         if result.status == 0:
             message = f"terminal conditions met: {result.message}"
         elif result.status == 1 or (result.status == 3 and "maximum number" in result.message):
@@ -580,124 +556,13 @@ class IndirectShooting(Backend):
         text = "".join(log)
         match = re.search(r"At t = ([-+0-9.eE]+),? (.*)", text)
         flag = re.search(r'returned "(\w+)"', str(exc))
-        flag = flag.group(1) if flag else _first_line(exc)
+        flag = flag.group(1) if flag else first_line(exc)
         if not match:
             return flag
         tau = float(match.group(1))
         where = (f"t = {tau * T:.4g} s" if self.K == 1 else
                  f"τ = {tau:.4g} of a segment (t = t_k + {tau * T / self.K:.4g} s)")
         return f"{flag} at {where}: {match.group(2).strip()}"
-
-
-class _ShootingSystem:
-    """The Newton system of one shooting solve: w ↦ R(w) by integrating (10), J(w) from the
-    segment sensitivities; dense LU (the system has 2n + 4n(K − 1) unknowns)."""
-
-    #: after a full step, the full trial is integrated with its sensitivities, so that it is
-    #: not integrated again when accepted (a rejected one costs about 5 plain integrations)
-    jacobian_with_full_trial = True
-
-    def __init__(self, backend: IndirectShooting, p: np.ndarray):
-        self.b, self.p = backend, p
-        self.lu = None
-        self.cond = float("nan")
-        self.initial_residual: float | None = None
-        self._evaluations = 0
-        self._directions = 0
-        # the solve's own evaluation buffers, with and without sensitivities
-        self.calls = {True: BufferedCall(backend.fun_shoot_sens),
-                      False: BufferedCall(backend.fun_shoot)}
-
-    def evaluate(self, w: np.ndarray, jacobian: bool) -> Point:
-        first = self._evaluations == 0
-        self._evaluations += 1
-        what = ("integrating from the start" if first else
-                f"integrating at iteration {self._directions}" if jacobian else "line search")
-        traj = self.b._integrate(w, self.p, what, jacobian, self.calls)
-        R = self.b._residual(traj[0], traj[1], self.p)
-        if first:
-            self.initial_residual = float(np.max(np.abs(R)))
-        J = self.b._jacobian(traj[2]) if jacobian else None
-        return Point(w, R, jacobian, data=(traj, J))
-
-    def compute_direction(self, point: Point) -> np.ndarray:
-        self._directions += 1
-        J = point.data[1]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", scipy.linalg.LinAlgWarning)
-            self.lu = scipy.linalg.lu_factor(J, check_finite=False)
-        if np.any(np.diag(self.lu[0]) == 0.0):
-            raise NewtonFailure(2, f"singular Newton matrix at iteration {self._directions}")
-        # LAPACK's 1-norm estimate from the LU factors (an SVD costs more than the step)
-        rcond, _ = scipy.linalg.lapack.dgecon(self.lu[0], np.linalg.norm(J, 1), norm="1")
-        self.cond = float(1.0 / rcond) if rcond > 0 else float("inf")
-        return scipy.linalg.lu_solve(self.lu, -point.F, check_finite=False)
-
-    def simplified_direction(self, point: Point) -> np.ndarray | None:
-        if self.lu is None:
-            return None
-        return scipy.linalg.lu_solve(self.lu, -point.F, check_finite=False)
-
-    @staticmethod
-    def step_norm(dw: np.ndarray) -> float:
-        return float(np.max(np.abs(dw)))
-
-    @staticmethod
-    def residual_norm(point: Point) -> float:
-        return float(np.max(np.abs(point.F)))
-
-    @staticmethod
-    def retract(w: np.ndarray, dw: np.ndarray, alpha: float) -> np.ndarray:
-        return w + alpha * dw
-
-    def extras(self, point: Point) -> dict:
-        return {"jacobian_condition": self.cond}
-
-
-def _iterations(k: int) -> str:
-    return f"{k} Newton iteration{'' if k == 1 else 's'}"
-
-
-def _first_line(exc: Exception) -> str:
-    text = str(exc).strip().splitlines()
-    return text[-1] if text else type(exc).__name__
-
-
-_STDERR_LOCK = threading.Lock()     # file descriptor 2 is the process's: one redirection at a time
-
-
-@contextmanager
-def _captured_stderr():
-    """Collect what CasADi and SUNDIALS write on stderr during a call (SUNDIALS' error report,
-    CasADi's dump of the inputs of a failed call) instead of printing it; yields a list that
-    receives the text on exit. CasADi's Python bindings write through ``sys.stderr``, C code
-    writes on file descriptor 2: both are redirected."""
-    with _STDERR_LOCK:
-        with _redirected_stderr() as log:
-            yield log
-
-
-@contextmanager
-def _redirected_stderr():
-    log: list[str] = []
-    buffer = io.StringIO()
-    try:
-        sys.stderr.flush()
-    except (AttributeError, ValueError):   # pragma: no cover - no usable sys.stderr
-        pass
-    saved_fd, saved_py = os.dup(2), sys.stderr
-    with tempfile.TemporaryFile() as tmp:
-        os.dup2(tmp.fileno(), 2)
-        sys.stderr = buffer
-        try:
-            yield log
-        finally:
-            sys.stderr = saved_py
-            os.dup2(saved_fd, 2)
-            os.close(saved_fd)
-            tmp.seek(0)
-            log.append(buffer.getvalue())
-            log.append(tmp.read().decode(errors="replace"))
 
 
 __doc__ = document_options(__doc__, IndirectShooting)
