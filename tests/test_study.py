@@ -6,6 +6,8 @@ import textwrap
 
 import pytest
 
+import ocp_toolbox as ot
+
 from ocp_toolbox.cli import main
 from ocp_toolbox.studies import load_study, run_study
 from ocp_toolbox.studies.executors import SerialExecutor
@@ -471,3 +473,30 @@ def test_a_new_kind_is_one_class(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "res" / "tiny" / "summary.json").read_text())[
         "analysis"]["peaks"][0] == res.rows[0]["u_peak"]
     assert run_study(spec, out=tmp_path / "res", jobs=1, progress=False).reused == 2
+
+
+def test_a_backend_variant_is_its_own_row(tmp_path):
+    """``NAME@TAG`` runs backend NAME with the options of [options."NAME@TAG"]: here the paper's
+    single iteration beside the default globalization, on the same T."""
+    spec = study_file(tmp_path, """
+        name = "variants"
+        backends = ["chfe", "chfe@paper"]
+        starts = ["cold"]
+        [options."chfe@paper"]
+        globalization = "none"
+        [[problem]]
+        file = "@PROBLEMS@/two_link.toml"
+        T = [7.0]
+        nodes = { per_second = 20, min = 20 }
+    """)
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    by = {r["backend"]: r for r in res.rows}
+    assert set(by) == {"chfe", "chfe@paper"}
+    assert by["chfe"]["converged"] and by["chfe"]["minimality"] == "local-minimum"
+    assert not by["chfe@paper"]["converged"] and by["chfe@paper"]["status"] == "diverged"
+
+
+def test_an_unknown_variant_base_is_refused(tmp_path):
+    spec = study_file(tmp_path, TINY.replace('backends = ["chfe"]', 'backends = ["chfee@x"]'))
+    with pytest.raises(ot.InputError, match="unknown backend 'chfee'"):
+        load_study(spec)

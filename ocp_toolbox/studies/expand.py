@@ -23,7 +23,7 @@ import json
 from dataclasses import replace
 
 from ..errors import ConfigError, InputError
-from .fields import Continuation, NodesRule, unavailable_message
+from .fields import Continuation, NodesRule, base_backend, unavailable_message
 from .spec import Case, ProblemEntry, StudySpec, entry_problem
 
 
@@ -34,9 +34,11 @@ def case_hash(obj) -> str:
 def nodes_choices(entry: ProblemEntry, backend: str) -> list:
     """A list of NodesRule (one per nodes value or PI tolerance of a sweep, or one rule;
     [None]: default). ``backend_nodes`` comes before the entry's ``pi_tol``."""
-    if entry.pi_tol is not None and backend not in entry.backend_nodes:
+    if entry.pi_tol is not None and backend not in entry.backend_nodes and \
+            base_backend(backend) not in entry.backend_nodes:
         return [NodesRule(pi_tol=tol) for tol in entry.pi_tol]
-    spec = entry.backend_nodes.get(backend, entry.nodes)
+    spec = entry.backend_nodes.get(backend, entry.backend_nodes.get(base_backend(backend),
+                                                                    entry.nodes))
     if spec is None:
         return [None]
     if isinstance(spec, tuple):
@@ -46,6 +48,7 @@ def nodes_choices(entry: ProblemEntry, backend: str) -> list:
 
 def default_nodes(entry: ProblemEntry, backend: str) -> int | None:
     from ..backends import BACKENDS
+    backend = base_backend(backend)
     if backend not in BACKENDS:
         return None
     return entry_problem(entry).solver.nodes_for(backend) or BACKENDS[backend].default_nodes
@@ -54,6 +57,7 @@ def default_nodes(entry: ProblemEntry, backend: str) -> int | None:
 def static_status(entry: ProblemEntry, backend: str) -> tuple[str | None, str]:
     """("unavailable" | "unsupported" | None, why) of a backend on an entry's problem."""
     from ..backends import BACKENDS
+    backend = base_backend(backend)
     if backend not in BACKENDS:
         return "unavailable", unavailable_message(backend)
     try:
@@ -99,12 +103,14 @@ class _Expansion:
         return case
 
     def stop_after(self, backend: str) -> int:
-        return self.spec.stop_after.get(backend, self.spec.stop_after.get("default", 0))
+        rule = self.spec.stop_after
+        return rule.get(backend, rule.get(base_backend(backend), rule.get("default", 0)))
 
     def make(self, entry, backend, T, qT, rule, start, role="case", after=None,
              warm_from=None, reference=None, chain=None, dep_ids=()) -> Case:
         nodes = rule(T) if rule is not None else default_nodes(entry, backend)
-        opts = self.spec.options.get(backend, {})
+        opts = dict(self.spec.options.get(base_backend(backend), {})) if "@" in backend else {}
+        opts.update(self.spec.options.get(backend, {}))
         cont = (entry.continuation.for_backend(backend) if start == "continuation"
                 else Continuation())
         stop = 0 if start == "continuation" or chain is None else self.stop_after(backend)

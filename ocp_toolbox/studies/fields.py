@@ -42,13 +42,24 @@ def unavailable_message(name: str) -> str:
             f"'ocp-toolbox[{extra}]'")
 
 
+def base_backend(label: str) -> str:
+    """The registered backend of a study's backend label: ``"chfe@paper"`` is a *variant* of
+    ``chfe`` (its options in ``[options."chfe@paper"]``), shown as its own row."""
+    return label.split("@", 1)[0]
+
+
 def check_backend(name, src: str, key: str) -> str:
-    """A backend name that is registered or known-optional; else a ConfigError with the
-    choices."""
+    """A backend name that is registered or known-optional, or a variant ``NAME@TAG`` of one
+    (TAG: letters, digits, ``_`` and ``-``); else a ConfigError with the choices."""
     from ..backends import BACKENDS
     name = as_str(name, src, key)
-    if name in BACKENDS or name in optional_backends():
+    base, _, tag = name.partition("@")
+    if tag and not re.fullmatch(r"[A-Za-z0-9_-]+", tag):
+        raise ConfigError(f"a backend variant is NAME@TAG, TAG letters, digits, _ or -; got "
+                          f"{name!r}", src, key)
+    if base in BACKENDS or base in optional_backends():
         return name
+    name = base
     known = list(BACKENDS) + [f"{b} (extra [{e}])" for b, e in optional_backends().items()]
     raise ConfigError(f"unknown backend {name!r}; expected one of: {', '.join(known)}", src, key)
 
@@ -100,9 +111,10 @@ class Continuation:
     per_backend: tuple = ()         # ((backend, Continuation), ...)
 
     def for_backend(self, backend: str) -> "Continuation":
-        for b, c in self.per_backend:
-            if b == backend:
-                return c
+        for name in (backend, base_backend(backend)):
+            for b, c in self.per_backend:
+                if b == name:
+                    return c
         return Continuation(self.max_step, self.min_step)
 
 

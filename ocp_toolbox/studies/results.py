@@ -83,7 +83,7 @@ _NOT_RECORDED = ("status_code",)
 def solution_columns(sol) -> dict:
     """The columns of a row that describe a Solution: every key of ``sol.to_dict()`` (its
     ``status`` is the status name; ``status_code`` is not kept) plus ``rms_torque``."""
-    d = {k: v for k, v in sol.to_dict().items() if k not in _NOT_RECORDED}
+    d = {k: v for k, v in sol.to_dict().items() if k not in _NOT_RECORDED + ("backend",)}
     d["rms_torque"] = (_num(sol.metrics.get("rms_torque")) if sol.converged else None)
     return d
 

@@ -197,15 +197,17 @@ def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
     description = as_str(data.get("description", ""), src, "description")
     backends = fields.backends(data.get("backends", "all"), src)
     starts = fields.starts(data.get("starts", ["cold"]), src)
-    unregistered = sorted({b for b in backends if b not in BACKENDS}
+    unregistered = sorted({b for b in backends if fields.base_backend(b) not in BACKENDS}
                           | {s[5:] for s in starts if s.startswith("warm:")
                              and s[5:] not in BACKENDS})
     options = {}
     for bname, table in require_table(data.get("options", {}), src, "options").items():
         fields.check_backend(bname, src, f"options.{bname}")
         table = dict(require_table(table, src, f"options.{bname}"))
-        options[bname] = (BACKENDS[bname].validate_options(table, src, f"options.{bname}")
-                          if bname in BACKENDS else table)   # checked once it is installed
+        options[bname] = (BACKENDS[fields.base_backend(bname)].validate_options(
+                              table, src, f"options.{bname}")
+                          if fields.base_backend(bname) in BACKENDS
+                          else table)                        # checked once it is installed
     rtol = as_float(data.get("extremal_rtol", 1e-3), src, "extremal_rtol", positive=True)
     stop_after = fields.stop_after(data.get("stop_after_failures", 0), src)
     samples = as_int(data.get("samples", 0), src, "samples", minimum=0)
@@ -306,8 +308,8 @@ def _problem_entry(table, i, src, base, cont_default, backends) -> ProblemEntry:
         bn[b] = fields.nodes(v, src, f"{pre}.backend_nodes.{b}")
     cont = fields.continuation(table.get("continuation", {}), src, f"{pre}.continuation",
                                cont_default)
-    for b in backends:   # the problem's own solver table must suit every registered backend
-        if b in BACKENDS:
+    for b in map(fields.base_backend, backends):   # the problem's solver table must suit
+        if b in BACKENDS:                            # every registered backend
             try:
                 BACKENDS[b].resolve_options(problem.solver.options_for(b), str(file))
             except InputError as exc:

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .fields import base_backend
 from .kinds import kind_class
 from .results import solution_columns
 from .spec import Case, case_problem
@@ -104,7 +105,8 @@ def _solve(case: Case, T: float, start):
     from ..api import solve
     problem = case_problem(case) if T == case.T else case_problem(case).with_boundary(T=T)
     opts = json.loads(case.options or "{}")
-    return solve(problem, backend=case.backend, nodes=case.nodes_at(T), start=start,
+    return solve(problem, backend=base_backend(case.backend), nodes=case.nodes_at(T),
+                 start=start,
                  pi_tol=case.pi_tol, **opts)
 
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from .. import figures
 from .base import StudyKind
-from .common import cost_table, header, limits_section, paper_limits_table, write_table
+from .common import (cost_table, header, limits_section, nodes_text, paper_limits_table,
+                     write_table)
 
 
 class Stiffness(StudyKind):
