@@ -43,8 +43,15 @@ from typing import Any, Callable
 
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
+from .base import Option
 from .descent import initial_path, mesh_sizes, refine
 from .starts import path_start
+
+#: the option of every backend that solves the optimality conditions with Newton's method
+OPTION = Option("globalization", "auto", "'auto': Newton from the start, then a descent on the "
+                "effort polished by Newton, until the Jacobi test certifies a local minimum "
+                "(ocp_toolbox.backends.globalization); 'none': the single Newton iteration (the "
+                "paper's method)", str, choices=("auto", "none"))
 
 #: Newton steps allowed to each attempt of phase 1, and to each polish of phase 2
 FIRST_STEPS, POLISH_STEPS = 20, 25

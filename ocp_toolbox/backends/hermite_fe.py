@@ -89,10 +89,7 @@ _COMMON_OPTIONS = (
            "step exact", str, choices=("simplified", "newton")),
     Option("damping", "none", "'armijo': backtracking on the residual norm; 'none': full steps "
            "(with globalization = 'auto', the first attempt's)", str, choices=("none", "armijo")),
-    Option("globalization", "auto", "'auto': Newton from the start, then a descent on the effort "
-           "polished by Newton, until the Jacobi test certifies a local minimum "
-           "(ocp_toolbox.backends.globalization); 'none': the paper's single Newton iteration",
-           str, choices=("auto", "none")),
+    globalization.OPTION,
     Option("linear_solver", "banded", "LAPACK banded LU or SuperLU", str,
            choices=("banded", "splu")),
     Option("control_form", "auto", "form of the control equations (10b)", str,

@@ -177,10 +177,7 @@ class IndirectShooting(Backend):
         Option("damping", "armijo", "'armijo': backtracking on ½‖R‖²; 'natural': Deuflhard's "
                "natural monotonicity test; 'none': full steps", str,
                choices=("armijo", "natural", "none")),
-        Option("globalization", "auto", "'auto': Newton from the start, then a descent on the "
-               "effort polished by Newton, until the Jacobi test certifies a local minimum "
-               "(ocp_toolbox.backends.globalization); 'none': one Newton iteration", str,
-               choices=("auto", "none")),
+        globalization.OPTION,
         Option("start", "cubic", "initial guess: u(0), u̇(0) from the inverse dynamics along the "
                "boundary cubic, propagated through the segments; 'cubic_states': the cubic at "
                "every segment start; 'zero': u(0) = u̇(0) = 0, propagated", str,

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 NAME = "report"
-HELP = "refresh the generated tables of results/README.md from the studies' table.md files"
+HELP = ("refresh the generated tables of results/README.md (or of --readme README.md) from the "
+        "files the studies and the benchmark write")
 
 
 def add_arguments(p) -> None:
@@ -29,7 +30,7 @@ def _check_inputs(readme: str, write: bool) -> None:
     read_text(path, "README file")
     if write:
         check_output_path(path, key="--readme")
-    root = path.resolve().parent.parent
+    root = report.repository_root(path)
     for block in report.blocks(path):
         src = root / block
         if not src.exists():

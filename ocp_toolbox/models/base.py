@@ -58,7 +58,11 @@ class RobotModel:
         Two models with equal keys have the same equations, so the CasADi functions built for one
         are reused for the other (see :func:`ocp_toolbox.equations.optimality_conditions`).
         """
-        return (type(self).__name__, self.viscous_friction) + self._parameter_key()
+        key = self.__dict__.get("_key")
+        if key is None:              # a frozen dataclass: computed once, kept beside its fields
+            key = (type(self).__name__, self.viscous_friction) + self._parameter_key()
+            object.__setattr__(self, "_key", key)
+        return key
 
     def _parameter_key(self) -> tuple:  # pragma: no cover - abstract
         raise NotImplementedError

@@ -63,7 +63,6 @@ Cache key
 from __future__ import annotations
 
 import hashlib
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from dataclasses import InitVar, dataclass, field
 from functools import cached_property
@@ -141,24 +140,6 @@ def package_file(package: str, path: str, source: str = "<python>") -> Path:
     return full
 
 
-def _read_urdf(path: Path, source: str) -> tuple[bytes, ET.Element]:
-    if not path.is_file():
-        raise ConfigError(f"URDF file not found: {path}", source, "robot.path")
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"cannot read the URDF file {path}: {exc.strerror}", source,
-                          "robot.path") from None
-    try:
-        root = ET.fromstring(data)
-    except ET.ParseError as exc:
-        raise ConfigError(f"{path} is not valid XML: {exc}", source, "robot.path") from None
-    if root.tag != "robot":
-        raise ConfigError(f"{path} is not a URDF file: the root element is <{root.tag}>, "
-                          "expected <robot>", source, "robot.path")
-    return data, root
-
-
 # -- the model ----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class UrdfModel(RobotModel):
@@ -215,8 +196,8 @@ class UrdfModel(RobotModel):
     def _load(self) -> None:
         import pinocchio as pin
         src, path = self.source, Path(self.path)
-        check_urdf(path, src)          # refuse what urdfdom would misread (urdf_check.py)
-        data, xml = _read_urdf(path, src)
+        # refuse what urdfdom would misread (urdf_check.py); the bytes key the model
+        data, xml = check_urdf(path, src)
         object.__setattr__(self, "urdf_sha256", hashlib.sha256(data).hexdigest())
         xml_types = {j.get("name"): j.get("type") for j in xml.iter("joint")}
         no_inertial = {lk.get("name") for lk in xml.iter("link") if lk.find("inertial") is None}

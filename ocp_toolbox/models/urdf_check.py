@@ -118,7 +118,7 @@ class _File:
             self.vector(o.get("rpy"), f"{where}<origin rpy>", bound=MAX_LENGTH, unit=" rad")
 
 
-def _read(path: Path, source: str) -> ET.Element:
+def _read(path: Path, source: str) -> tuple[bytes, ET.Element]:
     if path.is_dir():
         raise ConfigError(f"the URDF path {path} is a directory, expected a URDF file", source,
                           "robot.path")
@@ -152,7 +152,7 @@ def _read(path: Path, source: str) -> ET.Element:
     if root.tag != "robot":
         raise ConfigError(f"{path} is not a URDF file: the root element is <{root.tag}>, "
                           "expected <robot>", source, "robot.path")
-    return root
+    return data, root
 
 
 def _check_link(f: _File, link: ET.Element, name: str) -> None:
@@ -244,11 +244,12 @@ def _check_joint(f: _File, joint: ET.Element, name: str, links: set[str]) -> tup
     return kind, ends[0], ends[1]
 
 
-def check_urdf(path: Path | str, source: str = "<python>") -> None:
+def check_urdf(path: Path | str, source: str = "<python>") -> tuple[bytes, ET.Element]:
     """Raise a :class:`~ocp_toolbox.errors.ConfigError` (key ``robot.path``) unless the URDF file
-    ``path`` parses to the robot it describes (see the module docstring for what is checked)."""
+    ``path`` parses to the robot it describes (see the module docstring for what is checked);
+    return the file's bytes and its XML root."""
     path = Path(path)
-    root = _read(path, source)
+    data, root = _read(path, source)
     f = _File(path, source)
     if not (root.get("name") or "").strip():
         f.fail("<robot name>", "missing; urdfdom refuses a robot without a name")
@@ -287,6 +288,7 @@ def check_urdf(path: Path | str, source: str = "<python>") -> None:
         f.fail("<robot>", "no movable joint: expected at least one revolute, continuous or "
                           "prismatic joint, got " + (f"only {', '.join(kinds)} joints" if kinds
                                                      else "no joint at all"))
+    return data, root
 
 
 _URDFDOM_ERROR = re.compile(r"^Error:\s*(.*?)\s*$")

@@ -7,8 +7,10 @@ studies::
     ...  (replaced by that file's text)
     <!-- END results/pi_vs_T/table.md -->
 
-The path after BEGIN is relative to the README's directory's parent (the repository root), so
-that it reads like the path a user would open. :func:`refresh` rewrites the blocks (atomically);
+The path after BEGIN is relative to the repository root (:func:`repository_root`: the
+nearest directory above the README that holds ``pyproject.toml``, else the README's parent's
+parent), so that it reads like the path a user would open; ``README.md`` at the root and
+``results/README.md`` both work. :func:`refresh` rewrites the blocks (atomically);
 :func:`stale_blocks` lists the blocks that differ from their files (``ocp-toolbox report
 --check``, used by the tests), so that no number in the README is typed by hand.
 """
@@ -24,9 +26,17 @@ _BLOCK = re.compile(r"(<!-- BEGIN (?P<path>[^ ]+) -->\n)(?P<body>.*?)(<!-- END (
                     re.S)
 
 
+def repository_root(readme: Path) -> Path:
+    """The directory the block paths of ``readme`` are relative to."""
+    for d in readme.resolve().parents:
+        if (d / "pyproject.toml").is_file():
+            return d
+    return readme.resolve().parent.parent
+
+
 def _render(readme: Path) -> tuple[str, str, list[str]]:
     text = readme.read_text(encoding="utf-8")
-    root = readme.resolve().parent.parent
+    root = repository_root(readme)
     stale: list[str] = []
 
     def sub(m: re.Match) -> str:

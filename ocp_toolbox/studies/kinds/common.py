@@ -143,10 +143,10 @@ def paper_limits(paper, label):
 
 
 def nodes_text(spec, entry) -> str:
-    from ..fields import NodesRule
+    from ..fields import NodesRule, base_backend
     parts = []
     for b in spec.backends:
-        n = entry.backend_nodes.get(b, entry.nodes)
+        n = entry.backend_nodes.get(b, entry.backend_nodes.get(base_backend(b), entry.nodes))
         if n is None:
             text = "the backend's default"
         elif isinstance(n, NodesRule):
