@@ -14,11 +14,13 @@ methods that share only the model expressions with the backends:
 
 Seeding (long horizons have several extremals)
     Both methods start from the same direct solution: ``collocation`` with 20 intervals per
-    second (used only as a seed) from each of its starts ``cubic`` and ``straight`` and, in a
-    sweep of T, from the previous T's seed time-rescaled (``continuation``). The seed with the
-    smallest PI is used; ``seed`` names it and ``seed_candidates`` lists every candidate's PI, so
-    the file says which extremal the reference is: the minimum that these starts found, not a
-    proven global minimum.
+    second (used only as a seed) from each of its starts ``cubic`` and ``straight``, from the
+    path of a descent on the effort J[q] (:mod:`ocp_toolbox.backends.descent`: a minimization
+    that heads for minima, ``descent``), from the CHFE solution (its default globalization,
+    ``chfe``: a seed only, whose extremal the two methods then compute on their own) and, in a
+    sweep of T, from the previous T's seed time-rescaled (``continuation``). The seed with the smallest PI is used; ``seed`` names it
+    and ``seed_candidates`` lists every candidate's PI, so the file says which extremal the
+    reference is: the minimum that these starts found, not a proven global minimum.
 
 Use :func:`load` to read the file and :meth:`Reference.problem` to rebuild a case.
 """
@@ -51,10 +53,25 @@ DEFAULT_FILE = ROOT / "results" / "references.csv"
 PROBLEMS = ROOT / "studies" / "problems"
 
 
+def _descent_start(problem):
+    """A start from the effort's descent on quintic Hermite paths (meshes up to 20 elements
+    per second): u from the inverse dynamics along the path."""
+    from ..backends.descent import initial_path, mesh_sizes, refine
+    from ..backends.starts import path_start
+    sizes = mesh_sizes(problem.T)[:4]
+    path = initial_path(problem, sizes[0])
+    for N in sizes:
+        path = refine(path, N, 1e-10, 400)
+    return path_start(problem, path.interpolant, "descent")
+
+
 def _seed(problem, case: Case, previous) -> tuple:
     """(seed Solution, its label, the candidates' text) for ``case``."""
     nodes = SEED_INTERVALS_PER_S * max(1, math.ceil(problem.T - 1e-9))
-    starts = [(s, s) for s in SEED_STARTS]
+    starts = [(s, s) for s in SEED_STARTS] + [("descent", _descent_start(problem))]
+    hermite = solve(problem, backend="chfe", nodes=40 * max(1, math.ceil(problem.T - 1e-9)))
+    if hermite.converged:        # its extremal, recomputed by the independent methods
+        starts.append(("chfe", hermite))
     if previous is not None:
         starts.append(("continuation", previous))
     found = []

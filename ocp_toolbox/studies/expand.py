@@ -202,7 +202,7 @@ class _Expansion:
         for warm_pass in (False, True):
             for backend in spec.backends:
                 for rule in nodes_choices(entry, backend):
-                    for start in spec.starts:
+                    for start in spec.backend_starts.get(backend, spec.starts):
                         if start.startswith("warm:") != warm_pass or start == f"warm:{backend}":
                             continue           # (warm:B for B itself repeats its cold cases)
                         series = (self.chain_series(entry, qT, backend, rule, refs)

@@ -7,6 +7,7 @@ A study file names problems, backends, sweeps and start strategies::
     kind = "sweep"                   # the analysis: a name in ocp_toolbox.studies.kinds.KINDS
     backends = "all"                 # every registered backend, or a list of names
     starts = ["cold", "continuation", "warm:collocation"]
+    backend_starts = { chfe = ["cold"] }   # a backend that runs only some of the starts
     extremal_rtol = 1e-3             # "non-min" when PI > (1 + rtol) x the best PI at that point
     stop_after_failures = { default = 0, indirect-shooting = 2 }   # or one integer; 0 = never
     samples = 0                      # > 0: keep q, q', u of converged cases on that many points
@@ -83,7 +84,8 @@ from ..validate import as_float, as_int, as_str, as_vector, check_keys, require_
 from . import fields, problems
 from .fields import NAME_RE, Continuation, NodesRule
 
-_TOP_KEYS = ("name", "description", "kind", "backends", "starts", "options", "extremal_rtol",
+_TOP_KEYS = ("name", "description", "kind", "backends", "starts", "backend_starts", "options",
+             "extremal_rtol",
              "samples", "continuation", "stop_after_failures", "reference", "analysis", "paper",
              "problem")
 _PROBLEM_KEYS = ("file", "label", "T", "qT", "nodes", "backend_nodes", "overrides",
@@ -163,6 +165,8 @@ class StudySpec:
     description: str = ""
     backends: tuple[str, ...] = ()
     starts: tuple[str, ...] = ("cold",)
+    #: per backend, the subset of ``starts`` it runs (default: all of them)
+    backend_starts: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
     extremal_rtol: float = 1e-3
     samples: int = 0
@@ -197,6 +201,18 @@ def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
     description = as_str(data.get("description", ""), src, "description")
     backends = fields.backends(data.get("backends", "all"), src)
     starts = fields.starts(data.get("starts", ["cold"]), src)
+    backend_starts = {}
+    for bname, value in require_table(data.get("backend_starts", {}), src,
+                                      "backend_starts").items():
+        if bname not in backends:
+            raise ConfigError(f"not one of the study's backends ({', '.join(backends)})", src,
+                              f"backend_starts.{bname}")
+        chosen = fields.starts(value, src)
+        extra = [s for s in chosen if s not in starts]
+        if extra:
+            raise ConfigError(f"{extra[0]!r} is not one of the study's starts "
+                              f"({', '.join(starts)})", src, f"backend_starts.{bname}")
+        backend_starts[bname] = tuple(chosen)
     unregistered = sorted({b for b in backends if fields.base_backend(b) not in BACKENDS}
                           | {s[5:] for s in starts if s.startswith("warm:")
                              and s[5:] not in BACKENDS})
@@ -217,7 +233,8 @@ def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
                                Continuation())
     spec = StudySpec(name=name, source=path, kind=kind.name, kind_class=kind,
                      description=description,
-                     backends=tuple(backends), starts=tuple(starts), options=options,
+                     backends=tuple(backends), starts=tuple(starts),
+                     backend_starts=backend_starts, options=options,
                      extremal_rtol=rtol, samples=samples, continuation=cont,
                      stop_after=stop_after, reference=_reference(data, src),
                      problems=_problem_entries(data, src, path.parent, cont, backends),
