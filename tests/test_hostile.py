@@ -226,6 +226,11 @@ ROWS = [
       edit=[("nodes = 10", "nodes = 10\n[solver.qhfe]\nnodes = -1")]),
     H("unknown solver option", "solve p.toml", "[solver.tolerance]: unknown option",
       edit=[("nodes = 10", "nodes = 10\ntolerance = 1e-8")]),
+    H("globalization misspelt", "solve p.toml", "[solver.globalization]: expected one of 'auto', "
+      "'none', got 'atuo'", edit=[("nodes = 10", 'nodes = 10\nglobalization = "atuo"')]),
+    H("globalization for a direct backend", "solve p.toml --backend collocation "
+      "--set solver.collocation.globalization='\"none\"'",
+      "[solver.collocation.globalization]: unknown option for backend 'collocation'"),
     # -- [constraints] -------------------------------------------------------------------------
     H("torque_max negative", "solve p.toml", "[constraints.torque_max]: expected a number > 0",
       edit=[("[solver]", "[constraints]\ntorque_max = [-1, 1]\n[solver]")]),

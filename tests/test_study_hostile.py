@@ -127,6 +127,13 @@ HOSTILE = {
     "misspelt stop_after": (study(edit=('starts = ["cold"]', 'starts = ["cold"]\n'
                                         'stop_after_failures = { chfee = 2 }')),
                             2, "[stop_after_failures.chfee]: unknown backend"),
+    "backend_starts for another backend": (
+        study(edit=('starts = ["cold"]', 'starts = ["cold"]\nbackend_starts = { qhfe = ["cold"] }')),
+        2, "[backend_starts.qhfe]: not one of the study's backends (chfe)"),
+    "backend_starts not among the starts": (
+        study(edit=('starts = ["cold"]', 'starts = ["cold"]\n'
+                    'backend_starts = { chfe = ["continuation"] }')),
+        2, "[backend_starts.chfe]: 'continuation' is not one of the study's starts (cold)"),
     "misspelt kind": (study(edit=('name = "tiny"', 'name = "tiny"\nkind = "sweeps"')), 2,
                       "[kind]: expected one of 'sweep'"),
     "study not UTF-8": (_not_utf8_study, 2, "not UTF-8"),

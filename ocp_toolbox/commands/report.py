@@ -39,11 +39,31 @@ def _check_inputs(readme: str, write: bool) -> None:
         read_text(src, "table file")
 
 
+def _highlights(readme: str, check: bool) -> list[str]:
+    """Regenerate results/highlights.md from the studies' summaries (when the README's
+    repository has a results/ folder); with ``check``, only say whether it is out of date."""
+    from pathlib import Path
+
+    from ..studies import highlights, report
+    if not Path(readme).is_file():
+        return []
+    root = report.repository_root(Path(readme))
+    if not (root / "results").is_dir():
+        return []
+    if check:
+        path = root / highlights.PATH
+        fresh = path.is_file() and path.read_text(encoding="utf-8") == highlights.render(root)
+        return [] if fresh else [highlights.PATH]
+    highlights.write(root)
+    return []
+
+
 def run(args) -> int:
     from ..studies import report
+    stale_highlights = _highlights(args.readme, args.check)
     _check_inputs(args.readme, write=not args.check)
     if args.check:
-        stale = report.stale_blocks(args.readme)
+        stale = stale_highlights + report.stale_blocks(args.readme)
         for path in stale:
             print(f"out of date: {path}")
         print(f"{args.readme}: {len(report.blocks(args.readme)) - len(stale)} of "
