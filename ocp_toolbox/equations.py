@@ -199,6 +199,7 @@ class OptimalityConditions:
             self.f_motion, self.f_control = r[:n], r[n:]
         self._functions = Cache(f"functions of {type(model).__name__} {form}", maxsize=None)
         self._maps = Cache(f"maps of {type(model).__name__} {form}", maxsize=64)
+        self._layouts: dict = {}
         self._jit_lock = threading.Lock()
         self._jit: dict = {group: {"thread": None, "result": None, "seconds": None, "key": None}
                            for group in ("HOT", "EFFORT")}
@@ -321,6 +322,16 @@ class OptimalityConditions:
                            ["q", "u"], ["gamma"])
 
     @_function
+    def measures(self) -> ca.Function:
+        """z -> [|fᵐ|², |fᶜ|², γ, |u|²] at one point: the integrands of the metrics (18), (19),
+        (6) and the RMS torque, in one function so that the metrics are one mapped call."""
+        n = self.n
+        u = self.jet[3 * n:4 * n]
+        return ca.Function("measures", [self.jet], [ca.vertcat(
+            ca.sumsqr(self.f_motion), ca.sumsqr(self.f_control),
+            0.5 * self._factor.quadratic(u), ca.sumsqr(u))], ["z"], ["m"])
+
+    @_function
     def gravity(self) -> ca.Function:
         """q -> ∇V(q) = g(q), the gravity torques."""
         return ca.Function("gravity", [self.q_sym], [self.geometry.grad_V], ["q"], ["g"])
@@ -362,7 +373,7 @@ class OptimalityConditions:
 
     #: the functions evaluated on hot paths, compiled together into one library
     HOT = ("residual_jacobian", "residual", "motion_jacobian", "motion_residual",
-           "cost_integrand")
+           "cost_integrand", "measures")
     #: the effort's point functions, compiled in a library of their own (they are needed only
     #: by the globalization and the minimality test, and they would swell HOT's)
     EFFORT = ("effort", "effort_derivatives", "effort_legendre")
@@ -437,6 +448,24 @@ class OptimalityConditions:
         return self._maps.get((name, size, fun is not getattr(self, name)),
                               lambda: fun.map(size))
 
+    def _buffer_layout(self, fun: ca.Function, shapes: list) -> bool:
+        """Whether ``fun`` takes arrays of ``shapes`` and gives dense (rows, points) outputs,
+        so that it can be evaluated through a buffer; remembered per Function (the test costs
+        more than a small evaluation)."""
+        hit = self._layouts.get(id(fun))
+        if hit is not None and hit[0] is fun and hit[1] == shapes:
+            return hit[2]
+        size = shapes[0][1] if shapes else 0
+        ok = (len(shapes) == fun.n_in()
+              and all(s == fun.size_in(i) for i, s in enumerate(shapes))
+              and all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in()))
+              and all(fun.sparsity_out(i).is_dense() and fun.size2_out(i) == size
+                      for i in range(fun.n_out())))
+        if len(self._layouts) > 256:
+            self._layouts.clear()
+        self._layouts[id(fun)] = (fun, shapes, ok)      # keeps fun alive: its id stays its own
+        return ok
+
     def map_eval(self, name: str, *args):
         """Function ``name`` at every column of ``args`` (arrays (rows, P)), as arrays (rows, P).
 
@@ -450,11 +479,7 @@ class OptimalityConditions:
                              f"points, got shapes {[a.shape for a in ins]}")
         size = ins[0].shape[1]
         fun = self.mapped(name, size)
-        if (len(ins) != fun.n_in()
-                or any(a.shape != fun.size_in(i) for i, a in enumerate(ins))
-                or not all(fun.sparsity_in(i).is_dense() for i in range(fun.n_in()))
-                or not all(fun.sparsity_out(i).is_dense() and fun.size2_out(i) == size
-                           for i in range(fun.n_out()))):
+        if not self._buffer_layout(fun, [a.shape for a in ins]):
             out = fun(*ins)         # CasADi's own checks and messages, sparse outputs
             out = [np.asarray(o) for o in (out if isinstance(out, (tuple, list)) else [out])]
             return out[0] if len(out) == 1 else tuple(out)

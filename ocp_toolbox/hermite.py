@@ -159,6 +159,24 @@ class HermiteInterpolant:
             out[j] = (W @ flat).T
         return out
 
+    def jet_with(self, other: "HermiteInterpolant", t) -> np.ndarray | None:
+        """[q, q̇, q̈, u, u̇, ü] at ``t`` (shape (6n, len(t))) with ``self`` as q and ``other`` as u,
+        in one sparse product, when both have the same degree and nodes; else None.
+
+        The operator stacks ν = 0, 1, 2 and is cached like :meth:`derivatives`'s (the metrics
+        of a sweep on one mesh build it once)."""
+        if (type(other) is not HermiteInterpolant or other.degree != self.degree
+                or other.nodal.shape[1] != self.nodal.shape[1]
+                or other._nodes_digest() != self._nodes_digest()):
+            return None
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        n, P = self.nodal.shape[1], t.size
+        key = (self.degree, self._nodes_digest(), _digest_of_times(t), "jet")
+        W = _OPERATORS.get(key, lambda: _stacked_operator(self.degree, self.t_nodes, t))
+        r = (W @ np.hstack([self._flat_nodal(), other._flat_nodal()])).reshape(3, P, 2 * n)
+        return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
+                               r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
+
     def _nodes_digest(self) -> str:
         d = self.__dict__.get("_tn_digest")
         if d is None:
@@ -210,6 +228,12 @@ def _evaluation_operator(degree: int, tn: np.ndarray, t: np.ndarray, nu: int):
                                 shape=(t.size, tn.size * nf))
     W.sum_duplicates()
     return W
+
+
+def _stacked_operator(degree: int, tn: np.ndarray, t: np.ndarray):
+    import scipy.sparse
+    return scipy.sparse.vstack([_evaluation_operator(degree, tn, t, nu) for nu in range(3)],
+                               format="csr")
 
 
 def hfe_norm(fun, t_breaks, degree: int, h: float, points: int = 8) -> float:

@@ -63,7 +63,6 @@ def evaluate(solution, known: dict | None = None) -> dict:
     problem = solution.problem
     oc = optimality_conditions(problem.model)
     T = problem.T
-    n = problem.n
     t, w = quadrature_grid(solution.breakpoints, T)
     out: dict = {}
     with np.errstate(all="ignore"):
@@ -72,17 +71,12 @@ def evaluate(solution, known: dict | None = None) -> dict:
             nan = float("nan")
             return {"pi": nan, "f_m": nan, "f_c": None if problem.is_ivp else nan,
                     "boundary_error": nan, "rms_torque": nan}
-        r = oc.map_eval("residual", z)
-        out["f_m"] = float(np.sqrt(np.sum(w * np.sum(r[:n] ** 2, axis=0))))
-        if problem.is_ivp:
-            out["f_c"] = None
-            out["pi"] = None
-        else:
-            out["f_c"] = float(np.sqrt(np.sum(w * np.sum(r[n:] ** 2, axis=0))))
-            gamma = oc.map_eval("cost_integrand", z[:n], z[3 * n:4 * n])
-            out["pi"] = float(np.sum(w * gamma.ravel()))
-        u = z[3 * n:4 * n]
-        out["rms_torque"] = float(np.sqrt(np.sum(w * np.sum(u**2, axis=0)) / T))
+        m2, c2, gamma, u2 = (oc.map_eval("measures", z) @ w).tolist()
+        out["f_m"] = math.sqrt(m2)
+        # an initial-value problem has no control equations to satisfy and no cost to report
+        out["f_c"] = None if problem.is_ivp else math.sqrt(c2)
+        out["pi"] = None if problem.is_ivp else gamma
+        out["rms_torque"] = math.sqrt(u2 / T)
         out["boundary_error"] = (known or {}).get("boundary_error")
         if out["boundary_error"] is None:
             out["boundary_error"] = boundary_error(solution)
@@ -94,7 +88,11 @@ def boundary_error(solution) -> float:
     b = solution.problem.boundary
     ends = np.array([0.0, b.T])
     traj = solution.q_traj
-    if hasattr(traj, "derivatives"):          # both in one evaluation (HermiteInterpolant)
+    tn = getattr(traj, "t_nodes", None)
+    if tn is not None and tn[0] == 0.0 and tn[-1] == b.T:
+        # a Hermite interpolant holds q and q̇ at its end nodes: read, not evaluated
+        q, dq = traj.nodal[0][:, [0, -1]], traj.nodal[1][:, [0, -1]]
+    elif hasattr(traj, "derivatives"):          # both in one evaluation (HermiteInterpolant)
         q, dq = traj.derivatives(ends, (0, 1))
     else:
         q, dq = solution.q(ends), solution.dq(ends)

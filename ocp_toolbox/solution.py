@@ -346,6 +346,10 @@ class Solution:
         """The stacked jet [q, q̇, q̈, u, u̇, ü] at times t, shape (6n, len(t))."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         n = self.problem.n
+        if hasattr(self.q_traj, "jet_with"):        # q and u on one Hermite mesh: one product
+            z = self.q_traj.jet_with(self.u_traj, t)
+            if z is not None:
+                return z
         parts = []
         for traj in (self.q_traj, self.u_traj):
             if traj is None:
