@@ -58,7 +58,8 @@ class Sweep(StudyKind):
             out.append(f"#### {e.label}\n\nNodes: {nodes_text(spec, e)}. ✗ = not converged "
                        f"(status), ★ = converged to a non-minimal extremal (PI more than "
                        f"{100 * spec.extremal_rtol:g} % above the lowest PI found at that T"
-                       f"{tested}), "
+                       f"{tested}), ☆ = a local minimum certified by its own second-order "
+                       f"test, above the lowest PI found (another local minimum), "
                        f"n/a = backend not installed.\n\n")
             out.append(md_table(head, body))
             lim_text, lim = limits_section(spec, rows, e)
