@@ -1,41 +1,124 @@
-"""Smoke test of the benchmark: it runs and writes its files (no timing assertions)."""
+"""The benchmark: ``ocp-toolbox bench --quick`` runs every family and writes every file, every
+target of issues 14, 12 and 13 is in summary.json with its goal, measured value and verdict,
+and the head-to-head times what it says it times (no timing assertions: this machine is
+shared, and the targets are judged by the full run)."""
 import json
+
+import pytest
 
 from ocp_toolbox.cli import main
 
+#: every target the benchmark must report (issue 14 parts 1-5, issue 12's and 13's costs)
+TARGET_IDS = {
+    "chfe_vs_collocation_repeated", "chfe_vs_collocation_sweep",
+    "chfe_vs_rockit_repeated", "chfe_vs_rockit_sweep",
+    "chfe_vs_opti_repeated", "chfe_vs_opti_sweep",
+    "chfe_vs_scipy_bvp_repeated", "chfe_vs_scipy_bvp_sweep",
+    "collocation_vs_opti_repeated", "collocation_vs_opti_sweep", "chfe_exact_loop",
+    "metrics_share", "metrics_share_sweep", "linear_scaling", "newton_step_over_bare",
+    "ur5_compiled", "ur5_build_empty_cache", "ur5_interpreted",
+    "cli_first_call_warm_disk", "cli_first_call_empty_cache",
+    "build_cold", "second_solve_rebuilds_nothing",
+    "globalization_cost_chfe", "globalization_cost_qhfe",
+    *(f"pi_tol_cost_{b}_{tol}" for b in ("chfe", "qhfe", "collocation", "direct-shooting",
+                                         "indirect-shooting") for tol in ("1e-06", "1e-08")),
+}
 
-def test_bench_quick_writes_its_files(tmp_path, capsys):
+
+def test_bench_quick_writes_every_file_and_reports_every_target(tmp_path, capsys):
+    from ocp_toolbox.bench import OUTPUTS
     out = tmp_path / "bench"
     assert main(["bench", "--quick", "--out", str(out)]) == 0
-    for name in ("work_precision.csv", "scaling_nodes.csv", "newton_limit.csv",
-                 "summary.json", "work_precision.png", "scaling_nodes.png"):
+    for name in OUTPUTS:
         assert (out / name).stat().st_size > 0, name
     summary = json.loads((out / "summary.json").read_text())
-    assert {t["target"] for t in summary["targets"]} >= {
-        "second solve in the same process rebuilds nothing"}
+    targets = {t["id"]: t for t in summary["targets"]}
+    assert set(targets) >= TARGET_IDS
+    for t in targets.values():
+        assert {"target", "goal", "measured", "met", "detail"} <= t.keys(), t["id"]
+        assert t["met"] in (True, False, None)
+        if t["met"] is None and t["goal"] != "report":
+            assert t["detail"], t["id"]                # why there is no verdict
+    # a quick run is not measured at the targets' conditions: it claims no verdict there
+    for key in ("linear_scaling", "ur5_compiled", "ur5_build_empty_cache",
+                "globalization_cost_chfe", "globalization_cost_qhfe"):
+        assert targets[key]["met"] is None and "--quick" in targets[key]["detail"], key
+    # the families ran: the head-to-head timed the public call at both timings, with peers
+    h2h = (out / "head_to_head.csv").read_text()
+    assert "repeated" in h2h and "sweep" in h2h and "(peer)" in h2h and "baseline" in h2h
+    assert summary["machine"]["load_1min"].keys() >= {"head_to_head", "head_to_head_sweep"}
     text = capsys.readouterr().out
-    assert "goal" in text and "measured" in text
+    assert "goal" in text and "measured" in text and "load average" in text
 
 
-def test_head_to_head_times_the_fastest_settings_in_alternation():
-    from ocp_toolbox.bench import head_to_head, targets
-    ref = 32.0009123091085      # QHFE N = 200, two_link T = 1 (results/bench/work_precision.csv)
-    row = {"problem": "two_link", "T": 1.0, "options": "", "pi_ref": ref}
-    wp = [dict(row, backend="chfe", nodes=25, pi_rel_error=5e-7, solve_time_s=1e-3),
-          dict(row, backend="chfe", nodes=10, pi_rel_error=2e-5, solve_time_s=5e-4),
-          dict(row, backend="collocation", nodes=10, pi_rel_error=3e-7, solve_time_s=7e-3)]
-    hh = head_to_head(wp, quick=True)
+def test_target_verdicts():
+    from ocp_toolbox.bench.targets import target
+    assert target("a", "x", "<= 1", 2.0, 1.0)["met"] is False          # a miss is a miss
+    assert target("a", "x", "<= 1", 1.0, 1.0)["met"] is True
+    assert target("a", "x", "< 1", 1.0, 1.0, strict=True)["met"] is False
+    missing = target("a", "x", "<= 1", None, 1.0)
+    assert missing["met"] is None and missing["detail"] == "not measured"
+    assert target("a", "x", "<= 1", 0.5, 1.0, valid=False)["met"] is None
+    assert target("a", "x", "report", 0.5)["met"] is None
+
+
+def test_every_chfe_call_follows_a_collocation_call():
+    from ocp_toolbox.bench.endtoend import EXACT_LOOP_LABEL, _order
+    order = _order(["chfe", "collocation", "a (peer)", "b", EXACT_LOOP_LABEL])
+    for k, label in enumerate(order):
+        if label in ("chfe", EXACT_LOOP_LABEL):
+            assert order[k - 1] == "collocation"
+    assert sorted(set(order)) == sorted(["chfe", "collocation", "a (peer)", "b",
+                                         EXACT_LOOP_LABEL])
+
+
+def test_ladder_settings_scale_with_the_horizon():
+    from ocp_toolbox.bench.methods import BY_LABEL
+    assert BY_LABEL["chfe"].settings(5.0, {"nodes": 25}) == (125, {})
+    shooting = BY_LABEL["indirect-shooting"].settings(2.0, {"nodes": 10, "steps": 40})
+    assert shooting == (20, {"steps": 80})
+    # scipy-bvp's resolution is its tol, on a fixed initial mesh; its start times it alone
+    assert BY_LABEL["scipy-bvp (peer)"].settings(5.0, {"tol": 1e-3}) == \
+        (50, {"start": "cubic", "tol": 1e-3})
+    assert all(m.kind == "peer" for m in BY_LABEL.values() if "(peer)" in m.label)
+
+
+def test_a_peer_without_its_extra_is_skipped_with_a_message(monkeypatch):
+    from ocp_toolbox.backends import rockit_peer
+    from ocp_toolbox.bench.methods import BY_LABEL
+    from ocp_toolbox.bench.precision import ladders
+    monkeypatch.setattr(rockit_peer, "available", lambda: False)
+    rows = ladders(True, 1, log=lambda m: None,
+                   methods=(BY_LABEL["rockit collocation (peer)"],))
+    assert len(rows) == 1 and rows[0]["status"].startswith("skipped")
+    assert "ocp-toolbox[peers]" in rows[0]["status"]
+
+
+@pytest.mark.parametrize("sweep", [False, True])
+def test_head_to_head_times_the_fastest_settings_in_alternation(sweep):
+    from ocp_toolbox.bench.endtoend import EXACT_LOOP_LABEL, head_to_head, ratios
+    from ocp_toolbox.bench.targets import head_to_head_targets
+    row = {"problem": "two_link", "T": 1.0, "options": "", "kind": "toolbox"}
+    wp = [dict(row, method="chfe", nodes=25, pi_rel_error=5e-7, wall_s=1e-3),
+          dict(row, method="chfe", nodes=10, pi_rel_error=2e-5, wall_s=5e-4),
+          dict(row, method="collocation", nodes=10, pi_rel_error=3e-7, wall_s=7e-3)]
+    hh = head_to_head(wp, quick=True, sweep=sweep)
     by = {r["label"]: r for r in hh}
-    assert set(by) == {"chfe", "collocation", "chfe last_step=newton"}
     assert by["chfe"]["nodes"] == 25                  # the fastest row that reaches 1e-6
-    assert all(r["converged"] and r["pi_rel_error"] < 1e-6 for r in hh)
-    assert (by["chfe"]["solves"], by["collocation"]["solves"]) == (3, 6)   # one before each CHFE
-    # the exact loop takes as many steps, the last one exact instead of simplified, same PI
-    exact = by["chfe last_step=newton"]
-    assert exact["options"] == "last_step=newton"
-    assert exact["iterations"] == by["chfe"]["iterations"]
-    assert abs(exact["pi_rel_error"] - by["chfe"]["pi_rel_error"]) < 1e-12
-    t = {x["target"]: x for x in targets([], {"build_cold_s": 0.1, "build_second_solve_s": 0.0,
-                                              "second_solve_reused": True}, hh)}
-    ratio = t["CHFE time / collocation time to PI error <= 1e-6 (two_link, T = 1)"]["measured"]
-    assert ratio == by["chfe"]["median_solve_time_s"] / by["collocation"]["median_solve_time_s"]
+    timed = {lb for lb, r in by.items() if "median_wall_s" in r}
+    assert timed == {"chfe", "collocation", EXACT_LOOP_LABEL}
+    # the methods without a setting that reaches 1e-6 say so, and their targets have no value
+    assert "no setting" in by["rockit collocation (peer)"]["status"]
+    # one collocation call before each CHFE call: twice as many
+    assert (by["chfe"]["solves"], by["collocation"]["solves"]) == (3, 6)
+    # PI errors against the references (repeated T) or QHFE at every checked T (sweep): the
+    # settings picked at T = 1 keep their accuracy over T = 1 ... 1.02
+    assert all(by[lb]["converged"] and by[lb]["pi_rel_error"] < 1e-6 for lb in timed)
+    assert by[EXACT_LOOP_LABEL]["iterations"] == by["chfe"]["iterations"]
+    t = {x["id"]: x for x in head_to_head_targets(hh, sweep)}
+    tag = "sweep" if sweep else "repeated"
+    ratio = t[f"chfe_vs_collocation_{tag}"]["measured"]
+    assert ratio == by["chfe"]["median_wall_s"] / by["collocation"]["median_wall_s"]
+    assert ratio == ratios(hh)["collocation"]
+    assert t[f"chfe_vs_rockit_{tag}"]["measured"] is None
+    assert t[f"chfe_vs_rockit_{tag}"]["met"] is None

@@ -1,13 +1,10 @@
-"""``ocp-toolbox bench``: work-precision, scaling and Newton-step benchmarks."""
+"""``ocp-toolbox bench``: what a user pays for a solve (end to end, first call, sweeps in T),
+against tuned baselines and peers, with the targets of issues 14, 12 and 13."""
 from __future__ import annotations
 
 NAME = "bench"
-HELP = "run the benchmarks (work-precision, scaling in N and n, Newton step vs factorization)"
-
-#: the files ``ocp_toolbox.bench.run`` writes into --out (checked before it starts)
-OUTPUTS = ("work_precision.csv", "scaling_nodes.csv", "newton_limit.csv", "scaling_dof.csv",
-           "head_to_head.csv", "work_precision.png", "scaling_nodes.png", "summary.json",
-           "summary.md")
+HELP = ("run the benchmarks: end-to-end times against collocation, the Opti baseline and the "
+        "peers, work-precision, scaling in N and n, first-call and cost targets")
 #: more repeats than this is a typing mistake (each one repeats every timed solve)
 MAX_REPEATS = 1000
 
@@ -20,7 +17,7 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from ..bench import run_args
+    from ..bench import OUTPUTS, run_args
     from ..errors import InputError
     from ..io import check_output_path
     if args.repeats is not None and not 1 <= args.repeats <= MAX_REPEATS:
