@@ -2,10 +2,13 @@
 of issues 14, 12 and 13.
 
 Run ``ocp-toolbox bench [--quick] [--repeats R] [--out results/bench]`` or ``python -m
-ocp_toolbox.bench``. The full run takes about RUNTIME on this 2-core machine when it is
-otherwise idle (the 6-joint UR5's C build on an empty cache alone is about half a minute of
-it); ``--quick`` runs every family on small problems with one repeat, in well under a minute
-(``tests/test_bench.py``), and its figures are not the targets' (they are marked so).
+ocp_toolbox.bench``. The full run takes about 11 minutes on this 2-core machine (641 s,
+measured while other jobs raised the 1-minute load average from 1.4 to 5.8; less when it is
+idle): the ladders about 4 minutes, the globalization costs at T = 100 s about 2, the fresh
+processes of the n-DOF speed (the 6-joint UR5's C build on an empty cache, 23 s) about 2.
+``--quick`` runs every family on small problems with one repeat in about 20 s
+(``tests/test_bench.py``); its figures are not the targets' and its targets have no verdict
+where they are not measured at the targets' conditions.
 
 What is timed
     The headline figures are the wall time of the call a user makes and of what the user
@@ -33,7 +36,7 @@ Families and outputs (written atomically into ``--out``; each is a function of a
   collocation, the Opti baseline, each rockit method and scipy-bvp that reaches a PI error of
   1e-6 on two_link, T = 1, timed in alternation (41 rounds; each CHFE call follows a
   collocation call), at a repeated T = 1 (``timing = repeated``) and in a sweep with
-  T = 1 + 0.01 k in round k (``timing = sweep``); plus CHFE with every step exact as context.
+  T = 1 + 0.001 k in round k (``timing = sweep``); plus CHFE with every step exact as context.
 * ``metrics_share.csv`` (:func:`~.endtoend.metrics_share`): CHFE at N = 25, the call with and
   without reading the PI, in alternation (101 pairs), repeated T and sweep.
 * ``scaling_nodes.csv`` / ``.png`` (:func:`~.scaling.scaling_nodes`): CHFE and QHFE at
@@ -187,7 +190,8 @@ def format_summary(summary: dict) -> str:
         if r["mode"] == "import only":
             lines.append(f"python -c 'import ocp_toolbox' as a process: median "
                          f"{r['median_wall_s']:.3g} s ({r['processes']} processes)")
-    lines.append(f"bench wall time: {summary['wall_time_s']:.0f} s")
+    lines.append(f"bench wall time: {summary['wall_time_s']:.0f} s (" + ", ".join(
+        f"{k} {v:.0f} s" for k, v in m.get("family_wall_s", {}).items()) + ")")
     return "\n".join(lines)
 
 

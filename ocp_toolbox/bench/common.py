@@ -91,19 +91,22 @@ class Load:
 
     def __init__(self):
         self.families: dict[str, list[float]] = {}
+        self.seconds: dict[str, float] = {}
 
     @contextmanager
     def family(self, name: str):
-        before = os.getloadavg()[0]
+        before, t0 = os.getloadavg()[0], time.perf_counter()
         try:
             yield
         finally:
             self.families[name] = [before, os.getloadavg()[0]]
+            self.seconds[name] = time.perf_counter() - t0
 
     def record(self) -> dict:
         values = [v for pair in self.families.values() for v in pair]
         return {"cpus": os.cpu_count(), "load_1min": self.families,
-                "load_1min_max": max(values) if values else None}
+                "load_1min_max": max(values) if values else None,
+                "family_wall_s": self.seconds}
 
 
 @contextmanager

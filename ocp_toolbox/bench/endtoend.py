@@ -19,7 +19,10 @@ ROCKIT = ("rockit collocation (peer)", "rockit multiple-shooting (peer)")
 EXACT_LOOP_LABEL = "chfe last_step=newton"
 EXACT_LOOP_OPTIONS = {"last_step": "newton"}
 #: the sweep: T = SWEEP_T0 + SWEEP_DT k in round k
-SWEEP_T0, SWEEP_DT = 1.0, 0.01
+#: (a step of 0.001 changes every per-T quantity, as a larger one would, while the settings
+#: chosen at T = 1 keep their PI error below 1e-6: at T = 1.4, CHFE at N = 25 and collocation
+#: at N = 10 are at 1.3e-6 and 2.3e-6, measured)
+SWEEP_T0, SWEEP_DT = 1.0, 0.001
 #: the accuracy at which the head-to-head compares the methods
 TOL = 1e-6
 
@@ -55,7 +58,7 @@ def head_to_head(wp: list[dict], quick: bool, sweep: bool = False,
     error <= 1e-6 on two_link, T = 1 (plus the CHFE context row at the same N), each timed as
     the public call in alternation, call for call, so that a slow phase of the machine hits
     every method: ``rounds`` rounds (41; quick 3), T = 1 in every round or, with ``sweep``,
-    T = 1 + 0.01 k in round k (so no per-T cache is ever reused). Methods without a setting
+    T = 1 + 0.001 k in round k (:data:`SWEEP_DT`; no per-T cache is ever reused). Methods without a setting
     reaching 1e-6, or that cannot run, get a row saying so."""
     rounds = rounds or (3 if quick else 41)
     p0 = problem("two_link", 1.0)

@@ -114,6 +114,8 @@ BASELINES = (
                                                             64, 80)),
            baseline=True, quick=(6, 7)),
 )
+_BVP_TOLS = tuple({"tol": t} for t in (1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7,
+                                       1e-8))
 PEERS = (
     # control_order = 1 (the peer's default): O(h^4) PI, see ocp_toolbox.backends.rockit_peer
     Method("rockit collocation (peer)", "rockit", _nodes((8, 10, 13, 16, 20, 25, 32, 40)),
@@ -122,10 +124,12 @@ PEERS = (
            options={"method": "multiple-shooting"}, peer=True, quick=(5, 6)),
     # resolution: solve_bvp's residual tol on a 50-interval initial mesh; start = "cubic" times
     # solve_bvp alone (the default start, a collocation solve, would add its time)
-    Method("scipy-bvp (peer)", "scipy-bvp",
-           tuple({"tol": t} for t in (1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7,
-                                      1e-8)),
-           options={"start": "cubic"}, per_second=(), fixed_nodes=50, peer=True, quick=(3, 4)),
+    Method("scipy-bvp (peer)", "scipy-bvp", _BVP_TOLS, options={"start": "cubic"},
+           per_second=(), fixed_nodes=50, peer=True, quick=(3, 4)),
+    # the same with its default start, a collocation solve (counted in its time): from the
+    # cubic, solve_bvp does not converge on two_link at T = 5 s (ocp_toolbox.backends.scipy_bvp)
+    Method("scipy-bvp, collocation seed (peer)", "scipy-bvp", _BVP_TOLS, per_second=(),
+           fixed_nodes=50, peer=True, quick=(4,)),
 )
 METHODS = TOOLBOX + BASELINES + PEERS
 BY_LABEL = {m.label: m for m in METHODS}

@@ -4,13 +4,18 @@ measured at the target's conditions; ``detail`` says which and why). A missed ta
 reported as missed."""
 from __future__ import annotations
 
-from .endtoend import EXACT_LOOP_LABEL, HEAD_TO_HEAD, ratios
+from .endtoend import EXACT_LOOP_LABEL, HEAD_TO_HEAD, SWEEP_DT, TOL, ratios
+
+
+QUICK = "--quick: not the target's conditions"
 
 
 def target(id: str, text: str, goal: str, measured, limit: float | None = None,
-           strict: bool = False, valid: bool = True, detail: str = "") -> dict:
+           strict: bool = False, valid: bool = True, detail: str = "",
+           why_invalid: str = QUICK) -> dict:
     """One target row: met is ``measured <= limit`` (``<`` if ``strict``), None without a
-    limit, without a measurement or when ``valid`` is False (a --quick run)."""
+    limit, without a measurement or when ``valid`` is False (not measured at the target's
+    conditions: ``why_invalid``, by default a --quick run)."""
     if measured is None:
         met = None
         detail = detail or "not measured"
@@ -19,7 +24,7 @@ def target(id: str, text: str, goal: str, measured, limit: float | None = None,
     else:
         met = bool(measured < limit if strict else measured <= limit)
     if not valid:
-        detail = (detail + "; " if detail else "") + "--quick: not the target's conditions"
+        detail = (detail + "; " if detail else "") + why_invalid
     return {"id": id, "target": text, "goal": goal, "measured": measured, "met": met,
             "detail": detail}
 
@@ -42,30 +47,43 @@ def _h2h_detail(rows, a: str, b: str) -> str:
     return "; ".join(parts)
 
 
+def _accurate(rows, *labels) -> bool:
+    """Whether every timed one of ``labels`` met the head-to-head's PI error (a ratio at
+    another accuracy is not the target's measure: then there is no verdict)."""
+    errs = [_row(rows, lb).get("pi_rel_error") for lb in labels
+            if "median_wall_s" in _row(rows, lb)]
+    return all(e is not None and e <= TOL for e in errs)
+
+
+def _versus(id, text, goal, value, limit, rows, a, b) -> dict:
+    return target(id, text, goal, value, limit, detail=_h2h_detail(rows, a, b),
+                  valid=_accurate(rows, a, b) or value is None,
+                  why_invalid="a PI error above 1e-6: not the target's accuracy")
+
+
 def head_to_head_targets(rows: list[dict], sweep: bool) -> list[dict]:
     """CHFE against tuned collocation (<= 0.1), the best rockit method (<= 0.05), and, as
     reports, the Opti Hermite–Simpson baseline and scipy-bvp."""
     r = ratios(rows)
-    where = "T sweep 1 + 0.01 k" if sweep else "repeated T = 1"
+    where = f"T sweep 1 + {SWEEP_DT:g} k" if sweep else "repeated T = 1"
     tag = "sweep" if sweep else "repeated"
     rock = [lb for lb in HEAD_TO_HEAD if "rockit" in lb and "median_wall_s" in _row(rows, lb)]
     best_rock = min(rock, key=lambda lb: _row(rows, lb)["median_wall_s"]) if rock else \
         "rockit collocation (peer)"
+    opti, bvp = HEAD_TO_HEAD[2], "scipy-bvp (peer)"
     out = [
-        target(f"chfe_vs_collocation_{tag}", f"CHFE / collocation, ot.solve().pi, PI err <= "
-               f"1e-6, two_link, {where}", "<= 0.1", r["collocation"], 0.1,
-               detail=_h2h_detail(rows, "chfe", "collocation")),
-        target(f"chfe_vs_rockit_{tag}", f"CHFE / best rockit method (peer), {where}",
-               "<= 0.05", r["best rockit"], 0.05, detail=_h2h_detail(rows, "chfe", best_rock)),
-        target(f"chfe_vs_opti_{tag}", f"(report) CHFE / Opti Hermite-Simpson baseline, {where}",
-               "report", r[HEAD_TO_HEAD[2]],
-               detail=_h2h_detail(rows, "chfe", HEAD_TO_HEAD[2])),
-        target(f"chfe_vs_scipy_bvp_{tag}", f"(report) CHFE / scipy-bvp (peer), {where}",
-               "report", r["scipy-bvp (peer)"],
-               detail=_h2h_detail(rows, "chfe", "scipy-bvp (peer)")),
-        target(f"collocation_vs_opti_{tag}", f"(report) collocation / Opti Hermite-Simpson, "
-               f"{where}", "report", r["collocation / opti"],
-               detail=_h2h_detail(rows, "collocation", HEAD_TO_HEAD[2]))]
+        _versus(f"chfe_vs_collocation_{tag}", f"CHFE / collocation, ot.solve().pi, PI err <= "
+                f"1e-6, two_link, {where}", "<= 0.1", r["collocation"], 0.1, rows, "chfe",
+                "collocation"),
+        _versus(f"chfe_vs_rockit_{tag}", f"CHFE / best rockit method (peer), {where}",
+                "<= 0.05", r["best rockit"], 0.05, rows, "chfe", best_rock),
+        _versus(f"chfe_vs_opti_{tag}", f"(report) CHFE / Opti Hermite-Simpson baseline, "
+                f"{where}", "report", r[opti], None, rows, "chfe", opti),
+        _versus(f"chfe_vs_scipy_bvp_{tag}", f"(report) CHFE / scipy-bvp (peer), {where}",
+                "report", r[bvp], None, rows, "chfe", bvp),
+        _versus(f"collocation_vs_opti_{tag}", f"(report) collocation / Opti Hermite-Simpson, "
+                f"{where}", "report", r["collocation / opti"], None, rows, "collocation",
+                opti)]
     if not sweep:
         out.append(target("chfe_exact_loop", "(context) CHFE with every step exact "
                           "(last_step = newton) / CHFE", "report", r[EXACT_LOOP_LABEL],
@@ -142,7 +160,7 @@ def dof_targets(speed: list[dict], quick: bool) -> list[dict]:
     case = row.get("case", "ur5")
     common = f"{case}, N = {row.get('nodes')}, T = {row.get('T')}: {row.get('status')}"
     return [
-        target("ur5_compiled", f"UR5 (6 joints) CHFE ot.solve, compiled [s]", "<= 0.05",
+        target("ur5_compiled", "UR5 (6 joints) CHFE ot.solve, compiled [s]", "<= 0.05",
                row.get("t_solve_median_s"), 0.05, valid=valid,
                detail=f"{common}; {row.get('repeats')} solves, jit {row.get('jit')}"),
         target("ur5_build_empty_cache", "UR5 first build on an empty cache [s]", "<= 60",
