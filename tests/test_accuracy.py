@@ -296,12 +296,13 @@ def test_pi_tol_is_a_study_sweep_axis(tmp_path):
 
 
 def test_bench_functions():
+    from ocp_toolbox.bench import tolerance
     p = problem_of(REFS["one_link-T1"])
     ref = float(REFS["one_link-T1"]["pi"])
     # results/bench/work_precision.csv: 2.8e-6 at N = 4, 7.2e-7 at N = 5
-    assert accuracy.smallest_uniform(p, "qhfe", 1e-6, ref) == 5
-    cost = accuracy.pi_tol_cost(p, "qhfe", 1e-6, ref, repeats=1)
+    assert tolerance.smallest_uniform(p, "qhfe", 1e-6, ref) == 5
+    cost = tolerance.pi_tol_cost(p, "qhfe", 1e-6, ref, repeats=1)
     assert cost["converged"] and cost["achieved"] <= 1e-6 and cost["ratio"] > 0
-    rows = accuracy.work_precision(p, ["chfe"], [1e-6, 1e-8], ref, repeats=1)
+    rows = tolerance.work_precision(p, ["chfe"], [1e-6, 1e-8], ref, repeats=1)
     assert [r["pi_tol"] for r in rows] == [1e-6, 1e-8]
     assert all(r["converged"] and r["achieved"] <= r["pi_tol"] for r in rows)

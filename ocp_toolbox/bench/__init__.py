@@ -31,7 +31,7 @@ Families and outputs (written atomically into ``--out``; each is a function of a
   (:class:`ocp_toolbox.baselines.OptiHermiteSimpson`, the baseline), column ``kind``
   (toolbox, peer, baseline). PI errors against ``results/references.csv``.
 * ``work_precision_tol.csv`` (:func:`~.precision.tolerances`): pi_tol = 1e-4 … 1e-10 solves
-  of every toolbox backend (:func:`ocp_toolbox.backends.accuracy.work_precision`): time
+  of every toolbox backend (:func:`ocp_toolbox.bench.tolerance.work_precision`): time
   against the requested and the achieved tolerance. ``work_precision.png``: both, peers
   dashed, the baseline dotted.
 * ``head_to_head.csv`` (:func:`~.endtoend.head_to_head`): the fastest ladder setting of CHFE,

@@ -68,11 +68,11 @@ def globalization_cost(quick: bool, repeats: int | None = None) -> list[dict]:
 
 def pi_tol_costs(quick: bool, repeats: int | None = None) -> list[dict]:
     """Per toolbox backend and pi_tol of :data:`PI_TOL_COST_TOLS`, two_link at T = 1 s:
-    :func:`ocp_toolbox.backends.accuracy.pi_tol_cost` (the pi_tol solve against a solve at
+    :func:`ocp_toolbox.bench.tolerance.pi_tol_cost` (the pi_tol solve against a solve at
     the smallest uniform resolution meeting the same tolerance against
     ``results/references.csv``, medians of 5 in alternation; quick 1). The peers take no
     pi_tol."""
-    from ..backends.accuracy import pi_tol_cost
+    from .tolerance import pi_tol_cost
     repeats = repeats or (1 if quick else 5)
     p, ref = problem("two_link", 1.0), reference_pi("two_link", 1.0)
     rows = []

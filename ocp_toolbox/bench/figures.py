@@ -68,7 +68,7 @@ def _tolerance_panel(ax, tol, wp, name, T) -> None:
                       "o-", ms=3, color=c, label=f"{backend}: achieved")
     ax.set_title(f"{name}, T = {T:g} s: requested (open) and achieved (filled) tolerance",
                  fontsize=9)
-    ax.set_xlabel("wall time of ot.solve(..., pi_tol=…) [s] (accuracy.work_precision)")
+    ax.set_xlabel("wall time of ot.solve(..., pi_tol=…) [s] (bench.tolerance.work_precision)")
     ax.set_ylabel("tolerance requested / relative PI error achieved")
 
 

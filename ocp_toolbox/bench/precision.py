@@ -84,7 +84,7 @@ def tolerances(quick: bool, repeats: int) -> list[dict]:
     work_precision`): wall time against the requested and the achieved tolerance
     (``work_precision_tol.csv``). The peers have no PI error estimate and take no pi_tol;
     their ladders (``work_precision.csv``) are their work-precision curves."""
-    from ..backends.accuracy import work_precision
+    from .tolerance import work_precision
     rows = []
     for name, T in CASES[:1] if quick else CASES:
         p, ref = problem(name, T), reference_pi(name, T)
