@@ -177,6 +177,37 @@ class HermiteInterpolant:
         return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
                                r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
 
+    def uniform_elements(self) -> int | None:
+        """N when the nodes are T·(0, 1/N, …, 1) to rounding (T the last node), else None."""
+        hit = self.__dict__.get("_uniform", False)
+        if hit is False:
+            tn, N = self.t_nodes, self.t_nodes.size - 1
+            hit = self._uniform = (N if N >= 1 and tn[0] == 0.0 and float(np.max(np.abs(
+                tn - tn[-1] * reference_nodes(N)))) <= 1e-12 * abs(tn[-1]) else None)
+        return hit
+
+    def reference_jet(self, other: "HermiteInterpolant", t_ref) -> np.ndarray | None:
+        """:meth:`jet_with` at t = T t_ref on a uniform mesh, through the operator of the mesh
+        of [0, 1] (cached per N and t_ref, so that a sweep in T builds it once): the k-th
+        nodal derivative is scaled by T^k and the ν-th derivative of the result by T^-ν.
+        None unless both interpolants are uniform on the same nodes."""
+        N = self.uniform_elements()
+        if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
+                or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
+                or other.t_nodes[-1] != self.t_nodes[-1]):
+            return None
+        T = float(self.t_nodes[-1])
+        t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))
+        n, P, nf = self.nodal.shape[1], t_ref.size, fields(self.degree)
+        key = (self.degree, "reference", N, _digest_of_times(t_ref), "jet")
+        W = _OPERATORS.get(key, lambda: _stacked_operator(self.degree, reference_nodes(N),
+                                                          t_ref))
+        scale = np.tile(T ** np.arange(nf), N + 1)[:, None]
+        r = (W @ (np.hstack([self._flat_nodal(), other._flat_nodal()]) * scale))
+        r = r.reshape(3, P, 2 * n) * (T ** -np.arange(3.0))[:, None, None]
+        return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
+                               r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
+
     def _nodes_digest(self) -> str:
         d = self.__dict__.get("_tn_digest")
         if d is None:
@@ -228,6 +259,14 @@ def _evaluation_operator(degree: int, tn: np.ndarray, t: np.ndarray, nu: int):
                                 shape=(t.size, tn.size * nf))
     W.sum_duplicates()
     return W
+
+
+@lru_cache(maxsize=64)
+def reference_nodes(N: int) -> np.ndarray:
+    """(0, 1/N, …, 1), read-only (the mesh of [0, 1] of uniform interpolants)."""
+    tn = np.linspace(0.0, 1.0, N + 1)
+    tn.setflags(write=False)
+    return tn
 
 
 def _stacked_operator(degree: int, tn: np.ndarray, t: np.ndarray):

@@ -25,7 +25,7 @@ from scipy.optimize import brentq
 
 from .cache import cache, digest
 from .equations import optimality_conditions
-from .hermite import gauss_points
+from .hermite import reference_nodes, gauss_points
 
 
 MIN_INTERVALS = 20
@@ -63,10 +63,9 @@ def evaluate(solution, known: dict | None = None) -> dict:
     problem = solution.problem
     oc = optimality_conditions(problem.model)
     T = problem.T
-    t, w = quadrature_grid(solution.breakpoints, T)
     out: dict = {}
     with np.errstate(all="ignore"):
-        z = solution.jet(t)
+        t, w, z = _jet_on_grid(solution, T)
         if not np.all(np.isfinite(z)):
             nan = float("nan")
             return {"pi": nan, "f_m": nan, "f_c": None if problem.is_ivp else nan,
@@ -81,6 +80,21 @@ def evaluate(solution, known: dict | None = None) -> dict:
         if out["boundary_error"] is None:
             out["boundary_error"] = boundary_error(solution)
     return out
+
+
+def _jet_on_grid(solution, T: float):
+    """The quadrature grid and the solution's jet on it. A Hermite solution on a uniform mesh
+    is evaluated on the grid of the mesh of [0, 1], scaled to T (cached per N, so that a sweep
+    in T builds neither its grid nor its operator again); any other through its callables."""
+    q = solution.q_traj
+    N = q.uniform_elements() if hasattr(q, "uniform_elements") else None
+    if N is not None and q.t_nodes[-1] == T:
+        t_ref, w_ref = _GRIDS.get(("unit", N), lambda: _grid(reference_nodes(N), 1.0))
+        z = q.reference_jet(solution.u_traj, t_ref)
+        if z is not None:
+            return T * t_ref, T * w_ref, z
+    t, w = quadrature_grid(solution.breakpoints, T)
+    return t, w, solution.jet(t)
 
 
 def boundary_error(solution) -> float:

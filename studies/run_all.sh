@@ -1,13 +1,17 @@
 #!/usr/bin/env bash
-# Regenerate every committed result from scratch (15-17 minutes on a 2-core machine; the
-# stiffness study is most of it). Run from the repository root after `pip install -e .`.
-# The benchmark is separate and wants a quiet machine: ocp-toolbox bench --out results/bench
+# Regenerate every committed result from scratch (about 30 minutes on a 2-core machine; the
+# stiffness study is half of it). Run from the repository root after `pip install -e '.[test]'`.
+# The benchmark is separate and wants a quiet machine: ocp-toolbox bench --out results/bench,
+# then ocp-toolbox report --readme README.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+ocp-toolbox reference                                   # results/references.csv (tables use it)
 for s in table1 pi_vs_T trajectories convergence pendulum stiffness_limit \
          experiments disturbance friction_model; do
     ocp-toolbox study "studies/$s.toml" --fresh -q
 done
 python studies/dof_scaling.py
+python studies/minimality_check.py                      # results/minimality/
 ocp-toolbox regress --update
 ocp-toolbox report
+ocp-toolbox report --readme README.md

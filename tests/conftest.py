@@ -6,6 +6,24 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = ROOT / "studies" / "problems"
 
 
+def problem_text(nodes: int = 10, name: str | None = None) -> str:
+    """A valid two_link problem file (the shipped arm, T = 1 s), for tests that edit it."""
+    return ((f'name = "{name}"\n' if name else "") + f"""\
+[robot]
+model = "two_link"
+theta = [2.351, 0.084, 0.102, 38.465, 1.825]
+[boundary]
+T = 1.0
+q0 = [0.0, 0.0]
+v0 = [0.0, 0.0]
+qT = [0.8, 1.0]
+vT = [0.0, 0.0]
+[solver]
+backend = "chfe"
+nodes = {nodes}
+""")
+
+
 @pytest.fixture
 def problems_dir() -> Path:
     return PROBLEMS

@@ -1,26 +1,13 @@
 """Every kind of bad input gets one clear line naming the file and key, and exit status 2."""
 import json
-import textwrap
 
 import pytest
 
 import ocp_toolbox as ot
+from conftest import problem_text
 from ocp_toolbox.cli import main
 
-GOOD = textwrap.dedent("""
-    [robot]
-    model = "two_link"
-    theta = [2.351, 0.084, 0.102, 38.465, 1.825]
-    [boundary]
-    T = 1.0
-    q0 = [0.0, 0.0]
-    v0 = [0.0, 0.0]
-    qT = [0.8, 1.0]
-    vT = [0.0, 0.0]
-    [solver]
-    backend = "chfe"
-    nodes = 20
-""")
+GOOD = "\n" + problem_text(nodes=20)
 
 
 def write(tmp_path, text, name="p.toml"):

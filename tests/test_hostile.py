@@ -28,25 +28,11 @@ import pytest
 
 from ocp_toolbox.cli import main
 
-from conftest import ROOT  # noqa: E402
+from conftest import ROOT, problem_text  # noqa: E402
 
 ARM = (ROOT / "studies" / "robots" / "two_link_arm.urdf").read_text(encoding="utf-8")
 
-GOOD = """\
-name = "hostile"
-[robot]
-model = "two_link"
-theta = [2.351, 0.084, 0.102, 38.465, 1.825]
-[boundary]
-T = 1.0
-q0 = [0.0, 0.0]
-v0 = [0.0, 0.0]
-qT = [0.8, 1.0]
-vT = [0.0, 0.0]
-[solver]
-backend = "chfe"
-nodes = 10
-"""
+GOOD = problem_text(nodes=10, name="hostile")
 
 URDF_PROBLEM = GOOD.replace('model = "two_link"\ntheta = [2.351, 0.084, 0.102, 38.465, 1.825]',
                             'model = "urdf"\npath = "arm.urdf"')

@@ -81,6 +81,9 @@ class HFEStructure:
     ldab: int
     csc_map: tuple           # (operator, indices, indptr) of the SuperLU assembly
     gram: scipy.sparse.csr_matrix
+    #: (points, J_b): the jet at the points next to the boundary as a linear map of the fixed
+    #: unknowns, dense (points, 6n, fixed), unscaled (the linearized start's right-hand sides)
+    boundary_jet: tuple
 
     def dof(self, node, field, comp):
         return (node * self.F + field) * self.n + comp
@@ -162,11 +165,17 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
     norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
     gram = (norm_op.T @ scipy.sparse.diags(norm_w) @ norm_op).tocsr()
     gram.sum_duplicates()
-    for a in (elem, s, free_idx):
+    fixed_idx = np.nonzero(fixed.ravel())[0]
+    jz = jet_op[:, fixed_idx].tocoo()
+    pts, inv = np.unique(jz.row // (6 * n), return_inverse=True)
+    jz_b = np.zeros((pts.size, 6 * n, fixed_idx.size))
+    np.add.at(jz_b, (inv, jz.row % (6 * n), jz.col), jz.data)
+    for a in (elem, s, free_idx, fixed_idx, pts, jz_b):
         a.setflags(write=False)
     return HFEStructure(
         n=n, N=N, degree=degree, nf=nf, uf=uf, F=F, m=m, P=P, elem=elem, s=s, n_dofs=n_dofs,
         n_free=nfree, fixed=fixed, free_idx=free_idx,
-        fixed_idx=np.nonzero(fixed.ravel())[0], field_power=np.r_[np.arange(nf), np.arange(uf)],
+        fixed_idx=fixed_idx, field_power=np.r_[np.arange(nf), np.arange(uf)],
         jet_nu=np.tile(np.repeat(np.arange(3), n), 2), j_nu=j_nu, nnz=nnz, jet_op=jet_op,
-        band_op=band_op, kl=kl, ku=ku, ldab=ldab, csc_map=csc_map, gram=gram)
+        band_op=band_op, kl=kl, ku=ku, ldab=ldab, csc_map=csc_map, gram=gram,
+        boundary_jet=(pts, jz_b))

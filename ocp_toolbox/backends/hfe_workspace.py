@@ -234,13 +234,9 @@ class HFEWorkspace:
     def _compute_start_map(self):
         st = self.st
         rbar, jbar, jnz_bar = self.fe.linearization
-        nz6 = 6 * st.n
-        jz = st.jet_op[:, st.fixed_idx].tocoo()          # z depends on b in the end elements
-        pts, inv = np.unique(jz.row // nz6, return_inverse=True)
-        jz_d = np.zeros((pts.size, nz6, st.fixed_idx.size))
-        np.add.at(jz_d, (inv, jz.row % nz6, jz.col), jz.data * self.dz[jz.row % nz6])
+        pts, jz_b = st.boundary_jet                      # z depends on b in the end elements
         K = np.zeros((st.P, st.m, st.fixed_idx.size))
-        K[pts] = np.einsum("rc,pcf->prf", jbar, jz_d)
+        K[pts] = np.einsum("rc,pcf->prf", jbar * self.dz, jz_b)
         rhs = -np.asfortranarray(np.column_stack([np.tile(rbar, st.P),
                                                   K.reshape(st.P * st.m, -1)]))
         jnz = (jnz_bar.reshape(st.P, st.nnz) * self.dj).ravel()
