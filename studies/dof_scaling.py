@@ -176,7 +176,10 @@ def speed_worker(case: str, mode: str, nodes: int, T: float, repeats: int) -> di
     if mode == "disk":
         return row
     if mode == "cold":
-        oc.compiled("residual_jacobian")          # wait for the background compiler
+        # wait for both background compilers: the Newton system's functions and the
+        # effort's (the Jacobi test of the default globalization)
+        oc.compiled("residual_jacobian")
+        oc.compiled("effort_derivatives")
         row["t_build_empty_cache_s"] = time.perf_counter() - t0
         row["compile_s"] = oc.compile_seconds()
     ot.solve(problem, backend="chfe", nodes=nodes)   # warm-up: the evaluators in use
