@@ -31,16 +31,12 @@ LONG = {"study", "bench", "reference", "regress"}
 def readme_commands() -> list[str]:
     text = README.read_text(encoding="utf-8")
     blocks = re.findall(r"```[a-z]*\n(.*?)```", text, flags=re.S)
-    blocks += ["\n".join(m) for m in re.findall(r"((?:^    .*\n)+)", text, flags=re.M)]
+    blocks += re.findall(r"((?:^    .*\n)+)", text, flags=re.M)
     out = []
     for block in blocks:
         for line in block.splitlines():
-            line = line.strip().removeprefix("$ ")
-            if "ocp-toolbox " not in line:
-                continue
-            line = line[line.index("ocp-toolbox "):]
-            line = line.split("  #")[0].split(" # ")[0].strip()
-            for part in line.split("&&"):
+            line = line.strip().removeprefix("$ ").split("  #")[0].split(" # ")[0].strip()
+            for part in line.split("&&"):          # a command, or commands chained by &&
                 part = part.strip()
                 if part.startswith("ocp-toolbox ") and not PLACEHOLDERS.search(part):
                     out.append(part)
@@ -70,7 +66,8 @@ def workspace(tmp_path, monkeypatch):
 def _expected_exit(command: str) -> int:
     """README.md marks an example that does not converge with '# exit 1'."""
     for line in README.read_text(encoding="utf-8").splitlines():
-        if command in line and "exit 1" in line:
+        code, _, comment = line.strip().partition("#")
+        if code.strip().endswith(command) and comment.strip() == "exit 1":
             return 1
     return 0
 

@@ -334,6 +334,18 @@ def test_results_readme_tables_are_generated():
     assert report.stale_blocks(readme) == [], "run: ocp-toolbox report"
 
 
+def test_top_readme_summary_is_generated():
+    """README.md's results and benchmark summaries are the generated files, and
+    results/highlights.md is what `ocp-toolbox report` makes of the committed summaries."""
+    from conftest import ROOT
+    from ocp_toolbox.studies import highlights, report
+    readme = ROOT / "README.md"
+    assert {highlights.PATH, "results/bench/summary.md"} <= set(report.blocks(readme))
+    assert (ROOT / highlights.PATH).read_text(encoding="utf-8") == highlights.render(ROOT), \
+        "run: ocp-toolbox report --readme README.md"
+    assert report.stale_blocks(readme) == [], "run: ocp-toolbox report --readme README.md"
+
+
 def test_report_copies_tables_into_blocks(tmp_path, capsys):
     (tmp_path / "results" / "s").mkdir(parents=True)
     table = tmp_path / "results" / "s" / "table.md"

@@ -30,8 +30,11 @@ def _check_inputs(readme: str, write: bool) -> None:
     read_text(path, "README file")
     if write:
         check_output_path(path, key="--readme")
+    from ..studies import highlights
     root = report.repository_root(path)
     for block in report.blocks(path):
+        if block == highlights.PATH:
+            continue                  # generated from the studies' summaries by this command
         src = root / block
         if not src.exists():
             raise ConfigError(f"the block's file {src} does not exist (run the study that "
@@ -40,16 +43,14 @@ def _check_inputs(readme: str, write: bool) -> None:
 
 
 def _highlights(readme: str, check: bool) -> list[str]:
-    """Regenerate results/highlights.md from the studies' summaries (when the README's
-    repository has a results/ folder); with ``check``, only say whether it is out of date."""
+    """Regenerate results/highlights.md from the studies' summaries when the README has a
+    block for it; with ``check``, only say whether it is out of date."""
     from pathlib import Path
 
     from ..studies import highlights, report
-    if not Path(readme).is_file():
+    if highlights.PATH not in report.blocks(readme):
         return []
     root = report.repository_root(Path(readme))
-    if not (root / "results").is_dir():
-        return []
     if check:
         path = root / highlights.PATH
         fresh = path.is_file() and path.read_text(encoding="utf-8") == highlights.render(root)
@@ -60,8 +61,8 @@ def _highlights(readme: str, check: bool) -> list[str]:
 
 def run(args) -> int:
     from ..studies import report
-    stale_highlights = _highlights(args.readme, args.check)
     _check_inputs(args.readme, write=not args.check)
+    stale_highlights = _highlights(args.readme, args.check)
     if args.check:
         stale = stale_highlights + report.stale_blocks(args.readme)
         for path in stale:
