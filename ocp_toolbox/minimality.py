@@ -161,26 +161,32 @@ def certify_path(solution, elements_per_second: float = 40.0, min_elements: int 
 
 
 def brute_force(solution, directions: int | None = None, eps: float = 1e-3,
-                modes: int | None = None, seed: int = 0, points: int = 20000) -> dict:
+                modes: int | None = None, seed: int = 0, intervals: int = 400) -> dict:
     """Second differences of J along random admissible directions (an independent check).
 
-    J(q) = ∫ ½ f(q)ᵀM⁻¹f(q) dt is evaluated on ``points`` Gauss points from the inverse dynamics
-    of q* + s η, with q* the solution's path and η(t) = b(t)² Σ_k c_k sin(kπt/T),
-    b(t) = 4 (t/T)(1 − t/T) (so η and η̇ vanish at both ends), c random with |c_k| ~ 1/k,
-    k ≤ ``modes`` (default: 4 per second of horizon, at least 8). The second difference
-    (J(q* + εη) − 2J(q*) + J(q* − εη)) / ε² is δ²J[η] up to O(ε²); by polarization over the
-    directions, the matrix Q of δ²J on their span, and the matrix G of its Legendre term
-    ∫ η̈ᵀ M η̈ dt. The smallest eigenvalue μ of (Q, G) bounds the smallest eigenvalue of δ²J
-    relative to the Legendre term from above (Rayleigh–Ritz on a subspace); with ``directions``
-    (default) equal to n·modes the directions are a random basis of the whole mode space, so
-    that bound is the exact value on that space. Returns ``mu_min``, the count of directions
-    with δ²J[η] < 0, and the sizes used."""
+    J(q) = ∫ ½ f(q)ᵀM⁻¹f(q) dt is evaluated from the inverse dynamics of q* + s η, q* the
+    solution's path, by 6-point Gauss quadrature on the solution's breakpoints subdivided into
+    at least ``intervals`` intervals (aligned, so that the kinks of a piecewise polynomial q̈*
+    fall between nodes). The directions are η(t) = b(t)² Σ_k c_k sin(kπt/T),
+    b(t) = 4 (t/T)(1 − t/T) (η and η̇ vanish at both ends), c random with |c_k| ~ 1/k, k ≤
+    ``modes`` (default: 4 per second of horizon, at least 8), then made orthonormal in the
+    Legendre metric ∫ η̈ᵀ M(q*) η̈ dt, so that errors of the differences are not amplified. The
+    second difference (J(q* + εη) − 2J(q*) + J(q* − εη)) / ε² is δ²J[η] + O(ε²); the O(ε²)
+    term is removed by Richardson extrapolation over ε and ε/2. By polarization over the
+    directions this gives the matrix Q of δ²J on their span in that orthonormal basis, whose
+    smallest eigenvalue μ bounds the smallest eigenvalue of δ²J relative to the Legendre term
+    from above (Rayleigh–Ritz on a subspace); with ``directions`` (default) equal to n·modes
+    the directions span the whole mode space, so that bound is the exact value on that space.
+    Returns ``mu_min``, the count of basis directions with δ²J[η] < 0, and the sizes used."""
     from .equations import optimality_conditions
     from .hermite import gauss_points
     T, problem = solution.T, solution.problem
     n = problem.n
     oc = optimality_conditions(problem.model)
-    t, w = gauss_points(np.linspace(0.0, T, points // 6 + 1), 6)
+    bp = np.unique(np.r_[0.0, np.clip(np.asarray(solution.breakpoints, float), 0.0, T), T])
+    sub = max(1, math.ceil(intervals / (bp.size - 1)))
+    fine = np.r_[(bp[:-1, None] + np.diff(bp)[:, None] * np.arange(sub) / sub).ravel(), T]
+    t, w = gauss_points(fine, 6)
     base = np.stack([solution.q(t), solution.dq(t), solution.ddq(t)])
     modes = modes or max(8, int(4 * T))
     directions = directions or n * modes
@@ -203,22 +209,28 @@ def brute_force(solution, directions: int | None = None, eps: float = 1e-3,
         u = oc.map_eval("inverse_dynamics", path[0], path[1], path[2])
         return float(np.sum(w * oc.map_eval("cost_integrand", path[0], u).ravel()))
 
-    etas = [direction() for _ in range(directions)]
+    etas = np.stack([direction() for _ in range(directions)])            # (dirs, 3, n, P)
+    M = oc.map_eval("mass_matrix", base[0]).reshape(n, t.size, n)        # M(q*(t)) (row, p, col)
+    acc = etas[:, 2]                                                      # (dirs, n, P)
+    G = np.einsum("drp,rpc,ecp,p->de", acc, M, acc, w)
+    L = np.linalg.cholesky(G)
+    etas = np.einsum("de,e...->d...", np.linalg.inv(L), etas)            # Legendre-orthonormal
     J0 = J(base)
+
+    def second_difference(e, h):
+        return (J(base + h * e) - 2 * J0 + J(base - h * e)) / (h * h)
+
     D = np.zeros((directions, directions))
     for i in range(directions):
         for j in range(i, directions):
             e = etas[i] + etas[j]
-            D[i, j] = D[j, i] = (J(base + eps * e) - 2 * J0 + J(base - eps * e)) / (eps * eps)
+            D[i, j] = D[j, i] = (4 * second_difference(e, eps / 2) -
+                                 second_difference(e, eps)) / 3
     # δ²J[η_i + η_j] = Q_ii + Q_jj + 2 Q_ij, and δ²J[2 η_i] = 4 Q_ii
     Q = np.diag(np.diag(D) / 4)
     for i in range(directions):
         for j in range(i + 1, directions):
             Q[i, j] = Q[j, i] = (D[i, j] - Q[i, i] - Q[j, j]) / 2
-    M = oc.map_eval("mass_matrix", base[0]).reshape(n, t.size, n)        # M(q*(t)) (row, p, col)
-    acc = np.stack([e[2] for e in etas])                                  # (dirs, n, P)
-    Macc = np.einsum("rpc,dcp->drp", M, acc)
-    G = np.einsum("drp,erp,p->de", acc, Macc, w)
-    mu = float(scipy.linalg.eigh(Q, G, eigvals_only=True)[0])
+    mu = float(np.linalg.eigvalsh(Q)[0])
     return {"mu_min": mu, "negative_directions": int(np.sum(np.diag(Q) < 0)),
             "directions": directions, "modes": modes}
