@@ -11,10 +11,11 @@ A converged PI more than :data:`SAME_EXTREMAL` away from the reference is anothe
 the problem (a local method from a cold start; ``results/references.csv`` lists the PIs its
 seeds found), not a discretization error: such a case is counted apart, and on the shipped
 problems there must be none. Indirect shooting is held to the targets where it converges
-(two_link up to about 4 s from its cubic start). The Hermite backends' Newton iteration does
-not converge from the paper's linearized start on two_link beyond about 3.5-5 s (README): there
-they start from a collocation solution, as the README recommends; every later level of a pi_tol
-solve starts from the previous level of the same backend.
+(two_link up to about 4 s from its cubic start). Every backend starts cold: the Hermite
+backends' default ``globalization = "auto"`` reaches every horizon here from the paper's
+linearized start (then a descent on the effort where Newton alone fails), with no other
+backend's solution; every later level of a pi_tol solve starts from the previous level of the
+same backend.
 
 The default run checks a subset; ``pytest -m slow`` runs every case, backend and tolerance.
 """
@@ -65,10 +66,8 @@ def problem_of(row):
 
 
 def start_for(backend, problem, row):
-    if backend in ("chfe", "qhfe") and row["problem"] == "two_link" and problem.T > 3.5:
-        seed = row["seed"].split()[-1]          # "collocation N=160 from straight"
-        return ot.solve(problem, backend="collocation", nodes=20 * math.ceil(problem.T),
-                        start=seed)
+    """Every backend starts cold, with its own default strategy (the Hermite backends'
+    ``globalization = "auto"`` reaches these horizons by itself: issue 12)."""
     return None
 
 

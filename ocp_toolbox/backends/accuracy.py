@@ -54,16 +54,22 @@ The indicator (``Solution.error_estimate``)
     Uniform refinement on a sequence of levels R_0 = max(first, ⌈per_second · T⌉) (the
     backend's ``pi_tol_start``), R_1 = 2 R_0, then R_k+1 = R_k (est_k / (σ pi_tol))^(1/p),
     σ = :data:`SAFETY`, kept within [1.5 R_k, 4 R_k]; each level starts from the previous
-    level's converged solution of the same backend (the first from ``start``). With the
+    level's converged solution of the same backend (the first from ``start``; from the second
+    level on, the globalizing backends run a single Newton iteration from it, see
+    :func:`_continuation_options`, and the returned level's ``minimality`` is its Jacobi test,
+    computed on first access). With the
     level ratio r_k = R_k / R_k-1 and Δ_k = J_k - J_k-1, level k ≥ 2 has the estimate
 
-        est_k = max(|Δ_k|, ρ_k |Δ_k-1|) / (r_k^p - 1) / |J_k|,
+        est_k = max(|Δ_k|, ρ_k |Δ_k-1|) / (r_k^q - 1) / |J_k|,
 
-    ρ_k the ratio Δ_k / Δ_k-1 that the order predicts: the second term guards against two
-    levels whose errors cancel by chance, the first against convergence slower than the order.
+    ρ_k the ratio Δ_k / Δ_k-1 that order q predicts: the second term guards against two
+    levels whose errors cancel by chance. q is the order p, or the lower order that the three
+    levels show when Δ_k / Δ_k-1 is above ρ_k at order p (:func:`observed_order`): Richardson
+    at an order the levels have not reached yet would underestimate the error.
     The first level k ≥ 2 with est_k ≤ pi_tol is returned, with ``pi_error_estimate = est_k``.
     A level that does not converge is left out and the next one doubles R (two failures in a
-    row end the solve with the last failure). When the next level would exceed ``max_nodes``
+    row end the solve with the last failure; three before any level has converged, since a cold
+    start's globalization can need a finer mesh than the first level's). When the next level would exceed ``max_nodes``
     (default: the backend's ``max_resolution``) or the size guards (:mod:`ocp_toolbox.guards`),
     the solve ends in status 1 with the estimate reached. ``info["pi_tol"]`` and the message
     record the levels; ``solve_time_s`` and ``build_time_s`` are the totals over the levels.
@@ -83,6 +89,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from scipy.optimize import brentq
 
 from ..errors import InputError
 from ..problem import Problem
@@ -97,6 +104,8 @@ PI_TOL_MIN, PI_TOL_MAX = 1e-12, 1e-1
 SAFETY = 0.5
 #: bounds of the ratio of two levels
 MIN_RATIO, MAX_RATIO = 1.5, 4.0
+#: the lowest order an estimate assumes (:func:`observed_order`)
+MIN_ORDER = 1.0
 #: parts of every mesh interval in the quadrature of a level's PI (:func:`quadrature_pi`)
 LEVEL_SUBINTERVALS = 4
 #: the 6-point Gauss-Legendre rule on [0, 1]: nodes, weights
@@ -301,13 +310,35 @@ class _Level:
 
 
 def level_estimate(levels: list[_Level], p: int) -> tuple[float, float]:
-    """(est_k, the factor 1 / (r_k^p - 1)) of the last of three or more converged levels."""
+    """(est_k, the factor 1 / (r_k^q - 1)) of the last of three or more converged levels, q the
+    order of the estimate (:func:`observed_order`)."""
     a, b, c = levels[-3:]
     Ra, Rb, Rc = (float(x.resolution) for x in (a, b, c))
     d_prev, d_last = b.pi - a.pi, c.pi - b.pi
-    rho = (Rb ** -p - Rc ** -p) / (Ra ** -p - Rb ** -p)      # Δ_k / Δ_k-1 at order p
-    factor = 1.0 / ((Rc / Rb) ** p - 1.0)
+    q = observed_order(Ra, Rb, Rc, d_prev, d_last, p)
+    rho = _ratio(Ra, Rb, Rc, q)                               # Δ_k / Δ_k-1 at order q
+    factor = 1.0 / ((Rc / Rb) ** q - 1.0)
     return max(abs(d_last), rho * abs(d_prev)) * factor / abs(c.pi), factor
+
+
+def _ratio(Ra: float, Rb: float, Rc: float, q: float) -> float:
+    return (Rb ** -q - Rc ** -q) / (Ra ** -q - Rb ** -q)
+
+
+def observed_order(Ra: float, Rb: float, Rc: float, d_prev: float, d_last: float,
+                   p: int) -> float:
+    """The order of the estimate: p, or the order q < p that three levels show when their
+    differences shrink more slowly than order p predicts (Δ_k / Δ_k-1 = ρ(q), same sign;
+    bounded below by :data:`MIN_ORDER`). Before the asymptotic regime the PI can converge
+    more slowly than the method's order (indirect shooting on two_link at T = 7.6 s: RK4
+    levels 152, 304, 496 with errors in the ratios 9.2 and 6.1, order 3.2 and 3.7), and
+    Richardson at order p then underestimates the error (0.84 of it there)."""
+    if d_prev == 0.0 or d_last / d_prev <= _ratio(Ra, Rb, Rc, p):
+        return float(p)                        # as fast as order p, or oscillating: order p
+    observed = d_last / d_prev
+    if observed >= _ratio(Ra, Rb, Rc, MIN_ORDER):
+        return MIN_ORDER
+    return float(brentq(lambda q: _ratio(Ra, Rb, Rc, q) - observed, MIN_ORDER, float(p)))
 
 
 def two_level_estimate(levels: list[_Level], p: int) -> float:
@@ -338,12 +369,15 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     levels: list[_Level] = []
     good: list[_Level] = []
     R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
+    continued = _continuation_options(opts)
     while True:
         if R > limit:
             stop = f"the next level, {key} = {R}, exceeds max_nodes = {limit}"
             break
         try:
-            sol = solve_at(cls, problem, nodes, opts, R, prev, callback)
+            sol = solve_at(cls, problem, nodes, continued if good else opts, R, prev, callback)
+            if good and continued is not opts and not sol.converged:
+                sol = solve_at(cls, problem, nodes, opts, R, prev, callback)   # the full chain
         except InputError as exc:      # the size guards
             if not levels:
                 raise
@@ -355,7 +389,7 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
             level.pi = quadrature_pi(sol)
         if not sol.converged or not level.pi or not math.isfinite(level.pi):
             failures += 1
-            if failures == 2:
+            if failures == (2 if good else 3):
                 break
             R = 2 * R
             continue
@@ -369,6 +403,19 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
             level.estimate = two_level_estimate(good, p)
         R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
     return _finish(levels, good, p, pi_tol, limit, key, None, stop)
+
+
+def _continuation_options(opts: Mapping) -> Mapping:
+    """The options of a level that starts from the previous level's converged solution: a
+    single Newton iteration (``globalization = "none"``) where the backend globalizes. That start
+    lies in the basin of the extremal the first level found (certified there, or reported as no
+    minimum), so the chain of :mod:`~ocp_toolbox.backends.globalization` would stop at its first
+    step anyway, after a Jacobi test that only the returned level needs; the returned level's
+    ``minimality`` is the full test, computed on first access. A level that fails this way is
+    solved again with ``opts``."""
+    if opts.get("globalization") == "auto":
+        return {**opts, "globalization": "none"}
+    return opts
 
 
 def _finish(levels, good, p, pi_tol, limit, key, factor, stop) -> Solution:
