@@ -208,6 +208,25 @@ class HermiteInterpolant:
         return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
                                r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
 
+    def reference_values(self, other: "HermiteInterpolant", t_ref) -> tuple | None:
+        """(q, u) at t = T t_ref (each (n, len(t_ref))), no derivatives, through the ν = 0
+        operator of the mesh of [0, 1], under the conditions of :meth:`reference_jet`
+        (else None): what the PI alone needs."""
+        N = self.uniform_elements()
+        if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
+                or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
+                or other.t_nodes[-1] != self.t_nodes[-1]):
+            return None
+        T = float(self.t_nodes[-1])
+        t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))
+        n, nf = self.nodal.shape[1], fields(self.degree)
+        key = (self.degree, "reference", N, _digest_of_times(t_ref), 0)
+        W = _OPERATORS.get(key, lambda: _evaluation_operator(self.degree, reference_nodes(N),
+                                                             t_ref, 0))
+        scale = np.tile(T ** np.arange(nf), N + 1)[:, None]
+        r = (W @ (np.hstack([self._flat_nodal(), other._flat_nodal()]) * scale)).T
+        return r[:n], r[n:]
+
     def _nodes_digest(self) -> str:
         d = self.__dict__.get("_tn_digest")
         if d is None:

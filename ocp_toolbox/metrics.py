@@ -82,6 +82,29 @@ def evaluate(solution, known: dict | None = None) -> dict:
     return out
 
 
+def pi_only(solution) -> float | None:
+    """The PI (6) alone, on the grid and with the integrand of :func:`evaluate` (equal to its
+    value to rounding: a few 1e-16 relative), from q and u without their derivatives or the residuals: the cheap path of a
+    Hermite solution on a uniform mesh that is read for its PI only. None where that path does
+    not apply (the caller computes every measure then)."""
+    problem = solution.problem
+    q = solution.q_traj
+    if problem.is_ivp or not hasattr(q, "reference_values") or q.t_nodes[-1] != problem.T:
+        return None
+    N = q.uniform_elements()
+    if N is None:
+        return None
+    t_ref, w_ref = _GRIDS.get(("unit", N), lambda: _grid(reference_nodes(N), 1.0))
+    values = q.reference_values(solution.u_traj, t_ref)
+    if values is None:
+        return None
+    with np.errstate(all="ignore"):
+        if not (np.all(np.isfinite(values[0])) and np.all(np.isfinite(values[1]))):
+            return float("nan")
+        gamma = optimality_conditions(problem.model).map_eval("cost_integrand", *values)
+        return float((gamma @ (problem.T * w_ref))[0])
+
+
 def _jet_on_grid(solution, T: float):
     """The quadrature grid and the solution's jet on it. A Hermite solution on a uniform mesh
     is evaluated on the grid of the mesh of [0, 1], scaled to T (cached per N, so that a sweep

@@ -52,8 +52,10 @@ MINIMALITY = ("local-minimum", "not-a-minimum", "unknown")
 class LazyMetrics(Mapping):
     """The measures of :mod:`ocp_toolbox.metrics`, computed on first access, once.
 
-    ``boundary_error`` is computed alone (two evaluations of the trajectory); any other key
-    computes them all. Thread-safe; values given at construction are kept as they are."""
+    ``boundary_error`` is computed alone (two evaluations of the trajectory), and so is ``pi``
+    on a uniform Hermite mesh (:func:`ocp_toolbox.metrics.pi_only`: q and u only, no residuals);
+    any other key computes them all, keeping what was computed already. Thread-safe; values
+    given at construction are kept as they are."""
 
     def __init__(self, solution: "Solution", values: Mapping | None = None):
         self._solution = solution
@@ -80,6 +82,15 @@ class LazyMetrics(Mapping):
                 if key not in self._values:
                     self._values[key] = boundary_error(self._solution)
             return self._values[key]
+        if key == "pi" and not self._complete:
+            from .metrics import pi_only
+            with self._lock:
+                if key not in self._values:
+                    value = pi_only(self._solution)
+                    if value is not None:
+                        self._values[key] = value
+            if key in self._values:
+                return self._values[key]
         return self._all()[key]
 
     def __iter__(self):

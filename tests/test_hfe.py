@@ -136,3 +136,24 @@ def test_quintic_closure_end(two_link):
     end = ot.solve(two_link, backend="qhfe", nodes=40, quintic_closure="end")
     assert end.converged
     assert abs(end.pi - start.pi) < 1e-7 * start.pi
+
+
+@pytest.mark.parametrize("backend,nodes", [("chfe", 25), ("qhfe", 9)])
+def test_reading_the_pi_alone_computes_only_the_pi(two_link, backend, nodes):
+    """``Solution.pi`` of a uniform Hermite solution takes the PI-only path (q and u on the
+    metrics' grid, no residuals): the full set is not computed, the value equals the full
+    evaluation's to rounding (the same grid and integrand), and it is kept when the full set is
+    computed later, so a solution never reports two PIs."""
+    from ocp_toolbox import metrics
+    sol = ot.solve(two_link.with_horizon(1.7), backend=backend, nodes=nodes)
+    pi = sol.pi
+    assert not sol.metrics.computed
+    full = metrics.evaluate(sol)["pi"]
+    assert abs(pi - full) <= 4 * np.finfo(float).eps * abs(full)
+    assert sol.metrics["f_m"] > 0 and sol.metrics.computed
+    assert sol.metrics["pi"] == pi and sol.to_dict()["pi"] == pi
+
+
+def test_pi_of_a_free_motion_is_none(pendulum):
+    sol = ot.solve(pendulum, backend="chfe", nodes=20)
+    assert sol.converged and sol.pi is None and sol.metrics["f_c"] is None
