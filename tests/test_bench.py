@@ -122,3 +122,17 @@ def test_head_to_head_times_the_fastest_settings_in_alternation(sweep):
     assert ratio == ratios(hh)["collocation"]
     assert t[f"chfe_vs_rockit_{tag}"]["measured"] is None
     assert t[f"chfe_vs_rockit_{tag}"]["met"] is None
+
+
+def test_the_fastest_setting_is_not_picked_by_timing_noise():
+    """Rows within TIMING_NOISE of the least time are not told apart: the fewest nodes wins;
+    a row clearly faster wins whatever its nodes; rows missing the accuracy never count."""
+    from ocp_toolbox.bench.precision import TIMING_NOISE, fastest
+    row = {"problem": "two_link", "T": 1.0, "method": "chfe"}
+    wp = [dict(row, nodes=25, pi_rel_error=5e-7, wall_s=1.83e-3),
+          dict(row, nodes=40, pi_rel_error=8e-8, wall_s=1.53e-3),
+          dict(row, nodes=20, pi_rel_error=1.3e-6, wall_s=1.0e-3)]
+    assert fastest(wp, "chfe")["nodes"] == 25
+    wp[1]["wall_s"] = 1.83e-3 / (1.0 + TIMING_NOISE) * 0.99      # clearly faster now
+    assert fastest(wp, "chfe")["nodes"] == 40
+    assert fastest(wp, "chfe", tol=1e-8) is None and fastest(wp, "qhfe") is None

@@ -59,12 +59,24 @@ def ladders(quick: bool, repeats: int, log=print, methods=METHODS) -> list[dict]
     return rows
 
 
+#: ladder timings within this fraction of the fastest are not told apart: the block timings of
+#: neighbouring rungs come out in reverse order (7d1f320: CHFE N = 25 and 40 at 1.83 and
+#: 1.53 ms, N = 40 the slower one in alternation)
+TIMING_NOISE = 0.25
+
+
 def fastest(wp: list[dict], label: str, problem_name: str = "two_link", T: float = 1.0,
             tol: float = 1e-6) -> dict | None:
-    """The ladder row of ``label`` that reaches a PI error <= ``tol`` in the least wall time."""
+    """The ladder row of ``label`` that reaches a PI error <= ``tol`` in the least wall time:
+    of the rows within :data:`TIMING_NOISE` of the least, the one with the fewest nodes (then
+    the least time), so that noise does not pick a finer setting that costs more."""
     ok = [r for r in wp if r["method"] == label and r["problem"] == problem_name
           and r["T"] == T and r.get("pi_rel_error") is not None and r["pi_rel_error"] <= tol]
-    return min(ok, key=lambda r: r["wall_s"]) if ok else None
+    if not ok:
+        return None
+    least = min(r["wall_s"] for r in ok)
+    near = [r for r in ok if r["wall_s"] <= (1.0 + TIMING_NOISE) * least]
+    return min(near, key=lambda r: (r["nodes"], r["wall_s"]))
 
 
 def speedups(wp: list[dict], tols=(1e-6, 1e-8, 1e-10)) -> dict:
