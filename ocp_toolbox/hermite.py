@@ -191,10 +191,8 @@ class HermiteInterpolant:
         of [0, 1] (cached per N and t_ref, so that a sweep in T builds it once): the k-th
         nodal derivative is scaled by T^k and the ν-th derivative of the result by T^-ν.
         None unless both interpolants are uniform on the same nodes."""
-        N = self.uniform_elements()
-        if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
-                or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
-                or other.t_nodes[-1] != self.t_nodes[-1]):
+        N = self._shared_uniform_mesh(other)
+        if N is None:
             return None
         T = float(self.t_nodes[-1])
         t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))
@@ -208,14 +206,22 @@ class HermiteInterpolant:
         return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
                                r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
 
-    def reference_values(self, other: "HermiteInterpolant", t_ref) -> tuple | None:
-        """(q, u) at t = T t_ref (each (n, len(t_ref))), no derivatives, through the ν = 0
-        operator of the mesh of [0, 1], under the conditions of :meth:`reference_jet`
-        (else None): what the PI alone needs."""
+    def _shared_uniform_mesh(self, other) -> int | None:
+        """N when ``self`` and ``other`` are Hermite interpolants of one degree and shape on
+        the same uniform mesh of N elements, else None."""
         N = self.uniform_elements()
         if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
                 or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
                 or other.t_nodes[-1] != self.t_nodes[-1]):
+            return None
+        return N
+
+    def reference_values(self, other: "HermiteInterpolant", t_ref) -> tuple | None:
+        """(q, u) at t = T t_ref (each (n, len(t_ref))), no derivatives, through the ν = 0
+        operator of the mesh of [0, 1], under the conditions of :meth:`reference_jet`
+        (else None): what the PI alone needs."""
+        N = self._shared_uniform_mesh(other)
+        if N is None:
             return None
         T = float(self.t_nodes[-1])
         t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))
