@@ -84,9 +84,9 @@ def evaluate(solution, known: dict | None = None) -> dict:
 
 def pi_only(solution) -> float | None:
     """The PI (6) alone, on the grid and with the integrand of :func:`evaluate` (equal to its
-    value to rounding: a few 1e-16 relative), from q and u without their derivatives or the residuals: the cheap path of a
-    Hermite solution on a uniform mesh that is read for its PI only. None where that path does
-    not apply (the caller computes every measure then)."""
+    value to rounding: a few 1e-16 relative), from q and u without their derivatives or the
+    residuals: the cheap path of a Hermite solution on a uniform mesh that is read for its PI
+    only. None where that path does not apply (the caller computes every measure then)."""
     problem = solution.problem
     q = solution.q_traj
     if problem.is_ivp or not hasattr(q, "reference_values") or q.t_nodes[-1] != problem.T:

@@ -69,8 +69,9 @@ The indicator (``Solution.error_estimate``)
     The first level k ≥ 2 with est_k ≤ pi_tol is returned, with ``pi_error_estimate = est_k``.
     A level that does not converge is left out and the next one doubles R (two failures in a
     row end the solve with the last failure; three before any level has converged, since a cold
-    start's globalization can need a finer mesh than the first level's). When the next level would exceed ``max_nodes``
-    (default: the backend's ``max_resolution``) or the size guards (:mod:`ocp_toolbox.guards`),
+    start's globalization can need a finer mesh than the first level's). When the next level
+    would exceed ``max_nodes`` (default: the backend's ``max_resolution``) or the size guards
+    (:mod:`ocp_toolbox.guards`),
     the solve ends in status 1 with the estimate reached. ``info["pi_tol"]`` and the message
     record the levels; ``solve_time_s`` and ``build_time_s`` are the totals over the levels.
 
