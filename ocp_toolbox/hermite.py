@@ -191,47 +191,43 @@ class HermiteInterpolant:
         of [0, 1] (cached per N and t_ref, so that a sweep in T builds it once): the k-th
         nodal derivative is scaled by T^k and the ν-th derivative of the result by T^-ν.
         None unless both interpolants are uniform on the same nodes."""
-        N = self._shared_uniform_mesh(other)
-        if N is None:
+        r = self._on_reference_mesh(other, t_ref, derivatives=True)
+        if r is None:
             return None
-        T = float(self.t_nodes[-1])
-        t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))
-        n, P, nf = self.nodal.shape[1], t_ref.size, fields(self.degree)
-        key = (self.degree, "reference", N, _digest_of_times(t_ref), "jet")
-        W = _OPERATORS.get(key, lambda: _stacked_operator(self.degree, reference_nodes(N),
-                                                          t_ref))
-        scale = np.tile(T ** np.arange(nf), N + 1)[:, None]
-        r = (W @ (np.hstack([self._flat_nodal(), other._flat_nodal()]) * scale))
+        n, P, T = self.nodal.shape[1], r.shape[0] // 3, float(self.t_nodes[-1])
         r = r.reshape(3, P, 2 * n) * (T ** -np.arange(3.0))[:, None, None]
         return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
                                r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
-
-    def _shared_uniform_mesh(self, other) -> int | None:
-        """N when ``self`` and ``other`` are Hermite interpolants of one degree and shape on
-        the same uniform mesh of N elements, else None."""
-        N = self.uniform_elements()
-        if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
-                or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
-                or other.t_nodes[-1] != self.t_nodes[-1]):
-            return None
-        return N
 
     def reference_values(self, other: "HermiteInterpolant", t_ref) -> tuple | None:
         """(q, u) at t = T t_ref (each (n, len(t_ref))), no derivatives, through the ν = 0
         operator of the mesh of [0, 1], under the conditions of :meth:`reference_jet`
         (else None): what the PI alone needs."""
-        N = self._shared_uniform_mesh(other)
-        if N is None:
+        r = self._on_reference_mesh(other, t_ref, derivatives=False)
+        if r is None:
+            return None
+        n = self.nodal.shape[1]
+        return r[:, :n].T, r[:, n:].T
+
+    def _on_reference_mesh(self, other, t_ref, derivatives: bool) -> np.ndarray | None:
+        """[q | u] and, with ``derivatives``, their first two derivatives in the reference time
+        s = t / T (rows ν-major: (3 P or P, 2n)) at s = t_ref, from the nodal derivatives scaled
+        by T^k; None unless ``self`` and ``other`` share one uniform mesh."""
+        N = self.uniform_elements()
+        if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
+                or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
+                or other.t_nodes[-1] != self.t_nodes[-1]):
             return None
         T = float(self.t_nodes[-1])
         t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))
-        n, nf = self.nodal.shape[1], fields(self.degree)
-        key = (self.degree, "reference", N, _digest_of_times(t_ref), 0)
-        W = _OPERATORS.get(key, lambda: _evaluation_operator(self.degree, reference_nodes(N),
-                                                             t_ref, 0))
-        scale = np.tile(T ** np.arange(nf), N + 1)[:, None]
-        r = (W @ (np.hstack([self._flat_nodal(), other._flat_nodal()]) * scale)).T
-        return r[:n], r[n:]
+        tn = reference_nodes(N)
+        key = (self.degree, "reference", N, _digest_of_times(t_ref),
+               "jet" if derivatives else 0)
+        W = _OPERATORS.get(key, (lambda: _stacked_operator(self.degree, tn, t_ref))
+                           if derivatives else
+                           (lambda: _evaluation_operator(self.degree, tn, t_ref, 0)))
+        scale = np.tile(T ** np.arange(fields(self.degree)), N + 1)[:, None]
+        return W @ (np.hstack([self._flat_nodal(), other._flat_nodal()]) * scale)
 
     def _nodes_digest(self) -> str:
         d = self.__dict__.get("_tn_digest")

@@ -41,6 +41,12 @@ def quadrature_grid(breakpoints, T: float) -> tuple[np.ndarray, np.ndarray]:
     return _GRIDS.get(digest(bp, float(T)), lambda: _grid(bp, float(T)))
 
 
+def _unit_grid(N: int):
+    """The quadrature grid of the uniform mesh of N elements on [0, 1] (scaled to T by the
+    callers, so that a sweep in T reuses it)."""
+    return _GRIDS.get(("unit", N), lambda: _grid(reference_nodes(N), 1.0))
+
+
 def _grid(bp, T):
     bp = np.unique(np.clip(bp, 0.0, T))
     if bp[0] > 0:
@@ -94,7 +100,7 @@ def pi_only(solution) -> float | None:
     N = q.uniform_elements()
     if N is None:
         return None
-    t_ref, w_ref = _GRIDS.get(("unit", N), lambda: _grid(reference_nodes(N), 1.0))
+    t_ref, w_ref = _unit_grid(N)
     values = q.reference_values(solution.u_traj, t_ref)
     if values is None:
         return None
@@ -112,7 +118,7 @@ def _jet_on_grid(solution, T: float):
     q = solution.q_traj
     N = q.uniform_elements() if hasattr(q, "uniform_elements") else None
     if N is not None and q.t_nodes[-1] == T:
-        t_ref, w_ref = _GRIDS.get(("unit", N), lambda: _grid(reference_nodes(N), 1.0))
+        t_ref, w_ref = _unit_grid(N)
         z = q.reference_jet(solution.u_traj, t_ref)
         if z is not None:
             return T * t_ref, T * w_ref, z

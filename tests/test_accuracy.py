@@ -65,18 +65,11 @@ def problem_of(row):
     return dataclasses.replace(p, solver=SolverSettings())
 
 
-def start_for(backend, problem, row):
-    """Every backend starts cold, with its own default strategy (the Hermite backends'
-    ``globalization = "auto"`` reaches these horizons by itself: issue 12)."""
-    return None
-
-
 def outcome(case, backend, pi_tol):
     """("met" | "other extremal" | "not converged", solution, true relative error)."""
     row = REFS[case]
     problem = problem_of(row)
-    sol = ot.solve(problem, backend=backend, pi_tol=pi_tol,
-                   start=start_for(backend, problem, row))
+    sol = ot.solve(problem, backend=backend, pi_tol=pi_tol)
     if not sol.converged:
         return "not converged", sol, None
     err = abs(sol.pi - float(row["pi"])) / float(row["pi"])
@@ -175,8 +168,7 @@ def test_fixed_estimate_on_every_reference_case(backend):
     for case, row in REFS.items():
         problem = problem_of(row)
         R = max(4, math.ceil(per_second * problem.T))
-        sol = ot.solve(problem, backend=backend, start=start_for(backend, problem, row),
-                       **{key: R})
+        sol = ot.solve(problem, backend=backend, **{key: R})
         if not sol.converged:
             continue
         err = abs(sol.pi / float(row["pi"]) - 1)
@@ -305,3 +297,32 @@ def test_bench_functions():
     rows = tolerance.work_precision(p, ["chfe"], [1e-6, 1e-8], ref, repeats=1)
     assert [r["pi_tol"] for r in rows] == [1e-6, 1e-8]
     assert all(r["converged"] and r["achieved"] <= r["pi_tol"] for r in rows)
+
+
+def test_the_estimate_takes_the_order_the_levels_show():
+    """observed_order on the levels of indirect shooting at two_link-random3 (T = 7.59 s, RK4
+    steps 152, 304, 496; their PIs and the reference from a run of this suite): the errors
+    shrink at orders 3.2 and 3.7, not 4, and Richardson at order 4 gives 0.84 of the last
+    level's error, below it; at the order the differences show (3.1) the estimate is above
+    it. Levels converging at order 4 or faster, or oscillating, keep p."""
+    from ocp_toolbox.backends.accuracy import _Level, level_estimate, observed_order
+    R = (152.0, 304.0, 496.0)
+    J = (2.093125419290562, 2.0930143318740795, 2.093002945302945)
+    ref = float(REFS["two_link-random3"]["pi"])
+    err = [j - ref for j in J]
+    assert math.log2(err[0] / err[1]) == pytest.approx(3.19, abs=0.01)
+    assert math.log(err[1] / err[2]) / math.log(R[2] / R[1]) == pytest.approx(3.69, abs=0.01)
+    q = observed_order(*R, J[1] - J[0], J[2] - J[1], 4)
+    assert q == pytest.approx(3.11, abs=0.01)
+    levels = [_Level(int(r), None, pi=j) for r, j in zip(R, J)]
+    est, _ = level_estimate(levels, 4)
+    true = err[2] / ref
+    assert est / true == pytest.approx(1.42, abs=0.01)
+    # at order 4 (the former estimate): below the true error
+    rho = (R[1] ** -4 - R[2] ** -4) / (R[0] ** -4 - R[1] ** -4)
+    at_p = max(abs(J[2] - J[1]), rho * abs(J[1] - J[0])) / ((R[2] / R[1]) ** 4 - 1) / J[2]
+    assert at_p / true == pytest.approx(0.84, abs=0.01)
+    # exact order-4 differences, and oscillating ones, keep p
+    d = [r ** -4 for r in R]
+    assert observed_order(*R, d[1] - d[0], d[2] - d[1], 4) == 4.0
+    assert observed_order(*R, 1e-4, -1e-5, 4) == 4.0

@@ -331,9 +331,10 @@ def observed_order(Ra: float, Rb: float, Rc: float, d_prev: float, d_last: float
     """The order of the estimate: p, or the order q < p that three levels show when their
     differences shrink more slowly than order p predicts (Δ_k / Δ_k-1 = ρ(q), same sign;
     bounded below by :data:`MIN_ORDER`). Before the asymptotic regime the PI can converge
-    more slowly than the method's order (indirect shooting on two_link at T = 7.6 s: RK4
-    levels 152, 304, 496 with errors in the ratios 9.2 and 6.1, order 3.2 and 3.7), and
-    Richardson at order p then underestimates the error (0.84 of it there)."""
+    more slowly than the method's order (indirect shooting on two_link-random3, T = 7.59 s:
+    RK4 levels 152, 304, 496 with errors in the ratios 9.2 and 6.1, orders 3.2 and 3.7; the
+    differences give q = 3.1), and Richardson at order p then underestimates the error (0.84
+    of it there, 1.42 at q; ``tests/test_accuracy.py`` checks these numbers)."""
     if d_prev == 0.0 or d_last / d_prev <= _ratio(Ra, Rb, Rc, p):
         return float(p)                        # as fast as order p, or oscillating: order p
     observed = d_last / d_prev

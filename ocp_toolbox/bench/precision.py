@@ -60,8 +60,8 @@ def ladders(quick: bool, repeats: int, log=print, methods=METHODS) -> list[dict]
 
 
 #: ladder timings within this fraction of the fastest are not told apart: the block timings of
-#: neighbouring rungs come out in reverse order (7d1f320: CHFE N = 25 and 40 at 1.83 and
-#: 1.53 ms, N = 40 the slower one in alternation)
+#: neighbouring rungs can come out in reverse order (the bench at 7d1f320 timed CHFE N = 40
+#: below N = 25 on its ladder, and N = 40 was the slower one in alternation)
 TIMING_NOISE = 0.25
 
 
