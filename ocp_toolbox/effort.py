@@ -136,17 +136,18 @@ _THREAD_BUFFERS = threading.local()
 
 
 def _mesh(st: EffortStructure, h: float):
-    """The h-dependent, read-only data of a mesh: the scaled basis (also as one matrix
+    """The h-dependent, read-only data of a mesh: the scaled basis (also transposed, and as one matrix
     (d, ng 3n), z at all Gauss points of an element at once), the weights and the scaling of
     the unknowns x̃ = X h^k."""
     scale = h ** -st.nu.astype(float)                                            # z = h^-ν z̃
     basis = st.basis * scale[None, :, None]                                      # (g, 3n, d)
+    basis_t = np.ascontiguousarray(basis.transpose(0, 2, 1))                     # (g, d, 3n)
     flat = np.ascontiguousarray(basis.transpose(2, 0, 1).reshape(st.d, -1))
     w = st.weights * h
     xscale = np.tile(np.repeat(h ** np.arange(st.nf, dtype=float), st.n), st.N + 1)
-    for a in (basis, flat, w, xscale):
+    for a in (basis, basis_t, flat, w, xscale):
         a.setflags(write=False)
-    return basis, flat, w, xscale
+    return basis, basis_t, flat, w, xscale
 
 
 class Effort:
@@ -166,7 +167,7 @@ class Effort:
         self.st = st = effort_structure(problem.model, N, degree)
         self.T = T = problem.T
         self.h = h = T / N
-        self.basis, self._basis_flat, self.w, self.xscale = _MESHES.get(
+        self.basis, self._basis_t, self._basis_flat, self.w, self.xscale = _MESHES.get(
             (problem.model.key, N, degree, h), lambda: _mesh(st, h))
         self.oc = optimality_conditions(problem.model)
 
@@ -225,13 +226,17 @@ class Effort:
     def derivatives(self, x: np.ndarray):
         """(J_h, gradient on the free unknowns, Hessian in lower band storage (kd + 1, n_free))."""
         st = self.st
-        z = self.jets(x)
-        L, g, H = self._call("effort_derivatives")(z.reshape(-1, 3 * st.n).T)
+        L, g, H = self._call("effort_derivatives").views(self.jets(x).reshape(-1, 3 * st.n).T)
         J = float(np.sum(L.reshape(st.N, st.ng) * self.w))
-        nz = 3 * st.n
-        g = (g.T.reshape(st.N, st.ng, nz) * self.w[None, :, None])
-        H = H.reshape(nz, st.N, st.ng, nz).transpose(1, 2, 0, 3) * self.w[None, :, None, None]
+        g = g.reshape(st.N, st.ng, 3 * st.n) * self.w[None, :, None]
         return J, self._assemble_gradient(g), self._assemble_hessian(H)
+
+    def hessian(self, x: np.ndarray) -> np.ndarray:
+        """The Hessian of J_h alone, in lower band storage (what the second-variation test
+        needs)."""
+        st = self.st
+        H = self._call("effort_derivatives").views(self.jets(x).reshape(-1, 3 * st.n).T)[2]
+        return self._assemble_hessian(H)
 
     def _assemble_gradient(self, g: np.ndarray) -> np.ndarray:
         st = self.st
@@ -239,16 +244,13 @@ class Effort:
         return st.grad_op @ ge.ravel()
 
     def _assemble_hessian(self, H: np.ndarray) -> np.ndarray:
-        """Σ_g Bᵀ H B per element, into band storage; ``H`` (N, ng, 3n, 3n), weights included.
-        Two matrix products per Gauss point over all elements at once."""
+        """Σ_g w_g B_gᵀ H_eg B_g per element, into band storage, from the point Hessians as the
+        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): two batched matrix
+        products over all elements and points at once."""
         st = self.st
-        nz, d = 3 * st.n, st.d
-        He = np.zeros((d, st.N, d))
-        for g in range(st.ng):
-            B = self.basis[g]                                                     # (z, d)
-            HB = (H[:, g].reshape(st.N * nz, nz) @ B).reshape(st.N, nz, d)        # H_eg B_g
-            He += (B.T @ HB.transpose(1, 0, 2).reshape(nz, st.N * d)).reshape(d, st.N, d)
-        He = He.transpose(1, 0, 2)
+        nz = 3 * st.n
+        Hw = H.reshape(st.N, st.ng, nz, nz) * self.w[None, :, None, None]
+        He = np.matmul(self._basis_t, np.matmul(Hw, self.basis)).sum(axis=1)     # (N, d, d)
         return (st.hess_op @ He.ravel()).reshape(st.kd + 1, st.n_free, order="F")
 
     def legendre(self, x: np.ndarray) -> np.ndarray:
@@ -256,7 +258,5 @@ class Effort:
         (Legendre) term of the second variation, a metric in which to measure its eigenvalues."""
         st = self.st
         z = self.jets(x)
-        G = self._call("effort_legendre")(z.reshape(-1, 3 * st.n).T)[0]
-        nz = 3 * st.n
-        G = G.reshape(nz, st.N, st.ng, nz).transpose(1, 2, 0, 3) * self.w[None, :, None, None]
+        G = self._call("effort_legendre").views(z.reshape(-1, 3 * st.n).T)[0]
         return self._assemble_hessian(G)

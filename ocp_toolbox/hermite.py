@@ -150,7 +150,7 @@ class HermiteInterpolant:
         ask for ν = 0, 1, 2 on the same quadrature grid after every solve of a sweep)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         n = self.nodal.shape[1]
-        flat = self._flat_nodal()                                          # ((N+1) nf, n)
+        flat = self.flat_nodal()                                          # ((N+1) nf, n)
         out = np.empty((len(nus), n, t.size))
         key = (self.degree, self._nodes_digest(), _digest_of_times(t))
         for j, nu in enumerate(nus):
@@ -173,7 +173,7 @@ class HermiteInterpolant:
         n, P = self.nodal.shape[1], t.size
         key = (self.degree, self._nodes_digest(), _digest_of_times(t), "jet")
         W = _OPERATORS.get(key, lambda: _stacked_operator(self.degree, self.t_nodes, t))
-        r = (W @ np.hstack([self._flat_nodal(), other._flat_nodal()])).reshape(3, P, 2 * n)
+        r = (W @ np.hstack([self.flat_nodal(), other.flat_nodal()])).reshape(3, P, 2 * n)
         return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
                                r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
 
@@ -191,7 +191,7 @@ class HermiteInterpolant:
         of [0, 1] (cached per N and t_ref, so that a sweep in T builds it once): the k-th
         nodal derivative is scaled by T^k and the ν-th derivative of the result by T^-ν.
         None unless both interpolants are uniform on the same nodes."""
-        r = self._on_reference_mesh(other, t_ref, derivatives=True)
+        r = self._on_reference_mesh(other, t_ref)
         if r is None:
             return None
         n, P, T = self.nodal.shape[1], r.shape[0] // 3, float(self.t_nodes[-1])
@@ -199,20 +199,10 @@ class HermiteInterpolant:
         return np.concatenate([r[:, :, :n].transpose(0, 2, 1).reshape(3 * n, P),
                                r[:, :, n:].transpose(0, 2, 1).reshape(3 * n, P)])
 
-    def reference_values(self, other: "HermiteInterpolant", t_ref) -> tuple | None:
-        """(q, u) at t = T t_ref (each (n, len(t_ref))), no derivatives, through the ν = 0
-        operator of the mesh of [0, 1], under the conditions of :meth:`reference_jet`
-        (else None): what the PI alone needs."""
-        r = self._on_reference_mesh(other, t_ref, derivatives=False)
-        if r is None:
-            return None
-        n = self.nodal.shape[1]
-        return r[:, :n].T, r[:, n:].T
-
-    def _on_reference_mesh(self, other, t_ref, derivatives: bool) -> np.ndarray | None:
-        """[q | u] and, with ``derivatives``, their first two derivatives in the reference time
-        s = t / T (rows ν-major: (3 P or P, 2n)) at s = t_ref, from the nodal derivatives scaled
-        by T^k; None unless ``self`` and ``other`` share one uniform mesh."""
+    def _on_reference_mesh(self, other, t_ref) -> np.ndarray | None:
+        """[q | u] and their first two derivatives in the reference time s = t / T (rows
+        ν-major: (3 P, 2n)) at s = t_ref, from the nodal derivatives scaled by T^k; None unless
+        ``self`` and ``other`` share one uniform mesh."""
         N = self.uniform_elements()
         if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
                 or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
@@ -221,13 +211,10 @@ class HermiteInterpolant:
         T = float(self.t_nodes[-1])
         t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))
         tn = reference_nodes(N)
-        key = (self.degree, "reference", N, _digest_of_times(t_ref),
-               "jet" if derivatives else 0)
-        W = _OPERATORS.get(key, (lambda: _stacked_operator(self.degree, tn, t_ref))
-                           if derivatives else
-                           (lambda: _evaluation_operator(self.degree, tn, t_ref, 0)))
+        key = (self.degree, "reference", N, _digest_of_times(t_ref), "jet")
+        W = _OPERATORS.get(key, lambda: _stacked_operator(self.degree, tn, t_ref))
         scale = np.tile(T ** np.arange(fields(self.degree)), N + 1)[:, None]
-        return W @ (np.hstack([self._flat_nodal(), other._flat_nodal()]) * scale)
+        return W @ (np.hstack([self.flat_nodal(), other.flat_nodal()]) * scale)
 
     def _nodes_digest(self) -> str:
         d = self.__dict__.get("_tn_digest")
@@ -235,7 +222,8 @@ class HermiteInterpolant:
             d = self._tn_digest = digest(self.t_nodes)
         return d
 
-    def _flat_nodal(self) -> np.ndarray:
+    def flat_nodal(self) -> np.ndarray:
+        """The nodal values as one C-ordered array ((N + 1) fields, n), node-major (cached)."""
         flat = self.__dict__.get("_flat")
         if flat is None:
             flat = self._flat = np.ascontiguousarray(

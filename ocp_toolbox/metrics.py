@@ -19,13 +19,14 @@ tensor form (10b) where it is used), whatever form a backend solved with.
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 from scipy.optimize import brentq
 
 from .cache import cache, digest
 from .equations import optimality_conditions
-from .hermite import reference_nodes, gauss_points
+from .hermite import _evaluation_operator, fields, gauss_points, reference_nodes
 
 
 MIN_INTERVALS = 20
@@ -92,23 +93,77 @@ def pi_only(solution) -> float | None:
     """The PI (6) alone, on the grid and with the integrand of :func:`evaluate` (equal to its
     value to rounding: a few 1e-16 relative), from q and u without their derivatives or the
     residuals: the cheap path of a Hermite solution on a uniform mesh that is read for its PI
-    only. None where that path does not apply (the caller computes every measure then)."""
+    only (one call of :func:`pi_functional`). None where that path does not apply (the caller
+    computes every measure then)."""
     problem = solution.problem
-    q = solution.q_traj
-    if problem.is_ivp or not hasattr(q, "reference_values") or q.t_nodes[-1] != problem.T:
+    q, u = solution.q_traj, solution.u_traj
+    if problem.is_ivp or not hasattr(q, "uniform_elements") or q.t_nodes[-1] != problem.T:
         return None
     N = q.uniform_elements()
-    if N is None:
-        return None
-    t_ref, w_ref = _unit_grid(N)
-    values = q.reference_values(solution.u_traj, t_ref)
-    if values is None:
+    if (N is None or type(u) is not type(q) or u.degree != q.degree
+            or u.nodal.shape != q.nodal.shape or u.uniform_elements() != N
+            or u.t_nodes[-1] != q.t_nodes[-1]):
         return None
     with np.errstate(all="ignore"):
-        if not (np.all(np.isfinite(values[0])) and np.all(np.isfinite(values[1]))):
-            return float("nan")
-        gamma = optimality_conditions(problem.model).map_eval("cost_integrand", *values)
-        return float((gamma @ (problem.T * w_ref))[0])
+        value = pi_functional(problem.model, q.degree, N)(q.flat_nodal(), u.flat_nodal(),
+                                                          float(problem.T))
+    return value if math.isfinite(value) else float("nan")
+
+
+_FUNCTIONALS = cache("PI functionals", maxsize=64)
+_THREAD = threading.local()
+
+
+def pi_functional(model, degree: int, N: int):
+    """PI(yq, yu, T) of Hermite interpolants of ``degree`` on the uniform mesh of N elements
+    of [0, T], from their flat nodal values ((N + 1) fields, n), C-ordered: the grid and the
+    integrand of :func:`evaluate`, as one CasADi function (the ν = 0 operator of the mesh of
+    [0, 1], the T^k scaling of the nodal derivatives and the compiled integrand mapped over the
+    grid; the weights applied in NumPy, as :func:`evaluate` applies them), evaluated through a buffer of the calling thread's own. Cached per
+    equations, degree and N; rebuilt once when the compiled integrand becomes available."""
+    oc = optimality_conditions(model)
+    t_ref, w_ref = _unit_grid(N)
+    cost = oc.mapped("cost_integrand", t_ref.size)
+    fun = _FUNCTIONALS.get((oc.key, degree, N, id(cost)),
+                           lambda: (cost, _build_functional(oc.n, cost, degree, N, t_ref,
+                                                             w_ref)))[1]
+    calls = _THREAD.__dict__.setdefault("calls", {})
+    call = calls.get(id(fun))
+    if call is None or call[0] is not fun:
+        if len(calls) > 64:
+            calls.clear()
+        call = calls[id(fun)] = (fun, _functional_call(*fun))
+    return call[1]
+
+
+def _build_functional(n, cost, degree, N, t_ref, w_ref):
+    import casadi as ca
+    nf, R = fields(degree), fields(degree) * (N + 1)
+    W = _evaluation_operator(degree, reference_nodes(N), t_ref, 0).tocsr()
+    # W (P, R) in CSR is the CSC storage of Wᵀ (R, P)
+    Wt = ca.DM(ca.Sparsity(R, t_ref.size, W.indptr.tolist(), W.indices.tolist()),
+               W.data.tolist())
+    yq, yu, T = ca.MX.sym("yq", n, R), ca.MX.sym("yu", n, R), ca.MX.sym("T")
+    scale = ca.repmat(T ** ca.DM(np.tile(np.arange(nf, dtype=float), N + 1)).T, n, 1)
+    gamma = cost(ca.mtimes(yq * scale, Wt), ca.mtimes(yu * scale, Wt))
+    return ca.Function("pi_functional", [yq, yu, T], [gamma]), w_ref
+
+
+def _functional_call(fun, w_ref):
+    buf, evaluate = fun.buffer()
+    t_in, gamma = np.zeros(1), np.zeros((1, w_ref.size))
+    buf.set_arg(2, memoryview(t_in))
+    buf.set_res(0, memoryview(gamma))
+
+    def call(yq: np.ndarray, yu: np.ndarray, T: float) -> float:
+        # (R, n) C-ordered is the memory of the column-major (n, R) inputs
+        buf.set_arg(0, memoryview(yq))
+        buf.set_arg(1, memoryview(yu))
+        t_in[0] = T
+        evaluate()
+        # the weights applied as evaluate applies them (one matrix-vector product)
+        return float((gamma @ (T * w_ref))[0])
+    return call
 
 
 def _jet_on_grid(solution, T: float):

@@ -96,7 +96,7 @@ def second_variation(problem: Problem, q_nodal: np.ndarray, N: int, degree: int)
     E = Effort(problem, N, degree)
     x = E.from_nodal(q_nodal)
     with np.errstate(all="ignore"):
-        _, _, H = E.derivatives(x)
+        H = E.hessian(x)
         G = E.legendre(x)
     space = f"{'cubic' if degree == 3 else 'quintic'} Hermite space, N = {N}"
     data = {"space": space, "N": N, "degree": degree}
@@ -133,7 +133,7 @@ def positive_definite(problem: Problem, q_nodal: np.ndarray, N: int, degree: int
     remains the solution's certificate."""
     E = Effort(problem, N, degree)
     with np.errstate(all="ignore"):
-        _, _, H = E.derivatives(E.from_nodal(q_nodal))
+        H = E.hessian(E.from_nodal(q_nodal))
     if not np.all(np.isfinite(H)):
         return False
     return scipy.linalg.lapack.dpbtrf(H, lower=1)[1] == 0

@@ -20,7 +20,8 @@ HORIZONS = (1.0, 1.3, 1.6, 1.9, 2.2, 2.5, 2.8, 3.1)
 
 
 def _fingerprint(sol):
-    return (sol.status, sol.niter, {k: v.tobytes() for k, v in sol.nodal.items()})
+    # the PI too: it is read through evaluation buffers of the calling thread's own
+    return (sol.status, sol.niter, {k: v.tobytes() for k, v in sol.nodal.items()}, sol.pi)
 
 
 @pytest.fixture

@@ -42,6 +42,15 @@ class BufferedCall:
         self._evaluate()
         return [o.T.copy() for o in self.outs]
 
+    def views(self, *args) -> list[np.ndarray]:
+        """The outputs at ``args`` as the buffers themselves, in CasADi's memory layout (an
+        output (rows, cols) as a C-ordered (cols, rows) array): no copy, valid until the next
+        call of this BufferedCall."""
+        for a, dst in zip(args, self.ins):
+            dst[...] = np.asarray(a, dtype=float).reshape(dst.shape[::-1]).T
+        self._evaluate()
+        return self.outs
+
 
 def call(fun, *args) -> list[np.ndarray]:
     """``fun`` at ``args`` through a fresh buffer (see the module docstring)."""
