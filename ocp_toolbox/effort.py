@@ -136,18 +136,18 @@ _THREAD_BUFFERS = threading.local()
 
 
 def _mesh(st: EffortStructure, h: float):
-    """The h-dependent, read-only data of a mesh: the scaled basis (also transposed, and as one matrix
-    (d, ng 3n), z at all Gauss points of an element at once), the weights and the scaling of
-    the unknowns x̃ = X h^k."""
+    """The h-dependent, read-only data of a mesh: the scaled basis (also weighted by the
+    quadrature, and as one matrix (d, ng 3n), z at all Gauss points of an element at once), the
+    weights and the scaling of the unknowns x̃ = X h^k."""
     scale = h ** -st.nu.astype(float)                                            # z = h^-ν z̃
     basis = st.basis * scale[None, :, None]                                      # (g, 3n, d)
-    basis_t = np.ascontiguousarray(basis.transpose(0, 2, 1))                     # (g, d, 3n)
     flat = np.ascontiguousarray(basis.transpose(2, 0, 1).reshape(st.d, -1))
     w = st.weights * h
+    basis_w = basis * w[:, None, None]                                           # w_g B_g
     xscale = np.tile(np.repeat(h ** np.arange(st.nf, dtype=float), st.n), st.N + 1)
-    for a in (basis, basis_t, flat, w, xscale):
+    for a in (basis, basis_w, flat, w, xscale):
         a.setflags(write=False)
-    return basis, basis_t, flat, w, xscale
+    return basis, basis_w, flat, w, xscale
 
 
 class Effort:
@@ -167,7 +167,7 @@ class Effort:
         self.st = st = effort_structure(problem.model, N, degree)
         self.T = T = problem.T
         self.h = h = T / N
-        self.basis, self._basis_t, self._basis_flat, self.w, self.xscale = _MESHES.get(
+        self.basis, self._basis_w, self._basis_flat, self.w, self.xscale = _MESHES.get(
             (problem.model.key, N, degree, h), lambda: _mesh(st, h))
         self.oc = optimality_conditions(problem.model)
 
@@ -245,12 +245,14 @@ class Effort:
 
     def _assemble_hessian(self, H: np.ndarray) -> np.ndarray:
         """Σ_g w_g B_gᵀ H_eg B_g per element, into band storage, from the point Hessians as the
-        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): two batched matrix
-        products over all elements and points at once."""
+        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): a batched product with B_g
+        and one contraction with w_g B_g over (g, jet), for all elements at once (measured
+        fastest from N = 25 to 4000 and n = 2 to 6 against per-point loops, einsum and a
+        Kronecker operator)."""
         st = self.st
         nz = 3 * st.n
-        Hw = H.reshape(st.N, st.ng, nz, nz) * self.w[None, :, None, None]
-        He = np.matmul(self._basis_t, np.matmul(Hw, self.basis)).sum(axis=1)     # (N, d, d)
+        HB = np.matmul(H.reshape(st.N, st.ng, nz, nz), self.basis)               # (N, g, z, d)
+        He = np.tensordot(HB, self._basis_w, axes=([1, 2], [0, 1])).transpose(0, 2, 1)
         return (st.hess_op @ He.ravel()).reshape(st.kd + 1, st.n_free, order="F")
 
     def legendre(self, x: np.ndarray) -> np.ndarray:

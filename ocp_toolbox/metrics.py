@@ -119,8 +119,9 @@ def pi_functional(model, degree: int, N: int):
     of [0, T], from their flat nodal values ((N + 1) fields, n), C-ordered: the grid and the
     integrand of :func:`evaluate`, as one CasADi function (the ν = 0 operator of the mesh of
     [0, 1], the T^k scaling of the nodal derivatives and the compiled integrand mapped over the
-    grid; the weights applied in NumPy, as :func:`evaluate` applies them), evaluated through a buffer of the calling thread's own. Cached per
-    equations, degree and N; rebuilt once when the compiled integrand becomes available."""
+    grid; the weights applied in NumPy, as :func:`evaluate` applies them), evaluated through a
+    buffer of the calling thread's own. Cached per equations, degree and N; rebuilt once when
+    the compiled integrand becomes available."""
     oc = optimality_conditions(model)
     t_ref, w_ref = _unit_grid(N)
     cost = oc.mapped("cost_integrand", t_ref.size)
