@@ -149,8 +149,8 @@ def metrics_share(quick: bool, nodes: int = 25, rounds: int | None = None) -> li
         sol = solve(p, backend="chfe", nodes=nodes)
         return Outcome(sol.converged, sol.pi, sol.niter, sol.status_name, sol.solve_time_s)
 
-    def unread(p=p0):
-        sol = solve(p, backend="chfe", nodes=nodes)
+    def unread(p=p0, shift=0.0):
+        sol = solve(p.with_horizon(p.T + shift) if shift else p, backend="chfe", nodes=nodes)
         return Outcome(sol.converged, None, sol.niter, sol.status_name, sol.solve_time_s)
 
     BY_LABEL["chfe"].caller(p0, nodes, {})              # warm-up, compiled code in use
@@ -158,7 +158,10 @@ def metrics_share(quick: bool, nodes: int = 25, rounds: int | None = None) -> li
     for sweep in (False, True):
         args = [p0.with_horizon(SWEEP_T0 + SWEEP_DT * k) for k in range(rounds)] \
             if sweep else None
-        outs = alternate({"with": read, "without": unread}, ["with", "without"], rounds, args)
+        # in the sweep the call without the PI solves at T + SWEEP_DT / 2, a horizon of its own:
+        # at the T of the call before it, it would find that call's per-T data cached
+        without = (lambda p: unread(p, SWEEP_DT / 2)) if sweep else unread
+        outs = alternate({"with": read, "without": without}, ["with", "without"], rounds, args)
         wall = {k: float(np.median([o.wall_s for o in v])) for k, v in outs.items()}
         solve_s = float(np.median([o.solve_time_s for o in outs["with"]]))
         rows.append({"T": "sweep" if sweep else "repeated", "nodes": nodes, "solves": rounds,
