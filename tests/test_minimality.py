@@ -104,13 +104,15 @@ def test_no_verdict_without_convergence(two_link):
 
 def test_effort_derivatives_match_finite_differences(two_link):
     """∇J_h and the banded ∇²J_h of the Hermite effort (the engine of the test and of the
-    descent) against central differences; step 1e-6 gives ~1e-8 truncation."""
+    descent; the test's own Hessian-only evaluation is the same matrix) against central
+    differences; step 1e-6 gives ~1e-8 truncation."""
     rng = np.random.default_rng(4)
     for degree in (3, 5):
         E = Effort(two_link.with_horizon(3.0), 10, degree)
         x = E.boundary()
         x[E.st.free] = 0.1 * rng.standard_normal(E.st.n_free)
         J, G, H = E.derivatives(x)
+        np.testing.assert_array_equal(E.hessian(x), H)      # the test's Hessian-only path
         n, kd = E.st.n_free, E.st.kd
         dense = np.zeros((n, n))
         for r in range(kd + 1):
