@@ -131,6 +131,9 @@ def _build_structure(model, N, degree) -> EffortStructure:
 
 
 _MESHES = cache("effort meshes", maxsize=64)
+#: multiply-adds per contraction of the Hessian assembly (OpenBLAS keeps m n k <= 2^18 on one
+#: thread; see Effort._assemble_hessian)
+CHUNK_WORK = 2 ** 18
 #: evaluation buffers, one set per thread (a BufferedCall must not be shared between threads)
 _THREAD_BUFFERS = threading.local()
 
@@ -245,14 +248,23 @@ class Effort:
 
     def _assemble_hessian(self, H: np.ndarray) -> np.ndarray:
         """Σ_g w_g B_gᵀ H_eg B_g per element, into band storage, from the point Hessians as the
-        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): a batched product with B_g
-        and one contraction with w_g B_g over (g, jet), for all elements at once (measured
-        fastest from N = 25 to 4000 and n = 2 to 6 against per-point loops, einsum and a
-        Kronecker operator)."""
+        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): per chunk of elements, a
+        batched product with B_g and one contraction with w_g B_g over (g, jet).
+
+        The chunks keep each contraction at most :data:`CHUNK_WORK` multiply-adds, where
+        OpenBLAS runs a product on one thread: a threaded product on a machine whose other
+        cores are busy (a study's workers) was 2-4x slower, measured; chunked, the assembly
+        is as fast with the cores busy as idle (N = 1000 quintic: 1.0-1.4 ms, N = 4000 cubic
+        3.1-3.4 ms, against 6 ms and 25-48 ms by per-point products)."""
         st = self.st
         nz = 3 * st.n
-        HB = np.matmul(H.reshape(st.N, st.ng, nz, nz), self.basis)               # (N, g, z, d)
-        He = np.tensordot(HB, self._basis_w, axes=([1, 2], [0, 1])).transpose(0, 2, 1)
+        Hr = H.reshape(st.N, st.ng, nz, nz)
+        He = np.empty((st.N, st.d, st.d))
+        chunk = max(1, CHUNK_WORK // (st.d * st.d * st.ng * nz))
+        for a in range(0, st.N, chunk):
+            HB = np.matmul(Hr[a:a + chunk], self.basis)                         # (c, g, z, d)
+            He[a:a + chunk] = np.tensordot(HB, self._basis_w,
+                                           axes=([1, 2], [0, 1])).transpose(0, 2, 1)
         return (st.hess_op @ He.ravel()).reshape(st.kd + 1, st.n_free, order="F")
 
     def legendre(self, x: np.ndarray) -> np.ndarray:
