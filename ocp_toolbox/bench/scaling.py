@@ -44,7 +44,8 @@ def _median_time(fn, reps: int) -> float:
 
 def _step_parts(tr, two, sol, reps: int) -> dict:
     """The step, its evaluation and assembly, and the banded and sparse factorization + solve
-    of its matrix, each timed alone (median of ``reps``)."""
+    of its matrix, each timed alone, in alternation: one of each per round, ``reps`` rounds,
+    medians (so that a slow phase of the machine hits the step and its parts alike)."""
     import scipy.linalg.lapack as lapack
     import scipy.sparse.linalg as spla
     st = tr.st
@@ -53,18 +54,21 @@ def _step_parts(tr, two, sol, reps: int) -> dict:
     X = np.stack(fields).transpose(2, 0, 1)
     with tr.workspace(two.T) as ws:
         xs = ws.scaled(X)
-        out = {"newton_step_s": _median_time(lambda: ws.newton_step(xs), reps),
-               "evaluation_s": _median_time(lambda: ws.evaluate(xs, jacobian=True), reps)}
         point = ws.evaluate(xs, jacobian=True)
         r, jnz = point.F.copy(), ws.jnz.copy()
-        out["assembly_s"] = _median_time(lambda: ws.assemble(jnz), reps)     # as the step does
-        ab = ws.assemble(jnz).reshape((st.ldab, st.n_free), order="F")
-        copies = iter([np.array(ab, order="F") for _ in range(reps)])
-        out["factor_solve_banded_s"] = _median_time(
-            lambda: lapack.dgbsv(st.kl, st.ku, next(copies), r, overwrite_ab=1), reps)
+        ab = np.array(ws.assemble(jnz).reshape((st.ldab, st.n_free), order="F"), order="F")
         A = ws.csc_matrix(jnz)
-    out["factor_solve_splu_s"] = _median_time(lambda: spla.splu(A).solve(r), reps)
-    return out
+        parts = {"newton_step_s": lambda: ws.newton_step(xs),
+                 "evaluation_s": lambda: ws.evaluate(xs, jacobian=True),
+                 "assembly_s": lambda: ws.assemble(jnz),                 # as the step does
+                 "factor_solve_banded_s": lambda: lapack.dgbsv(
+                     st.kl, st.ku, np.array(ab, order="F"), r, overwrite_ab=1),
+                 "factor_solve_splu_s": lambda: spla.splu(A).solve(r)}
+        times = {k: [] for k in parts}
+        for _ in range(reps):
+            for k, fn in parts.items():
+                times[k].append(_median_time(fn, 1))
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 def newton_limit(quick: bool, repeats: int) -> list[dict]:
