@@ -252,10 +252,9 @@ class Effort:
         batched product with B_g and one contraction with w_g B_g over (g, jet).
 
         The chunks keep each contraction at most :data:`CHUNK_WORK` multiply-adds, where
-        OpenBLAS runs a product on one thread: a threaded product on a machine whose other
-        cores are busy (a study's workers) was 2-4x slower, measured; chunked, the assembly
-        is as fast with the cores busy as idle (N = 1000 quintic: 1.0-1.4 ms, N = 4000 cubic
-        3.1-3.4 ms, against 6 ms and 25-48 ms by per-point products)."""
+        OpenBLAS runs a product on one thread: a threaded product is slow on a machine whose
+        other cores are busy (a study's workers), and chunked the assembly is as fast with
+        the cores busy as idle."""
         st = self.st
         nz = 3 * st.n
         Hr = H.reshape(st.N, st.ng, nz, nz)
