@@ -186,6 +186,16 @@ class HermiteInterpolant:
                 tn - tn[-1] * reference_nodes(N)))) <= 1e-12 * abs(tn[-1]) else None)
         return hit
 
+    def shared_uniform_mesh(self, other) -> int | None:
+        """N when ``other`` is a HermiteInterpolant of the same degree and shape on the same
+        uniform mesh of N elements of [0, T] (see :meth:`uniform_elements`), else None."""
+        N = self.uniform_elements()
+        if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
+                or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
+                or other.t_nodes[-1] != self.t_nodes[-1]):
+            return None
+        return N
+
     def reference_jet(self, other: "HermiteInterpolant", t_ref) -> np.ndarray | None:
         """:meth:`jet_with` at t = T t_ref on a uniform mesh, through the operator of the mesh
         of [0, 1] (cached per N and t_ref, so that a sweep in T builds it once): the k-th
@@ -203,10 +213,8 @@ class HermiteInterpolant:
         """[q | u] and their first two derivatives in the reference time s = t / T (rows
         ν-major: (3 P, 2n)) at s = t_ref, from the nodal derivatives scaled by T^k; None unless
         ``self`` and ``other`` share one uniform mesh."""
-        N = self.uniform_elements()
-        if (N is None or type(other) is not HermiteInterpolant or other.degree != self.degree
-                or other.nodal.shape != self.nodal.shape or other.uniform_elements() != N
-                or other.t_nodes[-1] != self.t_nodes[-1]):
+        N = self.shared_uniform_mesh(other)
+        if N is None:
             return None
         T = float(self.t_nodes[-1])
         t_ref = np.atleast_1d(np.asarray(t_ref, dtype=float))

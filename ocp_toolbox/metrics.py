@@ -97,12 +97,10 @@ def pi_only(solution) -> float | None:
     computes every measure then)."""
     problem = solution.problem
     q, u = solution.q_traj, solution.u_traj
-    if problem.is_ivp or not hasattr(q, "uniform_elements") or q.t_nodes[-1] != problem.T:
+    if problem.is_ivp or not hasattr(q, "shared_uniform_mesh") or q.t_nodes[-1] != problem.T:
         return None
-    N = q.uniform_elements()
-    if (N is None or type(u) is not type(q) or u.degree != q.degree
-            or u.nodal.shape != q.nodal.shape or u.uniform_elements() != N
-            or u.t_nodes[-1] != q.t_nodes[-1]):
+    N = q.shared_uniform_mesh(u)
+    if N is None:
         return None
     with np.errstate(all="ignore"):
         value = pi_functional(problem.model, q.degree, N)(q.flat_nodal(), u.flat_nodal(),

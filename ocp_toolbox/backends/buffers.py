@@ -37,10 +37,7 @@ class BufferedCall:
     def __call__(self, *args) -> list[np.ndarray]:
         """The outputs (fresh arrays of the function's shapes) at the inputs ``args``; raises
         CasADi's RuntimeError when the evaluation fails (an integrator, say)."""
-        for a, dst in zip(args, self.ins):
-            dst[...] = np.asarray(a, dtype=float).reshape(dst.shape[::-1]).T
-        self._evaluate()
-        return [o.T.copy() for o in self.outs]
+        return [o.T.copy() for o in self.views(*args)]
 
     def views(self, *args) -> list[np.ndarray]:
         """The outputs at ``args`` as the buffers themselves, in CasADi's memory layout (an
