@@ -24,9 +24,15 @@ condition; Gelfand & Fomin §§ 25–29). The test here is its Ritz discretizati
   shifted pencils H ∓ τG, τ = :data:`MU_TOL`, and an eigenvalue in [−τ, τ] is ``"unknown"``: the
   discretization cannot decide.
 
-A negative Ritz value proves a negative direction of the continuous δ²J (the Hermite space is a
-subspace of the admissible variations); a positive one is an upper bound of the continuous one,
-exact up to O(h^(2(degree−1))) for the smooth modes, which the margin absorbs.
+A negative Ritz value proves a negative direction of the continuous δ²J at this path (the
+Hermite space is a subspace of the admissible variations); a positive one is an upper bound of
+the continuous one, exact up to O(h^(2(degree−1))) for the smooth modes, which the margin
+absorbs.
+
+The test decides for the discrete extremal. The continuous extremal it approximates can be
+decided otherwise when the discretization error is of the size of the margin, so
+``Solution.minimality`` checks the verdict against the test at the error estimate's other
+resolution (:func:`ocp_toolbox.solution.resolution_check`): opposite verdicts are ``"unknown"``.
 
 The test needs the path only (q, q̇, q̈), so it applies to any backend's solution: the Hermite
 backends use their own space (their N and degree), indirect shooting a quintic space through its

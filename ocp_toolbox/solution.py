@@ -173,11 +173,49 @@ class Certificate:
 @dataclass(frozen=True)
 class ErrorEstimate:
     """An a-posteriori estimate of the relative PI error, with its per-element or
-    per-interval ``indicator`` and how it was obtained (``method``)."""
+    per-interval ``indicator`` and how it was obtained (``method``).
+
+    ``reference`` is the solution at the other resolution that the estimate compares with
+    (the solve at twice the resolution, or a pi_tol solve's previous level), and
+    ``resolution`` / ``reference_resolution`` name both (e.g. ``"nodes = 60"``): the
+    minimality verdict is checked against the reference's (:func:`resolution_check`)."""
 
     pi_error: float | None
     method: str
     indicator: np.ndarray | None = None
+    reference: "Solution | None" = field(default=None, repr=False)
+    resolution: str = ""
+    reference_resolution: str = ""
+
+
+def resolution_check(cert: Certificate, reference: "Solution", here: str,
+                     there: str) -> Certificate:
+    """The verdict ``cert`` (of a solution at the resolution ``here``) checked against the
+    minimality test of the same extremal computed at the resolution ``there`` (``reference``).
+
+    A test at one resolution decides for the discrete extremal at that resolution; the
+    continuous extremal it approximates can be decided otherwise when the discretization error
+    is of the size of the margin (two_link at T = 12 s, chfe: not-a-minimum at N = 60, where
+    the PI error is 1 %, and a local minimum at N = 80 and above). So: the same definite
+    verdict at both resolutions is confirmed; opposite definite verdicts give ``"unknown"``
+    (not resolved: refine); a reference that did not converge or whose test is undecided
+    leaves the verdict as it is, with a note."""
+    other = reference.certificate.get() if (reference.converged and
+                                             reference.certificate is not None) else None
+    data = dict(cert.data)
+    if other is None or other.verdict == "unknown":
+        why = ("the solve there did not converge" if not reference.converged else
+               "no test there" if other is None else other.detail)
+        data["confirmed"] = False
+        return Certificate(cert.verdict, f"{cert.detail} (not confirmed at {there}: {why})",
+                           data)
+    if other.verdict == cert.verdict:
+        data["confirmed"] = True
+        return Certificate(cert.verdict, f"{cert.detail}; the same at {there}", data)
+    data.update(confirmed=False, verdicts={here: cert.verdict, there: other.verdict})
+    return Certificate("unknown", f"not resolved: {cert.verdict} at {here} ({cert.detail}), but "
+                       f"{other.verdict} at {there} ({other.detail}); refine (nodes or pi_tol) "
+                       "to decide", data)
 
 
 @dataclass
@@ -222,6 +260,9 @@ class Solution:
         of the second-order conditions on the converged solution (never ``"local-minimum"``
         for a run that did not converge); ``minimality_detail`` says what was tested and found.
         Computed on first access (``certificate``, a :class:`Lazy` of a :class:`Certificate`).
+        When the solution has an error estimate, the verdict is checked against the test at
+        the estimate's other resolution, which computing it then solves for: opposite verdicts
+        make it ``"unknown"`` (:func:`resolution_check`).
     pi_error_estimate : float or None (property)
         An a-posteriori estimate of the relative error of ``pi``; ``error_estimate`` holds the
         backend's per-element or per-interval indicator, and ``error_estimate_method`` how it
@@ -287,9 +328,17 @@ class Solution:
 
     # -- second-order conditions and error estimate (computed on first access) -------------------
     def _certificate(self) -> Certificate | None:
+        """The backend's test at this resolution, checked against the error estimate's other
+        resolution when the solution has an estimate (:func:`resolution_check`)."""
         if not self.converged or self.certificate is None:
             return None
-        return self.certificate.get()
+        cert = self.certificate.get()
+        if cert is None or cert.verdict == "unknown":
+            return cert
+        est = self._estimate()
+        if est is None or est.reference is None:
+            return cert
+        return resolution_check(cert, est.reference, est.resolution, est.reference_resolution)
 
     @property
     def minimality(self) -> str:

@@ -87,6 +87,24 @@ def test_minima_of_the_two_link_arm_are_certified_and_brute_force_agrees(two_lin
         assert bf["mu_min"] > 0 and bf["negative_directions"] == 0, bf
 
 
+def test_a_verdict_that_changes_with_the_resolution_is_unknown(two_link):
+    """two_link at T = 12 s: at N = 60 (PI error 1 %) the discrete extremal has a conjugate
+    point, at twice that N the same extremal is a minimum, as it is at every finer N (the
+    stiffness study certifies it at N = 480). The verdict says it is not resolved; at N = 80
+    both resolutions agree."""
+    problem = two_link.with_horizon(12.0)
+    coarse = ot.solve(problem, backend="chfe", nodes=60)
+    assert coarse.converged and coarse.certificate.get().verdict == "not-a-minimum"
+    assert coarse.minimality == "unknown"
+    detail = coarse.minimality_detail
+    assert detail.startswith("not resolved: not-a-minimum at nodes = 60") and \
+        "local-minimum at nodes = 120" in detail, detail
+    assert coarse.pi_error_estimate > 1e-3         # the estimate's solve is the check's
+    finer = ot.solve(problem, backend="chfe", nodes=80)
+    assert finer.minimality == "local-minimum"
+    assert finer.minimality_detail.endswith("the same at nodes = 160"), finer.minimality_detail
+
+
 def test_the_test_applies_to_any_backends_path(two_link):
     """Indirect shooting's path, through a quintic space, gives the CHFE verdict."""
     sol = ot.solve(two_link, backend="indirect-shooting", globalization="none")

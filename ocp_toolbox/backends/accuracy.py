@@ -273,17 +273,21 @@ def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Soluti
     key, R = resolution_key(cls), resolution_of(cls, nodes, opts)
     method = (f"Richardson against the solve at {key} = {2 * R} (twice {R}) from this "
               f"solution, order {p}")
+    labels = {"resolution": f"{key} = {R}", "reference_resolution": f"{key} = {2 * R}"}
+    continued = _continuation_options(opts)
     try:
-        fine = solve_at(cls, problem, nodes, opts, 2 * R, start)
+        fine = solve_at(cls, problem, nodes, continued, 2 * R, start)
+        if continued is not opts and not fine.converged:
+            fine = solve_at(cls, problem, nodes, opts, 2 * R, start)     # the full chain
     except InputError as exc:          # the size guards refuse the finer solve
         return ErrorEstimate(None, f"not estimated: {exc}")
     fine_pi = quadrature_pi(fine) if fine.converged else float("nan")
     if not fine_pi or not math.isfinite(fine_pi):
         return ErrorEstimate(None, f"not estimated: the solve at {key} = {2 * R} did not "
-                                   f"converge ({fine.message})")
+                                   f"converge ({fine.message})", reference=fine, **labels)
     factor = 1.0 / (1.0 - 2.0 ** -p)
     est = abs(quadrature_pi(start) - fine_pi) * factor / abs(fine_pi)
-    return ErrorEstimate(est, method, indicator(start, fine, factor))
+    return ErrorEstimate(est, method, indicator(start, fine, factor), reference=fine, **labels)
 
 
 def attach_estimate(cls, problem: Problem, nodes: int, opts: Mapping, sol: Solution) -> None:
@@ -434,7 +438,11 @@ def _finish(levels, good, p, pi_tol, limit, key, factor, stop) -> Solution:
     if factor is not None:
         method = f"Richardson over the levels {key} = {tried}, order {p}"
         mine, prev = detached(sol), detached(good[-2].sol)   # the indicator: when asked
-        sol.estimate = Lazy(lambda: ErrorEstimate(est, method, indicator(mine, prev, factor)))
+        reference = good[-2].sol                # its certificate: the minimality check's
+        labels = {"resolution": f"{key} = {last.resolution}",
+                  "reference_resolution": f"{key} = {good[-2].resolution}"}
+        sol.estimate = Lazy(lambda: ErrorEstimate(est, method, indicator(mine, prev, factor),
+                                                  reference=reference, **labels))
         sol.message += (f"; pi_tol = {pi_tol:g} met at {key} = {last.resolution} (estimate "
                         f"{est:.2e}; levels {key} = {tried})")
         record["met"] = True
