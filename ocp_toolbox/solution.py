@@ -196,7 +196,8 @@ def resolution_check(cert: Certificate, reference: "Solution", here: str,
     A test at one resolution decides for the discrete extremal at that resolution; the
     continuous extremal it approximates can be decided otherwise when the discretization error
     is of the size of the margin (two_link at T = 12 s, chfe: not-a-minimum at N = 60, where
-    the PI error is 1 %, and a local minimum at N = 80 and above). So: the same definite
+    the PI error estimate is about 1 %, a local minimum at N = 120 and at N = 80:
+    ``tests/test_minimality.py``). So: the same definite
     verdict at both resolutions is confirmed; opposite definite verdicts give ``"unknown"``
     (not resolved: refine); a reference that did not converge or whose test is undecided
     leaves the verdict as it is, with a note."""

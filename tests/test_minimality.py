@@ -99,7 +99,7 @@ def test_a_verdict_that_changes_with_the_resolution_is_unknown(two_link):
     detail = coarse.minimality_detail
     assert detail.startswith("not resolved: not-a-minimum at nodes = 60") and \
         "local-minimum at nodes = 120" in detail, detail
-    assert coarse.pi_error_estimate > 1e-3         # the estimate's solve is the check's
+    assert 5e-3 < coarse.pi_error_estimate < 2e-2   # about 1 %; its solve is the check's
     finer = ot.solve(problem, backend="chfe", nodes=80)
     assert finer.minimality == "local-minimum"
     assert finer.minimality_detail.endswith("the same at nodes = 160"), finer.minimality_detail
