@@ -20,8 +20,10 @@ HORIZONS = (1.0, 1.3, 1.6, 1.9, 2.2, 2.5, 2.8, 3.1)
 
 
 def _fingerprint(sol):
-    # the PI too: it is read through evaluation buffers of the calling thread's own
-    return (sol.status, sol.niter, {k: v.tobytes() for k, v in sol.nodal.items()}, sol.pi)
+    # the PI too: it is read through evaluation buffers of the calling thread's own; and the
+    # lazy answers, whose solves at 2N and tests run concurrently in other transcriptions
+    return (sol.status, sol.niter, {k: v.tobytes() for k, v in sol.nodal.items()}, sol.pi,
+            sol.pi_error_estimate, sol.minimality, sol.minimality_detail)
 
 
 @pytest.fixture
