@@ -68,6 +68,8 @@ ACTIVE_TOL = 1e-6
 SINGULAR_TOL = 1e-14
 #: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
 MAX_UNKNOWNS = 400_000
+#: ARPACK restarts allowed to the search of a negative-curvature direction
+MAX_RESTARTS = 200
 
 
 def certify(backend, problem, x, lam_g, lam_x, bounds) -> Certificate:
@@ -284,8 +286,11 @@ def negative_direction(nlp, free, Hf, Af, t_break, count: int = 1):
     v0 = np.random.default_rng(0).standard_normal(n)
     try:
         # 60 Lanczos vectors: with 20 ARPACK measured no convergence on the one_link hold
-        # (T = 2.5 s, the spectrum 1/μ spans -10 ... 3e7), with 40 or more 10 ms
-        vals, vecs = spla.eigsh(op, k=k, which="SA", v0=v0, tol=1e-10, maxiter=2000,
+        # (T = 2.5 s, the spectrum 1/μ spans -10 ... 3e7), with 40 or more 10 ms. At most
+        # MAX_RESTARTS restarts: the verdict comes from the inertia, the direction is a detail,
+        # and near-degenerate cases can take thousands (ur5_arm3, direct shooting, T = 12 s,
+        # N = 240: 85 s for 2000, without converging)
+        vals, vecs = spla.eigsh(op, k=k, which="SA", v0=v0, tol=1e-10, maxiter=MAX_RESTARTS,
                                 ncv=min(n - 1, 60))
     except spla.ArpackNoConvergence:
         return None

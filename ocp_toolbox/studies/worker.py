@@ -203,6 +203,7 @@ def _run_case(case, task, sols, status, chain_last, chain_stop):
             if prev is not None:
                 t0 = time.perf_counter()
                 run = _continue(case, prev)
+                elapsed = time.perf_counter() - t0    # the solves, not the lazy answers below
                 sol = run.solution
                 extra = {"substeps": run.substeps, "reached_T": run.reached_T,
                          "start_from": f"T={prev.T:g} (continuation)"}
@@ -210,7 +211,7 @@ def _run_case(case, task, sols, status, chain_last, chain_stop):
                 if not sol.converged:
                     row["message"] = run.stalled + row["message"]
                     row["boundary_error"] = None      # it describes the stalled horizon
-                row["continuation_time_s"] = time.perf_counter() - t0
+                row["continuation_time_s"] = elapsed
                 return row, (sol if sol.converged else None)
         else:
             start = None
