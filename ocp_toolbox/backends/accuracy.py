@@ -57,7 +57,7 @@ The indicator (``Solution.error_estimate``)
     level's converged solution of the same backend (the first from ``start``; from the second
     level on, the globalizing backends run a single Newton iteration from it, see
     :func:`_continuation_options`, and the returned level's ``minimality`` is its Jacobi test,
-    computed on first access). With the
+    computed on first access and checked against the previous level's). With the
     level ratio r_k = R_k / R_k-1 and Δ_k = J_k - J_k-1, level k ≥ 2 has the estimate
 
         est_k = max(|Δ_k|, ρ_k |Δ_k-1|) / (r_k^q - 1) / |J_k|,
@@ -417,8 +417,9 @@ def _continuation_options(opts: Mapping) -> Mapping:
     lies in the basin of the extremal the first level found (certified there, or reported as no
     minimum), so the chain of :mod:`~ocp_toolbox.backends.globalization` would stop at its first
     step anyway, after a Jacobi test that only the returned level needs; the returned level's
-    ``minimality`` is the full test, computed on first access. A level that fails this way is
-    solved again with ``opts``."""
+    ``minimality`` is the full test, computed on first access (and checked against the
+    previous level's, :func:`ocp_toolbox.solution.resolution_check`). A level that fails this
+    way is solved again with ``opts``."""
     if opts.get("globalization") == "auto":
         return {**opts, "globalization": "none"}
     return opts
