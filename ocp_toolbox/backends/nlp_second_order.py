@@ -289,7 +289,7 @@ def negative_direction(nlp, free, Hf, Af, t_break, count: int = 1):
         # (T = 2.5 s, the spectrum 1/μ spans -10 ... 3e7), with 40 or more 10 ms. At most
         # MAX_RESTARTS restarts: the verdict comes from the inertia, the direction is a detail,
         # and near-degenerate cases can take thousands (ur5_arm3, direct shooting, T = 12 s,
-        # N = 240: 85 s for 2000, without converging)
+        # N = 240, had not converged after 2000, the former limit)
         vals, vecs = spla.eigsh(op, k=k, which="SA", v0=v0, tol=1e-10, maxiter=MAX_RESTARTS,
                                 ncv=min(n - 1, 60))
     except spla.ArpackNoConvergence:
