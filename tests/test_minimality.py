@@ -88,9 +88,9 @@ def test_minima_of_the_two_link_arm_are_certified_and_brute_force_agrees(two_lin
 
 
 def test_a_verdict_that_changes_with_the_resolution_is_unknown(two_link):
-    """two_link at T = 12 s: at N = 60 (PI error 1 %) the discrete extremal has a conjugate
-    point, at twice that N the same extremal is a minimum, as it is at every finer N (the
-    stiffness study certifies it at N = 480). The verdict says it is not resolved; at N = 80
+    """two_link at T = 12 s: at N = 60 (a PI error estimate of about 1 %) the discrete
+    extremal has a conjugate point, at twice that N the same extremal is a minimum, as at
+    N = 480 (the stiffness study certifies it). The verdict says it is not resolved; at N = 80
     both resolutions agree."""
     problem = two_link.with_horizon(12.0)
     coarse = ot.solve(problem, backend="chfe", nodes=60)
