@@ -213,6 +213,18 @@ def solve_at(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int, 
     return transcription(cls, problem, nodes, opts).solve_with(problem, opts, start, callback)
 
 
+def solve_following(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int,
+                    start: Solution, callback=None) -> Solution:
+    """:func:`solve_at` from a converged ``start``, on its extremal: a single Newton iteration
+    where the backend globalizes (:func:`_continuation_options`), the full chain of ``opts``
+    only if that fails."""
+    continued = _continuation_options(opts)
+    sol = solve_at(cls, problem, nodes, continued, resolution, start, callback)
+    if continued is not opts and not sol.converged:
+        sol = solve_at(cls, problem, nodes, opts, resolution, start, callback)
+    return sol
+
+
 def detached(sol: Solution) -> Solution:
     """A copy of a solution without its lazy annotations (a start that holds no workspace and
     does not refer back to ``sol``)."""
@@ -274,11 +286,8 @@ def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Soluti
     method = (f"Richardson against the solve at {key} = {2 * R} (twice {R}) from this "
               f"solution, order {p}")
     labels = {"resolution": f"{key} = {R}", "reference_resolution": f"{key} = {2 * R}"}
-    continued = _continuation_options(opts)
     try:
-        fine = solve_at(cls, problem, nodes, continued, 2 * R, start)
-        if continued is not opts and not fine.converged:
-            fine = solve_at(cls, problem, nodes, opts, 2 * R, start)     # the full chain
+        fine = solve_following(cls, problem, nodes, opts, 2 * R, start)
     except InputError as exc:          # the size guards refuse the finer solve
         return ErrorEstimate(None, f"not estimated: {exc}")
     fine_pi = quadrature_pi(fine) if fine.converged else float("nan")
@@ -375,15 +384,13 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     levels: list[_Level] = []
     good: list[_Level] = []
     R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
-    continued = _continuation_options(opts)
     while True:
         if R > limit:
             stop = f"the next level, {key} = {R}, exceeds max_nodes = {limit}"
             break
         try:
-            sol = solve_at(cls, problem, nodes, continued if good else opts, R, prev, callback)
-            if good and continued is not opts and not sol.converged:
-                sol = solve_at(cls, problem, nodes, opts, R, prev, callback)   # the full chain
+            sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
+                   solve_at(cls, problem, nodes, opts, R, prev, callback))
         except InputError as exc:      # the size guards
             if not levels:
                 raise
