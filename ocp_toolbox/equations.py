@@ -346,8 +346,8 @@ class OptimalityConditions:
         z = ca.vertcat(q, dq, ddq)
         f = self._motion_lhs(q, dq, ddq)
         # fᵀM⁻¹f as the cost integrand forms it: the analytic arms' expressions as before, the
-        # LDLᵀ factor for URDF robots, whose Hessian is then a third smaller and compiles in
-        # a third of the time (the 6-joint UR5's)
+        # LDLᵀ factor for URDF robots, whose Hessian is then smaller than through a general
+        # symbolic solve, and quicker to compile
         return z, 0.5 * self._factor.quadratic(f)
 
     @_function

@@ -197,12 +197,11 @@ def resolution_check(cert: Certificate, reference: "Solution", here: str,
     continuous extremal it approximates can be decided otherwise when the discretization error
     is of the size of the margin (two_link at T = 12 s, chfe: not-a-minimum at N = 60, where
     the PI error estimate is about 1 %, a local minimum at N = 120 and at N = 80:
-    ``tests/test_minimality.py``). So: the same definite
-    verdict at both resolutions is confirmed; opposite definite verdicts give ``"unknown"``
-    (not resolved: refine); a reference that did not converge or whose test is undecided
-    leaves the verdict as it is, with a note."""
-    other = reference.certificate.get() if (reference.converged and
-                                             reference.certificate is not None) else None
+    ``tests/test_minimality.py``). So: the same definite verdict at both resolutions is
+    confirmed; opposite definite verdicts give ``"unknown"`` (not resolved: refine); a
+    reference that did not converge or whose test is undecided leaves the verdict as it is,
+    with a note."""
+    other = reference.own_certificate()
     data = dict(cert.data)
     if other is None or other.verdict == "unknown":
         why = ("the solve there did not converge" if not reference.converged else
@@ -328,12 +327,16 @@ class Solution:
         return self._measure("f_c")
 
     # -- second-order conditions and error estimate (computed on first access) -------------------
-    def _certificate(self) -> Certificate | None:
-        """The backend's test at this resolution, checked against the error estimate's other
-        resolution when the solution has an estimate (:func:`resolution_check`)."""
+    def own_certificate(self) -> Certificate | None:
+        """The backend's test at this resolution alone (None unless converged and tested)."""
         if not self.converged or self.certificate is None:
             return None
-        cert = self.certificate.get()
+        return self.certificate.get()
+
+    def _certificate(self) -> Certificate | None:
+        """:meth:`own_certificate`, checked against the error estimate's other resolution when
+        the solution has an estimate (:func:`resolution_check`)."""
+        cert = self.own_certificate()
         if cert is None or cert.verdict == "unknown":
             return cert
         est = self._estimate()

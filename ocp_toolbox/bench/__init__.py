@@ -2,12 +2,12 @@
 of issues 14, 12 and 13.
 
 Run ``ocp-toolbox bench [--quick] [--repeats R] [--out results/bench]`` or ``python -m
-ocp_toolbox.bench``. The full run takes 10 to 20 minutes on a 2-core machine, most of it in the
-ladders, then the fresh processes of the n-DOF speed (the 6-joint UR5's C build on an empty
-cache among them) and the globalization costs at T = 100 s; ``summary.json`` records the wall
-time of every family (``family_wall_s``) and the load average around it (``machine``).
-``--quick`` runs every family on small problems with one repeat in about 20 s
-(``tests/test_bench.py``); its figures are not the targets' and its targets have no verdict
+ocp_toolbox.bench``. Most of a full run goes to the ladders, then to the fresh processes of
+the n-DOF speed (the 6-joint UR5's C build on an empty cache among them) and to the
+globalization costs at T = 100 s; ``summary.json`` records the wall time of every family
+(``family_wall_s``) and the load average around it (``machine``), and ``summary.md`` the total.
+``--quick`` runs every family on small problems with one repeat (``tests/test_bench.py``); its
+figures are not the targets' and its targets have no verdict
 where they are not measured at the targets' conditions.
 
 What is timed
