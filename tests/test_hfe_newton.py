@@ -95,6 +95,26 @@ def test_linearized_start_solves_the_linearized_system(two_link):
     np.testing.assert_allclose(X[[0, -1], 1], [bv.v0, bv.vT], atol=1e-13)
 
 
+@pytest.mark.parametrize("linear_solver", ["banded", "splu"])
+def test_linearized_start_does_not_depend_on_the_solves_before_it(two_link, linear_solver):
+    """The rest-state factors are kept per h and the last start per h too: a solve gives the
+    same bits first, after a solve of other boundary values at its h, and after other h."""
+    a = two_link.with_horizon(1.7)
+    b = a.with_boundary(qT=np.asarray(a.boundary.qT) + 0.1)
+    other_h = a.with_horizon(1.9)
+
+    def run(problem):
+        sol = ot.solve(problem, backend="chfe", nodes=34, linear_solver=linear_solver)
+        assert sol.converged, sol.message
+        return {k: v.tobytes() for k, v in sol.nodal.items()}
+    first = run(a)
+    run(b)
+    assert run(a) == first
+    run(other_h)
+    run(b)
+    assert run(a) == first
+
+
 @pytest.mark.parametrize("backend", ["chfe", "qhfe"])
 def test_step_norm_is_the_papers_norm(two_link, backend):
     """‖Δq‖₃ (CHFE) or ‖Δq‖₅ (QHFE), Section III-B, as (∫ Σ_ν<nf (h^ν d^ν Δq/dt^ν)² dt)^½ with

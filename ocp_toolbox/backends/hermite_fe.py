@@ -136,7 +136,11 @@ class HermiteFE(Backend):
         #: r̄, dense J̄ and J̄'s nonzeros tiled over the points, at the rest state
         self.linearization = (rbar.ravel(), jbar, np.tile(jbar[np.asarray(jr), np.asarray(jc)],
                                                           self.st.P))
-        self.start_maps = Cache(f"{self.name} start maps", maxsize=16)   # per h
+        #: the rest-state Newton matrix's factors per (h, linear solver), for the linearized
+        #: start: 16 horizons, fewer where they would exceed 64 MB (8 MB each at N = 4000)
+        entry = 8.0 * self.st.ldab * self.st.n_free
+        self.start_factors = Cache(f"{self.name} linearized-start factors",
+                                   maxsize=max(1, min(16, int(64e6 // entry))))
         self._maps = None
         self._maps_lock = threading.Lock()
         self._pool: list[HFEWorkspace] = []

@@ -203,11 +203,10 @@ class HFEWorkspace:
             return (self._impose(X, self.boundary_nodal(problem)).ravel() * scale,
                     f"solution of {start.backend} (T = {start.T:g} s, rescaled)")
         if start == "linearized":
-            S = self.start_map()
             b = self.boundary_nodal(problem).ravel()[st.fixed_idx] * scale[st.fixed_idx]
             xs = np.zeros(st.n_dofs)
             xs[st.fixed_idx] = b
-            xs[st.free_idx] = S[:, 0] + S[:, 1:] @ b
+            xs[st.free_idx] = self.linearized_solution(b)
             return xs, "linearized system (about q = 0)"
         # "straight"
         X = np.zeros((N + 1, st.F, n))
@@ -218,31 +217,67 @@ class HFEWorkspace:
                                       np.zeros((n, N + 1))).T
         return self._impose(X, self.boundary_nodal(problem)).ravel() * scale, "straight line"
 
-    def start_map(self) -> np.ndarray:
-        """The linearized start as an affine map of the scaled boundary values b (cached per h
-        by the transcription).
+    def linearized_solution(self, b: np.ndarray) -> np.ndarray:
+        """The free unknowns of the linearized start for the scaled boundary values ``b``
+        (read-only: the last one is kept per h).
 
         The linearized residual is r̄ + J̄ z(x̃) at every point, and z is linear in x̃, whose only
-        nonzeros at the start are b: F_lin = r̄ₜ + K b. Its solution Δx̃ = −A⁻¹ r̄ₜ − A⁻¹K b, with
-        the rest-state Newton matrix A, depends on h only, so the columns S = −A⁻¹ [r̄ₜ, K] are
-        computed once per h (one factorization, 1 + dim b right-hand sides)."""
-        cached = self.fe.start_maps.get(self.h, self._compute_start_map)
-        if isinstance(cached, NewtonFailure):
-            raise cached
-        return cached
-
-    def _compute_start_map(self):
+        nonzeros at the start are b: F_lin = r̄ₜ + K b, with K nonzero at the points of the end
+        elements only. Its solution is Δx̃ = −A⁻¹ (r̄ₜ + K b), with the rest-state Newton
+        matrix A, which depends on h only: it is factorized once per h (the factors are cached
+        by the transcription), and a start is one triangular solve, or none when the same b
+        comes again at that h. The start of a problem is therefore the same bits whichever
+        solves came before it."""
         st = self.st
-        rbar, jbar, jnz_bar = self.fe.linearization
+        rest = self.fe.start_factors.get((self.h, self.linear_solver), self._rest_state)
+        if isinstance(rest, NewtonFailure):
+            raise rest
+        key = b.tobytes()
+        last = rest.last                                 # replaced whole, never mutated
+        if last is not None and last[0] == key:
+            return last[1]
+        rbar, jbar, _ = self.fe.linearization
         pts, jz_b = st.boundary_jet                      # z depends on b in the end elements
-        K = np.zeros((st.P, st.m, st.fixed_idx.size))
-        K[pts] = np.einsum("rc,pcf->prf", jbar * self.dz, jz_b)
-        rhs = -np.asfortranarray(np.column_stack([np.tile(rbar, st.P),
-                                                  K.reshape(st.P * st.m, -1)]))
-        jnz = (jnz_bar.reshape(st.P, st.nnz) * self.dj).ravel()
-        try:
-            return self.solve_jacobian(jnz, rhs)
-        except NewtonFailure as fail:
-            return NewtonFailure(2, fail.message.replace("Newton matrix", "linearized system"))
-        finally:
-            self.factors = None       # the rest-state matrix is not a Newton matrix of the run
+        F = np.tile(rbar, st.P).reshape(st.P, st.m)
+        F[pts] += (jz_b @ b * self.dz) @ jbar.T
+        x = rest.solve(-F.ravel())
+        x.setflags(write=False)
+        rest.last = (key, x)
+        return x
+
+    def _rest_state(self):
+        """The factorized rest-state Newton matrix at this h, or the NewtonFailure of a
+        singular one."""
+        st = self.st
+        jnz = (self.fe.linearization[2].reshape(st.P, st.nnz) * self.dj).ravel()
+        if self.linear_solver == "banded":
+            self.assemble(jnz)
+            lu, piv, info = scipy.linalg.lapack.dgbtrf(self.ab, st.kl, st.ku)   # a copy
+            if info == 0:
+                return _RestState(_band_solver(lu, piv, st.kl, st.ku))
+            what = f"zero pivot {info} in the banded LU" if info > 0 else f"dgbtrf info {info}"
+        else:
+            try:
+                return _RestState(scipy.sparse.linalg.splu(self.csc_matrix(jnz)).solve)
+            except RuntimeError as exc:
+                what = str(exc)
+        return NewtonFailure(2, f"singular linearized system ({what})")
+
+
+class _RestState:
+    """The factorized rest-state matrix of one h (``solve``) and the last start solved with it
+    (``last``: the bytes of b and the solution, replaced as one tuple so that threads sharing
+    the entry read a consistent pair)."""
+
+    def __init__(self, solve):
+        self.solve = solve
+        self.last: tuple[bytes, np.ndarray] | None = None
+
+
+def _band_solver(lu, piv, kl, ku):
+    def solve(rhs: np.ndarray) -> np.ndarray:
+        x, info = scipy.linalg.lapack.dgbtrs(lu, kl, ku, rhs, piv, overwrite_b=1)
+        if info != 0:   # pragma: no cover - argument error
+            raise RuntimeError(f"dgbtrs argument {-info} invalid")
+        return x
+    return solve
