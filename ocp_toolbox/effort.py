@@ -131,26 +131,24 @@ def _build_structure(model, N, degree) -> EffortStructure:
 
 
 _MESHES = cache("effort meshes", maxsize=64)
-#: multiply-adds per contraction of the Hessian assembly (OpenBLAS keeps m n k <= 2^18 on one
-#: thread; see Effort._assemble_hessian)
-CHUNK_WORK = 2 ** 18
 #: evaluation buffers, one set per thread (a BufferedCall must not be shared between threads)
 _THREAD_BUFFERS = threading.local()
 
 
 def _mesh(st: EffortStructure, h: float):
-    """The h-dependent, read-only data of a mesh: the scaled basis (also weighted by the
-    quadrature, and as one matrix (d, ng 3n), z at all Gauss points of an element at once), the
-    weights and the scaling of the unknowns x̃ = X h^k."""
+    """The h-dependent, read-only data of a mesh: the scaled basis, the stacked w_g B_gᵀ
+    (d, ng 3n) of the Hessian assembly, the basis as one matrix (d, ng 3n: z at all Gauss
+    points of an element at once), the weights and the scaling of the unknowns x̃ = X h^k."""
     scale = h ** -st.nu.astype(float)                                            # z = h^-ν z̃
     basis = st.basis * scale[None, :, None]                                      # (g, 3n, d)
     flat = np.ascontiguousarray(basis.transpose(2, 0, 1).reshape(st.d, -1))
     w = st.weights * h
-    basis_w = basis * w[:, None, None]                                           # w_g B_g
+    # w_g B_gᵀ stacked over the Gauss points, (d, ng 3n)
+    basis_wt = np.ascontiguousarray((basis * w[:, None, None]).reshape(-1, st.d).T)
     xscale = np.tile(np.repeat(h ** np.arange(st.nf, dtype=float), st.n), st.N + 1)
-    for a in (basis, basis_w, flat, w, xscale):
+    for a in (basis, basis_wt, flat, w, xscale):
         a.setflags(write=False)
-    return basis, basis_w, flat, w, xscale
+    return basis, basis_wt, flat, w, xscale
 
 
 class Effort:
@@ -170,7 +168,7 @@ class Effort:
         self.st = st = effort_structure(problem.model, N, degree)
         self.T = T = problem.T
         self.h = h = T / N
-        self.basis, self._basis_w, self._basis_flat, self.w, self.xscale = _MESHES.get(
+        self.basis, self._basis_wt, self._basis_flat, self.w, self.xscale = _MESHES.get(
             (problem.model.key, N, degree, h), lambda: _mesh(st, h))
         self.oc = optimality_conditions(problem.model)
 
@@ -248,22 +246,16 @@ class Effort:
 
     def _assemble_hessian(self, H: np.ndarray) -> np.ndarray:
         """Σ_g w_g B_gᵀ H_eg B_g per element, into band storage, from the point Hessians as the
-        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): per chunk of elements, a
-        batched product with B_g and one contraction with w_g B_g over (g, jet).
+        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): H_eg B_g at every point,
+        then per element one product with the stacked w_g B_gᵀ (d, ng 3n).
 
-        The chunks keep each contraction at most :data:`CHUNK_WORK` multiply-adds, where
-        OpenBLAS runs a product on one thread: a threaded product is slow on a machine whose
-        other cores are busy (a study's workers), and chunked the assembly is as fast with
-        the cores busy as idle."""
+        Both are batches of small products, each of which OpenBLAS runs on one thread: a
+        threaded product is slow on a machine whose other cores are busy (a study's
+        workers)."""
         st = self.st
         nz = 3 * st.n
-        Hr = H.reshape(st.N, st.ng, nz, nz)
-        He = np.empty((st.N, st.d, st.d))
-        chunk = max(1, CHUNK_WORK // (st.d * st.d * st.ng * nz))
-        for a in range(0, st.N, chunk):
-            HB = np.matmul(Hr[a:a + chunk], self.basis)                         # (c, g, z, d)
-            He[a:a + chunk] = np.tensordot(HB, self._basis_w,
-                                           axes=([1, 2], [0, 1])).transpose(0, 2, 1)
+        HB = np.matmul(H.reshape(st.N, st.ng, nz, nz), self.basis)              # (N, g, z, d)
+        He = np.matmul(self._basis_wt, HB.reshape(st.N, st.ng * nz, st.d))       # (N, d, d)
         return (st.hess_op @ He.ravel()).reshape(st.kd + 1, st.n_free, order="F")
 
     def legendre(self, x: np.ndarray) -> np.ndarray:

@@ -106,7 +106,7 @@ def second_variation(problem: Problem, q_nodal: np.ndarray, N: int, degree: int)
         G = E.legendre(x)
     space = f"{'cubic' if degree == 3 else 'quintic'} Hermite space, N = {N}"
     data = {"space": space, "N": N, "degree": degree}
-    if not (np.all(np.isfinite(H)) and np.all(np.isfinite(G))):
+    if not (np.isfinite(H).all() and np.isfinite(G).all()):
         return Certificate("unknown", f"second variation not finite on the {space}", data)
     chol, info = scipy.linalg.lapack.dpbtrf(H - MU_TOL * G, lower=1)
     if info == 0:
@@ -140,7 +140,7 @@ def positive_definite(problem: Problem, q_nodal: np.ndarray, N: int, degree: int
     E = Effort(problem, N, degree)
     with np.errstate(all="ignore"):
         H = E.hessian(E.from_nodal(q_nodal))
-    if not np.all(np.isfinite(H)):
+    if not np.isfinite(H).all():
         return False
     return scipy.linalg.lapack.dpbtrf(H, lower=1)[1] == 0
 

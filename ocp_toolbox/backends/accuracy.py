@@ -86,6 +86,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import weakref
 from collections.abc import Mapping
 from typing import Any
 
@@ -303,8 +304,10 @@ def attach_estimate(cls, problem: Problem, nodes: int, opts: Mapping, sol: Solut
     """Give a converged fixed-resolution solution its lazy estimate (module docstring)."""
     if sol.status != 0 or sol.estimate is not None:
         return
-    start, opts = detached(sol), dict(opts)
-    sol.estimate = Lazy(lambda: _fixed_estimate(cls, problem, nodes, opts, start))
+    # detached when asked (the copy costs a call that does not ask); by a weak reference, so
+    # that the estimate does not keep the solution alive
+    ref, opts = weakref.ref(sol), dict(opts)
+    sol.estimate = Lazy(lambda: _fixed_estimate(cls, problem, nodes, opts, detached(ref())))
 
 
 # -- pi_tol -----------------------------------------------------------------------------------

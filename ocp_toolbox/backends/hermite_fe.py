@@ -243,11 +243,11 @@ class HermiteFE(Backend):
                                 callback=on_step, step_word="perturbation step", **limits)
             xs = result.x
             final_res, final_corr = float("nan"), float("nan")
-            if xs is not None and np.all(np.isfinite(xs)):
+            if xs is not None and np.isfinite(xs).all():
                 end = ws.evaluate(xs, jacobian=False)
                 final_res = ws.residual_norm(end)
                 bar = ws.simplified_direction(end)
-                if bar is not None and np.all(np.isfinite(bar)):
+                if bar is not None and np.isfinite(bar).all():
                     final_corr = ws.step_norm(bar)
             X = ws.nodal(xs) if xs is not None else ws.boundary_nodal(problem)
         message = result.message + (f" (start: {start_kind})" if start_kind else "")

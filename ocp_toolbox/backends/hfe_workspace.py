@@ -144,7 +144,7 @@ class HFEWorkspace:
 
     def simplified_direction(self, point: Point) -> np.ndarray | None:
         """−J(x_prev)⁻¹F(point) with the factors of the last Newton matrix, or None."""
-        if self.factors is None or not np.all(np.isfinite(point.F)):
+        if self.factors is None or not np.isfinite(point.F).all():
             return None
         return self.factored_solve(-point.F)
 

@@ -121,7 +121,7 @@ class Damping:
                 trial = system.evaluate(system.retract(point.x, dx, alpha), jacobian=with_jac)
             except NewtonFailure:
                 trial = None
-            if trial is not None and np.all(np.isfinite(trial.F)) and accept(trial, alpha):
+            if trial is not None and np.isfinite(trial.F).all() and accept(trial, alpha):
                 return alpha, trial
             alpha *= 0.5
         raise NewtonFailure(5, self.failure_text)
@@ -256,7 +256,7 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
     ready, point = None, None
     prev, try_simplified = None, False
     try:
-        if not np.all(np.isfinite(x)):
+        if not np.isfinite(x).all():
             raise NewtonFailure(3, "the start contains non-finite values")
         while True:
             if run.niter >= max_iterations and not test.needs_point:
@@ -276,7 +276,7 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
             if not math.isfinite(res):
                 raise NewtonFailure(3, f"non-finite residual at iteration {run.niter + 1}")
             dx = system.compute_direction(point)
-            if not np.all(np.isfinite(dx)):
+            if not np.isfinite(dx).all():
                 raise NewtonFailure(3, f"non-finite Newton step at iteration {run.niter + 1}")
             full_before = bool(run.history) and run.history[-1]["alpha"] == 1.0
             try:
@@ -299,7 +299,7 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
                               and step * step < test.tol * prev)
             prev = step
     except NewtonFailure as fail:
-        return run.result(x if np.all(np.isfinite(x)) else None, fail.status, fail.message,
+        return run.result(x if np.isfinite(x).all() else None, fail.status, fail.message,
                           point)
 
 
@@ -333,7 +333,7 @@ class _Run:
     def simplified(self, x) -> NewtonResult | None:
         trial = self.system.evaluate(x, jacobian=False)
         bar = self.system.simplified_direction(trial)
-        if bar is None or not np.all(np.isfinite(bar)):
+        if bar is None or not np.isfinite(bar).all():
             return None
         step = self.system.step_norm(bar)
         if not self.test.after_step(step):
