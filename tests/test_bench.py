@@ -62,14 +62,19 @@ def test_target_verdicts():
     assert target("a", "x", "report", 0.5)["met"] is None
 
 
+def t_of(targets: list[dict]) -> dict:
+    return {x["id"]: x for x in targets}
+
+
 def test_every_chfe_call_follows_a_collocation_call():
-    from ocp_toolbox.bench.endtoend import EXACT_LOOP_LABEL, _order
-    order = _order(["chfe", "collocation", "a (peer)", "b", EXACT_LOOP_LABEL])
+    from ocp_toolbox.bench.endtoend import AFTER_CHFE_LABEL, EXACT_LOOP_LABEL, _order
+    labels = ["chfe", "collocation", "a (peer)", "b", EXACT_LOOP_LABEL, AFTER_CHFE_LABEL]
+    order = _order(labels)
     for k, label in enumerate(order):
         if label in ("chfe", EXACT_LOOP_LABEL):
             assert order[k - 1] == "collocation"
-    assert sorted(set(order)) == sorted(["chfe", "collocation", "a (peer)", "b",
-                                         EXACT_LOOP_LABEL])
+    assert order[order.index(AFTER_CHFE_LABEL) - 1] == "chfe"
+    assert sorted(set(order)) == sorted(labels)
 
 
 def test_ladder_settings_scale_with_the_horizon():
@@ -96,7 +101,8 @@ def test_a_peer_without_its_extra_is_skipped_with_a_message(monkeypatch):
 
 @pytest.mark.parametrize("sweep", [False, True])
 def test_head_to_head_times_the_fastest_settings_in_alternation(sweep):
-    from ocp_toolbox.bench.endtoend import EXACT_LOOP_LABEL, head_to_head, ratios
+    from ocp_toolbox.bench.endtoend import AFTER_CHFE_LABEL, EXACT_LOOP_LABEL, head_to_head, \
+        ratios
     from ocp_toolbox.bench.targets import head_to_head_targets
     row = {"problem": "two_link", "T": 1.0, "options": "", "kind": "toolbox"}
     wp = [dict(row, method="chfe", nodes=25, pi_rel_error=5e-7, wall_s=1e-3),
@@ -106,7 +112,9 @@ def test_head_to_head_times_the_fastest_settings_in_alternation(sweep):
     by = {r["label"]: r for r in hh}
     assert by["chfe"]["nodes"] == 25                  # the fastest row that reaches 1e-6
     timed = {lb for lb, r in by.items() if "median_wall_s" in r}
-    assert timed == {"chfe", "collocation", EXACT_LOOP_LABEL}
+    # the CHFE call right after a CHFE call: a context row of the repeated T only
+    assert timed == {"chfe", "collocation", EXACT_LOOP_LABEL} | (set() if sweep else
+                                                                 {AFTER_CHFE_LABEL})
     # the methods without a setting that reaches 1e-6 say so, and their targets have no value
     assert "no setting" in by["rockit collocation (peer)"]["status"]
     # one collocation call before each CHFE call: twice as many
@@ -115,6 +123,9 @@ def test_head_to_head_times_the_fastest_settings_in_alternation(sweep):
     # settings picked at T = 1 keep their accuracy over T = 1 ... 1.02
     assert all(by[lb]["converged"] and by[lb]["pi_rel_error"] < 1e-6 for lb in timed)
     assert by[EXACT_LOOP_LABEL]["iterations"] == by["chfe"]["iterations"]
+    if not sweep:
+        again = t_of(head_to_head_targets(hh, sweep))["chfe_after_chfe"]["measured"]
+        assert again == by["chfe"]["median_wall_s"] / by[AFTER_CHFE_LABEL]["median_wall_s"]
     t = {x["id"]: x for x in head_to_head_targets(hh, sweep)}
     tag = "sweep" if sweep else "repeated"
     ratio = t[f"chfe_vs_collocation_{tag}"]["measured"]

@@ -18,6 +18,9 @@ ROCKIT = ("rockit collocation (peer)", "rockit multiple-shooting (peer)")
 #: (``last_step = "newton"``, the paper's loop as written) at the same N
 EXACT_LOOP_LABEL = "chfe last_step=newton"
 EXACT_LOOP_OPTIONS = {"last_step": "newton"}
+#: a context row of the repeated-T head-to-head: the CHFE call timed right after a CHFE call
+#: (as in a user's loop of CHFE solves) instead of right after a collocation call
+AFTER_CHFE_LABEL = "chfe right after chfe"
 #: the sweep: T = SWEEP_T0 + SWEEP_DT k in round k
 #: (a step of 0.001 changes every per-T quantity, as a larger one would, while the settings
 #: chosen at T = 1 keep their PI error below 1e-6: at T = 1.4, CHFE at N = 25 and collocation
@@ -30,9 +33,11 @@ TOL = 1e-6
 def _order(labels) -> list:
     """One round: each CHFE solve follows a collocation solve (so the CHFE rows see the same
     cache state as in the former benchmark, and collocation is timed twice per round), the
-    other methods in between."""
-    others = [lb for lb in labels if lb not in ("chfe", "collocation", EXACT_LOOP_LABEL)]
-    order = ["collocation", "chfe", *others, "collocation", EXACT_LOOP_LABEL]
+    other methods in between; the context row of a CHFE call right after a CHFE call, if
+    timed, follows the first."""
+    others = [lb for lb in labels
+              if lb not in ("chfe", "collocation", EXACT_LOOP_LABEL, AFTER_CHFE_LABEL)]
+    order = ["collocation", "chfe", AFTER_CHFE_LABEL, *others, "collocation", EXACT_LOOP_LABEL]
     return [lb for lb in order if lb in labels]
 
 
@@ -75,6 +80,8 @@ def head_to_head(wp: list[dict], quick: bool, sweep: bool = False,
     if "chfe" in runs:
         m, nodes, opts = runs["chfe"]
         runs[EXACT_LOOP_LABEL] = (m, nodes, {**opts, **EXACT_LOOP_OPTIONS})
+        if not sweep:      # in a sweep the second call would find the first's per-T data
+            runs[AFTER_CHFE_LABEL] = (m, nodes, opts)
     calls = {label: m.caller(p0, nodes, opts) for label, (m, nodes, opts) in runs.items()}
     args = [p0.with_horizon(SWEEP_T0 + SWEEP_DT * k) for k in range(rounds)] if sweep else None
     order = _order(list(calls))
@@ -121,13 +128,16 @@ def median_of(rows: list[dict], label: str) -> float | None:
 
 
 def ratios(rows: list[dict]) -> dict:
-    """CHFE's median wall time over each other method's, and over the best rockit method."""
+    """CHFE's median wall time over each other method's, over the best rockit method, and
+    over its own right after a CHFE call (how much the call after another method's pays)."""
     chfe = median_of(rows, "chfe")
     out = {}
     for label in HEAD_TO_HEAD[1:] + (EXACT_LOOP_LABEL,):
         other = median_of(rows, label)
         out[label] = (chfe / other if label != EXACT_LOOP_LABEL else other / chfe) \
             if chfe and other else None
+    again = median_of(rows, AFTER_CHFE_LABEL)
+    out[AFTER_CHFE_LABEL] = chfe / again if chfe and again else None
     rock = [median_of(rows, lb) for lb in ROCKIT if median_of(rows, lb)]
     out["best rockit"] = chfe / min(rock) if chfe and rock else None
     coll, opti = median_of(rows, "collocation"), median_of(rows, HEAD_TO_HEAD[2])

@@ -4,7 +4,8 @@ measured at the target's conditions; ``detail`` says which and why). A missed ta
 reported as missed."""
 from __future__ import annotations
 
-from .endtoend import EXACT_LOOP_LABEL, HEAD_TO_HEAD, SWEEP_DT, TOL, ratios
+from .endtoend import AFTER_CHFE_LABEL, EXACT_LOOP_LABEL, HEAD_TO_HEAD, SWEEP_DT, TOL, \
+    ratios
 
 
 QUICK = "--quick: not the target's conditions"
@@ -88,6 +89,10 @@ def head_to_head_targets(rows: list[dict], sweep: bool) -> list[dict]:
         out.append(target("chfe_exact_loop", "(context) CHFE with every step exact "
                           "(last_step = newton) / CHFE", "report", r[EXACT_LOOP_LABEL],
                           detail=_h2h_detail(rows, "chfe", EXACT_LOOP_LABEL)))
+        out.append(target("chfe_after_chfe", "(context) CHFE after collocation / CHFE after "
+                          "CHFE (what alternating costs)", "report",
+                          r[AFTER_CHFE_LABEL],
+                          detail=_h2h_detail(rows, "chfe", AFTER_CHFE_LABEL)))
     return out
 
 
