@@ -137,7 +137,7 @@ class HermiteFE(Backend):
         self.linearization = (rbar.ravel(), jbar, np.tile(jbar[np.asarray(jr), np.asarray(jc)],
                                                           self.st.P))
         #: the rest-state Newton matrix's factors per (h, linear solver), for the linearized
-        #: start: 16 horizons, fewer where they would exceed 64 MB (8 MB each at N = 4000)
+        #: start: 16 horizons, fewer where their band storage would exceed 64 MB in all
         entry = 8.0 * self.st.ldab * self.st.n_free
         self.start_factors = Cache(f"{self.name} linearized-start factors",
                                    maxsize=max(1, min(16, int(64e6 // entry))))
