@@ -179,6 +179,23 @@ def test_fixed_estimate_on_every_reference_case(backend):
     assert checked >= 10
 
 
+@pytest.mark.parametrize("backend, nodes", [("chfe", 20), ("qhfe", 4), ("indirect-shooting", 20),
+                                           ("collocation", 10), ("direct-shooting", 12)])
+def test_a_levels_pi_is_the_pi_the_solution_reports(backend, nodes):
+    """The PI a pi_tol level and an estimate use: for a Hermite solution on a uniform mesh the
+    very value of ``sol.pi``; for the direct backends a quadrature of its own (6-point Gauss
+    on quarters of every mesh interval, against the metrics' grid): both are exact to far
+    below 1e-13 on a piecewise-smooth integrand, so they differ by the rounding of sums of
+    10³ terms, 1e-13 relative at most."""
+    from ocp_toolbox.backends.accuracy import quadrature_pi
+    sol = ot.solve(problem_of(REFS["two_link-T3"]), backend=backend, nodes=nodes)
+    assert sol.converged, sol.message
+    if backend in ("chfe", "qhfe", "indirect-shooting"):
+        assert quadrature_pi(sol) == sol.pi
+    else:
+        assert quadrature_pi(sol) == pytest.approx(sol.pi, rel=1e-13, abs=0)
+
+
 def test_the_estimate_of_a_failed_run_is_none():
     row = REFS["two_link-T1"]
     sol = ot.solve(problem_of(row), backend="chfe", nodes=20, max_iterations=1)

@@ -251,13 +251,19 @@ def interval_integrals(sol: Solution, other: Solution, edges: np.ndarray) -> np.
 
 
 def quadrature_pi(sol: Solution) -> float:
-    """The PI (6) of ``sol``: a 6-point Gauss rule on each of :data:`LEVEL_SUBINTERVALS` equal
-    parts of every interval between its breakpoints (what a pi_tol level needs, at a fraction
-    of the cost of the full metrics, whose residuals it does not compute). It agrees with
-    ``sol.pi`` (:mod:`ocp_toolbox.metrics`, at least 200 intervals) to 2e-14 relative with 3
-    parts on every backend at the first pi_tol levels of two_link (T = 1, 3 s, random case 5)
-    and one_link (T = 10 s), measured; 4 are used."""
+    """The PI (6) of ``sol`` without the residuals of the full metrics (what a pi_tol level and
+    an estimate need). A Hermite solution on a uniform mesh (the HFE backends, indirect
+    shooting) gives the value ``sol.pi`` reports, by the same single compiled call
+    (:func:`ocp_toolbox.metrics.pi_only`). Any other solution is integrated by a 6-point Gauss
+    rule on each of :data:`LEVEL_SUBINTERVALS` equal parts of every interval between its
+    breakpoints: that agrees with ``sol.pi`` (:mod:`ocp_toolbox.metrics`, at least 200
+    intervals) to 2e-14 relative with 3 parts on every backend at the first pi_tol levels of
+    two_link (T = 1, 3 s, random case 5) and one_link (T = 10 s), measured; 4 are used."""
     from ..equations import optimality_conditions
+    from ..metrics import pi_only
+    value = pi_only(sol)
+    if value is not None:
+        return value
     bp = np.asarray(sol.breakpoints, dtype=float)
     sub = LEVEL_SUBINTERVALS
     fine = np.r_[(bp[:-1, None] + np.diff(bp)[:, None] * np.arange(sub)[None, :] / sub).ravel(),
