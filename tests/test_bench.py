@@ -123,10 +123,10 @@ def test_head_to_head_times_the_fastest_settings_in_alternation(sweep):
     # settings picked at T = 1 keep their accuracy over T = 1 ... 1.02
     assert all(by[lb]["converged"] and by[lb]["pi_rel_error"] < 1e-6 for lb in timed)
     assert by[EXACT_LOOP_LABEL]["iterations"] == by["chfe"]["iterations"]
+    t = t_of(head_to_head_targets(hh, sweep))
     if not sweep:
-        again = t_of(head_to_head_targets(hh, sweep))["chfe_after_chfe"]["measured"]
-        assert again == by["chfe"]["median_wall_s"] / by[AFTER_CHFE_LABEL]["median_wall_s"]
-    t = {x["id"]: x for x in head_to_head_targets(hh, sweep)}
+        assert t["chfe_after_chfe"]["measured"] == \
+            by["chfe"]["median_wall_s"] / by[AFTER_CHFE_LABEL]["median_wall_s"]
     tag = "sweep" if sweep else "repeated"
     ratio = t[f"chfe_vs_collocation_{tag}"]["measured"]
     assert ratio == by["chfe"]["median_wall_s"] / by["collocation"]["median_wall_s"]
