@@ -149,14 +149,7 @@ class HFEWorkspace:
         return self.factored_solve(-point.F)
 
     def factored_solve(self, rhs: np.ndarray) -> np.ndarray:
-        if not isinstance(self.factors, tuple):
-            return self.factors.solve(rhs)
-        lu, piv = self.factors
-        x, info = scipy.linalg.lapack.dgbtrs(lu, self.st.kl, self.st.ku, rhs, piv,
-                                             overwrite_b=1)
-        if info != 0:   # pragma: no cover - argument error
-            raise RuntimeError(f"dgbtrs argument {-info} invalid")
-        return x
+        return solve_factored(self.factors, self.st.kl, self.st.ku, rhs)
 
     def step_norm(self, dx: np.ndarray) -> float:
         """‖Δq‖₃ or ‖Δq‖₅ of the Hermite increment (free unknowns ``dx``): with scaled unknowns
@@ -240,7 +233,7 @@ class HFEWorkspace:
         pts, jz_b = st.boundary_jet                      # z depends on b in the end elements
         F = np.tile(rbar, st.P).reshape(st.P, st.m)
         F[pts] += (jz_b @ b * self.dz) @ jbar.T
-        x = rest.solve(-F.ravel())
+        x = solve_factored(rest.factors, st.kl, st.ku, -F.ravel())
         x.setflags(write=False)
         rest.last = (key, x)
         return x
@@ -254,30 +247,33 @@ class HFEWorkspace:
             self.assemble(jnz)
             lu, piv, info = scipy.linalg.lapack.dgbtrf(self.ab, st.kl, st.ku)   # a copy
             if info == 0:
-                return _RestState(_band_solver(lu, piv, st.kl, st.ku))
+                return _RestState((lu, piv))
             what = f"zero pivot {info} in the banded LU" if info > 0 else f"dgbtrf info {info}"
         else:
             try:
-                return _RestState(scipy.sparse.linalg.splu(self.csc_matrix(jnz)).solve)
+                return _RestState(scipy.sparse.linalg.splu(self.csc_matrix(jnz)))
             except RuntimeError as exc:
                 what = str(exc)
         return NewtonFailure(2, f"singular linearized system ({what})")
 
 
 class _RestState:
-    """The factorized rest-state matrix of one h (``solve``) and the last start solved with it
-    (``last``: the bytes of b and the solution, replaced as one tuple so that threads sharing
-    the entry read a consistent pair)."""
+    """The factors of the rest-state matrix at one h (as the workspace keeps a Newton
+    matrix's) and the last start solved with them (``last``: the bytes of b and the solution,
+    replaced as one tuple so that threads sharing the entry read a consistent pair)."""
 
-    def __init__(self, solve):
-        self.solve = solve
+    def __init__(self, factors):
+        self.factors = factors
         self.last: tuple[bytes, np.ndarray] | None = None
 
 
-def _band_solver(lu, piv, kl, ku):
-    def solve(rhs: np.ndarray) -> np.ndarray:
-        x, info = scipy.linalg.lapack.dgbtrs(lu, kl, ku, rhs, piv, overwrite_b=1)
-        if info != 0:   # pragma: no cover - argument error
-            raise RuntimeError(f"dgbtrs argument {-info} invalid")
-        return x
-    return solve
+def solve_factored(factors, kl: int, ku: int, rhs: np.ndarray) -> np.ndarray:
+    """``rhs`` (overwritten) solved with LAPACK banded LU factors (lu, piv) or a SuperLU
+    object."""
+    if not isinstance(factors, tuple):
+        return factors.solve(rhs)
+    lu, piv = factors
+    x, info = scipy.linalg.lapack.dgbtrs(lu, kl, ku, rhs, piv, overwrite_b=1)
+    if info != 0:   # pragma: no cover - argument error
+        raise RuntimeError(f"dgbtrs argument {-info} invalid")
+    return x
