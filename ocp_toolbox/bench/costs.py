@@ -70,9 +70,9 @@ def pi_tol_costs(quick: bool, repeats: int | None = None) -> list[dict]:
     """Per toolbox backend and pi_tol of :data:`PI_TOL_COST_TOLS`, two_link at T = 1 s:
     :func:`ocp_toolbox.bench.tolerance.pi_tol_cost` (the pi_tol solve against a solve at
     the smallest uniform resolution meeting the same tolerance against
-    ``results/references.csv``, medians of 15 in alternation; quick 1: with 5, the ratio of
-    collocation at 1e-6, whose solves take 7 to 20 ms, ranged from 2.5 to 3.2 between runs).
-    The peers take no pi_tol."""
+    ``results/references.csv``, medians of 15 in alternation; quick 1: 5 were too few for
+    the direct backends' solves of a few milliseconds, whose ratio crossed the goal from one
+    run to the next). The peers take no pi_tol."""
     from .tolerance import pi_tol_cost
     repeats = repeats or (1 if quick else 15)
     p, ref = problem("two_link", 1.0), reference_pi("two_link", 1.0)
