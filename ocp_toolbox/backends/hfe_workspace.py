@@ -121,26 +121,28 @@ class HFEWorkspace:
     def solve_jacobian(self, jnz: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """Assemble the Newton matrix from scaled nonzeros ``jnz``, factorize, solve ``rhs``
         (overwritten; several columns allowed). Raises NewtonFailure(2) when singular."""
+        self.factors = None                       # none if the factorization fails
+        self.factors = self.factorize(jnz)
+        return self.factored_solve(rhs)
+
+    def factorize(self, jnz: np.ndarray, what: str = "Newton matrix", keep: bool = False):
+        """The LU factors of the matrix with scaled nonzeros ``jnz``: LAPACK's banded (lu, piv),
+        in this workspace's band storage unless ``keep`` asks for a copy that outlives it, or
+        SuperLU's. Raises NewtonFailure(2, "singular <what> (...)") when singular."""
         st = self.st
-        self.factors = None
         if self.linear_solver == "banded":
             self.assemble(jnz)
-            lu, piv, x, info = scipy.linalg.lapack.dgbsv(st.kl, st.ku, self.ab, rhs,
-                                                         overwrite_ab=1, overwrite_b=1)
+            lu, piv, info = scipy.linalg.lapack.dgbtrf(self.ab, st.kl, st.ku,
+                                                       overwrite_ab=0 if keep else 1)
             if info > 0:
-                raise NewtonFailure(2, f"singular Newton matrix (zero pivot {info} in the banded "
-                                       "LU)")
+                raise NewtonFailure(2, f"singular {what} (zero pivot {info} in the banded LU)")
             if info < 0:   # pragma: no cover - argument error
-                raise RuntimeError(f"dgbsv argument {-info} invalid")
-            self.factors = (lu, piv)
-            return x
-        A = self.csc_matrix(jnz)
+                raise RuntimeError(f"dgbtrf argument {-info} invalid")
+            return lu, piv
         try:
-            lu = scipy.sparse.linalg.splu(A)
+            return scipy.sparse.linalg.splu(self.csc_matrix(jnz))
         except RuntimeError as exc:
-            raise NewtonFailure(2, f"singular Newton matrix ({exc})") from None
-        self.factors = lu
-        return lu.solve(rhs)
+            raise NewtonFailure(2, f"singular {what} ({exc})") from None
 
     def simplified_direction(self, point: Point) -> np.ndarray | None:
         """−J(x_prev)⁻¹F(point) with the factors of the last Newton matrix, or None."""
@@ -243,18 +245,10 @@ class HFEWorkspace:
         singular one."""
         st = self.st
         jnz = (self.fe.linearization[2].reshape(st.P, st.nnz) * self.dj).ravel()
-        if self.linear_solver == "banded":
-            self.assemble(jnz)
-            lu, piv, info = scipy.linalg.lapack.dgbtrf(self.ab, st.kl, st.ku)   # a copy
-            if info == 0:
-                return _RestState((lu, piv))
-            what = f"zero pivot {info} in the banded LU" if info > 0 else f"dgbtrf info {info}"
-        else:
-            try:
-                return _RestState(scipy.sparse.linalg.splu(self.csc_matrix(jnz)))
-            except RuntimeError as exc:
-                what = str(exc)
-        return NewtonFailure(2, f"singular linearized system ({what})")
+        try:
+            return _RestState(self.factorize(jnz, "linearized system", keep=True))
+        except NewtonFailure as fail:          # cached: a singular start is a result too
+            return fail
 
 
 class _RestState:
