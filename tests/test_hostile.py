@@ -214,6 +214,12 @@ ROWS = [
       edit=[("nodes = 10", "nodes = 10\ntolerance = 1e-8")]),
     H("globalization misspelt", "solve p.toml", "[solver.globalization]: expected one of 'auto', "
       "'none', got 'atuo'", edit=[("nodes = 10", 'nodes = 10\nglobalization = "atuo"')]),
+    H("another backend's option at the top of [solver]", "solve p.toml --backend "
+      "indirect-shooting --set solver.segments=4", "[solver.segments]: unknown option for "
+      "backend 'chfe'; expected one of: control_form, damping, globalization, jit, last_step, "
+      "linear_solver, max_iterations, start, tol ('segments' is an option of "
+      "'indirect-shooting': the options of a backend other than solver.backend go in its own "
+      "table, e.g. solver.indirect-shooting.segments)"),
     H("globalization for a direct backend", "solve p.toml --backend collocation "
       "--set solver.collocation.globalization='\"none\"'",
       "[solver.collocation.globalization]: unknown option for backend 'collocation'"),

@@ -21,6 +21,7 @@ import pytest
 import ocp_toolbox as ot
 from ocp_toolbox import cli
 from ocp_toolbox.backends import clear_cache
+from ocp_toolbox.config import load_problem
 from ocp_toolbox.equations import optimality_conditions
 from ocp_toolbox.metrics import oscillation_period
 
@@ -195,6 +196,25 @@ def test_multiple_shooting_reaches_the_minimum_where_single_shooting_fails(two_l
     # the same extremal as CHFE (the minimum); CHFE's h^4 error at N = 60 T is ~1e-7
     assert abs(multi.pi / chfe_long.pi - 1) < 1e-6
     assert multi.metrics["boundary_error"] <= 1e-9
+
+
+def test_auto_adds_segments_where_single_shooting_blows_up():
+    """ur5_arm3, T = 2 s: single shooting's integration blows up from every start of the auto
+    chain (its two Newton attempts and the polish of every descent level); the chain then
+    polishes the finest descent path on 4 segments, which converges to the certified minimum.
+    With globalization = "none" the backend stays single shooting and fails."""
+    p = load_problem(PROBLEMS / "ur5_arm3.toml", overrides={"boundary.T": 2.0})
+    sol = ot.solve(p, backend=BACKEND, nodes=20, steps=200)
+    assert sol.converged, sol.message
+    assert sol.info["segments"] == 4 and sol.minimality == "local-minimum"
+    assert "Newton polish of the descent path (N = 80): diverged" in sol.message
+    assert "Newton polish of the descent path (N = 80) with 4 segments: converged" in sol.message
+    # measured 2e-8 (RK4 at h = 10 ms against QHFE at h = 50 ms, both O(h⁴)-accurate or better);
+    # another extremal would differ by more than 1e-3
+    qhfe = ot.solve(p, backend="qhfe", nodes=40)
+    assert qhfe.converged and abs(sol.pi / qhfe.pi - 1) < 1e-6
+    single = ot.solve(p, backend=BACKEND, nodes=20, steps=200, globalization="none")
+    assert not single.converged and single.info["segments"] == 1 and single.pi is None
 
 
 def test_cvodes_failure_is_reported_with_its_diagnosis(two_link, capfd):

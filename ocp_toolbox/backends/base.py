@@ -91,6 +91,20 @@ class Option:
         return f"{self.signature()}: {self.doc}"
 
 
+def _elsewhere(key: str, backend: str, section: str) -> str:
+    """A hint when ``key`` is an option of other backends: where their options go."""
+    if section != "solver":
+        return ""
+    from . import BACKENDS
+    owners = [name for name, cls in BACKENDS.items()
+              if name != backend and any(o.name == key for o in cls.options)]
+    if not owners:
+        return ""
+    return (f" ({key!r} is an option of {', '.join(map(repr, owners))}: the options of a "
+            f"backend other than solver.backend go in its own table, e.g. "
+            f"solver.{owners[0]}.{key})")
+
+
 def options_section(options: tuple[Option, ...], indent: str = "    ") -> str:
     """The numpydoc-style list of ``options``, generated from their declarations (written once:
     the docstrings and ``ocp-toolbox backends`` show the same text). A *structural* option shapes
@@ -199,7 +213,8 @@ class Backend(ABC):
             if key not in spec:
                 expected = ", ".join(sorted(spec)) or "(none)"
                 raise ConfigError(f"unknown option for backend {cls.name!r}; expected one of: "
-                                  f"{expected}", source, f"{section}.{key}")
+                                  f"{expected}{_elsewhere(key, cls.name, section)}", source,
+                                  f"{section}.{key}")
             out[key] = spec[key].validate(value, source, f"{section}.{key}")
         return out
 

@@ -17,7 +17,14 @@ certified local minimum:
    on, the backend's Newton iteration polishes the path (u from the inverse dynamics along it) at
    the backend's own resolution, capped at :data:`POLISH_STEPS` steps; the first polished
    solution that the Jacobi test certifies is returned.
-3. Otherwise the run fails (status of the last attempt) and the message lists every attempt; a
+3. **More shooting segments** (indirect-shooting only): the finest descent path is polished by
+   the same Newton iteration on K · 4, K · 16 and K · 64 segments (K the ``segments`` given, each
+   segment keeping at least 8 RK4 steps), until one is certified. Single shooting's sensitivity
+   grows like exp(λT): on ur5 and ur5_arm3 its integration blows up at T = 2 s from every start
+   of the chain, and multiple shooting from the same path converges. The solution's
+   ``info["segments"]`` says which K it came from; the build of the new transcription is part of
+   the solve time.
+4. Otherwise the run fails (status of the last attempt) and the message lists every attempt; a
    converged extremal that is not certified is returned as such (its ``minimality`` says so) when
    nothing better was found.
 
@@ -99,10 +106,23 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         done = record.check(backend, sol, candidates)
         if done is not None:
             return record.finish(done, t0)
+    for variant, vopts, K in getattr(backend, "escalations", _none)(problem, opts):
+        seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]})")
+        sol = record.attempt(variant, problem, vopts, seed, "none", min(POLISH_STEPS, max_it),
+                             f"Newton polish of the descent path (N = {sizes[-1]}) with {K} "
+                             f"segments")
+        last = sol
+        done = record.check(variant, sol, candidates)
+        if done is not None:
+            return record.finish(done, t0)
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
         return record.finish((sol, cert), t0)
     return record.finish((last, None), t0, failed=True)
+
+
+def _none(problem, opts):
+    return ()
 
 
 def _start_label(start, opts) -> str:

@@ -84,8 +84,10 @@ Newton iteration
     * ``"none"``: full steps, as a plain shooting code does.
 
     With ``globalization = "auto"`` (the default) this iteration is the first attempt of
-    :mod:`ocp_toolbox.backends.globalization`; ``"none"`` is the single iteration of a plain
-    shooting code. The longest horizon each setting reaches from the cold start, and which
+    :mod:`ocp_toolbox.backends.globalization`; where no attempt on the K segments given ends at
+    a certified minimum, the chain polishes its finest descent path on 4K, 16K and 64K segments
+    (:data:`SEGMENT_FACTORS`; ``info["segments"]`` says which K the solution has). ``"none"`` is
+    the single iteration of a plain shooting code, on K segments. The longest horizon each setting reaches from the cold start, and which
     extremal it finds, are measured by ``ocp-toolbox study studies/stiffness_limit.toml``
     (``results/stiffness_limit/``) and, per damping and number of segments, by ``python
     studies/indirect_shooting_scan.py scan`` (``results/indirect_shooting/``).
@@ -128,17 +130,26 @@ import numpy as np
 
 from .. import hermite
 from ..equations import optimality_conditions
+from ..errors import InputError
 from ..minimality import certify_path, path_space, positive_definite
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from . import globalization
-from .base import Backend, Callback, Option, document_options
+from .base import Backend, Callback, Option, document_options, transcription
 from .buffers import BufferedCall, call
 from .integrators import rk4_step
 from .newton import NewtonFailure, ResidualTest, newton
 from .newton import damping as damping_strategy
 from .shooting_system import ShootingSystem, captured_stderr, first_line, iterations
 from .starts import boundary_cubic, check_start, torque_along
+
+
+#: ``globalization = "auto"``: the numbers of segments tried, as multiples of the given K, when
+#: no attempt with K ends at a certified minimum (single shooting's sensitivity grows like
+#: exp(λT); K segments divide the exponent by K)
+SEGMENT_FACTORS = (4, 16, 64)
+#: the fewest RK4 steps per segment an escalation keeps
+MIN_SEGMENT_STEPS = 8
 
 
 class IndirectShooting(Backend):
@@ -432,6 +443,24 @@ class IndirectShooting(Backend):
         if sol.converged and not self.is_ivp:
             sol.certificate = Lazy(lambda: self.certify(sol))
         return sol
+
+    def escalations(self, problem: Problem, opts):
+        """The transcriptions with more segments that the ``"auto"`` globalization polishes
+        the descent's path with when no attempt with this K ended at a certified minimum:
+        K · :data:`SEGMENT_FACTORS`, while every segment keeps at least
+        :data:`MIN_SEGMENT_STEPS` RK4 steps (CVODES: output samples). Yields (transcription,
+        options, K); a size the guard refuses ends the sequence."""
+        steps = self.structure["steps"]
+        for factor in SEGMENT_FACTORS:
+            K = self.K * factor
+            if K * MIN_SEGMENT_STEPS > steps or K > self.option_map()["segments"].maximum:
+                return
+            options = {**opts, "segments": K}
+            try:
+                variant = transcription(type(self), problem, self.nodes, options)
+            except InputError:
+                return
+            yield variant, options, K
 
     @staticmethod
     def certify(sol: Solution) -> Certificate:
