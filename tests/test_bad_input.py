@@ -106,6 +106,10 @@ def test_python_api_errors_name_the_key(tmp_path):
     p = ot.load_problem(path)
     with pytest.raises(ot.InputError, match="unknown option"):
         ot.solve(p, backend="chfe", tolerance=1)
+    # an option of another backend says whose it is (no table advice for a keyword argument)
+    with pytest.raises(ot.InputError, match=r"\('segments' is an option of "
+                                            r"'indirect-shooting'\)$"):
+        ot.solve(p, backend="chfe", segments=4)
     with pytest.raises(ot.InputError, match=r"\[boundary.qT\].*length 2"):
         p.with_boundary(qT=[1.0, 2.0, 3.0])
 

@@ -91,8 +91,8 @@ class Option:
         return f"{self.signature()}: {self.doc}"
 
 
-def _elsewhere(key: str, backend: str, section: str) -> str:
-    """A hint when ``key`` is an option of other backends: where their options go."""
+def _elsewhere(key: str, backend: str, section: str, source: str) -> str:
+    """A hint when ``key`` is an option of other backends (in a file: where their options go)."""
     if section != "solver":
         return ""
     from . import BACKENDS
@@ -100,9 +100,10 @@ def _elsewhere(key: str, backend: str, section: str) -> str:
               if name != backend and any(o.name == key for o in cls.options)]
     if not owners:
         return ""
-    return (f" ({key!r} is an option of {', '.join(map(repr, owners))}: the options of a "
-            f"backend other than solver.backend go in its own table, e.g. "
-            f"solver.{owners[0]}.{key})")
+    where = "" if source == "<python>" else (
+        f": the options of a backend other than solver.backend go in its own table, e.g. "
+        f"solver.{owners[0]}.{key}")
+    return f" ({key!r} is an option of {', '.join(map(repr, owners))}{where})"
 
 
 def options_section(options: tuple[Option, ...], indent: str = "    ") -> str:
@@ -213,8 +214,8 @@ class Backend(ABC):
             if key not in spec:
                 expected = ", ".join(sorted(spec)) or "(none)"
                 raise ConfigError(f"unknown option for backend {cls.name!r}; expected one of: "
-                                  f"{expected}{_elsewhere(key, cls.name, section)}", source,
-                                  f"{section}.{key}")
+                                  f"{expected}{_elsewhere(key, cls.name, section, source)}",
+                                  source, f"{section}.{key}")
             out[key] = spec[key].validate(value, source, f"{section}.{key}")
         return out
 
