@@ -87,10 +87,11 @@ Newton iteration
     :mod:`ocp_toolbox.backends.globalization`; where no attempt on the K segments given ends at
     a certified minimum, the chain polishes its finest descent path on 4K, 16K and 64K segments
     (:data:`SEGMENT_FACTORS`; ``info["segments"]`` says which K the solution has). ``"none"`` is
-    the single iteration of a plain shooting code, on K segments. The longest horizon each setting reaches from the cold start, and which
-    extremal it finds, are measured by ``ocp-toolbox study studies/stiffness_limit.toml``
-    (``results/stiffness_limit/``) and, per damping and number of segments, by ``python
-    studies/indirect_shooting_scan.py scan`` (``results/indirect_shooting/``).
+    the single iteration of a plain shooting code, on K segments. The longest horizon each
+    setting reaches from the cold start, and which extremal it finds, are measured by
+    ``ocp-toolbox study studies/stiffness_limit.toml`` (``results/stiffness_limit/``) and, per
+    damping and number of segments, by ``python studies/indirect_shooting_scan.py scan``
+    (``results/indirect_shooting/``).
 
 Initial-value problems
     Without qT, vT the free motion (10a) with u = 0 is integrated from (q(0), q̇(0)) (no Newton
