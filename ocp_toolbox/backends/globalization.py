@@ -106,23 +106,21 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         done = record.check(backend, sol, candidates)
         if done is not None:
             return record.finish(done, t0)
-    for variant, vopts, K in getattr(backend, "escalations", _none)(problem, opts):
+    escalations = getattr(backend, "escalations", None)      # more shooting segments
+    if escalations is not None:
         seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]})")
-        sol = record.attempt(variant, problem, vopts, seed, "none", min(POLISH_STEPS, max_it),
-                             f"Newton polish of the descent path (N = {sizes[-1]}) with {K} "
-                             f"segments")
-        last = sol
-        done = record.check(variant, sol, candidates)
-        if done is not None:
-            return record.finish(done, t0)
+        for variant, vopts, K in escalations(problem, opts):
+            sol = record.attempt(variant, problem, vopts, seed, "none",
+                                 min(POLISH_STEPS, max_it), f"Newton polish of the descent "
+                                 f"path (N = {sizes[-1]}) with {K} segments")
+            last = sol
+            done = record.check(variant, sol, candidates)
+            if done is not None:
+                return record.finish(done, t0)
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
         return record.finish((sol, cert), t0)
     return record.finish((last, None), t0, failed=True)
-
-
-def _none(problem, opts):
-    return ()
 
 
 def _start_label(start, opts) -> str:
