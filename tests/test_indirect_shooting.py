@@ -217,6 +217,25 @@ def test_auto_adds_segments_where_single_shooting_blows_up():
     assert not single.converged and single.info["segments"] == 1 and single.pi is None
 
 
+def test_added_segments_keep_their_steps_and_obey_the_size_guards(two_link, monkeypatch):
+    """The segment counts auto may add are K·4, K·16, K·64 while every segment keeps at least
+    8 RK4 steps, and none that the size guards refuse."""
+    from ocp_toolbox.backends.base import transcription
+    from ocp_toolbox.backends.indirect_shooting import IndirectShooting
+    opts = IndirectShooting.resolve_options({"steps": 200})
+    single = transcription(IndirectShooting, two_link, 100, opts)
+    added = list(single.escalations(two_link, opts))
+    assert [K for *_, K in added] == [4, 16]                        # 64 · 8 > 200 steps
+    variant, vopts, _ = added[0]
+    assert variant.K == 4 and vopts["segments"] == 4 and variant.nodes == 100
+    # steps = 240 (structures not built yet): 4 segments need 69 kB by the backend's estimate,
+    # 16 segments 333 kB
+    opts = IndirectShooting.resolve_options({"steps": 240})
+    single = transcription(IndirectShooting, two_link, 100, opts)
+    monkeypatch.setenv("OCP_TOOLBOX_MAX_MEMORY", "100k")
+    assert [K for *_, K in single.escalations(two_link, opts)] == [4]
+
+
 def test_cvodes_failure_is_reported_with_its_diagnosis(two_link, capfd):
     # full steps from the cold start: the second iterate is violent enough that CVODES gives
     # up (max_num_steps lowered from 10000 to keep the test short: same failure, earlier t)
