@@ -55,8 +55,7 @@ def check(max_T: float) -> list[dict]:
         entry = next(e for e in spec.problems if e.name == row["problem"])
         problem = ot.load_problem(entry.file).with_horizon(float(row["T"]))
         backend = base_backend(row["backend"])
-        opts = dict(spec.options.get(backend, {}))
-        opts.update(spec.options.get(row["backend"], {}))
+        opts = spec.options_at(row["backend"], float(row["T"]))
         sol = ot.solve(problem, backend=backend, nodes=int(row["nodes"]), **opts)
         if not sol.converged:
             continue

@@ -508,6 +508,48 @@ def test_a_backend_variant_is_its_own_row(tmp_path):
     assert not by["chfe@paper"]["converged"] and by["chfe@paper"]["status"] == "diverged"
 
 
+def test_an_option_can_grow_with_T(tmp_path):
+    """[options.B] key = {per_second, min, max} gives each case max(min, ceil(per_second·T)),
+    at most max; a NAME@TAG label inherits the rule unless it sets the option itself, and the
+    tables say the rule."""
+    from ocp_toolbox.studies.kinds.common import nodes_text
+    spec = load_study(study_file(tmp_path, """
+        name = "rules"
+        backends = ["indirect-shooting", "indirect-shooting@a", "indirect-shooting@b"]
+        starts = ["cold"]
+        [options.indirect-shooting]
+        steps = { per_second = 100, min = 1000, max = 4000 }
+        [options."indirect-shooting@b"]
+        steps = 500
+        [[problem]]
+        file = "@PROBLEMS@/two_link.toml"
+        T = [1.0, 30.0, 50.0]
+    """))
+    steps = {(c.backend, c.T): json.loads(c.options)["steps"] for c in spec.cases()}
+    assert [steps["indirect-shooting", T] for T in (1.0, 30.0, 50.0)] == [1000, 3000, 4000]
+    assert [steps["indirect-shooting@a", T] for T in (1.0, 30.0, 50.0)] == [1000, 3000, 4000]
+    assert {steps["indirect-shooting@b", T] for T in (1.0, 30.0, 50.0)} == {500}
+    text = nodes_text(spec, spec.problems[0])
+    assert "indirect-shooting: the backend's default, steps = max(1000, ceil(100·T)), at most " \
+        "4000;" in text and text.endswith("indirect-shooting@b: the backend's default")
+
+
+@pytest.mark.parametrize("rule, key, words", [
+    ("{ min = 10 }", "[options.indirect-shooting.steps.per_second]", "missing key"),
+    ("{ per_second = 10, mni = 1 }", "[options.indirect-shooting.steps.mni]", "unknown key"),
+    ("{ per_second = 10, max = 1e12 }", "[options.indirect-shooting.steps.max]", "integer"),
+])
+def test_a_bad_option_rule_names_its_key(tmp_path, rule, key, words):
+    spec = study_file(tmp_path, TINY.replace('backends = ["chfe"]',
+                                             'backends = ["indirect-shooting"]')
+                      .replace("[options.chfe]\n    globalization",
+                               f"[options.indirect-shooting]\n    steps = {rule}\n    "
+                               f"globalization"))
+    with pytest.raises(ot.ConfigError) as err:
+        load_study(spec)
+    assert key in str(err.value) and words in str(err.value)
+
+
 def test_an_unknown_variant_base_is_refused(tmp_path):
     spec = study_file(tmp_path, TINY.replace('backends = ["chfe"]', 'backends = ["chfee@x"]'))
     with pytest.raises(ot.InputError, match="unknown backend 'chfee'"):

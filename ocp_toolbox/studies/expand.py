@@ -109,8 +109,7 @@ class _Expansion:
     def make(self, entry, backend, T, qT, rule, start, role="case", after=None,
              warm_from=None, reference=None, chain=None, dep_ids=()) -> Case:
         nodes = rule(T) if rule is not None else default_nodes(entry, backend)
-        opts = dict(self.spec.options.get(base_backend(backend), {})) if "@" in backend else {}
-        opts.update(self.spec.options.get(backend, {}))
+        opts = self.spec.options_at(backend, T)
         cont = (entry.continuation.for_backend(backend) if start == "continuation"
                 else Continuation())
         stop = 0 if start == "continuation" or chain is None else self.stop_after(backend)

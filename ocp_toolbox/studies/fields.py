@@ -84,14 +84,14 @@ class NodesRule:
         n = max(self.min, math.ceil(self.per_second * T - 1e-9))
         return n if self.max is None else min(n, self.max)
 
-    def describe(self) -> str:
+    def describe(self, name: str = "N") -> str:
         if self.pi_tol is not None:
             return f"pi_tol = {self.pi_tol:g}"
         if self.fixed is not None:
-            return f"N = {self.fixed}"
-        text = f"N = ceil({self.per_second:g}·T)"
+            return f"{name} = {self.fixed}"
+        text = f"{name} = ceil({self.per_second:g}·T)"
         if self.min > 1:
-            text = f"N = max({self.min}, ceil({self.per_second:g}·T))"
+            text = f"{name} = max({self.min}, ceil({self.per_second:g}·T))"
         if self.max is not None:
             text += f", at most {self.max}"
         return text

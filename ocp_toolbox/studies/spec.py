@@ -14,6 +14,8 @@ A study file names problems, backends, sweeps and start strategies::
 
     [options.chfe]                   # backend options (validated by the backend)
     damping = "none"
+    [options.indirect-shooting]      # an integer option may grow with T, as a nodes rule does:
+    steps = { per_second = 100, min = 1000 }    # max(min, ceil(per_second · T)), at most max
 
     [continuation]                   # defaults for every [[problem]] (see below)
     max_step = 0.25                  # s; default: straight to the next T of the sweep
@@ -168,6 +170,8 @@ class StudySpec:
     #: per backend, the subset of ``starts`` it runs (default: all of them)
     backend_starts: dict = field(default_factory=dict)
     options: dict = field(default_factory=dict)
+    #: per backend, options that grow with T: {name: NodesRule} ({per_second, min, max})
+    option_rules: dict = field(default_factory=dict)
     extremal_rtol: float = 1e-3
     samples: int = 0
     stop_after: dict = field(default_factory=dict)
@@ -184,6 +188,16 @@ class StudySpec:
     kind_class: Any = field(default=None, repr=False, compare=False)
     run_info: dict = field(default_factory=dict, repr=False)   # set by the runner
     _cases: list | None = field(default=None, repr=False)
+
+    def options_at(self, backend: str, T: float) -> dict:
+        """The options of ``backend`` (a label such as ``NAME@variant`` inherits NAME's, its own
+        win) at horizon ``T``, with every rule of :attr:`option_rules` evaluated there."""
+        from .fields import base_backend
+        merged: dict = {}
+        for b in ((base_backend(backend), backend) if "@" in backend else (backend,)):
+            merged.update(self.options.get(b, {}))
+            merged.update(self.option_rules.get(b, {}))
+        return {k: v(T) if isinstance(v, NodesRule) else v for k, v in merged.items()}
 
     def cases(self) -> list[Case]:
         if self._cases is None:
@@ -216,14 +230,24 @@ def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
     unregistered = sorted({b for b in backends if fields.base_backend(b) not in BACKENDS}
                           | {s[5:] for s in starts if s.startswith("warm:")
                              and s[5:] not in BACKENDS})
-    options = {}
+    options, option_rules = {}, {}
     for bname, table in require_table(data.get("options", {}), src, "options").items():
         fields.check_backend(bname, src, f"options.{bname}")
         table = dict(require_table(table, src, f"options.{bname}"))
+        installed = fields.base_backend(bname) in BACKENDS
+        if installed:
+            rules = {k: fields.nodes(v, src, f"options.{bname}.{k}")      # a NodesRule
+                     for k, v in table.items() if isinstance(v, Mapping)}
+            for k, rule in rules.items():      # the option must take the rule's integers
+                for n in {rule.min, rule.max} - {None}:
+                    BACKENDS[fields.base_backend(bname)].validate_options(
+                        {k: n}, src, f"options.{bname}")
+                del table[k]
+            if rules:
+                option_rules[bname] = rules
         options[bname] = (BACKENDS[fields.base_backend(bname)].validate_options(
                               table, src, f"options.{bname}")
-                          if fields.base_backend(bname) in BACKENDS
-                          else table)                        # checked once it is installed
+                          if installed else table)           # checked once it is installed
     rtol = as_float(data.get("extremal_rtol", 1e-3), src, "extremal_rtol", positive=True)
     stop_after = fields.stop_after(data.get("stop_after_failures", 0), src)
     samples = as_int(data.get("samples", 0), src, "samples", minimum=0)
@@ -235,6 +259,7 @@ def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
                      description=description,
                      backends=tuple(backends), starts=tuple(starts),
                      backend_starts=backend_starts, options=options,
+                     option_rules=option_rules,
                      extremal_rtol=rtol, samples=samples, continuation=cont,
                      stop_after=stop_after, reference=_reference(data, src),
                      problems=_problem_entries(data, src, path.parent, cont, backends),
