@@ -189,15 +189,25 @@ class StudySpec:
     run_info: dict = field(default_factory=dict, repr=False)   # set by the runner
     _cases: list | None = field(default=None, repr=False)
 
-    def options_at(self, backend: str, T: float) -> dict:
-        """The options of ``backend`` (a label such as ``NAME@variant`` inherits NAME's, its own
-        win) at horizon ``T``, with every rule of :attr:`option_rules` evaluated there."""
+    def _options_of(self, backend: str) -> dict:
+        """The options and rules of ``backend``: a label such as ``NAME@variant`` inherits
+        NAME's, and its own win."""
         from .fields import base_backend
         merged: dict = {}
         for b in ((base_backend(backend), backend) if "@" in backend else (backend,)):
             merged.update(self.options.get(b, {}))
             merged.update(self.option_rules.get(b, {}))
-        return {k: v(T) if isinstance(v, NodesRule) else v for k, v in merged.items()}
+        return merged
+
+    def options_at(self, backend: str, T: float) -> dict:
+        """The options of ``backend`` at horizon ``T``, every rule evaluated there (a
+        continuation sub-step between two T of the sweep uses its case's values)."""
+        return {k: v(T) if isinstance(v, NodesRule) else v
+                for k, v in self._options_of(backend).items()}
+
+    def rules_of(self, backend: str) -> dict:
+        """The options of ``backend`` that grow with T, {name: NodesRule}."""
+        return {k: v for k, v in self._options_of(backend).items() if isinstance(v, NodesRule)}
 
     def cases(self) -> list[Case]:
         if self._cases is None:

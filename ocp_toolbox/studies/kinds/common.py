@@ -153,11 +153,7 @@ def nodes_text(spec, entry) -> str:
             text = n.describe()
         else:
             text = "N ∈ {" + ", ".join(map(str, n)) + "}"
-        rules = dict(spec.option_rules.get(base_backend(b), {})) if "@" in b else {}
-        rules.update(spec.option_rules.get(b, {}))
-        for k in set(rules) & set(spec.options.get(b, {})):   # the label's own value wins
-            del rules[k]
-        text += "".join(f", {r.describe(k)}" for k, r in sorted(rules.items()))
+        text += "".join(f", {r.describe(k)}" for k, r in sorted(spec.rules_of(b).items()))
         parts.append(f"{b}: {text}")
     return "; ".join(parts)
 
