@@ -256,9 +256,9 @@ def quadrature_pi(sol: Solution) -> float:
     shooting) gives the value ``sol.pi`` reports, by the same single compiled call
     (:func:`ocp_toolbox.metrics.pi_only`). Any other solution is integrated by a 6-point Gauss
     rule on each of :data:`LEVEL_SUBINTERVALS` equal parts of every interval between its
-    breakpoints: that agrees with ``sol.pi`` (:mod:`ocp_toolbox.metrics`, at least 200
-    intervals) to 2e-14 relative with 3 parts on every backend at the first pi_tol levels of
-    two_link (T = 1, 3 s, random case 5) and one_link (T = 10 s), measured; 4 are used."""
+    breakpoints, which agrees with ``sol.pi`` (:mod:`ocp_toolbox.metrics`, at least 200
+    intervals) to the rounding of the sums (``tests/test_accuracy.py`` holds the direct
+    backends to 1e-13 relative)."""
     from ..equations import optimality_conditions
     from ..metrics import pi_only
     value = pi_only(sol)
