@@ -51,7 +51,9 @@ Caching
     :func:`optimality_conditions` keeps one instance per content digest (the model's key, the
     form, and the source of the code that builds the equations) in :mod:`ocp_toolbox.cache`.
     The functions of :data:`OptimalityConditions.HOT` are compiled together
-    (:mod:`ocp_toolbox.codegen`), found on disk by the same digest.
+    (:mod:`ocp_toolbox.codegen`), found on disk by the same digest; those of ``EFFORT`` (the
+    globalization's and the Jacobi test's) and of ``SHOOTING`` (indirect shooting's right-hand
+    sides) in libraries of their own, each when first asked for.
 """
 from __future__ import annotations
 
@@ -202,7 +204,7 @@ class OptimalityConditions:
         self._layouts: dict = {}
         self._jit_lock = threading.Lock()
         self._jit: dict = {group: {"thread": None, "result": None, "seconds": None, "key": None}
-                           for group in ("HOT", "EFFORT")}
+                           for group in ("HOT", "EFFORT", "SHOOTING")}
 
     # -- expressions --------------------------------------------------------------------------
     def _motion_lhs(self, q, dq, ddq) -> ca.SX:
@@ -374,12 +376,58 @@ class OptimalityConditions:
         return ca.Function("effort_legendre", [ca.vertcat(self.q_sym, self.dq, self.ddq)],
                            [ca.densify(block)], ["z"], ["G"])
 
+    # -- the first-order form of (10) that indirect shooting integrates ------------------------
+    @cached_property
+    def _shooting_system(self) -> tuple[ca.SX, ca.SX]:
+        """(x, f(x)): the state x = (q, q̇, u, u̇) and dx/dt, with q̈ from (10a) (the forward
+        dynamics) and ü = −f^c(q, q̇, q̈, u, u̇, ü = 0) from (10b), whose ü coefficient must be
+        the identity (checked symbolically: an AssertionError otherwise)."""
+        n = self.n
+        q, dq, u, du = (ca.SX.sym(s, n) for s in ("q", "dq", "u", "du"))
+        x = ca.vertcat(q, dq, u, du)
+        ddq = self.forward_dynamics(q, dq, u)
+        ddu_sym = ca.SX.sym("ddu", n)
+        fc = self.control_residual(ca.vertcat(q, dq, ddq, u, du, ddu_sym))
+        J = ca.jacobian(fc, ddu_sym)
+        if ca.depends_on(J, ca.vertcat(x, ddu_sym)) or \
+                not np.allclose(np.asarray(ca.DM(ca.evalf(J))), np.eye(n)):
+            raise AssertionError("control equations are not of the form ü + g(...)")
+        ddu = -ca.substitute(fc, ddu_sym, ca.SX.zeros(n))
+        return x, ca.vertcat(dq, ddq, du, ddu)
+
+    @_function
+    def shooting_rhs(self) -> ca.Function:
+        """(x, c) -> c f(x), the right-hand side of (10) in the state x = (q, q̇, u, u̇) (see
+        :attr:`_shooting_system`), scaled by c: on a normalized segment τ ∈ [0, 1] of T/K
+        seconds, dx/dτ = (T/K) f(x)."""
+        x, rhs = self._shooting_system
+        c = ca.SX.sym("c")
+        return ca.Function("shooting_rhs", [x, c], [c * rhs], ["x", "c"], ["dx"])
+
+    @_function
+    def shooting_sensitivity(self) -> ca.Function:
+        """(x, vec S, c) stacked, c -> (c f(x), vec(∂(c f)/∂x S)): the right-hand side with its
+        variational equations S' = (∂(c f)/∂x) S (the Jacobian by AD), integrated together
+        for the shooting sensitivities."""
+        x, rhs = self._shooting_system
+        c = ca.SX.sym("c")
+        nx = x.numel()
+        S = ca.SX.sym("S", nx, nx)
+        ode = c * rhs
+        return ca.Function("shooting_sensitivity", [ca.vertcat(x, ca.vec(S)), c],
+                           [ca.vertcat(ode, ca.vec(ca.mtimes(ca.jacobian(ode, x), S)))],
+                           ["xs", "c"], ["dxs"])
+
     #: the functions evaluated on hot paths, compiled together into one library
     HOT = ("residual_jacobian", "residual", "motion_jacobian", "motion_residual",
            "cost_integrand", "measures")
     #: the effort's point functions, compiled in a library of their own (they are needed only
     #: by the globalization and the minimality test, and they would swell HOT's)
     EFFORT = ("effort", "effort_derivatives", "effort_legendre")
+    #: the right-hand sides of indirect shooting, in a library of their own (needed by that
+    #: backend alone; with its variational equations the larger, 18 130 instructions for the
+    #: 3-joint arm, 92 679 for the 6-joint UR5)
+    SHOOTING = ("shooting_rhs", "shooting_sensitivity")
 
     # -- compiled code --------------------------------------------------------------------------
     @cached_property
@@ -410,12 +458,14 @@ class OptimalityConditions:
         return self._jit["HOT"]["seconds"]
 
     def jit_status(self, name: str) -> str:
-        """How function ``name`` of :data:`HOT` or :data:`EFFORT` of *these* equations is
-        provided now: compiled, compiled and cached, interpreted (with the reason) or pending."""
+        """How function ``name`` of :data:`HOT`, :data:`EFFORT` or :data:`SHOOTING` of *these*
+        equations is provided now: compiled, compiled and cached, interpreted (with the reason)
+        or pending."""
         return codegen.status(self._jit[self._group(name)]["key"] or "", name)
 
     def _group(self, name: str) -> str:
-        return "EFFORT" if name in self.EFFORT else "HOT"
+        return ("EFFORT" if name in self.EFFORT else "SHOOTING" if name in self.SHOOTING
+                else "HOT")
 
     def _compiled_bundle(self, wait: bool, group: str = "HOT") -> dict:
         state = self._jit[group]
@@ -447,7 +497,8 @@ class OptimalityConditions:
 
         A :data:`HOT` function is mapped from its compiled version once that is ready (see
         :meth:`hot`); the map is rebuilt once when it becomes available. Thread-safe."""
-        fun = self.hot(name) if name in self.HOT + self.EFFORT else getattr(self, name)
+        fun = self.hot(name) if name in self.HOT + self.EFFORT + self.SHOOTING else \
+            getattr(self, name)
         return self._maps.get((name, size, fun is not getattr(self, name)),
                               lambda: fun.map(size))
 

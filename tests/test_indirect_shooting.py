@@ -307,3 +307,27 @@ def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
     assert calls.count(False) == 1
     # with sensitivities: the start, the iterate of iteration 1 and the trials 2…niter
     assert calls.count(True) == sol.niter + 1
+
+
+@pytest.mark.skipif(__import__("ocp_toolbox.codegen").codegen.compiler() is None,
+                    reason="no C compiler")
+def test_compiled_right_hand_sides_integrate_the_same_iteration(two_link, monkeypatch):
+    """With jit = "auto" the RK4 steps call the compiled right-hand sides of (10) once the
+    background compiler is done (``info["jit"]`` says which), and the iteration is the one the
+    interpreter runs: the same operations in the same order (the compiler does not contract
+    them, :data:`ocp_toolbox.codegen.FLAGS`), so the same iterates, to the last bit."""
+    from ocp_toolbox.api import transcribe
+    for var in ("OCP_TOOLBOX_JIT", "OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS"):
+        monkeypatch.delenv(var, raising=False)
+    p = two_link.with_horizon(1.5)
+    fixed = {"nodes": 100, "steps": 1000, "globalization": "none"}
+    off = ot.solve(p, backend=BACKEND, jit="off", **fixed)
+    assert transcribe(p, BACKEND, nodes=100, steps=1000).wait_compiled().startswith("compiled")
+    on = ot.solve(p, backend=BACKEND, **fixed)
+    assert off.info["jit"] == "off" and on.info["jit"].startswith("compiled")
+    assert on.converged and off.converged and on.niter == off.niter
+    assert on.info["u0"] == off.info["u0"] and on.info["du0"] == off.info["du0"]
+    assert on.pi == off.pi
+    # the free motion and CVODES keep CasADi's own evaluation, and say so
+    assert "not compiled" in ot.solve(p, backend=BACKEND, integrator="cvodes", steps=50,
+                                      globalization="none").info["jit"]

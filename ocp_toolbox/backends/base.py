@@ -106,6 +106,14 @@ def _elsewhere(key: str, backend: str, section: str, source: str) -> str:
     return f" ({key!r} is an option of {', '.join(map(repr, owners))}{where})"
 
 
+def jit_option(what: str) -> Option:
+    """The ``jit`` option of a backend whose ``what`` (point functions, right-hand sides) the
+    background compiler of :mod:`ocp_toolbox.codegen` provides."""
+    return Option("jit", "auto", f"'auto': compile the {what} to C (cached on disk; falls back "
+                  "to CasADi's interpreter without a compiler); 'off': interpret", str,
+                  choices=("auto", "off"), structural=True)
+
+
 def options_section(options: tuple[Option, ...], indent: str = "    ") -> str:
     """The numpydoc-style list of ``options``, generated from their declarations (written once:
     the docstrings and ``ocp-toolbox backends`` show the same text). A *structural* option shapes

@@ -70,7 +70,7 @@ from ..minimality import positive_definite, second_variation
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from . import globalization
-from .base import Backend, Callback, Option, document_options
+from .base import Backend, Callback, Option, document_options, jit_option
 from .hfe_structure import build_structure
 from .hfe_workspace import HFEWorkspace
 from .newton import NewtonFailure, NewtonResult, StepTest, newton
@@ -94,9 +94,7 @@ _COMMON_OPTIONS = (
            choices=("banded", "splu")),
     Option("control_form", "auto", "form of the control equations (10b)", str,
            choices=("auto", "covariant", "euler_lagrange"), structural=True),
-    Option("jit", "auto", "'auto': compile the point functions to C (cached on disk; falls back "
-           "to CasADi's interpreter without a compiler); 'off': interpret", str,
-           choices=("auto", "off"), structural=True),
+    jit_option("point functions"),
 )
 
 

@@ -30,6 +30,16 @@ Sensitivities
     max|R| ~ 1e-14. With CVODES the same augmented system is integrated (in development this
     was several times cheaper than CasADi's own CVODES forward sensitivities).
 
+Compiled right-hand sides (option ``jit``)
+    With RK4 the steps call the right-hand side f and its variational equations as two CasADi
+    functions of the model (``shooting_rhs``, ``shooting_sensitivity`` of
+    :class:`~ocp_toolbox.equations.OptimalityConditions`), compiled to C in the background
+    (:mod:`ocp_toolbox.codegen`, cached on disk) and used from the next attempt on; until then,
+    without a compiler or with ``jit = "off"``, CasADi's interpreter evaluates them. The
+    operations are the same either way, so are the iterates, to the last bit
+    (``tests/test_indirect_shooting.py``); ``info["jit"]`` says which ran, and ``python
+    studies/indirect_shooting_scan.py bench`` times both.
+
 Integrators (option ``integrator``)
     ``"rk4"`` (default): the classical 4th-order Runge–Kutta method with fixed steps, written
     as CasADi expressions: ``steps`` (default 1000) steps over [0, T], rounded up to a whole
@@ -124,6 +134,7 @@ from __future__ import annotations
 
 import math
 import re
+import threading
 import time
 
 import casadi as ca
@@ -136,7 +147,7 @@ from ..minimality import certify_path, path_space, positive_definite
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from . import globalization
-from .base import Backend, Callback, Option, document_options, transcription
+from .base import Backend, Callback, Option, document_options, jit_option, transcription
 from .buffers import BufferedCall, call
 from .integrators import rk4_step
 from .newton import NewtonFailure, ResidualTest, newton
@@ -196,6 +207,7 @@ class IndirectShooting(Backend):
                choices=("cubic", "cubic_states", "zero")),
         Option("control_form", "auto", "form of the control equations (10b)", str,
                choices=("auto", "covariant", "euler_lagrange"), structural=True),
+        jit_option("right-hand sides of (10) and their variational equations (RK4)"),
     )
 
     @classmethod
@@ -228,58 +240,111 @@ class IndirectShooting(Backend):
         self.samples = K * m
         self.intervals = K * max(1, math.ceil(self.nodes / K))       # output intervals
         self.substeps = 1                                             # RK4 steps per sample
-        q, dq, u, du = (ca.SX.sym(s, n) for s in ("q", "dq", "u", "du"))
+        self.integrator_name = self.structure["integrator"]
+        Tp = ca.SX.sym("T")
         if self.is_ivp:
+            q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
             x = ca.vertcat(q, dq)
             ddq = oc.forward_dynamics(q, dq, ca.SX.zeros(n))
-            rhs = ca.vertcat(dq, ddq)
-            acc = ddq
-        else:
-            x = ca.vertcat(q, dq, u, du)
-            ddq = oc.forward_dynamics(q, dq, u)
-            ddu_sym = ca.SX.sym("ddu", n)
-            fc = oc.control_residual(ca.vertcat(q, dq, ddq, u, du, ddu_sym))
-            self._check_unit_coefficient(fc, ddu_sym, x)
-            ddu = -ca.substitute(fc, ddu_sym, ca.SX.zeros(n))
-            rhs = ca.vertcat(dq, ddq, du, ddu)
-            acc = ca.vertcat(ddq, ddu)
-        self.nx = nx = x.numel()
-        self.fun_acc = ca.Function("acceleration", [x], [acc])    # (q̈[, ü]) at a state
-        self.fun_acc_map = self.fun_acc.map(self.samples + 1)     # at every sample
-        Tp = ca.SX.sym("T")
-        ode = (Tp / K) * rhs                                      # d x / d τ on one segment
-        self.integrator_name = self.structure["integrator"]
-        self.seg = seg = self._segment_function(x, Tp, ode, m)    # (x0, T) -> x at m samples
-        # shooting unknowns: u(0), u̇(0), then the full state at the start of segments 1 … K−1
-        self.nw = 0 if self.is_ivp else 2 * n + 4 * n * (K - 1)
-        if self.is_ivp:
-            self.fun_shoot = seg.map(K)
+            self.nx, self.nw = x.numel(), 0
+            self.fun_acc = ca.Function("acceleration", [x], [ddq])     # q̈ at a state
+            self.fun_acc_map = self.fun_acc.map(self.samples + 1)      # at every sample
+            self.seg = self._segment_function(x, Tp, (Tp / K) * ca.vertcat(dq, ddq), m)
+            self.fun_shoot = self.seg.map(K)
             return
-        # variational equations S' = (∂ode/∂x) S (Jacobian by AD), integrated with the state:
-        # cheaper here than CasADi's CVODES forward sensitivities, and for RK4 exactly the
-        # derivative of the discrete RK4 map (RK methods commute with linearization)
+        x, rhs = oc._shooting_system                   # x = (q, q̇, u, u̇), dx/dt from (10)
+        self.nx = nx = x.numel()
+        self.fun_acc = ca.Function("acceleration", [x],               # (q̈, ü) at a state
+                                   [ca.vertcat(rhs[n:2 * n], rhs[3 * n:])])
+        self.fun_acc_map = self.fun_acc.map(self.samples + 1)
+        # shooting unknowns: u(0), u̇(0), then the full state at the start of segments 1 … K−1
+        self.nw = 2 * n + 4 * n * (K - 1)
+        if self.integrator_name == "rk4":
+            self.jit = self.structure["jit"] == "auto"
+            self._rhs_used = None
+            self._rhs_lock = threading.Lock()
+            self._refresh()
+            return
+        # CVODES: the right-hand sides as expressions of its own integrators. The variational
+        # equations S' = (∂ode/∂x) S are integrated with the state; CVODES controls the error
+        # of S too, so its x differs from a plain run at the tolerance level: the augmented
+        # run serves everywhere, for one consistent R(w)
+        self.seg = self._segment_function(x, Tp, oc.shooting_rhs(x, Tp / K), m)
         S = ca.SX.sym("S", nx, nx)
         xa = ca.vertcat(x, ca.vec(S))
-        ode_aug = ca.vertcat(ode, ca.vec(ca.mtimes(ca.jacobian(ode, x), S)))
-        seg_aug = self._segment_function(xa, Tp, ode_aug, m)
+        seg_aug = self._segment_function(xa, Tp, oc.shooting_sensitivity(xa, Tp / K), m)
+        self.fun_shoot_sens, self.fun_shoot = self._sensitivity_maps(seg_aug, None)
+
+    def _sensitivity_maps(self, seg_aug: ca.Function, seg: ca.Function | None):
+        """(X0, T) -> (samples of x, S_k) and (X0, T) -> samples of x over the K segments, from
+        the augmented segment (x, vec S) and the plain one (None: the augmented one's x)."""
+        nx, K = self.nx, self.K
         xm, Tm = ca.MX.sym("x0", nx), ca.MX.sym("T")
         XA = seg_aug(ca.vertcat(xm, ca.vec(ca.DM.eye(nx))), Tm)   # (nx + nx², m)
         XS, S_end = XA[:nx, :], ca.reshape(XA[nx:, -1], nx, nx)
-        self.fun_shoot_sens = ca.Function("segment_sensitivity", [xm, Tm],
-                                          [XS, S_end]).map(K)     # (X0, T) -> samples, S_k
-        if self.integrator_name == "rk4":
-            self.fun_shoot = seg.map(K)                           # the same x, without S
-        else:
-            # CVODES controls the error of S too, so its x differs from a plain run at the
-            # tolerance level: use the augmented run everywhere, for one consistent R(w)
-            self.fun_shoot = ca.Function("segment_states", [xm, Tm], [XS]).map(K)
-    @staticmethod
-    def _check_unit_coefficient(fc, ddu, x) -> None:
-        """(10b) must be f^c = ü + g(q, q̇, q̈, u, u̇) for the explicit form ü = −g to hold."""
-        J = ca.jacobian(fc, ddu)
-        if ca.depends_on(J, ca.vertcat(x, ddu)) or \
-                not np.allclose(np.asarray(ca.DM(ca.evalf(J))), np.eye(ddu.numel())):
-            raise AssertionError("control equations are not of the form ü + g(...)")
+        sens = ca.Function("segment_sensitivity", [xm, Tm], [XS, S_end]).map(K)
+        plain = seg.map(K) if seg is not None else \
+            ca.Function("segment_states", [xm, Tm], [XS]).map(K)
+        return sens, plain
+
+    def _refresh(self) -> None:
+        """(RK4) Build the segment integrators on the right-hand sides of (10) as fast as they
+        are available now (:meth:`OptimalityConditions.hot`: compiled once the background
+        compiler is done, interpreted until then, the same values either way), and build them
+        again when that changes. The variational equations S' = (∂ode/∂x) S (Jacobian by AD)
+        are integrated with the state by the same RK4 steps: cheaper here than CasADi's
+        CVODES forward sensitivities, and exactly the derivative of the discrete RK4 map (RK
+        methods commute with linearization)."""
+        get = self.oc.hot if self.jit else lambda name: getattr(self.oc, name)
+        funs = (get("shooting_rhs"), get("shooting_sensitivity"))
+        if self._rhs_used is not None and all(a is b for a, b in zip(funs, self._rhs_used)):
+            return
+        with self._rhs_lock:
+            if self._rhs_used is not None and all(a is b for a, b in zip(funs, self._rhs_used)):
+                return
+            seg = self._rk4_segment(funs[0], self.nx)
+            sens, plain = self._sensitivity_maps(
+                self._rk4_segment(funs[1], self.nx + self.nx ** 2), seg)
+            # a solve that began on the previous functions keeps its buffers on them
+            self.seg, self.fun_shoot_sens, self.fun_shoot = seg, sens, plain
+            self._rhs_used = funs
+
+    @property
+    def compiles(self) -> bool:
+        """Whether this transcription integrates compiled right-hand sides once they are ready
+        (RK4 on a two-point problem with ``jit = "auto"``)."""
+        return getattr(self, "jit", False)
+
+    @property
+    def jit_status(self) -> str:
+        """How the right-hand sides are provided now (:meth:`OptimalityConditions.jit_status`),
+        or why they are not compiled."""
+        if self.compiles:
+            return self.oc.jit_status("shooting_sensitivity")
+        return "off" if self.structure["jit"] == "off" else \
+            f"interpreted ({'the free motion' if self.is_ivp else 'CVODES'} is not compiled)"
+
+    def wait_compiled(self) -> str:
+        """Wait for the background compiler of the right-hand sides and integrate on them from
+        now on; returns :attr:`jit_status`."""
+        if self.compiles:
+            self.oc.compiled("shooting_sensitivity")
+            self._refresh()
+        return self.jit_status
+
+    def _rk4_segment(self, rhs: ca.Function, size: int) -> ca.Function:
+        """(x0, T) -> the states at the m output samples of one segment: ``substeps`` RK4
+        steps per sample of dx/dτ = rhs(x, T/K)."""
+        m, s = self.m, self.substeps
+        xm, cm = ca.MX.sym("x", size), ca.MX.sym("c")
+        step = ca.Function("rk4_step", [xm, cm],
+                           [rk4_step(lambda xx, _: rhs(xx, cm), xm, 0.0, 1.0 / (m * s))])
+        interval = step.fold(s)                                   # s steps, c repeated
+        one = ca.Function("rk4_interval", [xm, cm], [interval(xm, ca.repmat(cm, 1, s))])
+        acc = one.mapaccum("rk4_segment", m)                      # all m output samples
+        Tm = ca.MX.sym("T")
+        return ca.Function("segment", [xm, Tm], [acc(xm, ca.repmat(Tm / self.K, 1, m))],
+                           ["x0", "p"], ["xf"])
 
     def _segment_function(self, x, Tp, ode, m) -> ca.Function:
         """(x0, T) -> states at the m output samples τ_j = j/m, j = 1 … m, of one segment."""
@@ -491,6 +556,8 @@ class IndirectShooting(Backend):
             except NewtonFailure as fail:
                 status, message = fail.status, fail.message
             return self._finish(problem, traj, np.zeros(0), status, message, 0, [], t0, {})
+        if self.integrator_name == "rk4":
+            self._refresh()                     # the compiled right-hand sides, once ready
         start = check_start(start, problem, self.starts, opts["start"])
         w, start_kind = self._start(problem, start)
         system = ShootingSystem(self, p)
@@ -560,7 +627,7 @@ class IndirectShooting(Backend):
         q_traj = hermite.HermiteInterpolant(5, ts, np.stack([X[:n], X[n:2 * n], A[:n]]))
         nodal = dict(zip(("q", "dq", "ddq"), q_traj.derivatives(t)))
         u_traj = None
-        info = {"segments": K, "integrator": self.integrator_name,
+        info = {"segments": K, "integrator": self.integrator_name, "jit": self.jit_status,
                 "control_form": self.oc.form, "output_intervals": self.intervals,
                 "samples": Ns, "unknowns": self.nw}
         if self.integrator_name == "rk4":
