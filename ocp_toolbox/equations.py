@@ -425,8 +425,8 @@ class OptimalityConditions:
     #: by the globalization and the minimality test, and they would swell HOT's)
     EFFORT = ("effort", "effort_derivatives", "effort_legendre")
     #: the right-hand sides of indirect shooting, in a library of their own (needed by that
-    #: backend alone; with its variational equations the larger, 18 130 instructions for the
-    #: 3-joint arm, 92 679 for the 6-joint UR5)
+    #: backend alone; the variational equations make the second several times the size of
+    #: the first)
     SHOOTING = ("shooting_rhs", "shooting_sensitivity")
 
     # -- compiled code --------------------------------------------------------------------------
