@@ -224,6 +224,30 @@ def test_levels_start_from_the_previous_level():
     assert sol.solve_time_s >= sum(lv["solve_time_s"] for lv in levels) * 0.999
 
 
+def test_a_level_solved_twice_counts_both_solves(monkeypatch):
+    """A level that starts from the previous level's solution runs a single Newton iteration
+    first; where that fails, the level is solved again with the full chain, and the caller has
+    waited for both: the level's times, and the solution's, include the failed solve (before,
+    only the second was counted)."""
+    from ocp_toolbox.backends import accuracy
+    real, seen = accuracy.solve_at, []
+
+    def first_continuation_fails(cls, problem, nodes, opts, resolution, start, callback=None):
+        sol = real(cls, problem, nodes, opts, resolution, start, callback)
+        seen.append(opts["globalization"])
+        if opts["globalization"] == "none" and seen.count("none") == 1:
+            sol = dataclasses.replace(sol, status=1, message="made to fail", solve_time_s=5.0)
+        return sol
+    monkeypatch.setattr(accuracy, "solve_at", first_continuation_fails)
+    sol = ot.solve(problem_of(REFS["two_link-T1"]), backend="chfe", pi_tol=1e-6)
+    assert sol.converged and seen[:3] == ["auto", "none", "auto"]
+    retried = sol.info["pi_tol"]["levels"][1]
+    assert retried["status"] == "converged" and retried["solve_time_s"] >= 5.0
+    assert "max_iterations after" in retried["continuation"]
+    assert sol.solve_time_s >= 5.0 + sum(lv["solve_time_s"] for lv in
+                                         sol.info["pi_tol"]["levels"][2:])
+
+
 def test_unreachable_tolerance_ends_in_status_1():
     """max_nodes bounds the levels: status 1, the estimate reached, no PI, no hang."""
     p = problem_of(REFS["two_link-T1"])

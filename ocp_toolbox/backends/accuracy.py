@@ -73,7 +73,8 @@ The indicator (``Solution.error_estimate``)
     would exceed ``max_nodes`` (default: the backend's ``max_resolution``) or the size guards
     (:mod:`ocp_toolbox.guards`),
     the solve ends in status 1 with the estimate reached. ``info["pi_tol"]`` and the message
-    record the levels; ``solve_time_s`` and ``build_time_s`` are the totals over the levels.
+    record the levels; ``solve_time_s`` and ``build_time_s`` are the totals over the levels,
+    a level solved twice (its single Newton iteration failed) counting both solves.
 
 References
     L. F. Richardson, "The deferred approach to the limit," Phil. Trans. R. Soc. A 226, 1927.
@@ -222,7 +223,15 @@ def solve_following(cls, problem: Problem, nodes: int, opts: Mapping, resolution
     continued = _continuation_options(opts)
     sol = solve_at(cls, problem, nodes, continued, resolution, start, callback)
     if continued is not opts and not sol.converged:
+        failed = sol
         sol = solve_at(cls, problem, nodes, opts, resolution, start, callback)
+        # the caller waited for both solves: the times count the failed one too
+        sol.solve_time_s += failed.solve_time_s
+        sol.build_time_s += failed.build_time_s
+        sol.info["continuation"] = (
+            f"the single Newton iteration from the previous level: {failed.status_name} after "
+            f"{failed.niter} iterations ({failed.solve_time_s:.3g} s); solved again with "
+            f"globalization = {opts['globalization']!r}")
     return sol
 
 
@@ -326,10 +335,13 @@ class _Level:
 
     def record(self) -> dict:
         s = self.sol
-        return {"resolution": self.resolution, "status": s.status_name,
-                "pi": self.pi, "estimate": self.estimate,
-                "iterations": s.niter, "solve_time_s": s.solve_time_s,
-                "build_time_s": s.build_time_s}
+        out = {"resolution": self.resolution, "status": s.status_name,
+               "pi": self.pi, "estimate": self.estimate,
+               "iterations": s.niter, "solve_time_s": s.solve_time_s,
+               "build_time_s": s.build_time_s}
+        if "continuation" in s.info:
+            out["continuation"] = s.info["continuation"]
+        return out
 
 
 def level_estimate(levels: list[_Level], p: int) -> tuple[float, float]:
