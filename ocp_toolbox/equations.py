@@ -378,7 +378,7 @@ class OptimalityConditions:
 
     # -- the first-order form of (10) that indirect shooting integrates ------------------------
     @cached_property
-    def _shooting_system(self) -> tuple[ca.SX, ca.SX]:
+    def shooting_system(self) -> tuple[ca.SX, ca.SX]:
         """(x, f(x)): the state x = (q, q̇, u, u̇) and dx/dt, with q̈ from (10a) (the forward
         dynamics) and ü = −f^c(q, q̇, q̈, u, u̇, ü = 0) from (10b), whose ü coefficient must be
         the identity (checked symbolically: an AssertionError otherwise)."""
@@ -398,9 +398,9 @@ class OptimalityConditions:
     @_function
     def shooting_rhs(self) -> ca.Function:
         """(x, c) -> c f(x), the right-hand side of (10) in the state x = (q, q̇, u, u̇) (see
-        :attr:`_shooting_system`), scaled by c: on a normalized segment τ ∈ [0, 1] of T/K
+        :attr:`shooting_system`), scaled by c: on a normalized segment τ ∈ [0, 1] of T/K
         seconds, dx/dτ = (T/K) f(x)."""
-        x, rhs = self._shooting_system
+        x, rhs = self.shooting_system
         c = ca.SX.sym("c")
         return ca.Function("shooting_rhs", [x, c], [c * rhs], ["x", "c"], ["dx"])
 
@@ -409,7 +409,7 @@ class OptimalityConditions:
         """(x, vec S, c) stacked, c -> (c f(x), vec(∂(c f)/∂x S)): the right-hand side with its
         variational equations S' = (∂(c f)/∂x) S (the Jacobian by AD), integrated together
         for the shooting sensitivities."""
-        x, rhs = self._shooting_system
+        x, rhs = self.shooting_system
         c = ca.SX.sym("c")
         nx = x.numel()
         S = ca.SX.sym("S", nx, nx)

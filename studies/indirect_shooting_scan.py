@@ -137,11 +137,13 @@ JIT_CASES = (("two_link", 1.0, 1), ("two_link", 5.0, 16), ("ur5_arm3", 1.0, 1),
 def benchmark_jit(cases=JIT_CASES, repeats=3) -> list[dict]:
     """Wall time of ``ot.solve`` with RK4 (1000 steps, globalization none) on the interpreted
     right-hand sides (``jit = "off"``) and on the compiled ones, in alternation (medians of
-    ``repeats`` pairs), after every background compiler is done: ``compile_s`` is the time
-    waited for it: the build of the library on an empty cache (e.g. ``OCP_TOOLBOX_CACHE``
-    pointing to an empty directory), about 0 when it is found on disk (the table says which). ``same_pi``: the two PIs are equal
-    to the last bit (None where a solve failed)."""
+    ``repeats`` pairs, by :func:`ocp_toolbox.bench.common.alternate`), after every background
+    compiler is done: ``compile_s`` is the time waited for it, the build of the library on an
+    empty cache (e.g. ``OCP_TOOLBOX_CACHE`` pointing to an empty directory), about 0 when it is
+    found on disk (the table says which). ``same_pi``: the two PIs are equal to the last bit
+    (None where a solve failed)."""
     from ocp_toolbox.api import transcribe
+    from ocp_toolbox.bench.common import Outcome, alternate
     from ocp_toolbox.equations import optimality_conditions
     rows = []
     for name, T, K in cases:
@@ -151,22 +153,23 @@ def benchmark_jit(cases=JIT_CASES, repeats=3) -> list[dict]:
         jit = transcribe(p, **{k: v for k, v in kw.items() if k != "globalization"}
                          ).wait_compiled()
         compile_s = time.perf_counter() - t0
-        oc = optimality_conditions(p.model)
-        oc.compiled("residual")                      # the metrics' library, not timed below
-        walls = {"off": [], "auto": []}
-        sols = {}
-        for _ in range(repeats):
-            for mode in ("off", "auto"):
-                t = time.perf_counter()
-                sols[mode] = ot.solve(p, jit=mode, **kw)
-                sols[mode].pi
-                walls[mode].append(time.perf_counter() - t)
-        off, on = sols["off"], sols["auto"]
-        rows.append({"problem": name, "T": T, "K": K, "status": on.status_name,
-                     "iterations": on.niter, "interpreted_s": float(np.median(walls["off"])),
+        optimality_conditions(p.model).compiled("residual")   # the metrics' library, untimed
+
+        def solve(mode):
+            def run():
+                sol = ot.solve(p, jit=mode, **kw)
+                return Outcome(sol.converged, sol.pi, sol.niter, sol.status_name,
+                               sol.solve_time_s)
+            return run
+        outs = alternate({"off": solve("off"), "auto": solve("auto")}, ["off", "auto"],
+                         repeats)
+        walls = {mode: [o.wall_s for o in runs] for mode, runs in outs.items()}
+        off, on = outs["off"][-1], outs["auto"][-1]
+        rows.append({"problem": name, "T": T, "K": K, "status": on.status,
+                     "iterations": on.iterations, "interpreted_s": float(np.median(walls["off"])),
                      "compiled_s": float(np.median(walls["auto"])),
                      "speedup": float(np.median(walls["off"]) / np.median(walls["auto"])),
-                     "same_pi": (on.pi == off.pi) if on.converged and off.converged else None,
+                     "same_pi": on.pi == off.pi if on.converged and off.converged else None,
                      "compile_s": compile_s, "jit": jit})
         print(rows[-1], flush=True)
     return rows

@@ -252,7 +252,7 @@ class IndirectShooting(Backend):
             self.seg = self._segment_function(x, Tp, (Tp / K) * ca.vertcat(dq, ddq), m)
             self.fun_shoot = self.seg.map(K)
             return
-        x, rhs = oc._shooting_system                   # x = (q, q̇, u, u̇), dx/dt from (10)
+        x, rhs = oc.shooting_system                   # x = (q, q̇, u, u̇), dx/dt from (10)
         self.nx = nx = x.numel()
         self.fun_acc = ca.Function("acceleration", [x],               # (q̈, ü) at a state
                                    [ca.vertcat(rhs[n:2 * n], rhs[3 * n:])])
