@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 import ocp_toolbox as ot
-from ocp_toolbox import cli
+from ocp_toolbox import cli, codegen
 from ocp_toolbox.backends import clear_cache
 from ocp_toolbox.config import load_problem
 from ocp_toolbox.equations import optimality_conditions
@@ -309,8 +309,7 @@ def test_an_accepted_full_step_is_not_integrated_again(two_link, monkeypatch):
     assert calls.count(True) == sol.niter + 1
 
 
-@pytest.mark.skipif(__import__("ocp_toolbox.codegen").codegen.compiler() is None,
-                    reason="no C compiler")
+@pytest.mark.skipif(codegen.compiler() is None, reason="no C compiler")
 def test_compiled_right_hand_sides_integrate_the_same_iteration(two_link, monkeypatch):
     """With jit = "auto" the RK4 steps call the compiled right-hand sides of (10) once the
     background compiler is done (``info["jit"]`` says which), and the iteration is the one the

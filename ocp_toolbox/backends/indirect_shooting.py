@@ -241,6 +241,9 @@ class IndirectShooting(Backend):
         self.intervals = K * max(1, math.ceil(self.nodes / K))       # output intervals
         self.substeps = 1                                             # RK4 steps per sample
         self.integrator_name = self.structure["integrator"]
+        rk4 = self.integrator_name == "rk4"
+        #: the RK4 steps call the compiled right-hand sides of (10) once they are ready
+        self.jit = self.structure["jit"] == "auto" and rk4 and not self.is_ivp
         Tp = ca.SX.sym("T")
         if self.is_ivp:
             q, dq = ca.SX.sym("q", n), ca.SX.sym("dq", n)
@@ -249,7 +252,10 @@ class IndirectShooting(Backend):
             self.nx, self.nw = x.numel(), 0
             self.fun_acc = ca.Function("acceleration", [x], [ddq])     # q̈ at a state
             self.fun_acc_map = self.fun_acc.map(self.samples + 1)      # at every sample
-            self.seg = self._segment_function(x, Tp, (Tp / K) * ca.vertcat(dq, ddq), m)
+            c = ca.SX.sym("c")
+            free = ca.Function("free_motion", [x, c], [c * ca.vertcat(dq, ddq)])
+            self.seg = (self._rk4_segment(free, self.nx) if rk4 else
+                        self._cvodes_segment(x, Tp, free(x, Tp / K)))
             self.fun_shoot = self.seg.map(K)
             return
         x, rhs = oc.shooting_system                   # x = (q, q̇, u, u̇), dx/dt from (10)
@@ -259,8 +265,7 @@ class IndirectShooting(Backend):
         self.fun_acc_map = self.fun_acc.map(self.samples + 1)
         # shooting unknowns: u(0), u̇(0), then the full state at the start of segments 1 … K−1
         self.nw = 2 * n + 4 * n * (K - 1)
-        if self.integrator_name == "rk4":
-            self.jit = self.structure["jit"] == "auto"
+        if rk4:
             self._rhs_used = None
             self._rhs_lock = threading.Lock()
             self._refresh()
@@ -269,10 +274,10 @@ class IndirectShooting(Backend):
         # equations S' = (∂ode/∂x) S are integrated with the state; CVODES controls the error
         # of S too, so its x differs from a plain run at the tolerance level: the augmented
         # run serves everywhere, for one consistent R(w)
-        self.seg = self._segment_function(x, Tp, oc.shooting_rhs(x, Tp / K), m)
+        self.seg = self._cvodes_segment(x, Tp, oc.shooting_rhs(x, Tp / K))
         S = ca.SX.sym("S", nx, nx)
         xa = ca.vertcat(x, ca.vec(S))
-        seg_aug = self._segment_function(xa, Tp, oc.shooting_sensitivity(xa, Tp / K), m)
+        seg_aug = self._cvodes_segment(xa, Tp, oc.shooting_sensitivity(xa, Tp / K))
         self.fun_shoot_sens, self.fun_shoot = self._sensitivity_maps(seg_aug, None)
 
     def _sensitivity_maps(self, seg_aug: ca.Function, seg: ca.Function | None):
@@ -297,10 +302,10 @@ class IndirectShooting(Backend):
         methods commute with linearization)."""
         get = self.oc.hot if self.jit else lambda name: getattr(self.oc, name)
         funs = (get("shooting_rhs"), get("shooting_sensitivity"))
-        if self._rhs_used is not None and all(a is b for a, b in zip(funs, self._rhs_used)):
+        if funs == self._rhs_used:             # casadi.Function compares by identity
             return
         with self._rhs_lock:
-            if self._rhs_used is not None and all(a is b for a, b in zip(funs, self._rhs_used)):
+            if funs == self._rhs_used:
                 return
             seg = self._rk4_segment(funs[0], self.nx)
             sens, plain = self._sensitivity_maps(
@@ -310,16 +315,10 @@ class IndirectShooting(Backend):
             self._rhs_used = funs
 
     @property
-    def compiles(self) -> bool:
-        """Whether this transcription integrates compiled right-hand sides once they are ready
-        (RK4 on a two-point problem with ``jit = "auto"``)."""
-        return getattr(self, "jit", False)
-
-    @property
     def jit_status(self) -> str:
         """How the right-hand sides are provided now (:meth:`OptimalityConditions.jit_status`),
         or why they are not compiled."""
-        if self.compiles:
+        if self.jit:
             return self.oc.jit_status("shooting_sensitivity")
         return "off" if self.structure["jit"] == "off" else \
             f"interpreted ({'the free motion' if self.is_ivp else 'CVODES'} is not compiled)"
@@ -327,7 +326,7 @@ class IndirectShooting(Backend):
     def wait_compiled(self) -> str:
         """Wait for the background compiler of the right-hand sides and integrate on them from
         now on; returns :attr:`jit_status`."""
-        if self.compiles:
+        if self.jit:
             self.oc.compiled("shooting_sensitivity")
             self._refresh()
         return self.jit_status
@@ -346,26 +345,16 @@ class IndirectShooting(Backend):
         return ca.Function("segment", [xm, Tm], [acc(xm, ca.repmat(Tm / self.K, 1, m))],
                            ["x0", "p"], ["xf"])
 
-    def _segment_function(self, x, Tp, ode, m) -> ca.Function:
-        """(x0, T) -> states at the m output samples τ_j = j/m, j = 1 … m, of one segment."""
-        grid = np.linspace(0.0, 1.0, m + 1)[1:]
-        if self.structure["integrator"] == "cvodes":
-            opts = {"abstol": self.structure["abstol"], "reltol": self.structure["reltol"],
-                    "max_num_steps": self.structure["max_num_steps"], "show_eval_warnings": False}
-            F = ca.integrator("cvodes_segment", "cvodes", {"x": x, "p": Tp, "ode": ode}, 0.0,
-                              grid, opts)
-            xm, Tm = ca.MX.sym("x", x.numel()), ca.MX.sym("T")
-            return ca.Function("segment", [xm, Tm], [F(x0=xm, p=Tm)["xf"]], ["x0", "p"], ["xf"])
-        s = self.substeps
-        f = ca.Function("ode", [x, Tp], [ode])
-        step = ca.Function("rk4_step", [x, Tp],
-                           [rk4_step(lambda xx, _: f(xx, Tp), x, 0.0, 1.0 / (m * s))])
-        interval = step.fold(s)                                   # s steps, T repeated
+    def _cvodes_segment(self, x, Tp, ode) -> ca.Function:
+        """(x0, T) -> the states at the m output samples τ_j = j/m, j = 1 … m, of one segment,
+        by CVODES on dx/dτ = ``ode`` (an expression of x and the parameter T)."""
+        grid = np.linspace(0.0, 1.0, self.m + 1)[1:]
+        opts = {"abstol": self.structure["abstol"], "reltol": self.structure["reltol"],
+                "max_num_steps": self.structure["max_num_steps"], "show_eval_warnings": False}
+        F = ca.integrator("cvodes_segment", "cvodes", {"x": x, "p": Tp, "ode": ode}, 0.0, grid,
+                          opts)
         xm, Tm = ca.MX.sym("x", x.numel()), ca.MX.sym("T")
-        one = ca.Function("rk4_interval", [xm, Tm], [interval(xm, ca.repmat(Tm, 1, s))])
-        acc = one.mapaccum("rk4_segment", m)                      # all m output samples
-        return ca.Function("segment", [xm, Tm], [acc(xm, ca.repmat(Tm, 1, m))],
-                           ["x0", "p"], ["xf"])
+        return ca.Function("segment", [xm, Tm], [F(x0=xm, p=Tm)["xf"]], ["x0", "p"], ["xf"])
 
     # -- helpers ------------------------------------------------------------------------------
     @staticmethod

@@ -244,20 +244,19 @@ def solve_study(data: Mapping, path: Path, name: str, kind) -> StudySpec:
     for bname, table in require_table(data.get("options", {}), src, "options").items():
         fields.check_backend(bname, src, f"options.{bname}")
         table = dict(require_table(table, src, f"options.{bname}"))
-        installed = fields.base_backend(bname) in BACKENDS
-        if installed:
-            rules = {k: fields.nodes(v, src, f"options.{bname}.{k}")      # a NodesRule
-                     for k, v in table.items() if isinstance(v, Mapping)}
+        rules = {k: fields.nodes(v, src, f"options.{bname}.{k}")          # a NodesRule
+                 for k, v in table.items() if isinstance(v, Mapping)}
+        for k in rules:
+            del table[k]
+        if rules:
+            option_rules[bname] = rules
+        backend = BACKENDS.get(fields.base_backend(bname))
+        if backend is not None:                              # else checked once it is installed
             for k, rule in rules.items():      # the option must take the rule's integers
                 for n in {rule.min, rule.max} - {None}:
-                    BACKENDS[fields.base_backend(bname)].validate_options(
-                        {k: n}, src, f"options.{bname}")
-                del table[k]
-            if rules:
-                option_rules[bname] = rules
-        options[bname] = (BACKENDS[fields.base_backend(bname)].validate_options(
-                              table, src, f"options.{bname}")
-                          if installed else table)           # checked once it is installed
+                    backend.validate_options({k: n}, src, f"options.{bname}")
+            table = backend.validate_options(table, src, f"options.{bname}")
+        options[bname] = table
     rtol = as_float(data.get("extremal_rtol", 1e-3), src, "extremal_rtol", positive=True)
     stop_after = fields.stop_after(data.get("stop_after_failures", 0), src)
     samples = as_int(data.get("samples", 0), src, "samples", minimum=0)
