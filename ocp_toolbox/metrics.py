@@ -22,7 +22,6 @@ import math
 import threading
 
 import numpy as np
-from scipy.optimize import brentq
 
 from .cache import cache, digest
 from .equations import optimality_conditions
@@ -206,6 +205,7 @@ def oscillation_period(solution, component: int = 0, center: float = 0.0) -> flo
     method on the solution's own interpolant; the period is twice the mean spacing of
     consecutive crossings (two are needed). Returns NaN if fewer than two crossings exist.
     """
+    from scipy.optimize import brentq      # scipy.optimize costs 0.2 s to import
     T = solution.T
     grid = np.unique(np.concatenate([np.linspace(a, b, 50, endpoint=False) for a, b in
                                      zip(solution.breakpoints[:-1], solution.breakpoints[1:])]

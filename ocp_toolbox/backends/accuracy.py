@@ -92,7 +92,6 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ..errors import InputError
 from ..problem import Problem
@@ -374,6 +373,7 @@ def observed_order(Ra: float, Rb: float, Rc: float, d_prev: float, d_last: float
     observed = d_last / d_prev
     if observed >= _ratio(Ra, Rb, Rc, MIN_ORDER):
         return MIN_ORDER
+    from scipy.optimize import brentq      # 0.2 s to import: not on every import
     return float(brentq(lambda q: _ratio(Ra, Rb, Rc, q) - observed, MIN_ORDER, float(p)))
 
 

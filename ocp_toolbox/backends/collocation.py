@@ -68,17 +68,21 @@ References
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import casadi as ca
 import numpy as np
 from numpy.polynomial import Polynomial
 import scipy.sparse as sps
-from scipy.interpolate import PPoly
 
 from ..equations import optimality_conditions
 from ..problem import Problem
 from .base import Option, document_options
 from ._ipopt import IPOPT_OPTIONS, IpoptBackend, guess_jet
 from .nlp_structure import StageFunctions, StagedNLP
+
+if TYPE_CHECKING:   # scipy.interpolate costs 0.5 s to import: only when a solution is built
+    from scipy.interpolate import PPoly
 
 
 def collocation_coefficients(degree: int, scheme: str):
@@ -115,6 +119,7 @@ def _ppoly(values: np.ndarray, tau: np.ndarray, t_breaks: np.ndarray) -> PPoly:
     V = np.vander(tau, m, increasing=True)                       # V[r, p] = τ_r^p
     a = np.linalg.solve(V, values.transpose(1, 0, 2).reshape(m, -1)).reshape(m, N, n)
     a = a / h[None, :, None] ** np.arange(m)[:, None, None]        # powers of (t − t_k)
+    from scipy.interpolate import PPoly
     return PPoly(a[::-1], t_breaks, extrapolate=True)
 
 

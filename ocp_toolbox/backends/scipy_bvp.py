@@ -77,7 +77,6 @@ import time
 
 import casadi as ca
 import numpy as np
-from scipy.integrate import cumulative_trapezoid, solve_bvp
 
 from ..cache import Cache
 from ..equations import optimality_conditions
@@ -168,6 +167,7 @@ class EulerLagrangeSystem:
         z, label = guess_jet(problem, start, x)                  # q, q̇, q̈, u, u̇
         q, dq, u, du = z[0], z[1], z[3], z[4]
         gamma = np.asarray(self.oc.cost_integrand.map(x.size)(q, u)).ravel()
+        from scipy.integrate import cumulative_trapezoid
         J = cumulative_trapezoid(gamma, x, initial=0.0)
         return np.vstack([q, dq, u, du, J]), label
 
@@ -176,6 +176,7 @@ class EulerLagrangeSystem:
         """scipy's solve_bvp on mesh ``x`` from ``Y``; returns its result object."""
         bc, bc_jac = self.bc_functions(problem)
         with np.errstate(all="ignore"):
+            from scipy.integrate import solve_bvp
             return solve_bvp(self.fun, bc, x, Y, fun_jac=self.fun_jac, bc_jac=bc_jac, tol=tol,
                              bc_tol=bc_tol, max_nodes=max_nodes, verbose=verbose)
 
