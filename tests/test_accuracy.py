@@ -257,6 +257,69 @@ def test_unreachable_tolerance_ends_in_status_1():
     assert sol.info["pi_tol"]["met"] is False and sol.info["pi_tol"]["estimate"] > 1e-12
 
 
+def test_the_last_level_is_max_nodes_itself():
+    """A next level beyond max_nodes becomes max_nodes when that is at least LAST_RATIO times
+    the last level: chfe on two_link, T = 1, pi_tol = 1e-8 climbs 6, 12, 48, 83 unbounded; with
+    max_nodes = 70 its last level is 70 (>= 1.25 x 48), where the estimate is below 1e-8; with
+    max_nodes = 55 (< 1.25 x 48) it stops at 48, not met."""
+    p = problem_of(REFS["two_link-T1"])
+    levels = lambda s: [lv["resolution"] for lv in s.info["pi_tol"]["levels"]]  # noqa: E731
+    free = ot.solve(p, backend="chfe", pi_tol=1e-8)
+    assert free.converged and levels(free) == [6, 12, 48, 83]
+    capped = ot.solve(p, backend="chfe", pi_tol=1e-8, max_nodes=70)
+    assert capped.converged and levels(capped) == [6, 12, 48, 70]
+    assert capped.pi_error_estimate <= 1e-8 and "met at nodes = 70" in capped.message
+    low = ot.solve(p, backend="chfe", pi_tol=1e-8, max_nodes=55)
+    assert low.status == 1 and levels(low) == [6, 12, 48]
+    assert "exceeds max_nodes = 55" in low.message
+
+
+def test_levels_share_the_descent(monkeypatch):
+    """Inside shared_descent a second auto solve of the same problem at another resolution
+    polishes the first one's descent paths instead of descending again, and ends where a solve
+    with its own descent ends, to the bit (two_link, T = 10 s: the linearized start diverges,
+    the descent meshes are N = 25 and 50)."""
+    from ocp_toolbox.backends import globalization
+    p = problem_of(REFS["two_link-T1"]).with_horizon(10.0)
+    alone = ot.solve(p, backend="chfe", nodes=200)
+    calls = []
+    real = globalization.refine
+    monkeypatch.setattr(globalization, "refine",
+                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    with globalization.shared_descent():
+        first = ot.solve(p, backend="chfe", nodes=100)
+        second = ot.solve(p, backend="chfe", nodes=200)
+    assert first.converged and second.converged and calls == [25, 50]
+    assert "reused from an earlier level" in second.message
+    assert "reused" not in first.message
+    assert second.pi == alone.pi
+    ot.solve(p, backend="chfe", nodes=200)                 # outside: its own descent again
+    assert calls == [25, 50, 25, 50]
+
+
+@pytest.mark.slow
+def test_a_long_horizon_pi_tol_solve_reuses_its_failed_levels_descent(monkeypatch):
+    """two_link, T = 100 s, pi_tol = 1e-6 (the default accuracy): levels 600 and 1200 fail
+    (too coarse for the motion), the second without descending again (each descent mesh runs
+    once in the whole solve); 2400, 4800 and 6400 (max_resolution) converge, and the estimate at
+    6400 meets the tolerance on the lowest minimum known (results/stiffness_limit/cases.csv,
+    qhfe at N = 2000: 0.2867714583)."""
+    from ocp_toolbox.backends import globalization
+    calls = []
+    real = globalization.refine
+    monkeypatch.setattr(globalization, "refine",
+                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    p = problem_of(REFS["two_link-T1"]).with_horizon(100.0)
+    sol = ot.solve(p, backend="chfe", pi_tol=1e-6)
+    levels = sol.info["pi_tol"]["levels"]
+    assert [lv["resolution"] for lv in levels] == [600, 1200, 2400, 4800, 6400]
+    assert [lv["status"] for lv in levels[:2]] == ["diverged", "diverged"]
+    assert calls == [250, 500, 1000, 2000, 4000]
+    assert sol.converged and sol.minimality == "local-minimum"
+    assert sol.pi_error_estimate <= 1e-6
+    assert abs(sol.pi / 0.2867714583 - 1) < 1e-6
+
+
 def test_size_guards_end_a_pi_tol_solve(monkeypatch):
     monkeypatch.setenv("OCP_TOOLBOX_MAX_MEMORY", "3M")
     sol = ot.solve(problem_of(REFS["two_link-T1"]), backend="chfe", pi_tol=1e-12)

@@ -69,9 +69,12 @@ The indicator (``Solution.error_estimate``)
     The first level k ≥ 2 with est_k ≤ pi_tol is returned, with ``pi_error_estimate = est_k``.
     A level that does not converge is left out and the next one doubles R (two failures in a
     row end the solve with the last failure; three before any level has converged, since a cold
-    start's globalization can need a finer mesh than the first level's). When the next level
-    would exceed ``max_nodes`` (default: the backend's ``max_resolution``) or the size guards
-    (:mod:`ocp_toolbox.guards`),
+    start's globalization can need a finer mesh than the first level's; the levels of one solve
+    share their descent paths, :func:`~ocp_toolbox.backends.globalization.shared_descent`, so a
+    failed level's descent is not run again). A next level beyond ``max_nodes`` (default: the
+    backend's ``max_resolution``) is replaced by ``max_nodes`` itself when that is at least
+    :data:`LAST_RATIO` times the last level. When the next level would still exceed
+    ``max_nodes``, or the size guards (:mod:`ocp_toolbox.guards`) refuse it,
     the solve ends in status 1 with the estimate reached. ``info["pi_tol"]`` and the message
     record the levels; ``solve_time_s`` and ``build_time_s`` are the totals over the levels,
     a level solved twice (its single Newton iteration failed) counting both solves.
@@ -96,6 +99,7 @@ import numpy as np
 from ..errors import InputError
 from ..problem import Problem
 from ..solution import ErrorEstimate, Lazy, Solution
+from .globalization import shared_descent
 
 #: the tolerance when neither the call nor the problem file gives ``nodes`` or ``pi_tol``
 DEFAULT_PI_TOL = 1e-6
@@ -106,6 +110,9 @@ PI_TOL_MIN, PI_TOL_MAX = 1e-12, 1e-1
 SAFETY = 0.5
 #: bounds of the ratio of two levels
 MIN_RATIO, MAX_RATIO = 1.5, 4.0
+#: a next level beyond max_nodes is replaced by max_nodes itself if that is at least this many
+#: times the last level (so the ladder ends with the estimate the bound allows)
+LAST_RATIO = 1.25
 #: the lowest order an estimate assumes (:func:`observed_order`)
 MIN_ORDER = 1.0
 #: parts of every mesh interval in the quadrature of a level's PI (:func:`quadrature_pi`)
@@ -405,37 +412,40 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     levels: list[_Level] = []
     good: list[_Level] = []
     R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
-    while True:
-        if R > limit:
-            stop = f"the next level, {key} = {R}, exceeds max_nodes = {limit}"
-            break
-        try:
-            sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
-                   solve_at(cls, problem, nodes, opts, R, prev, callback))
-        except InputError as exc:      # the size guards
-            if not levels:
-                raise
-            stop = f"the next level, {key} = {R}, is refused by the size guards ({exc.detail})"
-            break
-        level = _Level(R, sol)
-        levels.append(level)
-        if sol.converged:
-            level.pi = quadrature_pi(sol)
-        if not sol.converged or not level.pi or not math.isfinite(level.pi):
-            failures += 1
-            if failures == (2 if good else 3):
+    with shared_descent():
+        while True:
+            if R > limit and levels and limit >= LAST_RATIO * levels[-1].resolution:
+                R = limit                  # the last level the bound allows
+            if R > limit:
+                stop = f"the next level, {key} = {R}, exceeds max_nodes = {limit}"
                 break
-            R = 2 * R
-            continue
-        failures, prev = 0, sol
-        good.append(level)
-        if len(good) >= 3:
-            level.estimate, factor = level_estimate(good, p)
-            if level.estimate <= pi_tol:
-                return _finish(levels, good, p, pi_tol, limit, key, factor, "")
-        elif len(good) == 2:
-            level.estimate = two_level_estimate(good, p)
-        R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
+            try:
+                sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
+                       solve_at(cls, problem, nodes, opts, R, prev, callback))
+            except InputError as exc:      # the size guards
+                if not levels:
+                    raise
+                stop = f"the next level, {key} = {R}, is refused by the size guards ({exc.detail})"
+                break
+            level = _Level(R, sol)
+            levels.append(level)
+            if sol.converged:
+                level.pi = quadrature_pi(sol)
+            if not sol.converged or not level.pi or not math.isfinite(level.pi):
+                failures += 1
+                if failures == (2 if good else 3):
+                    break
+                R = 2 * R
+                continue
+            failures, prev = 0, sol
+            good.append(level)
+            if len(good) >= 3:
+                level.estimate, factor = level_estimate(good, p)
+                if level.estimate <= pi_tol:
+                    return _finish(levels, good, p, pi_tol, limit, key, factor, "")
+            elif len(good) == 2:
+                level.estimate = two_level_estimate(good, p)
+            R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
     return _finish(levels, good, p, pi_tol, limit, key, None, stop)
 
 

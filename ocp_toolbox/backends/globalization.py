@@ -37,7 +37,8 @@ the boundary cubic ended at the lowest minimum known at every horizon tried (5 â
 one_link), and the polish converges once the descent's mesh resolves the motion: 10 elements per
 second up to 60 s, 20 at 100 s, where the free motion of the arm is chaotic and the basin of the
 minimum narrow. ``message`` and ``info["globalization"]`` say what was tried; every Newton step of
-every attempt is in ``history`` with its ``phase``.
+every attempt is in ``history`` with its ``phase``. Within :func:`shared_descent` (the levels of a
+pi_tol solve) the descent of a problem runs once and later solves polish its paths.
 
 The strategy uses no other backend's solution: the descent is a minimization of the problem's own
 cost, and the result is the backend's own discretization of (10), polished by its own Newton
@@ -45,8 +46,10 @@ iteration.
 """
 from __future__ import annotations
 
+import contextvars
 import time
-from typing import Any, Callable
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
 
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
@@ -69,6 +72,37 @@ EARLY_DIVERGENCE, STALL_ALPHA = 1e4, 1.0 / 64
 DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
 #: the polish starts from the second mesh on
 FIRST_POLISH_LEVEL = 1
+
+#: the descent paths of the enclosing :func:`shared_descent`, by (id of the problem, N)
+_SHARED: contextvars.ContextVar[dict | None] = contextvars.ContextVar("ocp_toolbox_descent",
+                                                                      default=None)
+
+
+@contextmanager
+def shared_descent() -> Iterator[None]:
+    """Within this context (in this thread), auto solves of the same Problem object share
+    their descent paths: the descent depends on the problem alone (its meshes on T, its start
+    on the boundary values), not on the backend's resolution, so a second solve at another
+    resolution would repeat the first one's bit for bit. A pi_tol solve uses it: a level whose
+    polish fails leaves its descent to the next level, which polishes the same paths at its
+    own resolution (its message says which meshes it reused). Nothing outlives the context."""
+    token = _SHARED.set({})
+    try:
+        yield
+    finally:
+        _SHARED.reset(token)
+
+
+def _descend(problem: Problem, path, N: int):
+    """(the path refined on N elements, whether it was reused from :func:`shared_descent`)."""
+    shared = _SHARED.get()
+    hit = shared.get((id(problem), N)) if shared is not None else None
+    if hit is not None and hit[0] is problem:
+        return hit[1], True
+    path = refine(path, N, DESCENT_TOL, DESCENT_STEPS)
+    if shared is not None:
+        shared[(id(problem), N)] = (problem, path)     # the problem kept: its id stays its own
+    return path, False
 
 
 def auto(backend, problem: Problem, opts: dict[str, Any], start,
@@ -93,10 +127,12 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     sizes = mesh_sizes(problem.T)
     path = initial_path(problem, sizes[0])
     for k, N in enumerate(sizes):
-        path = refine(path, N, DESCENT_TOL, DESCENT_STEPS)
+        path, reused = _descend(problem, path, N)
         lv = path.levels[-1]
-        record.note(f"descent on J over quintic Hermite paths, N = {N}: {lv.iterations} steps, "
-                    f"J_h = {lv.J:.8g}" + ("" if lv.converged else " (not converged)"))
+        record.note(f"descent on J over quintic Hermite paths, N = {N}: "
+                    + ("reused from an earlier level of this solve, " if reused else "")
+                    + f"{lv.iterations} steps, J_h = {lv.J:.8g}"
+                    + ("" if lv.converged else " (not converged)"))
         if k < FIRST_POLISH_LEVEL:
             continue
         seed = path_start(problem, path.interpolant, f"descent (N = {N})")
