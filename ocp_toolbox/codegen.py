@@ -22,6 +22,14 @@ the bundle is larger than ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` (default 100 000)
 instructions, the original (interpreted) functions are used; results are identical, only
 slower. :func:`status` says what happened to each function of a bundle.
 
+Blocks: a :class:`Bundle` given ``block = B`` also compiles, in the same C file as each function
+f, the function ``f_xB`` = f mapped over B points, whose loop over the points runs in C; a map
+of it over many points calls the library once per B points instead of once per point.
+CasADi's serial map of a compiled point function costs about 0.08 µs per call on top of the
+function itself, which is most of a small function's time (two_link's effort: 0.12 of 0.24 µs a
+point, measured at 5000 points); :func:`blocked_map` builds the map of any size from the block
+(the remainder, fewer than B points, from the point function), with the same values to the bit.
+
 Compiler flags: ``-O1``. For the 6-joint UR5's point Jacobian (36 069 instructions) gcc 12
 took 2 s at ``-O0`` and 15-22 s at ``-O1`` or ``-O2``; the ``-O1`` code evaluated 2-3 times
 faster than the ``-O0`` code and as fast as the ``-O2`` code, as on the 3-joint arm
@@ -54,8 +62,8 @@ from .cache import cache, digest
 from .errors import ConfigError
 from .validate import env_number
 
-__all__ = ["Bundle", "compiled", "compiled_bundle", "status", "last_status", "cache_dir",
-           "compiler", "jit_enabled", "settings", "FLAGS"]
+__all__ = ["Bundle", "block_function", "blocked_map", "compiled", "compiled_bundle", "status",
+           "last_status", "cache_dir", "compiler", "jit_enabled", "settings", "FLAGS"]
 
 #: no fused multiply-add contraction (gcc's default where the target has FMA, e.g. aarch64):
 #: the compiled code rounds operation by operation, as the interpreter's instructions do
@@ -124,11 +132,18 @@ class Bundle:
         With distinct names.
     key : str, optional
         A content digest of what the functions compute; default: the digest of their C source.
+    block : int, optional
+        Also compile each function mapped over ``block`` points, as ``<name>_x<block>`` (see
+        the module docstring).
 
     The environment is read here, in the caller's thread: a bad value raises at once."""
 
-    def __init__(self, funs: list[ca.Function], key: str | None = None):
+    def __init__(self, funs: list[ca.Function], key: str | None = None,
+                 block: int | None = None):
         self.funs = list(funs)
+        self.block = block
+        if block:
+            self.funs += [block_function(f, block) for f in funs]
         self.names = [f.name() for f in self.funs]
         self.settings = settings()
         self.size = sum(f.n_instructions() for f in self.funs)
@@ -138,6 +153,12 @@ class Bundle:
     @property
     def lib_key(self) -> str:
         return digest(self.key, self.names, ca.__version__, self.settings.cc, FLAGS)
+
+    def sources(self) -> list[list[ca.Function]]:
+        """The functions of each C file: a function with its block version, if any."""
+        n = len(self.funs) // 2 if self.block else len(self.funs)
+        return [[f] + ([self.funs[n + i]] if self.block else []) for i, f in
+                enumerate(self.funs[:n])]
 
     @property
     def target(self) -> Path:
@@ -190,7 +211,7 @@ class Bundle:
             return found
         work = None
         try:
-            work = _compile(self.funs, self.target, self.settings.cc)
+            work = _compile(self.sources(), self.target, self.settings.cc)
             # loaded under the build's own name: a library this process opened from the
             # target's name before (a stale one) cannot be handed back by the dynamic loader
             result = self._open(work / "lib.so")
@@ -209,6 +230,39 @@ class Bundle:
             _check(fun, result[fun.name()])
         _LOADED.put(self.lib_key, result)
         return result
+
+
+def block_function(fun: ca.Function, block: int) -> ca.Function:
+    """``fun`` mapped over ``block`` points, as a function of its own, ``<name>_x<block>``
+    (code generation emits the loop over the points)."""
+    ins = [ca.MX.sym(fun.name_in(i), fun.size1_in(i), fun.size2_in(i) * block)
+           for i in range(fun.n_in())]
+    return ca.Function(f"{fun.name()}_x{block}", ins, fun.map(block).call(ins),
+                       [fun.name_in(i) for i in range(fun.n_in())],
+                       [fun.name_out(i) for i in range(fun.n_out())])
+
+
+def blocked_map(point: ca.Function, block_fun: ca.Function | None, block: int,
+                size: int) -> ca.Function:
+    """``point`` mapped over ``size`` points, the first ⌊size/block⌋·block of them by
+    ``block_fun`` (``point`` mapped over ``block`` points, compiled); the same inputs, outputs
+    and values as ``point.map(size)``. Without a block function, or fewer than ``block``
+    points: ``point.map(size)`` itself."""
+    nb, rem = divmod(size, block)
+    if block_fun is None or nb == 0:
+        return point.map(size)
+    if rem == 0:
+        return block_fun.map(nb)
+    ins = [ca.MX.sym(point.name_in(i), point.size1_in(i), point.size2_in(i) * size)
+           for i in range(point.n_in())]
+    heads, tails = zip(*[ca.horzsplit(a, [0, point.size2_in(i) * nb * block,
+                                          point.size2_in(i) * size])
+                         for i, a in enumerate(ins)])
+    outs = [ca.horzcat(a, b) for a, b in zip(block_fun.map(nb).call(list(heads)),
+                                             point.map(rem).call(list(tails)))]
+    return ca.Function(f"map{size}_{point.name()}", ins, outs,
+                       [point.name_in(i) for i in range(point.n_in())],
+                       [point.name_out(i) for i in range(point.n_out())])
 
 
 def _sources(funs) -> bytes:
@@ -277,8 +331,8 @@ finally:
 _STALE_BUILD_S = 3600.0
 
 
-def _compile(funs, target: Path, cc: str) -> Path:
-    """One C file per function, compiled in parallel (largest first) and linked by a separate
+def _compile(groups, target: Path, cc: str) -> Path:
+    """One C file per group of functions (a function and its block version), compiled in parallel (largest first) and linked by a separate
     process into ``target``; returns the build directory, which holds the library as
     ``lib.so`` (the caller removes it). Raises OSError or RuntimeError on failure."""
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -291,20 +345,22 @@ def _compile(funs, target: Path, cc: str) -> Path:
             pass
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=target.parent))
     try:
-        _run_job(funs, work, target, cc)
+        _run_job(groups, work, target, cc)
     except BaseException:
         shutil.rmtree(work, ignore_errors=True)
         raise
     return work
 
 
-def _run_job(funs, work: Path, target: Path, cc: str) -> None:
+def _run_job(groups, work: Path, target: Path, cc: str) -> None:
     sources = []
-    for f in sorted(funs, key=lambda f: -f.n_instructions()):
-        gen = ca.CodeGenerator(f"{f.name()}.c", {"with_header": False})
-        gen.add(f)
+    for group in sorted(groups, key=lambda g: -g[0].n_instructions()):
+        name = group[0].name()
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        for f in group:
+            gen.add(f)
         gen.generate(str(work) + os.sep)
-        sources.append(str(work / f"{f.name()}.c"))
+        sources.append(str(work / f"{name}.c"))
     spec = {"work": str(work), "cc": cc, "flags": list(FLAGS), "sources": sources,
             "target": str(target), "jobs": max(1, min(len(sources), os.cpu_count() or 1)),
             "parent": os.getpid()}

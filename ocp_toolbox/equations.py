@@ -428,6 +428,12 @@ class OptimalityConditions:
     #: backend alone; the variational equations make the second several times the size of
     #: the first)
     SHOOTING = ("shooting_rhs", "shooting_sensitivity")
+    #: the point functions of HOT and EFFORT are also compiled mapped over this many points
+    #: (:func:`ocp_toolbox.codegen.blocked_map`): a map over P points then calls the library
+    #: P / BLOCK times instead of P times (two_link, compiled: the residual Jacobian at 6400
+    #: points 2.48 -> 1.95 ms, the effort's derivatives at 5000 points 1.57 -> 1.06 ms, the
+    #: effort at 5000 points 0.58 -> 0.24 ms; the same values to the bit)
+    BLOCK = 16
 
     # -- compiled code --------------------------------------------------------------------------
     @cached_property
@@ -474,7 +480,8 @@ class OptimalityConditions:
                 t0 = time.perf_counter()
                 names = getattr(self, group)
                 key = self.key if group == "HOT" else f"{self.key}-{group.lower()}"
-                bundle = codegen.Bundle([getattr(self, f) for f in names], key)
+                bundle = codegen.Bundle([getattr(self, f) for f in names], key,
+                                        block=None if group == "SHOOTING" else self.BLOCK)
                 state["key"] = bundle.key
                 found = bundle.load()
                 if found is not None:
@@ -495,12 +502,20 @@ class OptimalityConditions:
     def mapped(self, name: str, size: int) -> ca.Function:
         """Function ``name`` mapped over ``size`` points, cached, for vectorized evaluation.
 
-        A :data:`HOT` function is mapped from its compiled version once that is ready (see
-        :meth:`hot`); the map is rebuilt once when it becomes available. Thread-safe."""
+        A :data:`HOT` or :data:`EFFORT` function is mapped from its compiled version once that
+        is ready (see :meth:`hot`), in blocks of :data:`BLOCK` points; the map is rebuilt once
+        when it becomes available. Thread-safe."""
         fun = self.hot(name) if name in self.HOT + self.EFFORT + self.SHOOTING else \
             getattr(self, name)
-        return self._maps.get((name, size, fun is not getattr(self, name)),
-                              lambda: fun.map(size))
+        compiled = fun is not getattr(self, name)
+
+        def build():
+            if not compiled:
+                return fun.map(size)
+            bundle = self._compiled_bundle(wait=False, group=self._group(name))
+            return codegen.blocked_map(fun, bundle.get(f"{name}_x{self.BLOCK}"), self.BLOCK,
+                                       size)
+        return self._maps.get((name, size, compiled), build)
 
     def _buffer_layout(self, fun: ca.Function, shapes: list) -> bool:
         """Whether ``fun`` takes arrays of ``shapes`` and gives dense (rows, points) outputs,

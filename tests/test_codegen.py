@@ -196,3 +196,40 @@ def test_urdf_equations_are_smaller_than_the_tensor_form():
     assert oc.form == "euler_lagrange" and oc.recursive
     assert oc.residual_jacobian.n_instructions() < 40_000
     assert oc.residual.n_instructions() < 5_000
+
+
+@needs_cc
+def test_a_blocked_map_computes_the_map_to_the_bit(cache_dir):
+    """A map of any size built from a compiled block of points (codegen.blocked_map) has the
+    map's inputs, outputs and sparsity, and its values to the last bit: fewer points than a
+    block, one block, whole blocks, and blocks plus a remainder; a dense output (the residual)
+    and a sparse one (the Jacobian's nonzeros)."""
+    oc = OptimalityConditions(_arm(8))
+    B = oc.BLOCK
+    out = codegen.Bundle([oc.residual_jacobian], oc.key + "-blocked-test", block=B).build()
+    point, block = out["residual_jacobian"], out[f"residual_jacobian_x{B}"]
+    assert block is not oc.residual_jacobian and point is not oc.residual_jacobian
+    rng = np.random.default_rng(2)
+    for size in (B - 3, B, 3 * B, 3 * B + 5):
+        reference = oc.residual_jacobian.map(size)
+        blocked = codegen.blocked_map(point, block, B, size)
+        assert blocked.n_in() == reference.n_in() and blocked.n_out() == reference.n_out()
+        for i in range(reference.n_out()):
+            assert blocked.sparsity_out(i) == reference.sparsity_out(i)
+        z = rng.normal(size=(12, size))
+        for a, b in zip(blocked(z), reference(z)):
+            assert np.array_equal(np.array(a.nonzeros()), np.array(b.nonzeros()))
+
+
+@needs_cc
+def test_equations_map_compiled_point_functions_in_blocks(cache_dir):
+    """Once a model's hot functions are compiled, OptimalityConditions.mapped evaluates them in
+    blocks (an MX function around the compiled block map) with the interpreter's values."""
+    oc = OptimalityConditions(_arm(9))
+    size = 2 * oc.BLOCK + 1
+    z = np.random.default_rng(3).normal(size=(12, size))
+    interpreted = np.array(oc.residual.map(size)(z))
+    assert oc.mapped("residual", size).class_name() == "Map"       # interpreted, unblocked
+    oc.compiled("residual")
+    assert oc.mapped("residual", size).class_name() == "MXFunction"
+    assert np.array_equal(np.array(oc.mapped("residual", size)(z)), interpreted)
