@@ -178,7 +178,11 @@ class ErrorEstimate:
     ``reference`` is the solution at the other resolution that the estimate compares with
     (the solve at twice the resolution, or a pi_tol solve's previous level), and
     ``resolution`` / ``reference_resolution`` name both (e.g. ``"nodes = 60"``): the
-    minimality verdict is checked against the reference's (:func:`resolution_check`)."""
+    minimality verdict is checked against the reference's (:func:`resolution_check`).
+    ``finer`` (a pi_tol solve's, whose reference is coarser) is a :class:`Lazy` solution at a
+    finer resolution, ``finer_resolution``, computed only when the two verdicts disagree: a
+    coarser level can be decided wrongly where the margin of the test is of the size of its
+    discretization error, and agreement at the two finest resolutions settles it."""
 
     pi_error: float | None
     method: str
@@ -186,6 +190,8 @@ class ErrorEstimate:
     reference: "Solution | None" = field(default=None, repr=False)
     resolution: str = ""
     reference_resolution: str = ""
+    finer: "Lazy | None" = field(default=None, repr=False)
+    finer_resolution: str = ""
 
 
 def resolution_check(cert: Certificate, reference: "Solution", here: str,
@@ -342,7 +348,21 @@ class Solution:
         est = self._estimate()
         if est is None or est.reference is None:
             return cert
-        return resolution_check(cert, est.reference, est.resolution, est.reference_resolution)
+        checked = resolution_check(cert, est.reference, est.resolution, est.reference_resolution)
+        if checked.verdict != "unknown" or "verdicts" not in checked.data or est.finer is None:
+            return checked
+        fine = est.finer.get()                 # the tie-breaker: a finer resolution
+        if fine is None:
+            return checked
+        tie = resolution_check(cert, fine, est.resolution, est.finer_resolution)
+        if not tie.data.get("confirmed"):
+            return Certificate("unknown", f"{checked.detail}; at {est.finer_resolution}: "
+                               f"{tie.detail}", {**checked.data, "finer": tie.data})
+        coarse = checked.data["verdicts"][est.reference_resolution]
+        return Certificate(cert.verdict, f"{tie.detail}; {coarse} at the coarser "
+                           f"{est.reference_resolution} (the two finest resolutions agree)",
+                           {**tie.data, "verdicts": {**checked.data["verdicts"],
+                                                     est.finer_resolution: cert.verdict}})
 
     @property
     def minimality(self) -> str:

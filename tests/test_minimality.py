@@ -105,6 +105,43 @@ def test_a_verdict_that_changes_with_the_resolution_is_unknown(two_link):
     assert finer.minimality_detail.endswith("the same at nodes = 160"), finer.minimality_detail
 
 
+def test_a_finer_resolution_breaks_a_tie_with_a_coarser_level(two_link):
+    """A pi_tol solve checks its verdict against its previous, coarser level; where they
+    disagree, the solve at twice the returned resolution decides (ErrorEstimate.finer): the
+    two finest resolutions agreeing confirm the verdict. two_link at T = 12 s, chfe: N = 60
+    says not-a-minimum, N = 120 and N = 240 local-minimum."""
+    from ocp_toolbox.solution import ErrorEstimate, Lazy
+    problem = two_link.with_horizon(12.0)
+    sols = {N: ot.solve(problem, backend="chfe", nodes=N) for N in (60, 120, 240)}
+    assert sols[60].own_certificate().verdict == "not-a-minimum"
+    sol = sols[120]
+
+    def estimate(finer):
+        return Lazy.of(ErrorEstimate(1e-3, "levels 60, 120", reference=sols[60],
+                                     resolution="nodes = 120", reference_resolution="nodes = 60",
+                                     finer=finer, finer_resolution="nodes = 240"))
+    sol.estimate = estimate(None)                      # no tie-breaker: not resolved
+    assert sol.minimality == "unknown"
+    assert sol.minimality_detail.startswith("not resolved: local-minimum at nodes = 120")
+    sol.estimate = estimate(Lazy.of(None))             # the finer solve failed: not resolved
+    assert sol.minimality == "unknown"
+    sol.estimate = estimate(Lazy.of(sols[240]))
+    assert sol.minimality == "local-minimum", sol.minimality_detail
+    assert "the same at nodes = 240; not-a-minimum at the coarser nodes = 60" in \
+        sol.minimality_detail
+
+
+@pytest.mark.slow
+def test_a_long_shooting_pi_tol_solve_is_certified(two_link):
+    """two_link at T = 50 s, indirect shooting with pi_tol = 1e-6: levels 1000, 2000 and 6221
+    RK4 steps; the Jacobi test finds a conjugate point near 48.4 s on the path of 2000 steps and
+    none on those of 6221 and 12442 steps (the smallest eigenvalue is 1e-5 of the Legendre
+    term, a narrow margin): a local minimum, confirmed at the finer resolution."""
+    sol = ot.solve(two_link.with_horizon(50.0), backend="indirect-shooting", pi_tol=1e-6)
+    assert sol.converged and sol.minimality == "local-minimum", sol.minimality_detail
+    assert "not-a-minimum at the coarser steps = 2000" in sol.minimality_detail
+
+
 def test_the_test_applies_to_any_backends_path(two_link):
     """Indirect shooting's path, through a quintic space, gives the CHFE verdict."""
     sol = ot.solve(two_link, backend="indirect-shooting", globalization="none")

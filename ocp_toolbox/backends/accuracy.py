@@ -442,7 +442,8 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
             if len(good) >= 3:
                 level.estimate, factor = level_estimate(good, p)
                 if level.estimate <= pi_tol:
-                    return _finish(levels, good, p, pi_tol, limit, key, factor, "")
+                    return _finish(levels, good, p, pi_tol, limit, key, factor, "",
+                                   _finer(cls, problem, nodes, opts, R, level.sol))
             elif len(good) == 2:
                 level.estimate = two_level_estimate(good, p)
             R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
@@ -463,7 +464,21 @@ def _continuation_options(opts: Mapping) -> Mapping:
     return opts
 
 
-def _finish(levels, good, p, pi_tol, limit, key, factor, stop) -> Solution:
+def _finer(cls, problem: Problem, nodes: int, opts: Mapping, R: int, sol: Solution) -> Lazy:
+    """The solve at 2R from ``sol`` (detached), on first access; None if it is refused by the
+    size guards or does not converge (the tie-breaker of ``ErrorEstimate.finer``)."""
+    ref, opts = weakref.ref(sol), dict(opts)
+
+    def solve():
+        try:
+            fine = solve_following(cls, problem, nodes, opts, 2 * R, detached(ref()))
+        except InputError:
+            return None
+        return fine if fine.converged else None
+    return Lazy(solve)
+
+
+def _finish(levels, good, p, pi_tol, limit, key, factor, stop, finer=None) -> Solution:
     """The last level's Solution with the record of all levels (module docstring)."""
     last = levels[-1]
     sol = last.sol
@@ -479,7 +494,8 @@ def _finish(levels, good, p, pi_tol, limit, key, factor, stop) -> Solution:
         mine, prev = detached(sol), detached(good[-2].sol)   # the indicator: when asked
         reference = good[-2].sol                # its certificate: the minimality check's
         labels = {"resolution": f"{key} = {last.resolution}",
-                  "reference_resolution": f"{key} = {good[-2].resolution}"}
+                  "reference_resolution": f"{key} = {good[-2].resolution}",
+                  "finer": finer, "finer_resolution": f"{key} = {2 * last.resolution}"}
         sol.estimate = Lazy(lambda: ErrorEstimate(est, method, indicator(mine, prev, factor),
                                                   reference=reference, **labels))
         sol.message += (f"; pi_tol = {pi_tol:g} met at {key} = {last.resolution} (estimate "
