@@ -96,8 +96,8 @@ def second_variation(problem: Problem, q_nodal: np.ndarray, N: int, degree: int)
     (N + 1, nf, n) on N uniform elements of ``degree``: a :class:`Certificate`.
 
     With the margin τ = :data:`MU_TOL`: H − τG positive definite (banded Cholesky) is a minimum;
-    H + τG not positive definite has Morse index (its count of negative eigenvalues, LAPACK
-    ``dsbevx`` without eigenvectors) conjugate points, the first near the node where its
+    H + τG not positive definite has Morse index (its count of negative eigenvalues,
+    :func:`negative_eigenvalues`) conjugate points, the first near the node where its
     Cholesky fails; in between the pencil has an eigenvalue in [−τ, τ]: degenerate."""
     E = Effort(problem, N, degree)
     x = E.from_nodal(q_nodal)
@@ -123,13 +123,46 @@ def second_variation(problem: Problem, q_nodal: np.ndarray, N: int, degree: int)
                            "conjugate point at or near T", data)
     node = int(E.st.node_of_free[info - 1])
     t_c = problem.T * node / N
-    neg = scipy.linalg.eigvals_banded(above, lower=True, select="v", select_range=(-np.inf, 0.0))
-    data.update(morse_index=int(neg.size), first_conjugate_point=t_c)
+    index = negative_eigenvalues(above)
+    data.update(morse_index=index, first_conjugate_point=t_c)
     return Certificate("not-a-minimum", f"second variation indefinite on the {space}: the first "
                        f"conjugate point lies near t = {t_c:.4g} s (between "
                        f"{problem.T * max(node - 1, 0) / N:.4g} and "
-                       f"{problem.T * min(node + 1, N) / N:.4g} s); Morse index {neg.size} "
+                       f"{problem.T * min(node + 1, N) / N:.4g} s); Morse index {index} "
                        "(conjugate points in (0, T))", data)
+
+
+def negative_eigenvalues(ab: np.ndarray) -> int:
+    """The number of negative eigenvalues of the symmetric band matrix ``ab`` (lower storage,
+    (kd + 1, n)), by Sylvester's law of inertia: the negative pivots of its sparse LDLᵀ
+    factorization (CasADi's ``ldl`` linear solver, ``Linsol.neig``), O(n kd²). The factorization
+    does not pivot, so it is checked by a solve: a residual above 1e-6 of the right side (a
+    pivot near zero) falls back to LAPACK's ``dsbevx`` eigenvalue count, exact and O(n² kd)
+    (4.7 s against 0.03 s at n = 12 000, kd = 11: two_link at T = 50 s on 40 elements per
+    second)."""
+    import casadi as ca
+    import scipy.sparse
+    kd, n = ab.shape[0] - 1, ab.shape[1]
+    lower = scipy.sparse.diags([ab[k, :n - k] for k in range(kd + 1)], [-k for k in range(kd + 1)],
+                               shape=(n, n), format="csc")
+    A = (lower + scipy.sparse.triu(lower.T, 1)).tocsc()
+    A.sort_indices()
+    S = ca.Sparsity(n, n, A.indptr.tolist(), A.indices.tolist())
+    M = ca.DM(S, A.data)
+    b = np.cos(np.arange(n, dtype=float))
+    try:
+        solver = ca.Linsol("inertia", "ldl", S)
+        solver.sfact(M)
+        solver.nfact(M)
+        x = np.asarray(solver.solve(M, ca.DM(b))).ravel()
+        good = np.all(np.isfinite(x)) and \
+            np.linalg.norm(A @ x - b) <= 1e-6 * np.linalg.norm(b)
+        if good:
+            return int(solver.neig(M))
+    except RuntimeError:
+        pass
+    return int(scipy.linalg.eigvals_banded(ab, lower=True, select="v",
+                                           select_range=(-np.inf, 0.0)).size)
 
 
 def positive_definite(problem: Problem, q_nodal: np.ndarray, N: int, degree: int) -> bool:

@@ -189,3 +189,18 @@ def test_effort_of_an_extremal_is_its_pi(two_link):
     X = np.stack([sol.nodal[k] for k in ("q", "dq", "ddq")]).transpose(2, 0, 1)
     E = Effort(two_link, 30, 5)
     assert E.value(E.from_nodal(X)) == pytest.approx(sol.pi, rel=1e-6)
+
+
+def test_the_morse_index_is_the_count_of_negative_eigenvalues():
+    """negative_eigenvalues (Sylvester's inertia of a sparse LDLᵀ) gives LAPACK's eigenvalue
+    count on indefinite band matrices, also where the LDLᵀ without pivoting breaks down (a zero
+    leading pivot: the eigenvalue count is used then)."""
+    from scipy.linalg import eigvals_banded
+    from ocp_toolbox.minimality import negative_eigenvalues
+    rng = np.random.default_rng(5)
+    for n, kd, shift in [(40, 3, 0.0), (600, 11, 2.5), (900, 7, 1.0)]:
+        ab = rng.normal(size=(kd + 1, n))
+        ab[0] += shift
+        ab[0, 0] = 0.0 if n == 40 else ab[0, 0]            # a zero first pivot
+        count = eigvals_banded(ab, lower=True, select="v", select_range=(-np.inf, 0.0)).size
+        assert 0 < count < n and negative_eigenvalues(ab) == count
