@@ -1,0 +1,132 @@
+"""Long horizons at the accuracy a user asks for: each indirect backend, cold, with the default
+``pi_tol = 1e-6`` and no resolution given, against the lowest minimum known.
+
+    python studies/long_horizons.py [--quick] [--out results/long_horizons]
+
+For every (problem, backend, T) of :data:`CASES` the public call ``ot.solve(problem,
+backend=..., pi_tol=1e-6)`` runs once in this process (the transcriptions of other cases may be
+cached, as in a user's session; compiled code comes from the disk cache). The table gives its
+wall time, status, the levels of the pi_tol ladder, the PI, its estimated error, the minimality
+verdict, and the relative difference to the reference PI at that T from the committed stiffness
+study (``results/stiffness_limit/cases.csv``): among its certified local minima on the lowest
+extremal found (within 1e-3 of the lowest PI, the study's ``extremal_rtol``), the case with the
+smallest PI error estimate. (The lowest PI itself can be a coarse discretization's, below the
+minimum: collocation at 10 intervals per second, 4e-6 below at T = 100 s.) Writes ``pi_tol.csv``
+and ``pi_tol.md`` (atomically).
+
+``--quick`` runs the cases with T <= 20 s only.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import sys
+import time
+from pathlib import Path
+
+import ocp_toolbox as ot
+from ocp_toolbox.io import write_text
+
+ROOT = Path(__file__).resolve().parent
+#: (problem, backend, T): the stiffness study's longest horizons on each robot
+CASES = [(prob, backend, T)
+         for prob, horizons in (("one_link", (50.0, 100.0)), ("two_link", (20.0, 50.0, 100.0)),
+                                ("ur5_arm3", (10.0, 20.0)))
+         for backend in ("chfe", "qhfe", "indirect-shooting")
+         for T in horizons]
+PI_TOL = 1e-6
+FIELDS = ["problem", "backend", "T", "status", "wall_s", "levels", "pi", "pi_error_estimate",
+          "minimality", "reference_pi", "reference", "rel_to_reference", "message"]
+#: the same extremal: PIs within this relative distance (studies/stiffness_limit.toml)
+EXTREMAL_RTOL = 1e-3
+
+
+def references() -> dict:
+    """(problem, T) -> (PI, "backend N = ..., estimate ...") of the reference case of the
+    committed stiffness study (module docstring)."""
+    by_T: dict = {}
+    with open(ROOT.parent / "results" / "stiffness_limit" / "cases.csv", newline="") as f:
+        for row in csv.DictReader(f):
+            if row["converged"] == "true" and row["minimality"] == "local-minimum" and row["pi"]:
+                by_T.setdefault((row["problem"], float(row["T"])), []).append(row)
+    out = {}
+    for key, rows in by_T.items():
+        low = min(float(r["pi"]) for r in rows)
+        same = [r for r in rows if float(r["pi"]) <= low * (1 + EXTREMAL_RTOL)
+                and r["pi_error_estimate"]]
+        if same:
+            r = min(same, key=lambda r: float(r["pi_error_estimate"]))
+            out[key] = (float(r["pi"]), f"{r['backend']} N = {r['nodes']} ({r['start']}), "
+                                        f"estimate {float(r['pi_error_estimate']):.1e}")
+    return out
+
+
+def run_case(prob: str, backend: str, T: float, best: dict) -> dict:
+    problem = ot.load_problem(ROOT / "problems" / f"{prob}.toml").with_horizon(T)
+    t0 = time.perf_counter()
+    sol = ot.solve(problem, backend=backend, pi_tol=PI_TOL)
+    pi, est, verdict = sol.pi, sol.pi_error_estimate, sol.minimality
+    wall = time.perf_counter() - t0       # the call, and the PI and estimate it reports
+    levels = " ".join(str(lv["resolution"]) + ("" if lv["status"] == "converged" else
+                                               f"({lv['status']})")
+                      for lv in sol.info.get("pi_tol", {}).get("levels", []))
+    ref, which = best.get((prob, T), (None, ""))
+    rel = None if pi is None or ref is None else pi / ref - 1.0
+    return {"problem": prob, "backend": backend, "T": T, "status": sol.status_name,
+            "wall_s": wall, "levels": levels, "pi": pi, "pi_error_estimate": est,
+            "minimality": verdict, "reference_pi": ref, "reference": which,
+            "rel_to_reference": rel,
+            "message": sol.message if not sol.converged else ""}
+
+
+def _fmt(value, spec: str) -> str:
+    return "—" if value is None else format(value, spec)
+
+
+def markdown(rows: list[dict]) -> str:
+    out = ["Long horizons at the default accuracy: `ot.solve(problem, backend=..., "
+           f"pi_tol={PI_TOL:g})`, cold, no resolution given (`python studies/long_horizons.py`). "
+           "reference: the certified local minimum of results/stiffness_limit/cases.csv on the "
+           "lowest extremal at that T with the smallest PI error estimate.", "",
+           "| problem | backend | T [s] | status | wall [s] | levels | PI | estimate | minimality "
+           "| PI / reference − 1 | reference |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        out.append(f"| {r['problem']} | {r['backend']} | {r['T']:g} | {r['status']} | "
+                   f"{r['wall_s']:.2f} | {r['levels']} | {_fmt(r['pi'], '.10g')} | "
+                   f"{_fmt(r['pi_error_estimate'], '.1e')} | {r['minimality']} | "
+                   f"{_fmt(r['rel_to_reference'], '.1e')} | {r['reference'] or '—'} |")
+    failed = [r for r in rows if r["message"]]
+    if failed:
+        out += ["", "Not converged:"] + [f"- {r['problem']} {r['backend']} T = {r['T']:g}: "
+                                        f"{r['message'][:300]}" for r in failed]
+    return "\n".join(out) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="the cases with T <= 20 s only")
+    ap.add_argument("--out", default=str(ROOT.parent / "results" / "long_horizons"))
+    args = ap.parse_args(argv)
+    best = references()
+    rows = []
+    for prob, backend, T in CASES:
+        if args.quick and T > 20.0:
+            continue
+        row = run_case(prob, backend, T, best)
+        rows.append(row)
+        print(f"{prob} {backend} T = {T:g}: {row['status']}, {row['wall_s']:.2f} s, PI "
+              f"{_fmt(row['pi'], '.10g')}, {row['minimality']}", flush=True)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=FIELDS, lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "pi_tol.csv", buf.getvalue())
+    write_text(out / "pi_tol.md", markdown(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
