@@ -157,3 +157,15 @@ def test_reading_the_pi_alone_computes_only_the_pi(two_link, backend, nodes):
 def test_pi_of_a_free_motion_is_none(pendulum):
     sol = ot.solve(pendulum, backend="chfe", nodes=20)
     assert sol.converged and sol.pi is None and sol.metrics["f_c"] is None
+
+
+def test_a_resolution_too_coarse_for_the_horizon_says_so(two_link):
+    """two_link at T = 10 s on 8 elements: the descent of the globalization converges, the
+    polish at the backend's resolution cannot; the failure says the resolution may be the
+    cause and what to give instead (100 elements solve it)."""
+    problem = two_link.with_horizon(10.0)
+    sol = ot.solve(problem, backend="chfe", nodes=8)
+    assert not sol.converged and sol.pi is None
+    assert "every polish failed: nodes = 8 (0.8 per second) may be too coarse for T = 10 s; " \
+           "give more nodes, or pi_tol" in sol.message
+    assert ot.solve(problem, backend="chfe", nodes=100).converged

@@ -156,6 +156,12 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
         return record.finish((sol, cert), t0)
+    finest = path.levels[-1]
+    if escalations is None and finest.converged:
+        record.note(f"the descent converged (N = {finest.N} quintic elements, J_h = "
+                    f"{finest.J:.8g}) and every polish failed: nodes = {backend.nodes} "
+                    f"({backend.nodes / problem.T:.3g} per second) may be too coarse for "
+                    f"T = {problem.T:g} s; give more nodes, or pi_tol")
     return record.finish((last, None), t0, failed=True)
 
 
