@@ -25,10 +25,10 @@ slower. :func:`status` says what happened to each function of a bundle.
 Blocks: a :class:`Bundle` given ``block = B`` also compiles, in the same C file as each function
 f, the function ``f_xB`` = f mapped over B points, whose loop over the points runs in C; a map
 of it over many points calls the library once per B points instead of once per point.
-CasADi's serial map of a compiled point function costs about 0.08 µs per call on top of the
-function itself, which is most of a small function's time (two_link's effort: 0.12 of 0.24 µs a
-point, measured at 5000 points); :func:`blocked_map` builds the map of any size from the block
-(the remainder, fewer than B points, from the point function), with the same values to the bit.
+CasADi's serial map of a compiled point function adds a call's overhead per point, most of a
+small function's time (``python studies/blocked_maps.py`` measures both ways); :func:`blocked_map`
+builds the map of any size from the block (the remainder, fewer than B points, from the point
+function), with the same values to the bit.
 
 Compiler flags: ``-O1``. For the 6-joint UR5's point Jacobian (36 069 instructions) gcc 12
 took 2 s at ``-O0`` and 15-22 s at ``-O1`` or ``-O2``; the ``-O1`` code evaluated 2-3 times

@@ -430,9 +430,9 @@ class OptimalityConditions:
     SHOOTING = ("shooting_rhs", "shooting_sensitivity")
     #: the point functions of HOT and EFFORT are also compiled mapped over this many points
     #: (:func:`ocp_toolbox.codegen.blocked_map`): a map over P points then calls the library
-    #: P / BLOCK times instead of P times (two_link, compiled: the residual Jacobian at 6400
-    #: points 2.48 -> 1.95 ms, the effort's derivatives at 5000 points 1.57 -> 1.06 ms, the
-    #: effort at 5000 points 0.58 -> 0.24 ms; the same values to the bit)
+    #: P / BLOCK times instead of P times, with the same values to the bit (``python
+    #: studies/blocked_maps.py``: two_link's residual Jacobian at 6400 points 2.5 -> 1.9 ms,
+    #: the effort at 5000 points 0.59 -> 0.26 ms)
     BLOCK = 16
 
     # -- compiled code --------------------------------------------------------------------------

@@ -137,9 +137,9 @@ def negative_eigenvalues(ab: np.ndarray) -> int:
     (kd + 1, n)), by Sylvester's law of inertia: the negative pivots of its sparse LDLᵀ
     factorization (CasADi's ``ldl`` linear solver, ``Linsol.neig``), O(n kd²). The factorization
     does not pivot, so it is checked by a solve: a residual above 1e-6 of the right side (a
-    pivot near zero) falls back to LAPACK's ``dsbevx`` eigenvalue count, exact and O(n² kd)
-    (4.7 s against 0.03 s at n = 12 000, kd = 11: two_link at T = 50 s on 40 elements per
-    second)."""
+    pivot near zero) falls back to LAPACK's ``dsbevx`` eigenvalue count, exact but O(n² kd) for
+    its reduction to tridiagonal form: seconds at the n = 12 000, kd = 11 of two_link at
+    T = 50 s on 40 elements per second."""
     import casadi as ca
     import scipy.sparse
     kd, n = ab.shape[0] - 1, ab.shape[1]
