@@ -155,7 +155,8 @@ class Bundle:
         return digest(self.key, self.names, ca.__version__, self.settings.cc, FLAGS)
 
     def sources(self) -> list[list[ca.Function]]:
-        """The functions of each C file: a function with its block version, if any."""
+        """The functions of each C file: a function with its block version, if any (``funs``
+        holds the functions given, then their block versions in the same order)."""
         n = len(self.funs) // 2 if self.block else len(self.funs)
         return [[f] + ([self.funs[n + i]] if self.block else []) for i, f in
                 enumerate(self.funs[:n])]
@@ -332,9 +333,10 @@ _STALE_BUILD_S = 3600.0
 
 
 def _compile(groups, target: Path, cc: str) -> Path:
-    """One C file per group of functions (a function and its block version), compiled in parallel (largest first) and linked by a separate
-    process into ``target``; returns the build directory, which holds the library as
-    ``lib.so`` (the caller removes it). Raises OSError or RuntimeError on failure."""
+    """One C file per group of functions (a function and its block version, which share the
+    function's code), compiled in parallel (largest first) and linked by a separate process
+    into ``target``; returns the build directory, which holds the library as ``lib.so`` (the
+    caller removes it). Raises OSError or RuntimeError on failure."""
     target.parent.mkdir(parents=True, exist_ok=True)
     now = time.time()
     for old in target.parent.glob(".build-*"):      # left by a process that ended mid-build
