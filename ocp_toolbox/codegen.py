@@ -62,7 +62,7 @@ from .cache import cache, digest
 from .errors import ConfigError
 from .validate import env_number
 
-__all__ = ["Bundle", "block_function", "blocked_map", "compiled", "compiled_bundle", "status",
+__all__ = ["Bundle", "block_function", "block_name", "blocked_map", "compiled", "compiled_bundle", "status",
            "last_status", "cache_dir", "compiler", "jit_enabled", "settings", "FLAGS"]
 
 #: no fused multiply-add contraction (gcc's default where the target has FMA, e.g. aarch64):
@@ -140,10 +140,9 @@ class Bundle:
 
     def __init__(self, funs: list[ca.Function], key: str | None = None,
                  block: int | None = None):
-        self.funs = list(funs)
-        self.block = block
-        if block:
-            self.funs += [block_function(f, block) for f in funs]
+        self.points = list(funs)
+        self.blocks = [block_function(f, block) for f in funs] if block else []
+        self.funs = self.points + self.blocks
         self.names = [f.name() for f in self.funs]
         self.settings = settings()
         self.size = sum(f.n_instructions() for f in self.funs)
@@ -155,11 +154,10 @@ class Bundle:
         return digest(self.key, self.names, ca.__version__, self.settings.cc, FLAGS)
 
     def sources(self) -> list[list[ca.Function]]:
-        """The functions of each C file: a function with its block version, if any (``funs``
-        holds the functions given, then their block versions in the same order)."""
-        n = len(self.funs) // 2 if self.block else len(self.funs)
-        return [[f] + ([self.funs[n + i]] if self.block else []) for i, f in
-                enumerate(self.funs[:n])]
+        """The functions of each C file: a function with its block version, if any."""
+        if not self.blocks:
+            return [[f] for f in self.points]
+        return [[f, b] for f, b in zip(self.points, self.blocks)]
 
     @property
     def target(self) -> Path:
@@ -233,12 +231,17 @@ class Bundle:
         return result
 
 
+def block_name(name: str, block: int) -> str:
+    """The name of function ``name``'s block version in a bundle."""
+    return f"{name}_x{block}"
+
+
 def block_function(fun: ca.Function, block: int) -> ca.Function:
-    """``fun`` mapped over ``block`` points, as a function of its own, ``<name>_x<block>``
-    (code generation emits the loop over the points)."""
+    """``fun`` mapped over ``block`` points, as a function of its own (:func:`block_name`;
+    code generation emits the loop over the points)."""
     ins = [ca.MX.sym(fun.name_in(i), fun.size1_in(i), fun.size2_in(i) * block)
            for i in range(fun.n_in())]
-    return ca.Function(f"{fun.name()}_x{block}", ins, fun.map(block).call(ins),
+    return ca.Function(block_name(fun.name(), block), ins, fun.map(block).call(ins),
                        [fun.name_in(i) for i in range(fun.n_in())],
                        [fun.name_out(i) for i in range(fun.n_out())])
 

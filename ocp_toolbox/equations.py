@@ -204,7 +204,7 @@ class OptimalityConditions:
         self._layouts: dict = {}
         self._jit_lock = threading.Lock()
         self._jit: dict = {group: {"thread": None, "result": None, "seconds": None, "key": None}
-                           for group in ("HOT", "EFFORT", "SHOOTING")}
+                           for group in self.LIBRARIES}
 
     # -- expressions --------------------------------------------------------------------------
     def _motion_lhs(self, q, dq, ddq) -> ca.SX:
@@ -434,6 +434,9 @@ class OptimalityConditions:
     #: studies/blocked_maps.py``: two_link's residual Jacobian at 6400 points 2.5 -> 1.9 ms,
     #: the effort at 5000 points 0.59 -> 0.26 ms)
     BLOCK = 16
+    #: the compiled libraries, and whether each is also compiled in blocks (the shooting
+    #: right-hand sides are called one state at a time, inside the RK4 steps)
+    LIBRARIES = {"HOT": True, "EFFORT": True, "SHOOTING": False}
 
     # -- compiled code --------------------------------------------------------------------------
     @cached_property
@@ -470,8 +473,11 @@ class OptimalityConditions:
         return codegen.status(self._jit[self._group(name)]["key"] or "", name)
 
     def _group(self, name: str) -> str:
-        return ("EFFORT" if name in self.EFFORT else "SHOOTING" if name in self.SHOOTING
-                else "HOT")
+        """The library of function ``name`` (HOT for a name of none)."""
+        return next((g for g in self.LIBRARIES if name in getattr(self, g)), "HOT")
+
+    def _compiles(self, name: str) -> bool:
+        return any(name in getattr(self, g) for g in self.LIBRARIES)
 
     def _compiled_bundle(self, wait: bool, group: str = "HOT") -> dict:
         state = self._jit[group]
@@ -481,7 +487,7 @@ class OptimalityConditions:
                 names = getattr(self, group)
                 key = self.key if group == "HOT" else f"{self.key}-{group.lower()}"
                 bundle = codegen.Bundle([getattr(self, f) for f in names], key,
-                                        block=None if group == "SHOOTING" else self.BLOCK)
+                                        block=self.BLOCK if self.LIBRARIES[group] else None)
                 state["key"] = bundle.key
                 found = bundle.load()
                 if found is not None:
@@ -499,22 +505,22 @@ class OptimalityConditions:
             thread.join()
         return state["result"] or {}
 
-    def mapped(self, name: str, size: int) -> ca.Function:
+    def mapped(self, name: str, size: int, jit: bool = True) -> ca.Function:
         """Function ``name`` mapped over ``size`` points, cached, for vectorized evaluation.
 
-        A :data:`HOT` or :data:`EFFORT` function is mapped from its compiled version once that
-        is ready (see :meth:`hot`), in blocks of :data:`BLOCK` points; the map is rebuilt once
-        when it becomes available. Thread-safe."""
-        fun = self.hot(name) if name in self.HOT + self.EFFORT + self.SHOOTING else \
-            getattr(self, name)
+        A function of a compiled library is mapped from its compiled version once that is
+        ready (see :meth:`hot`), in blocks of :data:`BLOCK` points where its library has them;
+        the map is rebuilt once when it becomes available. ``jit = False`` maps the
+        interpreted function (a backend's ``jit = "off"``). Thread-safe."""
+        fun = self.hot(name) if jit and self._compiles(name) else getattr(self, name)
         compiled = fun is not getattr(self, name)
 
         def build():
             if not compiled:
                 return fun.map(size)
             bundle = self._compiled_bundle(wait=False, group=self._group(name))
-            return codegen.blocked_map(fun, bundle.get(f"{name}_x{self.BLOCK}"), self.BLOCK,
-                                       size)
+            return codegen.blocked_map(fun, bundle.get(codegen.block_name(name, self.BLOCK)),
+                                       self.BLOCK, size)
         return self._maps.get((name, size, compiled), build)
 
     def _buffer_layout(self, fun: ca.Function, shapes: list) -> bool:

@@ -143,9 +143,8 @@ def negative_eigenvalues(ab: np.ndarray) -> int:
     import casadi as ca
     import scipy.sparse
     kd, n = ab.shape[0] - 1, ab.shape[1]
-    lower = scipy.sparse.diags([ab[k, :n - k] for k in range(kd + 1)], [-k for k in range(kd + 1)],
-                               shape=(n, n), format="csc")
-    A = (lower + scipy.sparse.triu(lower.T, 1)).tocsc()
+    diagonals = [ab[abs(k), :n - abs(k)] for k in range(-kd, kd + 1)]
+    A = scipy.sparse.diags(diagonals, list(range(-kd, kd + 1)), shape=(n, n), format="csc")
     A.sort_indices()
     S = ca.Sparsity(n, n, A.indptr.tolist(), A.indices.tolist())
     M = ca.DM(S, A.data)
@@ -156,7 +155,7 @@ def negative_eigenvalues(ab: np.ndarray) -> int:
         solver.nfact(M)
         x = np.asarray(solver.solve(M, ca.DM(b))).ravel()
         good = np.all(np.isfinite(x)) and \
-            np.linalg.norm(A @ x - b) <= 1e-6 * np.linalg.norm(b)
+            np.linalg.norm(_band_matvec(ab, x) - b) <= 1e-6 * np.linalg.norm(b)
         if good:
             return int(solver.neig(M))
     except RuntimeError:

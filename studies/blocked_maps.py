@@ -72,7 +72,7 @@ def main() -> int:
     for name, P in CASES:
         point = oc.compiled(name)
         bundle = oc._compiled_bundle(wait=True, group=oc._group(name))
-        block = bundle.get(f"{name}_x{B}")
+        block = bundle.get(codegen.block_name(name, B))
         if point is getattr(oc, name) or block is None:
             print(f"| {name} | {P} | not compiled: {oc.jit_status(name)} | | | |")
             continue

@@ -9,10 +9,10 @@ cached, as in a user's session; compiled code comes from the disk cache). The ta
 wall time, status, the levels of the pi_tol ladder, the PI, its estimated error, the minimality
 verdict, and the relative difference to the reference PI at that T from the committed stiffness
 study (``results/stiffness_limit/cases.csv``): among its certified local minima on the lowest
-extremal found (within 1e-3 of the lowest PI, the study's ``extremal_rtol``), the case with the
-smallest PI error estimate. (The lowest PI itself can be a coarse discretization's, below the
-minimum: collocation at 10 intervals per second, 4e-6 below at T = 100 s.) Writes ``pi_tol.csv``
-and ``pi_tol.md`` (atomically).
+extremal found (``extremal = min``, :mod:`ocp_toolbox.extremals`), the case with the smallest PI
+error estimate. (The lowest PI itself can be a coarse discretization's, below the minimum:
+collocation at 10 intervals per second, 4e-6 below at T = 100 s.) Writes ``pi_tol.csv`` and
+``pi_tol.md`` (atomically).
 
 ``--quick`` runs the cases with T <= 20 s only.
 """
@@ -38,28 +38,22 @@ CASES = [(prob, backend, T)
 PI_TOL = 1e-6
 FIELDS = ["problem", "backend", "T", "status", "wall_s", "levels", "pi", "pi_error_estimate",
           "minimality", "reference_pi", "reference", "rel_to_reference", "message"]
-#: the same extremal: PIs within this relative distance (studies/stiffness_limit.toml)
-EXTREMAL_RTOL = 1e-3
 
 
 def references() -> dict:
     """(problem, T) -> (PI, "backend N = ..., estimate ...") of the reference case of the
     committed stiffness study (module docstring)."""
-    by_T: dict = {}
+    best: dict = {}
     with open(ROOT.parent / "results" / "stiffness_limit" / "cases.csv", newline="") as f:
-        for row in csv.DictReader(f):
-            if row["converged"] == "true" and row["minimality"] == "local-minimum" and row["pi"]:
-                by_T.setdefault((row["problem"], float(row["T"])), []).append(row)
-    out = {}
-    for key, rows in by_T.items():
-        low = min(float(r["pi"]) for r in rows)
-        same = [r for r in rows if float(r["pi"]) <= low * (1 + EXTREMAL_RTOL)
-                and r["pi_error_estimate"]]
-        if same:
-            r = min(same, key=lambda r: float(r["pi_error_estimate"]))
-            out[key] = (float(r["pi"]), f"{r['backend']} N = {r['nodes']} ({r['start']}), "
-                                        f"estimate {float(r['pi_error_estimate']):.1e}")
-    return out
+        for r in csv.DictReader(f):
+            if r["extremal"] != "min" or r["minimality"] != "local-minimum" or \
+                    not r["pi_error_estimate"]:
+                continue
+            key, est = (r["problem"], float(r["T"])), float(r["pi_error_estimate"])
+            if key not in best or est < best[key][0]:
+                best[key] = (est, float(r["pi"]), f"{r['backend']} N = {r['nodes']} "
+                                                  f"({r['start']}), estimate {est:.1e}")
+    return {key: (pi, which) for key, (_, pi, which) in best.items()}
 
 
 def run_case(prob: str, backend: str, T: float, best: dict) -> dict:

@@ -6,6 +6,16 @@ ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = ROOT / "studies" / "problems"
 
 
+def study_script(name: str):
+    """The module of the script ``studies/<name>.py`` (the studies are scripts, not a
+    package)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(name, ROOT / "studies" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def problem_text(nodes: int = 10, name: str | None = None) -> str:
     """A valid two_link problem file (the shipped arm, T = 1 s), for tests that edit it."""
     return ((f'name = "{name}"\n' if name else "") + f"""\

@@ -35,7 +35,7 @@ from ocp_toolbox.config import problem_from_dict
 from ocp_toolbox.errors import InputError
 from ocp_toolbox.problem import SolverSettings
 
-from conftest import ROOT  # noqa: E402
+from conftest import ROOT, study_script  # noqa: E402
 
 REFERENCES = ROOT / "results" / "references.csv"
 BACKENDS = ("chfe", "qhfe", "collocation", "direct-shooting", "indirect-shooting")
@@ -432,20 +432,11 @@ def test_the_estimate_takes_the_order_the_levels_show():
     assert observed_order(*R, 1e-4, -1e-5, 4) == 4.0
 
 
-def _long_horizons():
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("long_horizons",
-                                                  ROOT / "studies" / "long_horizons.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_the_long_horizon_reference_is_the_best_resolved_minimum():
     """studies/long_horizons.py compares with the certified minimum of the lowest extremal with
     the smallest error estimate, not with the lowest PI: collocation's at T = 100 s (N = 1000)
     lies 4e-6 below the minimum, discretization error."""
-    refs = _long_horizons().references()
+    refs = study_script("long_horizons").references()
     pi, which = refs[("two_link", 100.0)]
     assert which.startswith("qhfe") and abs(pi / 0.2867714583 - 1) < 1e-9, which
     rows = list(csv.DictReader(open(ROOT / "results" / "stiffness_limit" / "cases.csv")))
@@ -458,7 +449,7 @@ def test_the_long_horizon_reference_is_the_best_resolved_minimum():
 def test_long_horizons_at_the_default_accuracy(tmp_path):
     """The study's quick run (T <= 20 s): every call converges to a certified minimum within the
     tolerance asked of the reference."""
-    assert _long_horizons().main(["--quick", "--out", str(tmp_path)]) == 0
+    assert study_script("long_horizons").main(["--quick", "--out", str(tmp_path)]) == 0
     rows = list(csv.DictReader(open(tmp_path / "pi_tol.csv")))
     assert len(rows) == 9
     for r in rows:

@@ -207,7 +207,7 @@ def test_a_blocked_map_computes_the_map_to_the_bit(cache_dir):
     oc = OptimalityConditions(_arm(8))
     B = oc.BLOCK
     out = codegen.Bundle([oc.residual_jacobian], oc.key + "-blocked-test", block=B).build()
-    point, block = out["residual_jacobian"], out[f"residual_jacobian_x{B}"]
+    point, block = out["residual_jacobian"], out[codegen.block_name("residual_jacobian", B)]
     assert block is not oc.residual_jacobian and point is not oc.residual_jacobian
     rng = np.random.default_rng(2)
     for size in (B - 3, B, 3 * B, 3 * B + 5):

@@ -25,7 +25,7 @@ from ocp_toolbox.config import load_problem
 from ocp_toolbox.equations import optimality_conditions
 from ocp_toolbox.metrics import oscillation_period
 
-from conftest import PROBLEMS
+from conftest import PROBLEMS, study_script
 
 PI_ONE_LINK_T1 = 8.34153491
 PI_TWO_LINK_T1 = 32.0009123
@@ -279,11 +279,7 @@ def test_pendulum_free_motion(pendulum):
 def test_failure_horizon_scan():
     """The scan of studies/indirect_shooting_scan.py: every converged run reports a PI, every
     failed one none; multiple shooting reaches at least as far as single shooting."""
-    import importlib.util
-    spec = importlib.util.spec_from_file_location("scan", PROBLEMS.parent / "indirect_shooting_scan.py")
-    scan = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(scan)
-    result = scan.scan_failure_horizon(verbose=False)
+    result = study_script("indirect_shooting_scan").scan_failure_horizon(verbose=False)
     for K, res in result.items():
         for row in res["rows"]:
             assert (row["pi"] is None) == (row["status"] != 0)

@@ -140,6 +140,9 @@ def test_a_long_shooting_pi_tol_solve_is_certified(two_link):
     sol = ot.solve(two_link.with_horizon(50.0), backend="indirect-shooting", pi_tol=1e-6)
     assert sol.converged and sol.minimality == "local-minimum", sol.minimality_detail
     assert "not-a-minimum at the coarser steps = 2000" in sol.minimality_detail
+    assert "the same at steps = 12442" in sol.minimality_detail
+    assert sol.info["pi_tol"]["levels"][-1]["resolution"] == 6221
+    assert "near t = 48.35 s" in sol.estimate.get().reference.minimality_detail
 
 
 def test_the_test_applies_to_any_backends_path(two_link):

@@ -159,19 +159,14 @@ class HermiteFE(Backend):
         """(function, mapped residual-and-Jacobian, mapped residual): the compiled versions as
         soon as they are ready (option ``jit``), the interpreted ones until then, with
         identical results. Only ever replaced by the compiled equivalent."""
-        P = self.st.P
-        if self.jit:       # compiled: mapped in blocks (OptimalityConditions.mapped)
-            rj = self.oc.hot(self._rj_name)
-            build = lambda: (rj, self.oc.mapped(self._rj_name, P),   # noqa: E731
-                             self.oc.mapped(self._r_name, P))
-        else:
-            rj, r = getattr(self.oc, self._rj_name), getattr(self.oc, self._r_name)
-            build = lambda: (rj, rj.map(P), r.map(P))   # noqa: E731
+        oc, P = self.oc, self.st.P
+        rj = oc.hot(self._rj_name) if self.jit else getattr(oc, self._rj_name)
         maps = self._maps
         if maps is None or maps[0] is not rj:
             with self._maps_lock:
                 if self._maps is None or self._maps[0] is not rj:
-                    self._maps = build()
+                    self._maps = (rj, oc.mapped(self._rj_name, P, self.jit),
+                                  oc.mapped(self._r_name, P, self.jit))
                 maps = self._maps
         return maps
 
