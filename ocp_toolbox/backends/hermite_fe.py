@@ -78,7 +78,9 @@ from .newton import damping as damping_strategy
 from .starts import check_start
 
 _COMMON_OPTIONS = (
-    Option("tol", 1e-10, "stop when the perturbation ‖Δq‖₃ (CHFE) or ‖Δq‖₅ (QHFE) is below this",
+    Option("tol", 1e-10, "stop when the perturbation ‖Δq‖₃ (CHFE) or ‖Δq‖₅ (QHFE) is below this, "
+           "or when the steps stall at a rounding floor above it (ocp_toolbox.backends.newton; "
+           "info['rounding_floor'] then gives it)",
            float, positive=True, maximum=1e-3),
     Option("max_iterations", 50, "maximum number of perturbation (Newton) steps", int, minimum=1,
            maximum=100000),
@@ -252,17 +254,23 @@ class HermiteFE(Backend):
                              result.history, time.perf_counter() - t0, final_res, start_kind,
                              opts)
         sol.info["final_correction"] = final_corr
+        if result.floor is not None:
+            sol.info["rounding_floor"] = result.floor
         return sol
 
     def residual_check(self, sol: Solution, opts) -> str | None:
         """Status 0 needs the Newton correction at the returned iterate, computed with the last
         factors, below 2 tol too (Deuflhard's a-posteriori check of the termination test; the
         factor 2 absorbs the rounding of a correction at the floor of the iteration, where
-        both are noise of the size of tol)."""
+        both are noise of the size of tol). An iteration stopped at the rounding floor
+        (:mod:`ocp_toolbox.backends.newton`) is held to 2 × its attainable accuracy instead."""
         corr = sol.info.get("final_correction", float("nan"))
-        if not corr < 2.0 * opts["tol"]:
+        floor = sol.info.get("rounding_floor")
+        bound, what = (2.0 * opts["tol"], "2 tol") if floor is None else \
+            (2.0 * floor, "2 × the attainable accuracy")
+        if not corr < bound:
             return (f"the Newton correction at the returned iterate is {corr:.3e}, not below "
-                    f"2 tol = {2 * opts['tol']:g}")
+                    f"{what} = {bound:.3g}")
         return None
 
     def _solution(self, problem, X, tn, status, message, niter, history, solve_time,

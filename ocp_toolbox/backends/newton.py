@@ -16,6 +16,20 @@ Crocoddyl's ``SolverAbstract::solve``:
 * a stopping criterion ends the loop: :class:`StepTest` (‖Δx‖ < tol after a step, the
   perturbation method's test) or :class:`ResidualTest` (max|F| ≤ tol at an iterate).
 
+The rounding floor of the step test. Near a solution the computed correction is
+J⁻¹(F + δF), with δF the rounding of the residual, so ‖Δx‖ cannot fall below about
+‖J⁻¹‖ ‖δF‖, which grows with the condition of J: for the Hermite backends with N and T
+(two_link at T = 100 s: 2–4e-10 in ‖·‖₃ at N = 4800–8000, against the default tol = 1e-10).
+Below that floor the steps are noise and ‖Δx‖ < tol is met or not by chance. The driver
+therefore also stops (converged, status 0) when the full steps have contracted quadratically
+into :data:`FLOOR_BAND` · tol (a contraction Θ = ‖Δ_k‖/‖Δ_k−1‖ ≤ :data:`FLOOR_QUADRATIC` on
+entering it) and then stop contracting (Θ ≥ :data:`FLOOR_STAGNATION`) while still inside it:
+Newton's method contracts quadratically there unless rounding dominates (Deuflhard 2004,
+Sec. 2.1.2, on the attainable accuracy; MINPACK's hybrd reports the same situation as "xtol
+too small"). The message says so and gives the attainable accuracy, the larger of the last two
+steps (:attr:`NewtonResult.floor`); a linearly converging iteration (a singular Jacobian,
+Θ ≈ ½) never shows the quadratic contraction and is not stopped this way.
+
 Every failure is a :class:`NewtonFailure` with a status code of
 :mod:`ocp_toolbox.solution` (2 singular, 3 diverged, 5 damping failed); the loop never raises it
 to the caller but returns a :class:`NewtonResult` with the status, the message, the iterations
@@ -48,6 +62,9 @@ import numpy as np
 DIVERGENCE_FACTOR = 1e12
 #: halvings tried by the line searches
 MAX_HALVINGS = 30
+#: the rounding floor of a step test (module docstring): the band above tol, the contraction
+#: that shows the quadratic phase on entering it, and the contraction that no longer does
+FLOOR_BAND, FLOOR_QUADRATIC, FLOOR_STAGNATION = 10.0, 0.1, 0.5
 
 
 class NewtonFailure(Exception):
@@ -194,6 +211,28 @@ class StepTest:
     def after_step(self, step: float) -> bool:
         return step < self.tol
 
+    def at_floor(self, history: list[dict]) -> float | None:
+        """The attainable accuracy when the last steps show the rounding floor (module
+        docstring): full steps inside FLOOR_BAND · tol, entered with a contraction of at most
+        FLOOR_QUADRATIC, the last of them contracting by less than FLOOR_STAGNATION; else
+        None."""
+        band = FLOOR_BAND * self.tol
+        k = len(history) - 1
+        if k < 2 or history[k]["step_norm"] < FLOOR_STAGNATION * history[k - 1]["step_norm"]:
+            return None
+        j = k
+        while j >= 1 and history[j - 1]["step_norm"] < band:
+            j -= 1                                 # back to the first step inside the band
+        if j < 1 or j == k:
+            return None
+        inside = history[j:k + 1]
+        if any(e["alpha"] != 1.0 or e["simplified"] for e in history[j - 1:k + 1]) or \
+                any(not e["step_norm"] < band for e in inside):
+            return None
+        if history[j]["step_norm"] > FLOOR_QUADRATIC * history[j - 1]["step_norm"]:
+            return None
+        return max(history[k - 1]["step_norm"], history[k]["step_norm"])
+
 
 @dataclass(frozen=True)
 class ResidualTest:
@@ -210,6 +249,9 @@ class ResidualTest:
     def after_step(self, step: float) -> bool:
         return False
 
+    def at_floor(self, history: list[dict]) -> float | None:
+        return None
+
 
 @dataclass
 class NewtonResult:
@@ -221,6 +263,8 @@ class NewtonResult:
     niter: int
     history: list[dict] = field(default_factory=list)
     point: Point | None = None          # the last iterate evaluated with its Jacobian, if any
+    #: the attainable accuracy when the iteration stopped at the rounding floor, else None
+    floor: float | None = None
 
     @property
     def converged(self) -> bool:
@@ -294,6 +338,11 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
                                        f"three steps) at iteration {run.niter}")
             if test.after_step(correction):
                 return run.result(x, 0, run.converged_text(correction, False), point)
+            floor = test.at_floor(run.history)
+            if floor is not None:
+                result = run.result(x, 0, run.floor_text(floor), point)
+                result.floor = floor
+                return result
             try_simplified = (simplified_last and isinstance(test, StepTest) and alpha == 1.0
                               and prev is not None and step < prev
                               and step * step < test.tol * prev)
@@ -365,6 +414,14 @@ class _Run:
         rel = "<" if isinstance(self.test, StepTest) else "<="
         return (f"{self.test.what} = {value:.3e} {rel} tol = {self.test.tol:g} after "
                 f"{_plural(self.niter, self.step_word)}{how}")
+
+    def floor_text(self, floor) -> str:
+        h = self.history
+        return (f"{self.test.what} = {h[-1]['step_norm']:.3e} after "
+                f"{_plural(self.niter, self.step_word)}: at the rounding floor, above tol = "
+                f"{self.test.tol:g} (the steps contracted quadratically to within "
+                f"{FLOOR_BAND:g} tol, then by {h[-1]['step_norm'] / h[-2]['step_norm']:.2f}); "
+                f"attainable accuracy {floor:.2e}")
 
     def result(self, x, status, message, point) -> NewtonResult:
         return NewtonResult(x, status, message, self.niter, self.history, point)

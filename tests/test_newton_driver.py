@@ -1,0 +1,100 @@
+"""The one Newton driver (ocp_toolbox.backends.newton) on small systems whose behaviour is known:
+quadratic convergence, linear convergence at a singular root, and a rounding floor above tol."""
+import math
+
+import numpy as np
+import pytest
+
+from ocp_toolbox.backends.newton import (FLOOR_BAND, Point, StepTest, newton)
+
+
+class Scalar:
+    """F(x) = f(x) + noise_k on one unknown, J = f'(x); ``noise`` alternates in sign at every
+    evaluation, a deterministic stand-in for the rounding of a residual."""
+
+    def __init__(self, f, df, noise=0.0):
+        self.f, self.df, self.noise, self.k = f, df, noise, 0
+        self.factor = None
+
+    def evaluate(self, x, jacobian):
+        self.k += 1
+        F = np.array([self.f(x[0]) + self.noise * (-1) ** self.k])
+        if jacobian:
+            self.factor = self.df(x[0])
+        return Point(x, F, jacobian)
+
+    def compute_direction(self, point):
+        return -point.F / self.factor
+
+    def simplified_direction(self, point):
+        return None if self.factor is None else -point.F / self.factor
+
+    def step_norm(self, dx):
+        return float(abs(dx[0]))
+
+    def residual_norm(self, point):
+        return float(abs(point.F).max())
+
+    def retract(self, x, dx, alpha):
+        return x + alpha * dx
+
+
+def test_quadratic_convergence_stops_on_the_step_test():
+    sol = newton(Scalar(lambda x: x * x - 2.0, lambda x: 2.0 * x), np.array([1.0]),
+                 StepTest(1e-12), max_iterations=20)
+    assert sol.converged and sol.floor is None and "< tol" in sol.message
+    assert abs(sol.x[0] - math.sqrt(2.0)) < 1e-15
+
+
+def test_a_rounding_floor_above_tol_ends_the_iteration_as_converged():
+    """Residual noise ±3e-10 on F = x² − 2 (J ≈ 2.83): the steps contract quadratically and
+    then alternate at 2 · 3e-10 / 2.83 ≈ 2.1e-10, above tol = 1e-10 and inside FLOOR_BAND tol.
+    Without the floor test the iteration would run to max_iterations; with it, it stops there,
+    says so, and the returned iterate is as accurate as the noise allows (3e-10 / 2.83)."""
+    noise = 3e-10
+    sys_ = Scalar(lambda x: x * x - 2.0, lambda x: 2.0 * x, noise)
+    sol = newton(sys_, np.array([1.0]), StepTest(1e-10), max_iterations=50)
+    assert sol.converged and sol.floor is not None
+    steps = [e["step_norm"] for e in sol.history]
+    assert steps[-1] >= 1e-10 and steps[-2] < FLOOR_BAND * 1e-10
+    assert sol.floor == max(steps[-2:]) and sol.niter < 10
+    assert "at the rounding floor, above tol = 1e-10" in sol.message
+    assert "attainable accuracy" in sol.message
+    assert abs(sol.x[0] - math.sqrt(2.0)) < 1.5 * noise / (2 * math.sqrt(2.0))
+
+
+def test_a_floor_far_above_tol_is_not_taken_for_convergence():
+    """The same noise with tol = 1e-13: the floor is 2100 tol, outside FLOOR_BAND tol, so the
+    iteration is not converged (status 1 at max_iterations): the band bounds what the floor
+    test can accept."""
+    sys_ = Scalar(lambda x: x * x - 2.0, lambda x: 2.0 * x, 3e-10)
+    sol = newton(sys_, np.array([1.0]), StepTest(1e-13), max_iterations=30)
+    assert sol.status == 1 and sol.floor is None
+
+
+def test_linear_convergence_at_a_singular_root_is_not_a_floor():
+    """F = x² at its double root: Newton halves x every step (Θ = ½, never quadratic), so the
+    floor test does not stop it; it converges on the step test itself."""
+    sol = newton(Scalar(lambda x: x * x, lambda x: 2.0 * x), np.array([1.0]), StepTest(1e-10),
+                 max_iterations=60)
+    assert sol.converged and sol.floor is None and "< tol" in sol.message
+    thetas = [b["step_norm"] / a["step_norm"] for a, b in zip(sol.history, sol.history[1:])]
+    assert all(t == pytest.approx(0.5) for t in thetas)
+
+
+def _history(steps, alphas=None):
+    alphas = alphas or [1.0] * len(steps)
+    return [{"step_norm": s, "alpha": a, "simplified": False} for s, a in zip(steps, alphas)]
+
+
+@pytest.mark.parametrize("steps, alphas, floor", [
+    ([1e-3, 3e-8, 2.5e-10, 2.0e-10], None, 2.5e-10),       # quadratic entry, then stagnation
+    ([1e-3, 3e-8, 2.5e-10, 1.1e-10, 1.05e-10], None, 1.1e-10),
+    ([1e-3, 3e-8, 2.5e-10, 1.0e-10], None, None),          # still contracting (Θ = 0.4)
+    ([1e-3, 3e-8, 2.5e-10, 2.0e-10], [1, 1, 0.5, 1], None),  # a damped step inside
+    ([5e-10, 2.5e-10, 2.0e-10], None, None),               # no entry into the band was seen
+    ([1e-3, 5e-10, 4e-10], None, 5e-10),
+    ([1e-3, 3e-9, 2.5e-9, 2.0e-9], None, None),            # the band is 10 tol: 3e-9 is out
+])
+def test_the_floor_needs_a_quadratic_entry_and_then_stagnation(steps, alphas, floor):
+    assert StepTest(1e-10).at_floor(_history(steps, alphas)) == floor
