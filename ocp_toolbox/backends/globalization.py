@@ -38,7 +38,14 @@ one_link), and the polish converges once the descent's mesh resolves the motion:
 second up to 60 s, 20 at 100 s, where the free motion of the arm is chaotic and the basin of the
 minimum narrow. ``message`` and ``info["globalization"]`` say what was tried; every Newton step of
 every attempt is in ``history`` with its ``phase``. Within :func:`shared_descent` (the levels of a
-pi_tol solve) the descent of a problem runs once and later solves polish its paths.
+pi_tol solve) the descent of a problem runs once and later solves polish its paths, and a
+Hermite level (``caps_descent``) whose polishes have all failed descends no further than its
+own number of elements: the finer meshes are left to the finer levels, which need them only if
+the coarser paths fail them too. (A level that found an extremal not certified goes on, as a
+single solve does: a finer path can lead its polish to a certified minimum, as on two_link at
+T = 12 s with 80 elements, whose minimum comes from the 240-element path.) On two_link at
+T = 100 s this spares the failing level 600 the descents on 2000 and 4000 elements, which the
+converging level 2400, polished from the 1000-element path, never uses.
 
 The strategy uses no other backend's solution: the descent is a minimization of the problem's own
 cost, and the result is the backend's own discretization of (10), polished by its own Newton
@@ -126,7 +133,13 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             break                              # an extremal that is no minimum: descend
     sizes = mesh_sizes(problem.T)
     path = initial_path(problem, sizes[0])
+    cap = backend.nodes if _SHARED.get() is not None and \
+        getattr(backend, "caps_descent", False) else None
     for k, N in enumerate(sizes):
+        if cap is not None and N > cap and k > FIRST_POLISH_LEVEL and not candidates:
+            record.note(f"no finer descent: every polish failed, and meshes finer than this "
+                        f"level's {cap} elements are left to the finer levels")
+            break
         path, reused = _descend(problem, path, N)
         lv = path.levels[-1]
         record.note(f"descent on J over quintic Hermite paths, N = {N}: "

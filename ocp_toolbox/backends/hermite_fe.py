@@ -115,6 +115,8 @@ class HermiteFE(Backend):
 
     degree = 3
     default_nodes = 50
+    #: globalization: inside a pi_tol solve a failing level descends no finer than its own mesh
+    caps_descent = True
     nodes_meaning = "finite elements N (h = T/N; N + 1 nodes)"
     max_resolution = 6400
     supports_ivp = True
