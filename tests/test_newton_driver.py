@@ -98,3 +98,25 @@ def _history(steps, alphas=None):
 ])
 def test_the_floor_needs_a_quadratic_entry_and_then_stagnation(steps, alphas, floor):
     assert StepTest(1e-10).at_floor(_history(steps, alphas)) == floor
+
+
+@pytest.mark.slow
+def test_the_floor_of_a_long_horizon():
+    """two_link at T = 100 s on 8000 cubic elements, started from the solution on 4000: the
+    perturbation steps contract quadratically, then stall at a few 1e-10, above tol = 1e-10
+    (the figure the module docstring of ocp_toolbox.backends.newton quotes). The solve is
+    converged at the floor, and its PI is as accurate as 8000 elements give: the estimate at
+    4000 is 1.27e-7 (results/stiffness_limit/cases.csv), so 1.27e-7 / 2⁴ ≈ 8e-9 at 8000
+    against the lowest minimum known, 0.2867714583 (qhfe at N = 2000, estimate 2.5e-9)."""
+    import ocp_toolbox as ot
+    from ocp_toolbox.bench.common import problem
+    p = problem("two_link", 100.0)
+    coarse = ot.solve(p, backend="chfe", nodes=4000)
+    assert coarse.converged and coarse.minimality == "local-minimum"
+    fine = ot.solve(p, backend="chfe", nodes=8000, start=coarse, globalization="none")
+    assert fine.converged and "at the rounding floor" in fine.message
+    floor = fine.info["rounding_floor"]
+    assert 1e-10 < floor < FLOOR_BAND * 1e-10
+    steps = [e["step_norm"] for e in fine.history]
+    assert min(b / a for a, b in zip(steps, steps[1:])) <= 0.1     # the quadratic phase
+    assert abs(fine.pi / 0.2867714583 - 1) < 1e-8

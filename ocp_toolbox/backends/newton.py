@@ -18,17 +18,19 @@ Crocoddyl's ``SolverAbstract::solve``:
 
 The rounding floor of the step test. Near a solution the computed correction is
 J⁻¹(F + δF), with δF the rounding of the residual, so ‖Δx‖ cannot fall below about
-‖J⁻¹‖ ‖δF‖, which grows with the condition of J: for the Hermite backends with N and T
-(two_link at T = 100 s: 2–4e-10 in ‖·‖₃ at N = 4800–8000, against the default tol = 1e-10).
+‖J⁻¹‖ ‖δF‖, which grows with the condition of J: for the Hermite backends with N and T (two_link
+at T = 100 s on 8000 cubic elements, from the solution on 4000: steps of a few 1e-10 in ‖·‖₃
+after the quadratic phase, against the default tol = 1e-10; ``tests/test_newton_driver.py``).
 Below that floor the steps are noise and ‖Δx‖ < tol is met or not by chance. The driver
 therefore also stops (converged, status 0) when the full steps have contracted quadratically
 into :data:`FLOOR_BAND` · tol (a contraction Θ = ‖Δ_k‖/‖Δ_k−1‖ ≤ :data:`FLOOR_QUADRATIC` on
 entering it) and then stop contracting (Θ ≥ :data:`FLOOR_STAGNATION`) while still inside it:
 Newton's method contracts quadratically there unless rounding dominates (Deuflhard 2004,
-Sec. 2.1.2, on the attainable accuracy; MINPACK's hybrd reports the same situation as "xtol
-too small"). The message says so and gives the attainable accuracy, the larger of the last two
-steps (:attr:`NewtonResult.floor`); a linearly converging iteration (a singular Jacobian,
-Θ ≈ ½) never shows the quadratic contraction and is not stopped this way.
+Sec. 2.1, on termination and the attainable accuracy; MINPACK's hybrd reports the same
+situation as info = 3, "xtol is too small"). The message says so and gives the attainable
+accuracy, the larger of the last two steps (:attr:`NewtonResult.floor`); a linearly converging
+iteration (a singular Jacobian, Θ ≈ ½) never shows the quadratic contraction and is not
+stopped this way.
 
 Every failure is a :class:`NewtonFailure` with a status code of
 :mod:`ocp_toolbox.solution` (2 singular, 3 diverged, 5 damping failed); the loop never raises it
@@ -420,7 +422,8 @@ class _Run:
         return (f"{self.test.what} = {h[-1]['step_norm']:.3e} after "
                 f"{_plural(self.niter, self.step_word)}: at the rounding floor, above tol = "
                 f"{self.test.tol:g} (the steps contracted quadratically to within "
-                f"{FLOOR_BAND:g} tol, then by {h[-1]['step_norm'] / h[-2]['step_norm']:.2f}); "
+                f"{FLOOR_BAND:g} tol, then stalled: Θ = "
+                f"{h[-1]['step_norm'] / h[-2]['step_norm']:.2f}); "
                 f"attainable accuracy {floor:.2e}")
 
     def result(self, x, status, message, point) -> NewtonResult:
