@@ -274,7 +274,18 @@ def test_the_last_level_is_max_nodes_itself():
     assert "exceeds max_nodes = 55" in low.message
 
 
-def test_levels_share_the_descent(monkeypatch):
+@pytest.fixture
+def descended(monkeypatch):
+    """The meshes (elements) the globalization descends on, in call order."""
+    from ocp_toolbox.backends import globalization
+    calls = []
+    real = globalization.refine
+    monkeypatch.setattr(globalization, "refine",
+                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    return calls
+
+
+def test_levels_share_the_descent(descended):
     """Inside shared_descent a second auto solve of the same problem at another resolution
     polishes the first one's descent paths instead of descending again, and ends where a solve
     with its own descent ends, to the bit (two_link, T = 10 s: the linearized start diverges,
@@ -282,61 +293,49 @@ def test_levels_share_the_descent(monkeypatch):
     from ocp_toolbox.backends import globalization
     p = problem_of(REFS["two_link-T1"]).with_horizon(10.0)
     alone = ot.solve(p, backend="chfe", nodes=200)
-    calls = []
-    real = globalization.refine
-    monkeypatch.setattr(globalization, "refine",
-                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
+    descended.clear()
     with globalization.shared_descent():
         first = ot.solve(p, backend="chfe", nodes=100)
         second = ot.solve(p, backend="chfe", nodes=200)
-    assert first.converged and second.converged and calls == [25, 50]
+    assert first.converged and second.converged and descended == [25, 50]
     assert "reused from an earlier level" in second.message
     assert "reused" not in first.message
     assert second.pi == alone.pi
     ot.solve(p, backend="chfe", nodes=200)                 # outside: its own descent again
-    assert calls == [25, 50, 25, 50]
+    assert descended == [25, 50, 25, 50]
 
 
-def test_a_failing_level_descends_no_finer_than_itself(monkeypatch):
+def test_a_failing_level_descends_no_finer_than_itself(descended):
     """Inside shared_descent (a pi_tol ladder) a Hermite level whose polishes all fail stops
     the descent at its own number of elements and leaves the finer meshes to the finer levels;
     a single solve descends on every mesh before it gives up (two_link, T = 10 s, 8 elements:
     too coarse for any polish; the meshes are 25, 50, 100, 200 and 400 elements)."""
     from ocp_toolbox.backends import globalization
     p = problem_of(REFS["two_link-T1"]).with_horizon(10.0)
-    calls = []
-    real = globalization.refine
-    monkeypatch.setattr(globalization, "refine",
-                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
     with globalization.shared_descent():
         level = ot.solve(p, backend="chfe", nodes=8)
-    assert not level.converged and calls == [25, 50]
+    assert not level.converged and descended == [25, 50]
     assert "no finer descent: every polish failed, and meshes finer than this level's 8 " \
            "elements are left to the finer levels" in level.message
     alone = ot.solve(p, backend="chfe", nodes=8)
-    assert not alone.converged and calls == [25, 50, 25, 50, 100, 200, 400]
+    assert not alone.converged and descended == [25, 50, 25, 50, 100, 200, 400]
     assert "no finer descent" not in alone.message
 
 
 @pytest.mark.slow
-def test_a_long_horizon_pi_tol_solve_reuses_its_failed_levels_descent(monkeypatch):
+def test_a_long_horizon_pi_tol_solve_reuses_its_failed_levels_descent(descended):
     """two_link, T = 100 s, pi_tol = 1e-6 (the default accuracy): levels 600 and 1200 fail
     (too coarse for the motion), the second without descending again (each descent mesh runs
     once in the whole solve, and none finer than the failing levels: 2000 and 4000 are never
     needed); 2400, 4800 and 6400 (max_resolution) converge, and the estimate at
     6400 meets the tolerance on the lowest minimum known (results/stiffness_limit/cases.csv,
     qhfe at N = 2000: 0.2867714583)."""
-    from ocp_toolbox.backends import globalization
-    calls = []
-    real = globalization.refine
-    monkeypatch.setattr(globalization, "refine",
-                        lambda *a, **k: calls.append(a[1]) or real(*a, **k))
     p = problem_of(REFS["two_link-T1"]).with_horizon(100.0)
     sol = ot.solve(p, backend="chfe", pi_tol=1e-6)
     levels = sol.info["pi_tol"]["levels"]
     assert [lv["resolution"] for lv in levels] == [600, 1200, 2400, 4800, 6400]
     assert [lv["status"] for lv in levels[:2]] == ["diverged", "diverged"]
-    assert calls == [250, 500, 1000]
+    assert descended == [250, 500, 1000]
     assert sol.converged and sol.minimality == "local-minimum"
     assert sol.pi_error_estimate <= 1e-6
     assert abs(sol.pi / 0.2867714583 - 1) < 1e-6
