@@ -291,18 +291,26 @@ def test_double_pendulum_backends_agree():
 
 @pytest.mark.slow
 def test_ur5_home_pose_extremals():
-    """From UR's home pose the +0.5 rad move has several extremals (see ur5.toml): CHFE from the
-    straight line finds one with PI ~ 444.71; collocation, a minimizer, finds PI ~ 120.85; CHFE
-    and QHFE started from the collocation solution converge to that extremal."""
+    """From UR's home pose the +0.5 rad move has several extremals (see ur5.toml): the paper's
+    iteration (globalization = "none") from the straight line finds one with PI ~ 444.71, a
+    saddle with two conjugate points (Morse index 2); collocation, a minimizer, finds PI ~
+    120.85; the default globalization rejects the saddle, descends, and ends on that minimum,
+    certified; CHFE and QHFE started from the collocation solution converge to it too."""
     if "collocation" not in BACKENDS:
         pytest.skip("needs the collocation backend")
     p = ot.load_problem(PROBLEMS / "ur5.toml")
     home = np.array([0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, -np.pi / 2, 0.0])
     p = p.with_boundary(q0=home, qT=home + 0.5)
-    straight = ot.solve(p, backend="chfe", nodes=60)
+    straight = ot.solve(p, backend="chfe", nodes=60, globalization="none")
     coll = ot.solve(p, backend="collocation", nodes=60)
     assert straight.converged and coll.converged
     assert abs(straight.pi - 444.71) < 0.05 and abs(coll.pi - 120.85) < 0.05
+    assert straight.minimality == "not-a-minimum" and "Morse index 2" in \
+        straight.minimality_detail
+    auto = ot.solve(p, backend="chfe", nodes=60)
+    assert auto.converged and auto.minimality == "local-minimum"
+    assert "Jacobi test: not-a-minimum" in auto.message         # the straight start's extremal
+    assert abs(auto.pi / coll.pi - 1) < 1e-5
     for backend in ("chfe", "qhfe"):
         s = ot.solve(p, backend=backend, nodes=60, start=coll)
         assert s.converged, s.message
