@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ocp_toolbox.backends.newton import (FLOOR_BAND, Point, StepTest, newton)
+from ocp_toolbox.backends.newton import FLOOR_BAND, Point, StepTest, newton
 
 
 class Scalar:
