@@ -62,8 +62,8 @@ from .cache import cache, digest
 from .errors import ConfigError
 from .validate import env_number
 
-__all__ = ["Bundle", "block_function", "block_name", "blocked_map", "compiled", "compiled_bundle", "status",
-           "last_status", "cache_dir", "compiler", "jit_enabled", "settings", "FLAGS"]
+__all__ = ["Bundle", "block_function", "block_name", "blocked_map", "compiled", "compiled_bundle",
+           "status", "last_status", "cache_dir", "compiler", "jit_enabled", "settings", "FLAGS"]
 
 #: no fused multiply-add contraction (gcc's default where the target has FMA, e.g. aarch64):
 #: the compiled code rounds operation by operation, as the interpreter's instructions do

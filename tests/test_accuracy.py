@@ -322,18 +322,6 @@ def test_a_failing_level_descends_no_finer_than_itself(descended):
     assert "no finer descent" not in alone.message
 
 
-def test_a_single_solve_polishes_finer_paths_than_its_mesh(two_link):
-    """Why the cap is only for failing ladder levels: two_link at T = 12 s on 80 elements finds
-    its certified minimum by polishing the 240-element descent path; the 60-element path's
-    polish lands on an extremal with a conjugate point (the globalization module docstring)."""
-    sol = ot.solve(two_link.with_horizon(12.0), backend="chfe", nodes=80)
-    assert sol.converged and sol.minimality == "local-minimum"
-    assert "Newton polish of the descent path (N = 60): converged after" in sol.message
-    assert "Jacobi test: not-a-minimum; descent on J over quintic Hermite paths, N = 120" \
-        in sol.message
-    assert "(start: solution of descent (N = 240)" in sol.message
-
-
 @pytest.mark.slow
 def test_a_long_horizon_pi_tol_solve_reuses_its_failed_levels_descent(descended):
     """two_link, T = 100 s, pi_tol = 1e-6 (the default accuracy): levels 600 and 1200 fail

@@ -101,7 +101,7 @@ def test_the_floor_needs_a_quadratic_entry_and_then_stagnation(steps, alphas, fl
 
 
 @pytest.mark.slow
-def test_the_floor_of_a_long_horizon():
+def test_the_floor_of_a_long_horizon(two_link):
     """two_link at T = 100 s on 8000 cubic elements, started from the solution on 4000: the
     perturbation steps contract quadratically, then stall at a few 1e-10, above tol = 1e-10
     (the figure the module docstring of ocp_toolbox.backends.newton quotes). The solve is
@@ -109,8 +109,7 @@ def test_the_floor_of_a_long_horizon():
     4000 is 1.27e-7 (results/stiffness_limit/cases.csv), so 1.27e-7 / 2⁴ ≈ 8e-9 at 8000
     against the lowest minimum known, 0.2867714583 (qhfe at N = 2000, estimate 2.5e-9)."""
     import ocp_toolbox as ot
-    from ocp_toolbox.bench.common import problem
-    p = problem("two_link", 100.0)
+    p = two_link.with_horizon(100.0)
     coarse = ot.solve(p, backend="chfe", nodes=4000)
     assert coarse.converged and coarse.minimality == "local-minimum"
     fine = ot.solve(p, backend="chfe", nodes=8000, start=coarse, globalization="none")

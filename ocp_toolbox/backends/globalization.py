@@ -116,7 +116,9 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
          callback: Callable[[dict], None] | None) -> Solution:
     """Solve with the chain of the module docstring; ``backend`` provides ``attempt`` (one
     Newton solve), ``is_minimum`` (the quick Jacobi test: the second variation positive
-    definite) and ``certify`` (the full test, which becomes the solution's lazy certificate)."""
+    definite) and ``certify`` (the full test, which becomes the solution's lazy certificate),
+    and optionally ``escalations`` (indirect shooting's segment counts) and ``caps_descent``
+    (the Hermite backends: a failing pi_tol level descends no finer than its mesh)."""
     t0 = time.perf_counter()
     record = _Record(backend.name, callback)
     max_it = opts["max_iterations"]

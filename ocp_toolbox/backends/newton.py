@@ -342,9 +342,7 @@ def newton(system: System, x0: np.ndarray, test, *, damping_strategy: Damping | 
                 return run.result(x, 0, run.converged_text(correction, False), point)
             floor = test.at_floor(run.history)
             if floor is not None:
-                result = run.result(x, 0, run.floor_text(floor), point)
-                result.floor = floor
-                return result
+                return run.result(x, 0, run.floor_text(floor), point, floor)
             try_simplified = (simplified_last and isinstance(test, StepTest) and alpha == 1.0
                               and prev is not None and step < prev
                               and step * step < test.tol * prev)
@@ -426,8 +424,8 @@ class _Run:
                 f"{h[-1]['step_norm'] / h[-2]['step_norm']:.2f}); "
                 f"attainable accuracy {floor:.2e}")
 
-    def result(self, x, status, message, point) -> NewtonResult:
-        return NewtonResult(x, status, message, self.niter, self.history, point)
+    def result(self, x, status, message, point, floor=None) -> NewtonResult:
+        return NewtonResult(x, status, message, self.niter, self.history, point, floor)
 
 
 def _record(history, callback, it, res, step, alpha, simplified, extra) -> None:
