@@ -58,13 +58,15 @@ class EffortStructure:
     ng: int
     weights: np.ndarray       # (ng,) Gauss weights on [0, 1]
     basis: np.ndarray         # (ng, 3n, d): z at Gauss point g from the element unknowns, h = 1
+    shapes: np.ndarray        # (ng, 3, 2 nf): the shape functions' ν-th s-derivatives, per side
+    pairs: np.ndarray         # (P, 2): the pairs (a, c), a >= c, of element shape functions
     nu: np.ndarray            # (3n,) derivative order of every jet entry
     edofs: np.ndarray         # (N, d) element unknowns in the full vector
     free: np.ndarray          # free unknowns (full index)
     fixed: np.ndarray         # fixed unknowns (full index)
     n_dofs: int
     kd: int                   # band width of the Hessian (lower storage has kd + 1 rows)
-    hess_op: scipy.sparse.csr_matrix   # element Hessians (N d d) -> lower band storage
+    hess_op: scipy.sparse.csr_matrix   # pair products (N, i, j, pair) -> lower band storage
     grad_op: scipy.sparse.csr_matrix   # element gradients (N d) -> free gradient
     node_of_free: np.ndarray  # node of every free unknown (for conjugate-point locations)
 
@@ -97,6 +99,8 @@ def _build_structure(model, N, degree) -> EffortStructure:
                 for k in range(nf):
                     for i in range(n):
                         basis[g, nu * n + i, (side * nf + k) * n + i] = B[g, nu, side, k]
+    shapes = B.reshape(ng, 3, 2 * nf)
+    pairs = np.array([(a, c) for a in range(2 * nf) for c in range(a + 1)])
     nodes = np.arange(N)
     local = np.arange(d)
     edofs = (nodes[:, None] * nf * n + local[None, :])            # node-major: (node, k, i)
@@ -109,14 +113,16 @@ def _build_structure(model, N, degree) -> EffortStructure:
     to_free[free] = np.arange(free.size)
     fe = to_free[edofs]                                             # (N, d), -1 where fixed
     kd = d - 1
-    # Hessian: element entry (e, a, b) -> lower band ab[i - j, j] with i = fe[e, a] >= j = fe[e, b]
-    e_, a_, b_ = np.meshgrid(nodes, local, local, indexing="ij")
-    i, j = fe[e_, a_], fe[e_, b_]
-    keep = (i >= 0) & (j >= 0) & (i >= j)
-    src = ((e_ * d + a_) * d + b_)[keep]
-    band = (i[keep] - j[keep]) + (kd + 1) * j[keep]                 # Fortran-ordered (kd+1, n)
+    # Hessian: the product of element e, joints (i, j) and shape pair (a, c) is the element
+    # entry (a n + i, c n + j) -> lower band ab[r - k, k] with r = fe[e, a n + i] >= k = fe[...]
+    e_, i_, j_, p_ = np.meshgrid(nodes, np.arange(n), np.arange(n), np.arange(len(pairs)),
+                                 indexing="ij")
+    r, k = fe[e_, pairs[p_, 0] * n + i_], fe[e_, pairs[p_, 1] * n + j_]
+    keep = (r >= 0) & (k >= 0) & (r >= k)
+    src = (((e_ * n + i_) * n + j_) * len(pairs) + p_)[keep]
+    band = (r[keep] - k[keep]) + (kd + 1) * k[keep]                 # Fortran-ordered (kd+1, n)
     hess_op = scipy.sparse.csr_matrix((np.ones(src.size), (band, src)),
-                                      shape=((kd + 1) * free.size, N * d * d))
+                                      shape=((kd + 1) * free.size, N * n * n * len(pairs)))
     hess_op.sum_duplicates()
     e2, a2 = np.meshgrid(nodes, local, indexing="ij")
     k2 = fe[e2, a2] >= 0
@@ -125,30 +131,38 @@ def _build_structure(model, N, degree) -> EffortStructure:
                                       shape=(free.size, N * d))
     grad_op.sum_duplicates()
     return EffortStructure(
-        n=n, N=N, degree=degree, nf=nf, ng=ng, weights=0.5 * wg, basis=basis,
+        n=n, N=N, degree=degree, nf=nf, ng=ng, weights=0.5 * wg, basis=basis, shapes=shapes,
+        pairs=pairs,
         nu=np.repeat(np.arange(3), n), edofs=edofs, free=free, fixed=fixed, n_dofs=n_dofs,
         kd=kd, hess_op=hess_op, grad_op=grad_op, node_of_free=free // (nf * n))
 
 
 _MESHES = cache("effort meshes", maxsize=64)
+#: the largest matrix product (multiply-adds) of the Hessian assembly: below OpenBLAS's
+#: threshold for threads (65536 x 4)
+_GEMM_CHUNK = 2 ** 18
 #: evaluation buffers, one set per thread (a BufferedCall must not be shared between threads)
 _THREAD_BUFFERS = threading.local()
 
 
 def _mesh(st: EffortStructure, h: float):
-    """The h-dependent, read-only data of a mesh: the scaled basis, the stacked w_g B_gᵀ
-    (d, ng 3n) of the Hessian assembly, the basis as one matrix (d, ng 3n: z at all Gauss
-    points of an element at once), the weights and the scaling of the unknowns x̃ = X h^k."""
+    """The h-dependent, read-only data of a mesh: the scaled basis (g, 3n, d) and its
+    transpose (g, d, 3n: z at Gauss point g of every element from the element unknowns), the
+    pair weights of the Hessian assembly (g, 9, P): w_g b_ν,a b_μ,c for the shape-function
+    pair (a, c) with b the shape functions' time derivatives (of order ν, μ), the weights and
+    the scaling of the unknowns x̃ = X h^k."""
     scale = h ** -st.nu.astype(float)                                            # z = h^-ν z̃
     basis = st.basis * scale[None, :, None]                                      # (g, 3n, d)
-    flat = np.ascontiguousarray(basis.transpose(2, 0, 1).reshape(st.d, -1))
+    basis_t = np.ascontiguousarray(basis.transpose(0, 2, 1))                     # (g, d, 3n)
     w = st.weights * h
-    # w_g B_gᵀ stacked over the Gauss points, (d, ng 3n)
-    basis_wt = np.ascontiguousarray((basis * w[:, None, None]).reshape(-1, st.d).T)
+    b = st.shapes * (h ** -np.arange(3.0))[None, :, None]                         # (g, ν, a)
+    a, c = st.pairs.T
+    pair_weights = np.ascontiguousarray(
+        (w[:, None, None, None] * b[:, :, None, a] * b[:, None, :, c]).reshape(st.ng, 9, -1))
     xscale = np.tile(np.repeat(h ** np.arange(st.nf, dtype=float), st.n), st.N + 1)
-    for a in (basis, basis_wt, flat, w, xscale):
-        a.setflags(write=False)
-    return basis, basis_wt, flat, w, xscale
+    for arr in (basis, basis_t, pair_weights, w, xscale):
+        arr.setflags(write=False)
+    return basis, basis_t, pair_weights, w, xscale
 
 
 class Effort:
@@ -168,7 +182,7 @@ class Effort:
         self.st = st = effort_structure(problem.model, N, degree)
         self.T = T = problem.T
         self.h = h = T / N
-        self.basis, self._basis_wt, self._basis_flat, self.w, self.xscale = _MESHES.get(
+        self.basis, self._basis_t, self._pair_weights, self.w, self.xscale = _MESHES.get(
             (problem.model.key, N, degree, h), lambda: _mesh(st, h))
         self.oc = optimality_conditions(problem.model)
 
@@ -201,10 +215,11 @@ class Effort:
 
     # -- evaluation ---------------------------------------------------------------------------
     def jets(self, x: np.ndarray) -> np.ndarray:
-        """z = (q, q̇, q̈) at every Gauss point, shape (N, ng, 3n)."""
-        st = self.st
-        xe = x[st.edofs]                                                          # (N, d)
-        return (xe @ self._basis_flat).reshape(st.N, st.ng, 3 * st.n)
+        """z = (q, q̇, q̈) at every Gauss point, shape (ng, N, 3n): Gauss point major, the
+        order of the points of the mapped calls (one matrix product per Gauss point in the
+        Hessian assembly)."""
+        xe = x[self.st.edofs]                                                     # (N, d)
+        return np.matmul(xe, self._basis_t)
 
     def _call(self, name: str) -> BufferedCall:
         """The point function ``name`` of the equations (compiled once that is ready), mapped
@@ -221,15 +236,15 @@ class Effort:
     def value(self, x: np.ndarray) -> float:
         """J_h(x̃)."""
         z = self.jets(x)
-        L = self._call("effort")(z.reshape(-1, 3 * self.st.n).T)[0]
-        return float(np.sum(L.reshape(self.st.N, self.st.ng) * self.w))
+        L = self._call("effort").views(z.reshape(-1, 3 * self.st.n).T)[0]
+        return float(np.sum(L.reshape(self.st.ng, self.st.N) * self.w[:, None]))
 
     def derivatives(self, x: np.ndarray):
         """(J_h, gradient on the free unknowns, Hessian in lower band storage (kd + 1, n_free))."""
         st = self.st
         L, g, H = self._call("effort_derivatives").views(self.jets(x).reshape(-1, 3 * st.n).T)
-        J = float(np.sum(L.reshape(st.N, st.ng) * self.w))
-        g = g.reshape(st.N, st.ng, 3 * st.n) * self.w[None, :, None]
+        J = float(np.sum(L.reshape(st.ng, st.N) * self.w[:, None]))
+        g = g.reshape(st.ng, st.N, 3 * st.n) * self.w[:, None, None]
         return J, self._assemble_gradient(g), self._assemble_hessian(H)
 
     def hessian(self, x: np.ndarray) -> np.ndarray:
@@ -241,22 +256,35 @@ class Effort:
 
     def _assemble_gradient(self, g: np.ndarray) -> np.ndarray:
         st = self.st
-        ge = g.reshape(st.N, -1) @ self._basis_flat.T                             # (N, d)
+        ge = np.matmul(g, self.basis).sum(axis=0)                                 # (N, d)
         return st.grad_op @ ge.ravel()
 
     def _assemble_hessian(self, H: np.ndarray) -> np.ndarray:
         """Σ_g w_g B_gᵀ H_eg B_g per element, into band storage, from the point Hessians as the
-        mapped call lays them out ((N ng 3n, 3n), symmetric blocks): H_eg B_g at every point,
-        then per element one product with the stacked w_g B_gᵀ (d, ng 3n).
+        mapped call lays them out (per point the 9n² entries ordered (i, j, ν, μ), Gauss point
+        major).
 
-        Both are batches of small products, each of which OpenBLAS runs on one thread: a
-        threaded product is slow on a machine whose other cores are busy (a study's
-        workers)."""
+        B_g is the Kronecker product of the shape functions' derivatives b (3 x 2nf) with the
+        n x n identity, so the element entry of joints (i, j) and shape functions (a, c) is
+        Σ_g Σ_νμ w_g b_νa b_μc H_eg[(ν, i), (μ, j)]: per Gauss point, one product of the
+        (N n², 9) matrix of the point Hessians' 3 x 3 blocks with the (9, P) pair weights,
+        for the P pairs a >= c that the lower band needs; then one sparse scatter into band
+        storage. The products are split into pieces of at most :data:`_GEMM_CHUNK`
+        multiply-adds, which OpenBLAS runs on one thread: a threaded product is slow on a
+        machine whose other cores are busy (a study's workers)."""
         st = self.st
-        nz = 3 * st.n
-        HB = np.matmul(H.reshape(st.N, st.ng, nz, nz), self.basis)              # (N, g, z, d)
-        He = np.matmul(self._basis_wt, HB.reshape(st.N, st.ng * nz, st.d))       # (N, d, d)
-        return (st.hess_op @ He.ravel()).reshape(st.kd + 1, st.n_free, order="F")
+        rows, P = st.N * st.n * st.n, st.pairs.shape[0]
+        blocks = H.reshape(st.ng, rows, 9)
+        out = np.empty((rows, P))
+        part = np.empty((rows, P))
+        step = max(1, _GEMM_CHUNK // (9 * P))
+        for lo in range(0, rows, step):
+            hi = min(rows, lo + step)
+            np.matmul(blocks[0, lo:hi], self._pair_weights[0], out=out[lo:hi])
+            for g in range(1, st.ng):
+                np.matmul(blocks[g, lo:hi], self._pair_weights[g], out=part[lo:hi])
+                out[lo:hi] += part[lo:hi]
+        return (st.hess_op @ out.ravel()).reshape(st.kd + 1, st.n_free, order="F")
 
     def legendre(self, x: np.ndarray) -> np.ndarray:
         """The Gram matrix of ∫ η̈ᵀ M(q) η̈ dt on the free unknowns (band storage): the leading

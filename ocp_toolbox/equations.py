@@ -358,23 +358,34 @@ class OptimalityConditions:
         z, L = self._effort_parts()
         return ca.Function("effort", [z], [L], ["z"], ["L"])
 
+    def _hessian_blocks(self, H: ca.SX) -> ca.SX:
+        """The 9n² entries of a 3n x 3n matrix over z = (q, q̇, q̈) as one column ordered
+        (i, j, ν, μ): H[(ν, i), (μ, j)] with ν, μ the derivative orders and i, j the joints.
+        That order puts the 3 x 3 (ν, μ) block of every joint pair last, so that the effort's
+        Hessian assembly (:mod:`ocp_toolbox.effort`) is one matrix product per Gauss point."""
+        n = self.n
+        dense = ca.vec(ca.densify(H))                   # column-major: (ν n + i) + 3n (μ n + j)
+        return dense[[(nu * n + i) + 3 * n * (mu * n + j) for i in range(n) for j in range(n)
+                      for nu in range(3) for mu in range(3)]]
+
     @_function
     def effort_derivatives(self) -> ca.Function:
-        """z -> (L, ∇L, ∇²L), the Hessian dense."""
+        """z -> (L, ∇L, ∇²L), the Hessian's entries in the order of :meth:`_hessian_blocks`."""
         z, L = self._effort_parts()
         H, g = ca.hessian(L, z)
-        return ca.Function("effort_derivatives", [z], [L, g, ca.densify(H)], ["z"],
+        return ca.Function("effort_derivatives", [z], [L, g, self._hessian_blocks(H)], ["z"],
                            ["L", "g", "H"])
 
     @_function
     def effort_legendre(self) -> ca.Function:
         """z -> the Legendre part ∂²L/∂q̈² = M(q), placed in the (q̈, q̈) block of a 3n x 3n
-        matrix (the metric of the second-variation test, ocp_toolbox.minimality)."""
+        matrix (the metric of the second-variation test, ocp_toolbox.minimality), its entries
+        in the order of :meth:`_hessian_blocks`."""
         n = self.n
         block = ca.SX.zeros(3 * n, 3 * n)
         block[2 * n:, 2 * n:] = self.geometry.M
         return ca.Function("effort_legendre", [ca.vertcat(self.q_sym, self.dq, self.ddq)],
-                           [ca.densify(block)], ["z"], ["G"])
+                           [self._hessian_blocks(block)], ["z"], ["G"])
 
     # -- the first-order form of (10) that indirect shooting integrates ------------------------
     @cached_property

@@ -92,9 +92,10 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
                 break
             dmax = float(np.max(np.abs(H[0]))) or 1.0
             while True:
-                shifted = H.copy()
+                # in LAPACK's (Fortran) order, factorized in place: no copies by the wrapper
+                shifted = np.array(H, order="F")
                 shifted[0] += mu
-                chol, info = scipy.linalg.lapack.dpbtrf(shifted, lower=1)
+                chol, info = scipy.linalg.lapack.dpbtrf(shifted, lower=1, overwrite_ab=1)
                 if info == 0:
                     break
                 mu = max(1e-8 * dmax, 4.0 * mu)
