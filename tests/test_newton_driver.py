@@ -100,6 +100,29 @@ def test_the_floor_needs_a_quadratic_entry_and_then_stagnation(steps, alphas, fl
     assert StepTest(1e-10).at_floor(_history(steps, alphas)) == floor
 
 
+def _entry(step, simplified=False):
+    return {"step_norm": step, "alpha": 1.0, "simplified": simplified}
+
+
+def test_the_check_after_a_lucky_step_test_shows_the_floor():
+    """The sequence of two_link at T = 100 s on 4800 cubic elements, from the solution on 2400
+    (a pi_tol ladder's level): exact steps 2.41e-7 and 1.58e-10 (quadratic entry into the
+    band), a simplified step of 9.59e-11 < tol ends the iteration, and the correction at the
+    returned iterate is 2.77e-10 > 2 tol: noise at the floor, whose size it is."""
+    test = StepTest(1e-10)
+    history = [_entry(7.3e-1), _entry(3.1e-4), _entry(2.41e-7), _entry(1.578e-10),
+               _entry(9.589e-11, simplified=True)]
+    # the steps show the floor already, but the driver's step test was met first
+    assert test.at_floor(history) == 1.578e-10
+    assert test.floor_at_check(history, 2.774e-10) == 2.774e-10
+    assert test.floor_at_check(history, 1e-13) is None          # still contracting
+    assert test.floor_at_check(history, 2e-9) is None           # outside the band (10 tol)
+    assert test.floor_at_check(history, math.nan) is None
+    # entered the band by a simplified step: no exact step showed the quadratic phase
+    entered = [_entry(1e-3), _entry(3e-8), _entry(5e-11, simplified=True)]
+    assert test.floor_at_check(entered, 3e-10) is None
+
+
 @pytest.mark.slow
 def test_the_floor_of_a_long_horizon(two_link):
     """two_link at T = 100 s on 8000 cubic elements, started from the solution on 4000: the

@@ -251,13 +251,19 @@ class HermiteFE(Backend):
                 if bar is not None and np.isfinite(bar).all():
                     final_corr = ws.step_norm(bar)
             X = ws.nodal(xs) if xs is not None else ws.boundary_nodal(problem)
-        message = result.message + (f" (start: {start_kind})" if start_kind else "")
+        floor, message = result.floor, result.message
+        if result.converged and floor is None and not final_corr < 2.0 * opts["tol"]:
+            floor = StepTest(opts["tol"]).floor_at_check(result.history, final_corr)
+            if floor is not None:
+                message += (f"; the correction at the returned iterate, {final_corr:.3e}, is "
+                            f"at the rounding floor: attainable accuracy {floor:.2e}")
+        message += f" (start: {start_kind})" if start_kind else ""
         sol = self._solution(problem, X, tn, result.status, message, result.niter,
                              result.history, time.perf_counter() - t0, final_res, start_kind,
                              opts)
         sol.info["final_correction"] = final_corr
-        if result.floor is not None:
-            sol.info["rounding_floor"] = result.floor
+        if floor is not None:
+            sol.info["rounding_floor"] = floor
         return sol
 
     def residual_check(self, sol: Solution, opts) -> str | None:
@@ -265,7 +271,9 @@ class HermiteFE(Backend):
         factors, below 2 tol too (Deuflhard's a-posteriori check of the termination test; the
         factor 2 absorbs the rounding of a correction at the floor of the iteration, where
         both are noise of the size of tol). An iteration stopped at the rounding floor
-        (:mod:`ocp_toolbox.backends.newton`) is held to 2 × its attainable accuracy instead."""
+        (:mod:`ocp_toolbox.backends.newton`), or whose correction at the returned iterate
+        shows that floor (:meth:`StepTest.floor_at_check`), is held to 2 × its attainable
+        accuracy instead."""
         corr = sol.info.get("final_correction", float("nan"))
         floor = sol.info.get("rounding_floor")
         bound, what = (2.0 * opts["tol"], "2 tol") if floor is None else \

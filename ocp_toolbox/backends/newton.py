@@ -30,7 +30,10 @@ Sec. 2.1, on termination and the attainable accuracy; MINPACK's hybrd reports th
 situation as info = 3, "xtol is too small"). The message says so and gives the attainable
 accuracy, the larger of the last two steps (:attr:`NewtonResult.floor`); a linearly converging
 iteration (a singular Jacobian, Θ ≈ ½) never shows the quadratic contraction and is not
-stopped this way.
+stopped this way. The same test applied to the correction that a backend's a-posteriori check
+computes at the returned iterate (:meth:`StepTest.floor_at_check`) recognizes an iteration that
+met ‖Δx‖ < tol by chance at the floor (two_link at T = 100 s on 4800 elements from the solution
+on 2400: a last step of 9.6e-11, then a correction of 2.8e-10).
 
 Every failure is a :class:`NewtonFailure` with a status code of
 :mod:`ocp_toolbox.solution` (2 singular, 3 diverged, 5 damping failed); the loop never raises it
@@ -215,9 +218,11 @@ class StepTest:
 
     def at_floor(self, history: list[dict]) -> float | None:
         """The attainable accuracy when the last steps show the rounding floor (module
-        docstring): full steps inside FLOOR_BAND · tol, entered with a contraction of at most
-        FLOOR_QUADRATIC, the last of them contracting by less than FLOOR_STAGNATION; else
-        None."""
+        docstring): undamped steps inside FLOOR_BAND · tol, entered by an exact step with a
+        contraction of at most FLOOR_QUADRATIC over the exact step before it, the last of them
+        contracting by less than FLOOR_STAGNATION; else None. Inside the band a simplified
+        correction (with the last factors) counts as a step: at the floor it is noise of
+        the same size (see :meth:`floor_at_check`)."""
         band = FLOOR_BAND * self.tol
         k = len(history) - 1
         if k < 2 or history[k]["step_norm"] < FLOOR_STAGNATION * history[k - 1]["step_norm"]:
@@ -228,12 +233,24 @@ class StepTest:
         if j < 1 or j == k:
             return None
         inside = history[j:k + 1]
-        if any(e["alpha"] != 1.0 or e["simplified"] for e in history[j - 1:k + 1]) or \
+        if any(e["alpha"] != 1.0 for e in history[j - 1:k + 1]) or \
+                any(e["simplified"] for e in history[j - 1:j + 1]) or \
                 any(not e["step_norm"] < band for e in inside):
             return None
         if history[j]["step_norm"] > FLOOR_QUADRATIC * history[j - 1]["step_norm"]:
             return None
         return max(history[k - 1]["step_norm"], history[k]["step_norm"])
+
+    def floor_at_check(self, history: list[dict], correction: float) -> float | None:
+        """The attainable accuracy that the a-posteriori check of a converged iteration
+        reveals: ``correction``, the Newton correction at the returned iterate with the last
+        factors, taken as one more (simplified) step of ``history``, shows the rounding floor
+        by :meth:`at_floor`. The iteration met ‖Δx‖ < tol by chance there, and the correction
+        is noise of the floor's size, not a sign that it did not converge."""
+        if not math.isfinite(correction):
+            return None
+        return self.at_floor(history + [{"step_norm": correction, "alpha": 1.0,
+                                         "simplified": True}])
 
 
 @dataclass(frozen=True)
