@@ -16,7 +16,9 @@ leading term ½ q̈ᵀM q̈ with M frozen, of degree 2(degree − 2) in s):
 
 with its gradient and its Hessian in LAPACK's symmetric band storage (unknowns ordered by node, so
 the bandwidth is 2·nf·n − 1). Both come from CasADi's AD of the point function L(q, q̇, q̈),
-evaluated for all points in one mapped call and assembled element by element. Uses:
+evaluated for all points in one mapped call and assembled with one matrix product per Gauss
+point (the basis is a Kronecker product with the identity: :meth:`Effort._assemble_hessian`).
+Uses:
 
 * the descent phase of the globalization (:mod:`ocp_toolbox.backends.descent`): a Newton method
   on J_h goes downhill, towards minima rather than saddles;
@@ -275,15 +277,15 @@ class Effort:
         st = self.st
         rows, P = st.N * st.n * st.n, st.pairs.shape[0]
         blocks = H.reshape(st.ng, rows, 9)
-        out = np.empty((rows, P))
-        part = np.empty((rows, P))
         step = max(1, _GEMM_CHUNK // (9 * P))
+        out = np.empty((rows, P))
+        part = np.empty((min(step, rows), P))
         for lo in range(0, rows, step):
             hi = min(rows, lo + step)
             np.matmul(blocks[0, lo:hi], self._pair_weights[0], out=out[lo:hi])
             for g in range(1, st.ng):
-                np.matmul(blocks[g, lo:hi], self._pair_weights[g], out=part[lo:hi])
-                out[lo:hi] += part[lo:hi]
+                np.matmul(blocks[g, lo:hi], self._pair_weights[g], out=part[:hi - lo])
+                out[lo:hi] += part[:hi - lo]
         return (st.hess_op @ out.ravel()).reshape(st.kd + 1, st.n_free, order="F")
 
     def legendre(self, x: np.ndarray) -> np.ndarray:
