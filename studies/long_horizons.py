@@ -10,9 +10,9 @@ wall time, status, the levels of the pi_tol ladder, the PI, its estimated error,
 verdict, and the relative difference to the reference PI at that T from the committed stiffness
 study (``results/stiffness_limit/cases.csv``): among its certified local minima on the lowest
 extremal found (``extremal = min``, :mod:`ocp_toolbox.extremals`), the case with the smallest PI
-error estimate. (The lowest PI itself can be a coarse discretization's, below the minimum:
-collocation at 10 intervals per second, 4e-6 below at T = 100 s.) Writes ``pi_tol.csv`` and
-``pi_tol.md`` (atomically).
+error estimate (a cold start first between two solves of one discretization). (The lowest PI
+itself can be a coarse discretization's, below the minimum: collocation at 10 intervals per
+second, 4e-6 below at T = 100 s.) Writes ``pi_tol.csv`` and ``pi_tol.md`` (atomically).
 
 ``--quick`` runs the cases with T <= 20 s only.
 """
@@ -50,10 +50,22 @@ def references() -> dict:
                     not r["pi_error_estimate"]:
                 continue
             key, est = (r["problem"], float(r["T"])), float(r["pi_error_estimate"])
-            if key not in best or est < best[key][0]:
-                best[key] = (est, float(r["pi"]), f"{r['backend']} N = {r['nodes']} "
-                                                  f"({r['start']}), estimate {est:.1e}")
+            rank = (est, r["start"] != "cold", float(r["pi"]))
+            if key not in best or _before(rank, best[key][0]):
+                best[key] = (rank, float(r["pi"]), f"{r['backend']} N = {r['nodes']} "
+                                                   f"({r['start']}), estimate {est:.1e}")
     return {key: (pi, which) for key, (_, pi, which) in best.items()}
+
+
+def _before(a: tuple, b: tuple) -> bool:
+    """Whether reference candidate ``a`` = (estimate, warm, PI) ranks before ``b``: the smaller
+    estimate; but two PIs equal to 1e-12 are the same discretization solved from two starts
+    onto the same extremal, whose estimates differ only by their check solves (1e-5 relative
+    at T = 100 s), and then the cold start ranks first, so that the choice does not follow
+    the last bits of a rerun."""
+    if abs(a[2] - b[2]) <= 1e-12 * abs(b[2]):
+        return a[1] < b[1]
+    return a[0] < b[0]
 
 
 def run_case(prob: str, backend: str, T: float, best: dict) -> dict:

@@ -457,9 +457,17 @@ def test_the_long_horizon_reference_is_the_best_resolved_minimum():
     """studies/long_horizons.py compares with the certified minimum of the lowest extremal with
     the smallest error estimate, not with the lowest PI: collocation's at T = 100 s (N = 1000)
     lies 4e-6 below the minimum, discretization error."""
-    refs = study_script("long_horizons").references()
+    study = study_script("long_horizons")
+    refs = study.references()
     pi, which = refs[("two_link", 100.0)]
     assert which.startswith("qhfe") and abs(pi / 0.2867714583 - 1) < 1e-9, which
+    # two solves of one discretization (PIs equal to 1e-12): the cold one, whatever the last
+    # bits of their estimates; different discretizations: the smaller estimate
+    assert "(cold)" in which, which
+    warm = (2.5483297e-9, True, 0.28677145825607553)
+    cold = (2.5483761e-9, False, 0.2867714582560803)
+    assert study._before(cold, warm) and not study._before(warm, cold)
+    assert study._before((1e-9, True, 0.2867714), cold)
     rows = list(csv.DictReader(open(ROOT / "results" / "stiffness_limit" / "cases.csv")))
     lowest = min(float(r["pi"]) for r in rows if r["problem"] == "two_link" and r["T"] == "100.0"
                  and r["converged"] == "true" and r["minimality"] == "local-minimum")
