@@ -52,9 +52,9 @@ def references() -> dict:
             key, est = (r["problem"], float(r["T"])), float(r["pi_error_estimate"])
             rank = (est, r["start"] != "cold", float(r["pi"]))
             if key not in best or _before(rank, best[key][0]):
-                best[key] = (rank, float(r["pi"]), f"{r['backend']} N = {r['nodes']} "
-                                                   f"({r['start']}), estimate {est:.1e}")
-    return {key: (pi, which) for key, (_, pi, which) in best.items()}
+                best[key] = (rank, f"{r['backend']} N = {r['nodes']} ({r['start']}), "
+                                   f"estimate {est:.1e}")
+    return {key: (rank[2], which) for key, (rank, which) in best.items()}
 
 
 def _before(a: tuple, b: tuple) -> bool:

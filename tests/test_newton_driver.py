@@ -105,10 +105,11 @@ def _entry(step, simplified=False):
 
 
 def test_the_check_after_a_lucky_step_test_shows_the_floor():
-    """The sequence of two_link at T = 100 s on 4800 cubic elements, from the solution on 2400
-    (a pi_tol ladder's level): exact steps 2.41e-7 and 1.58e-10 (quadratic entry into the
-    band), a simplified step of 9.59e-11 < tol ends the iteration, and the correction at the
-    returned iterate is 2.77e-10 > 2 tol: noise at the floor, whose size it is."""
+    """A sequence as measured once on two_link at T = 100 s, 4800 cubic elements, from the
+    solution on 2400 (the solve :func:`test_a_ladder_step_at_the_rounding_floor` repeats):
+    exact steps 2.41e-7 and 1.58e-10 (quadratic entry into the band), a simplified step of
+    9.59e-11 < tol ends the iteration, and the correction at the returned iterate is
+    2.77e-10 > 2 tol: noise at the floor, whose size it is."""
     test = StepTest(1e-10)
     history = [_entry(7.3e-1), _entry(3.1e-4), _entry(2.41e-7), _entry(1.578e-10),
                _entry(9.589e-11, simplified=True)]
@@ -121,6 +122,25 @@ def test_the_check_after_a_lucky_step_test_shows_the_floor():
     # entered the band by a simplified step: no exact step showed the quadratic phase
     entered = [_entry(1e-3), _entry(3e-8), _entry(5e-11, simplified=True)]
     assert test.floor_at_check(entered, 3e-10) is None
+
+
+@pytest.mark.slow
+def test_a_ladder_step_at_the_rounding_floor(two_link):
+    """two_link at T = 100 s on 4800 cubic elements from the solution on 2400, a step of the
+    pi_tol = 1e-6 ladder: converged. Its last steps are noise of a few 1e-10 in ‖·‖₃, so
+    whether ‖Δq‖ < tol is met there is chance; the a-posteriori check then passes or finds
+    the floor (StepTest.floor_at_check), and never refuses the solve. The PI is as accurate as
+    4800 elements give: the error at 2400, over 2⁴ (CHFE's order), with a margin of 2."""
+    import ocp_toolbox as ot
+    p = two_link.with_horizon(100.0)
+    coarse = ot.solve(p, backend="chfe", nodes=2400)
+    assert coarse.converged
+    fine = ot.solve(p, backend="chfe", nodes=4800, start=coarse, globalization="none")
+    assert fine.converged, fine.message
+    floor = fine.info.get("rounding_floor")
+    assert floor is None or 1e-10 < floor < FLOOR_BAND * 1e-10
+    lowest = 0.2867714583                      # qhfe at N = 2000, estimate 2.5e-9
+    assert abs(fine.pi / lowest - 1) < 2 * abs(coarse.pi / lowest - 1) / 2 ** 4
 
 
 @pytest.mark.slow

@@ -77,6 +77,10 @@ from .newton import NewtonFailure, NewtonResult, StepTest, newton
 from .newton import damping as damping_strategy
 from .starts import check_start
 
+#: the a-posteriori check's margin: the correction at the returned iterate must be below this
+#: many times tol, or the attainable accuracy at a rounding floor (:meth:`HermiteFE.residual_check`)
+CHECK_FACTOR = 2.0
+
 _COMMON_OPTIONS = (
     Option("tol", 1e-10, "stop when the perturbation ‖Δq‖₃ (CHFE) or ‖Δq‖₅ (QHFE) is below this, "
            "or when the steps stall at a rounding floor above it (ocp_toolbox.backends.newton; "
@@ -252,7 +256,7 @@ class HermiteFE(Backend):
                     final_corr = ws.step_norm(bar)
             X = ws.nodal(xs) if xs is not None else ws.boundary_nodal(problem)
         floor, message = result.floor, result.message
-        if result.converged and floor is None and not final_corr < 2.0 * opts["tol"]:
+        if result.converged and floor is None and not final_corr < CHECK_FACTOR * opts["tol"]:
             floor = StepTest(opts["tol"]).floor_at_check(result.history, final_corr)
             if floor is not None:
                 message += (f"; the correction at the returned iterate, {final_corr:.3e}, is "
@@ -276,8 +280,8 @@ class HermiteFE(Backend):
         accuracy instead."""
         corr = sol.info.get("final_correction", float("nan"))
         floor = sol.info.get("rounding_floor")
-        bound, what = (2.0 * opts["tol"], "2 tol") if floor is None else \
-            (2.0 * floor, "2 × the attainable accuracy")
+        bound, what = (CHECK_FACTOR * opts["tol"], f"{CHECK_FACTOR:g} tol") if floor is None \
+            else (CHECK_FACTOR * floor, f"{CHECK_FACTOR:g} × the attainable accuracy")
         if not corr < bound:
             return (f"the Newton correction at the returned iterate is {corr:.3e}, not below "
                     f"{what} = {bound:.3g}")

@@ -32,8 +32,9 @@ accuracy, the larger of the last two steps (:attr:`NewtonResult.floor`); a linea
 iteration (a singular Jacobian, Θ ≈ ½) never shows the quadratic contraction and is not
 stopped this way. The same test applied to the correction that a backend's a-posteriori check
 computes at the returned iterate (:meth:`StepTest.floor_at_check`) recognizes an iteration that
-met ‖Δx‖ < tol by chance at the floor (two_link at T = 100 s on 4800 elements from the solution
-on 2400: a last step of 9.6e-11, then a correction of 2.8e-10).
+met ‖Δx‖ < tol by chance at the floor, its correction then above 2 tol (two_link at T = 100 s
+on 4800 elements from the solution on 2400, a step of a pi_tol ladder;
+``tests/test_newton_driver.py``).
 
 Every failure is a :class:`NewtonFailure` with a status code of
 :mod:`ocp_toolbox.solution` (2 singular, 3 diverged, 5 damping failed); the loop never raises it
