@@ -305,6 +305,31 @@ def test_levels_share_the_descent(descended):
     assert descended == [25, 50, 25, 50]
 
 
+def test_levels_skip_the_start_attempts_that_failed_on_a_coarser_level():
+    """Inside shared_descent phase 1 runs once per damping: a finer level does not repeat the
+    Newton attempts from the same start that did not converge on a coarser one (two_link,
+    T = 10 s: from the linearized start full steps diverge and Armijo steps run out on 100
+    nodes), says so, and ends where a solve that makes them ends, to the bit; outside the
+    context every solve makes them."""
+    from ocp_toolbox.backends import globalization
+    p = problem_of(REFS["two_link-T1"]).with_horizon(10.0)
+    alone = ot.solve(p, backend="chfe", nodes=200)
+    with globalization.shared_descent():
+        first = ot.solve(p, backend="chfe", nodes=100)
+        second = ot.solve(p, backend="chfe", nodes=200)
+    steps = second.info["globalization"]["steps"]
+    assert first.converged and second.converged and second.pi == alone.pi
+    assert steps[:2] == [
+        "Newton (none damping) from the linearized start: skipped, it did not converge at "
+        "nodes = 100 (diverged) earlier in this solve",
+        "Newton (armijo damping) from the linearized start: skipped, it did not converge at "
+        "nodes = 100 (max_iterations) earlier in this solve"]
+    assert second.info["globalization"]["attempts"] == 1
+    assert [e["phase"] for e in second.history] == ["attempt 1"] * second.niter
+    assert alone.info["globalization"]["attempts"] == first.info["globalization"]["attempts"] == 3
+    assert "skipped" not in first.message and "skipped" not in alone.message
+
+
 def test_a_failing_level_descends_no_finer_than_itself(descended):
     """Inside shared_descent (a pi_tol ladder) a Hermite level whose polishes all fail stops
     the descent at its own number of elements and leaves the finer meshes to the finer levels;

@@ -45,7 +45,16 @@ the coarser paths fail them too. (A level that found an extremal not certified g
 single solve does: a finer path can lead its polish to a certified minimum, as on two_link at
 T = 12 s with 80 elements, whose minimum comes from the 240-element path.) On two_link at
 T = 100 s this spares the failing level 600 the descents on 2000 and 4000 elements, which the
-converging level 2400, polished from the 1000-element path, never uses.
+converging level 2400, polished from the 1000-element path, never uses. Phase 1 too runs once
+per damping in such a solve: an attempt that did not converge on a coarser level is not repeated
+on the finer ones (the same Newton iteration from the same start on a finer mesh of the same
+problem behaves alike: the mesh-independence principle, Allgower et al. 1986), and the message
+says on which level it failed. On two_link at T = 100 s this spares levels 1200 and 2400 their
+attempts from the linearized start (0.5 s, most of it 20 Armijo steps on 2400 nodes).
+
+References: E. L. Allgower, K. Böhmer, F. A. Potra, W. C. Rheinboldt, "A mesh-independence
+principle for operator equations and their discretizations," SIAM J. Numer. Anal. 23 (1986),
+pp. 160–169.
 
 The strategy uses no other backend's solution: the descent is a minimization of the problem's own
 cost, and the result is the backend's own discretization of (10), polished by its own Newton
@@ -80,7 +89,8 @@ DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
 #: the polish starts from the second mesh on
 FIRST_POLISH_LEVEL = 1
 
-#: the descent paths of the enclosing :func:`shared_descent`, by (id of the problem, N)
+#: the descent paths of the enclosing :func:`shared_descent`, by (id of the problem, N), and
+#: where its phase-1 attempts failed, by ("phase 1", id of the problem, damping, label)
 _SHARED: contextvars.ContextVar[dict | None] = contextvars.ContextVar("ocp_toolbox_descent",
                                                                       default=None)
 
@@ -112,6 +122,27 @@ def _descend(problem: Problem, path, N: int):
     return path, False
 
 
+def _earlier_failure(problem: Problem, damping: str, label: str) -> str | None:
+    """Where phase 1 with this damping and start failed on a coarser level of the enclosing
+    :func:`shared_descent` ("nodes = 600 (diverged)"), or None."""
+    shared = _SHARED.get()
+    hit = shared.get(("phase 1", id(problem), damping, label)) if shared is not None else None
+    return hit[1] if hit is not None and hit[0] is problem else None
+
+
+def _record_failure(problem: Problem, damping: str, label: str, where: str, sol) -> None:
+    shared = _SHARED.get()
+    key = ("phase 1", id(problem), damping, label)
+    if shared is not None and key not in shared:
+        shared[key] = (problem, f"{where} ({sol.status_name})")
+
+
+def _resolution(backend, opts) -> str:
+    """What sets the backend's accuracy, as "nodes = 600" or "steps = 400"."""
+    key = getattr(backend, "resolution_option", None)
+    return f"{key} = {opts[key]}" if key else f"nodes = {backend.nodes}"
+
+
 def auto(backend, problem: Problem, opts: dict[str, Any], start,
          callback: Callable[[dict], None] | None) -> Solution:
     """Solve with the chain of the module docstring; ``backend`` provides ``attempt`` (one
@@ -125,9 +156,17 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     candidates: list[tuple[Solution, Certificate]] = []
     last = None
     for damping in ("none", "armijo"):
+        label = f"Newton ({damping} damping) from {_start_label(start, opts)}"
+        earlier = _earlier_failure(problem, damping, label)
+        if earlier is not None:
+            record.note(f"{label}: skipped, it did not converge at {earlier} earlier in this "
+                        f"solve")
+            continue
         sol = record.attempt(backend, problem, opts, start, damping, min(FIRST_STEPS, max_it),
-                             f"Newton ({damping} damping) from {_start_label(start, opts)}")
+                             label)
         last = sol
+        if not sol.converged and sol.niter > 0:         # an iteration that went astray
+            _record_failure(problem, damping, label, _resolution(backend, opts), sol)
         done = record.check(backend, sol, candidates)
         if done is not None:
             return record.finish(done, t0)
