@@ -309,8 +309,8 @@ def test_levels_skip_the_start_attempts_that_failed_on_a_coarser_level():
     """Inside shared_descent phase 1 runs once per damping: a finer level does not repeat the
     Newton attempts from the same start that did not converge on a coarser one (two_link,
     T = 10 s: from the linearized start full steps diverge and Armijo steps run out on 100
-    nodes), says so, and ends where a solve that makes them ends, to the bit; outside the
-    context every solve makes them."""
+    nodes, too few for a probe), says so, and ends where a solve that makes them ends, to the
+    bit; outside the context no solve skips them for another's sake."""
     from ocp_toolbox.backends import globalization
     p = problem_of(REFS["two_link-T1"]).with_horizon(10.0)
     alone = ot.solve(p, backend="chfe", nodes=200)
@@ -326,8 +326,8 @@ def test_levels_skip_the_start_attempts_that_failed_on_a_coarser_level():
         "nodes = 100 (max_iterations) earlier in this solve"]
     assert second.info["globalization"]["attempts"] == 1
     assert [e["phase"] for e in second.history] == ["attempt 1"] * second.niter
-    assert alone.info["globalization"]["attempts"] == first.info["globalization"]["attempts"] == 3
-    assert "skipped" not in first.message and "skipped" not in alone.message
+    assert first.info["globalization"]["attempts"] == 3 and "skipped" not in first.message
+    assert "earlier in this solve" not in alone.message        # (its probe: 60 nodes)
 
 
 def test_a_failing_level_descends_no_finer_than_itself(descended):

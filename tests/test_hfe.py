@@ -169,3 +169,51 @@ def test_a_resolution_too_coarse_for_the_horizon_says_so(two_link):
     assert "every polish failed: nodes = 8 (0.8 per second) may be too coarse for T = 10 s; " \
            "give more nodes, or pi_tol" in sol.message
     assert ot.solve(problem, backend="chfe", nodes=100).converged
+
+
+@pytest.fixture
+def no_probe(monkeypatch):
+    """A context in which the Hermite backends have no probe (the Armijo attempt runs on the
+    backend's own mesh only)."""
+    from contextlib import contextmanager
+    from ocp_toolbox.backends import hermite_fe
+
+    @contextmanager
+    def disabled():
+        with monkeypatch.context() as m:
+            m.setattr(hermite_fe.HermiteFE, "probe", lambda self, problem, opts: None)
+            yield
+    return disabled
+
+
+@pytest.mark.parametrize("name, T, nodes, skipped", [("two_link", 10.0, 400, True),
+                                                    ("one_link", 60.0, 800, False)])
+def test_the_armijo_attempt_is_probed_on_a_coarse_mesh_first(name, T, nodes, skipped, no_probe,
+                                                               request):
+    """Phase 1's Armijo attempt runs first on the probe (6 elements per second for chfe), and
+    on the backend's mesh only where it converged there; either way the auto solve ends where
+    it ends without the probe, to the bit. two_link at T = 10 s: the attempt stalls on both
+    meshes (skipped on 400 elements); one_link at T = 60 s: it converges on both (made on
+    800 elements too)."""
+    problem = request.getfixturevalue(name).with_horizon(T)
+    sol = ot.solve(problem, backend="chfe", nodes=nodes)
+    with no_probe():
+        plain = ot.solve(problem, backend="chfe", nodes=nodes)
+    steps = sol.info["globalization"]["steps"]
+    assert sol.converged and sol.minimality == "local-minimum" and sol.pi == plain.pi
+    assert steps[1].startswith("Newton (armijo damping) from the linearized start on "
+                               f"nodes = {int(6 * T)}, the probe: ")
+    assert (steps[2] == "Newton (armijo damping) from the linearized start: skipped, as it "
+                        "did not converge on the probe") == skipped
+    assert sol.info["globalization"]["attempts"] == plain.info["globalization"]["attempts"] + \
+        (0 if skipped else 1)
+    assert not any("probe" in s for s in plain.info["globalization"]["steps"])
+
+
+def test_no_probe_on_a_mesh_less_than_twice_the_probes(two_link):
+    """At nodes below twice the probe's (chfe at T = 10 s: 120 against 60) the Armijo attempt
+    runs on the backend's mesh directly."""
+    sol = ot.solve(two_link.with_horizon(10.0), backend="chfe", nodes=110)
+    assert not any("probe" in s for s in sol.info["globalization"]["steps"])
+    assert sol.info["globalization"]["steps"][1].startswith(
+        "Newton (armijo damping) from the linearized start: ")

@@ -10,7 +10,16 @@ certified local minimum:
    backends, the boundary cubic for shooting; or the start given), first with full steps, then
    with Armijo damping, each capped at :data:`FIRST_STEPS` steps and stopped early when the
    steps grow :data:`EARLY_DIVERGENCE` times. A converged result is accepted if the Jacobi test
-   (:mod:`ocp_toolbox.minimality`) certifies it a local minimum.
+   (:mod:`ocp_toolbox.minimality`) certifies it a local minimum. The Hermite backends first try
+   the Armijo attempt on a *probe*, their coarse mesh of a pi_tol solve's first level (chfe 6,
+   qhfe 3 elements per second; ``probe``, when at least twice coarser than the backend's), and
+   skip it where it does not converge there: by the mesh-independence principle (Allgower et
+   al. 1986) the same Newton iteration from the same start behaves alike on a finer mesh of the
+   same problem. Measured on the 132 cold auto cases of the stiffness study (chfe and qhfe;
+   one_link, two_link, ur5_arm3; T = 1 … 100 s): the probe failed wherever the fine attempt
+   failed but once (two_link, chfe, T = 8 s: the fine attempt is then made), and converged
+   wherever it converged; where it fails the probe costs a sixth of the attempt it spares or
+   less (two_link at T = 100 s: 67 ms for the 0.45 s of 20 Armijo steps on 4000 elements).
 2. **Descent on the effort** J[q] over quintic Hermite paths (:mod:`ocp_toolbox.backends.descent`)
    from the boundary cubic, on nested meshes of 2.5, 5, 10, 20 and 40 elements per second. A
    descent can only go downhill, so it heads for a minimum, never a saddle. From the second mesh
@@ -162,6 +171,16 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             record.note(f"{label}: skipped, it did not converge at {earlier} earlier in this "
                         f"solve")
             continue
+        coarse = backend.probe(problem, opts) if damping == "armijo" and \
+            hasattr(backend, "probe") else None
+        if coarse is not None:
+            where = f"{_resolution(coarse, opts)}, the probe"
+            probe = record.attempt(coarse, problem, opts, start, damping,
+                                   min(FIRST_STEPS, max_it), f"{label} on {where}")
+            if not probe.converged and probe.niter > 0:
+                _record_failure(problem, damping, label, where, probe)
+                record.note(f"{label}: skipped, as it did not converge on the probe")
+                continue
         sol = record.attempt(backend, problem, opts, start, damping, min(FIRST_STEPS, max_it),
                              label)
         last = sol
