@@ -217,3 +217,15 @@ def test_no_probe_on_a_mesh_less_than_twice_the_probes(two_link):
     assert not any("probe" in s for s in sol.info["globalization"]["steps"])
     assert sol.info["globalization"]["steps"][1].startswith(
         "Newton (armijo damping) from the linearized start: ")
+
+
+def test_a_given_start_is_not_probed(two_link):
+    """A start solution is not probed (projected on the probe's coarse mesh it is a worse start
+    than on the backend's): from the T = 3 s solution at T = 10 s full steps diverge and the
+    Armijo attempt runs on the backend's 400 elements directly."""
+    start = ot.solve(two_link.with_horizon(3.0), backend="chfe", nodes=120)
+    sol = ot.solve(two_link.with_horizon(10.0), backend="chfe", nodes=400, start=start)
+    steps = sol.info["globalization"]["steps"]
+    assert sol.converged and not any("probe" in s for s in steps)
+    assert steps[0].startswith("Newton (none damping) from the given start (chfe): diverged")
+    assert steps[1].startswith("Newton (armijo damping) from the given start (chfe): ")

@@ -10,16 +10,19 @@ certified local minimum:
    backends, the boundary cubic for shooting; or the start given), first with full steps, then
    with Armijo damping, each capped at :data:`FIRST_STEPS` steps and stopped early when the
    steps grow :data:`EARLY_DIVERGENCE` times. A converged result is accepted if the Jacobi test
-   (:mod:`ocp_toolbox.minimality`) certifies it a local minimum. The Hermite backends first try
-   the Armijo attempt on a *probe*, their coarse mesh of a pi_tol solve's first level (chfe 6,
-   qhfe 3 elements per second; ``probe``, when at least twice coarser than the backend's), and
-   skip it where it does not converge there: by the mesh-independence principle (Allgower et
-   al. 1986) the same Newton iteration from the same start behaves alike on a finer mesh of the
-   same problem. Measured on the 132 cold auto cases of the stiffness study (chfe and qhfe;
-   one_link, two_link, ur5_arm3; T = 1 … 100 s): the probe failed wherever the fine attempt
-   failed but once (two_link, chfe, T = 8 s: the fine attempt is then made), and converged
-   wherever it converged; where it fails the probe costs a sixth of the attempt it spares or
-   less (two_link at T = 100 s: 67 ms for the 0.45 s of 20 Armijo steps on 4000 elements).
+   (:mod:`ocp_toolbox.minimality`) certifies it a local minimum. From their own start the
+   Hermite backends first try the Armijo attempt on a *probe*, their coarse mesh of a pi_tol
+   solve's first level (chfe 6, qhfe 3 elements per second; ``probe``, when at least twice
+   coarser than the backend's), and skip it where it does not converge there: by the
+   mesh-independence principle (Allgower et al. 1986) the same Newton iteration from the same
+   start behaves alike on a finer mesh of the same problem. Measured on the 132 cold auto cases
+   of the stiffness study (chfe and qhfe; one_link, two_link, ur5_arm3; T = 1 … 100 s): the
+   probe converged wherever the fine attempt converged, and failed wherever it failed but once
+   (two_link, chfe, T = 8 s: the fine attempt is then made); where it fails it costs a sixth of
+   the attempt it spares or less (two_link at T = 100 s: 67 ms for the 0.45 s of 20 Armijo
+   steps on 4000 elements). A given solution is no such start: projected on the probe's mesh it
+   is a worse start there than on the backend's (in pi_vs_T's continuation at T = 9 s the probe
+   from the 8.75 s solution failed where the attempt converges), so it is not probed.
 2. **Descent on the effort** J[q] over quintic Hermite paths (:mod:`ocp_toolbox.backends.descent`)
    from the boundary cubic, on nested meshes of 2.5, 5, 10, 20 and 40 elements per second. A
    descent can only go downhill, so it heads for a minimum, never a saddle. From the second mesh
@@ -55,8 +58,8 @@ single solve does: a finer path can lead its polish to a certified minimum, as o
 T = 12 s with 80 elements, whose minimum comes from the 240-element path.) On two_link at
 T = 100 s this spares the failing level 600 the descents on 2000 and 4000 elements, which the
 converging level 2400, polished from the 1000-element path, never uses. Phase 1 too runs once
-per damping in such a solve: an attempt that did not converge on a coarser level is not repeated
-on the finer ones (the same Newton iteration from the same start on a finer mesh of the same
+per damping in such a solve: an attempt from the backend's own start that did not converge on a
+coarser level is not repeated on the finer ones (the same Newton iteration from the same start on a finer mesh of the same
 problem behaves alike: the mesh-independence principle, Allgower et al. 1986), and the message
 says on which level it failed. On two_link at T = 100 s this spares levels 1200 and 2400 their
 attempts from the linearized start (0.5 s, most of it 20 Armijo steps on 2400 nodes).
@@ -164,14 +167,17 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     max_it = opts["max_iterations"]
     candidates: list[tuple[Solution, Certificate]] = []
     last = None
+    # the backend's own start is the same on every mesh; a given solution, projected on a
+    # coarser mesh, is a worse start there than on the finer one
+    own_start = not isinstance(start, Solution)
     for damping in ("none", "armijo"):
         label = f"Newton ({damping} damping) from {_start_label(start, opts)}"
-        earlier = _earlier_failure(problem, damping, label)
+        earlier = _earlier_failure(problem, damping, label) if own_start else None
         if earlier is not None:
             record.note(f"{label}: skipped, it did not converge at {earlier} earlier in this "
                         f"solve")
             continue
-        coarse = backend.probe(problem, opts) if damping == "armijo" and \
+        coarse = backend.probe(problem, opts) if damping == "armijo" and own_start and \
             hasattr(backend, "probe") else None
         if coarse is not None:
             where = f"{_resolution(coarse, opts)}, the probe"
@@ -184,7 +190,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         sol = record.attempt(backend, problem, opts, start, damping, min(FIRST_STEPS, max_it),
                              label)
         last = sol
-        if not sol.converged and sol.niter > 0:         # an iteration that went astray
+        if own_start and not sol.converged and sol.niter > 0:      # it went astray
             _record_failure(problem, damping, label, _resolution(backend, opts), sol)
         done = record.check(backend, sol, candidates)
         if done is not None:

@@ -216,9 +216,10 @@ class HermiteFE(Backend):
 
     def probe(self, problem: Problem, opts) -> "HermiteFE | None":
         """The coarser transcription on which the globalization first tries its Armijo attempt
-        (:mod:`~ocp_toolbox.backends.globalization`): this backend at the first resolution of a
-        pi_tol solve (``pi_tol_start``), or None unless that is at least twice coarser, so that
-        the probe costs at most about half the attempt it may spare."""
+        from the backend's own start (:mod:`~ocp_toolbox.backends.globalization`): this
+        backend at the first resolution of a pi_tol solve (``pi_tol_start``), or None unless
+        that is at least twice coarser, so that the probe costs at most about half the attempt
+        it may spare."""
         from .accuracy import first_resolution
         from .base import transcription
         coarse = first_resolution(type(self), problem.T)
