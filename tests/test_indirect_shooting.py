@@ -215,6 +215,31 @@ def test_auto_adds_segments_where_single_shooting_blows_up():
     assert qhfe.converged and abs(sol.pi / qhfe.pi - 1) < 1e-6
     single = ot.solve(p, backend=BACKEND, nodes=20, steps=200, globalization="none")
     assert not single.converged and single.info["segments"] == 1 and single.pi is None
+    # the Armijo attempt's probe (40 RK4 steps) failed before its first step: that says
+    # nothing about 200 steps, so the attempt is made there too
+    steps = sol.info["globalization"]["steps"]
+    assert steps[1].startswith("Newton (armijo damping) from the cubic start on steps = 40, "
+                               "the probe: diverged after 0 steps")
+    assert steps[2].startswith("Newton (armijo damping) from the cubic start: diverged")
+
+
+def test_the_armijo_attempt_is_probed_with_fewer_steps(two_link, monkeypatch):
+    """two_link, T = 10 s, 1000 RK4 steps: the Armijo attempt from the cubic start runs first
+    with the 200 steps of a pi_tol solve's first level, fails there, and is skipped with 1000;
+    the solve ends where it ends without the probe, to the bit."""
+    from ocp_toolbox.backends.indirect_shooting import IndirectShooting
+    p = two_link.with_horizon(10.0)
+    sol = ot.solve(p, backend=BACKEND, nodes=100, steps=1000)
+    steps = sol.info["globalization"]["steps"]
+    assert sol.converged and sol.minimality == "local-minimum"
+    assert steps[1].startswith("Newton (armijo damping) from the cubic start on steps = 200, "
+                               "the probe: failed after ")
+    assert steps[2] == ("Newton (armijo damping) from the cubic start: skipped, as it did not "
+                        "converge on the probe")
+    monkeypatch.setattr(IndirectShooting, "probe", lambda self, problem, opts: None)
+    plain = ot.solve(p, backend=BACKEND, nodes=100, steps=1000)
+    assert plain.pi == sol.pi and not any("probe" in x for x in
+                                          plain.info["globalization"]["steps"])
 
 
 def test_added_segments_keep_their_steps_and_obey_the_size_guards(two_link, monkeypatch):

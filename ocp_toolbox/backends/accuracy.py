@@ -71,8 +71,9 @@ The indicator (``Solution.error_estimate``)
     row end the solve with the last failure; three before any level has converged, since a cold
     start's globalization can need a finer mesh than the first level's; the levels of one solve
     share their descent paths, :func:`~ocp_toolbox.backends.globalization.shared_descent`, so a
-    failed level's descent is not run again, nor its start attempts that did not converge). A next level beyond ``max_nodes`` (default: the
-    backend's ``max_resolution``) is replaced by ``max_nodes`` itself when that is at least
+    failed level's descent is not run again, nor its start attempts that did not converge). A
+    next level beyond ``max_nodes`` (default: the backend's ``max_resolution``) is replaced by
+    ``max_nodes`` itself when that is at least
     :data:`LAST_RATIO` times the last level. When the next level would still exceed
     ``max_nodes``, or the size guards (:mod:`ocp_toolbox.guards`) refuse it,
     the solve ends in status 1 with the estimate reached. ``info["pi_tol"]`` and the message

@@ -10,19 +10,23 @@ certified local minimum:
    backends, the boundary cubic for shooting; or the start given), first with full steps, then
    with Armijo damping, each capped at :data:`FIRST_STEPS` steps and stopped early when the
    steps grow :data:`EARLY_DIVERGENCE` times. A converged result is accepted if the Jacobi test
-   (:mod:`ocp_toolbox.minimality`) certifies it a local minimum. From their own start the
-   Hermite backends first try the Armijo attempt on a *probe*, their coarse mesh of a pi_tol
-   solve's first level (chfe 6, qhfe 3 elements per second; ``probe``, when at least twice
-   coarser than the backend's), and skip it where it does not converge there: by the
-   mesh-independence principle (Allgower et al. 1986) the same Newton iteration from the same
-   start behaves alike on a finer mesh of the same problem. Measured on the 132 cold auto cases
-   of the stiffness study (chfe and qhfe; one_link, two_link, ur5_arm3; T = 1 … 100 s): the
-   probe converged wherever the fine attempt converged, and failed wherever it failed but once
-   (two_link, chfe, T = 8 s: the fine attempt is then made); where it fails it costs a sixth of
-   the attempt it spares or less (two_link at T = 100 s: 67 ms for the 0.45 s of 20 Armijo
-   steps on 4000 elements). A given solution is no such start: projected on the probe's mesh it
-   is a worse start there than on the backend's (in pi_vs_T's continuation at T = 9 s the probe
-   from the 8.75 s solution failed where the attempt converges), so it is not probed.
+   (:mod:`ocp_toolbox.minimality`) certifies it a local minimum. From the backend's own start
+   the Armijo attempt is first tried on a *probe* (``probe``): the backend at the resolution of
+   a pi_tol solve's first level (chfe 6, qhfe 3 elements per second; indirect-shooting 20 RK4
+   steps per second), when that is at least twice coarser than the backend's. It is skipped
+   where the probe's iteration ran and did not converge: by the mesh-independence principle
+   (Allgower et al. 1986) the same Newton iteration from the same start behaves alike on a
+   finer discretization of the same problem. A probe that fails before its first step (RK4
+   unstable at its step) skips nothing. Measured on the cold auto cases of the stiffness study
+   (one_link, two_link, ur5_arm3; T = 1 … 100 s): on the 132 of chfe and qhfe the probe
+   converged wherever the fine attempt converged, and failed wherever it failed but once
+   (two_link, chfe, T = 8 s: the fine attempt is then made); on the 66 of indirect shooting it
+   ended as the fine attempt did, but at ur5_arm3, T = 1 s, where 20 RK4 steps blow up at the
+   start. Where it fails it costs a fifth of the attempt it spares or less (two_link at
+   T = 100 s, chfe: 67 ms for the 0.45 s of 20 Armijo steps on 4000 elements). A given solution
+   is no such start: projected on the probe's mesh it is a worse start there than on the
+   backend's (in pi_vs_T's continuation at T = 9 s the probe from the 8.75 s solution failed
+   where the attempt converges), so it is not probed.
 2. **Descent on the effort** J[q] over quintic Hermite paths (:mod:`ocp_toolbox.backends.descent`)
    from the boundary cubic, on nested meshes of 2.5, 5, 10, 20 and 40 elements per second. A
    descent can only go downhill, so it heads for a minimum, never a saddle. From the second mesh
@@ -58,10 +62,9 @@ single solve does: a finer path can lead its polish to a certified minimum, as o
 T = 12 s with 80 elements, whose minimum comes from the 240-element path.) On two_link at
 T = 100 s this spares the failing level 600 the descents on 2000 and 4000 elements, which the
 converging level 2400, polished from the 1000-element path, never uses. Phase 1 too runs once
-per damping in such a solve: an attempt from the backend's own start that did not converge on a
-coarser level is not repeated on the finer ones (the same Newton iteration from the same start on a finer mesh of the same
-problem behaves alike: the mesh-independence principle, Allgower et al. 1986), and the message
-says on which level it failed. On two_link at T = 100 s this spares levels 1200 and 2400 their
+per damping in such a solve: an attempt from the backend's own start that did not converge on
+a coarser level (or its probe) is not repeated on the finer ones, for the reason above, and the
+message says where it failed. On two_link at T = 100 s this spares levels 1200 and 2400 their
 attempts from the linearized start (0.5 s, most of it 20 Armijo steps on 2400 nodes).
 
 References: E. L. Allgower, K. Böhmer, F. A. Potra, W. C. Rheinboldt, "A mesh-independence
@@ -180,9 +183,12 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         coarse = backend.probe(problem, opts) if damping == "armijo" and own_start and \
             hasattr(backend, "probe") else None
         if coarse is not None:
-            where = f"{_resolution(coarse, opts)}, the probe"
-            probe = record.attempt(coarse, problem, opts, start, damping,
+            variant, vopts = coarse
+            where = f"{_resolution(variant, vopts)}, the probe"
+            probe = record.attempt(variant, problem, vopts, start, damping,
                                    min(FIRST_STEPS, max_it), f"{label} on {where}")
+            # a probe that failed before its first step (RK4 unstable at its step, say) says
+            # nothing about the finer mesh
             if not probe.converged and probe.niter > 0:
                 _record_failure(problem, damping, label, where, probe)
                 record.note(f"{label}: skipped, as it did not converge on the probe")

@@ -214,8 +214,8 @@ class HermiteFE(Backend):
         keys = ("q", "dq", "ddq")[:self.st.nf]
         return np.stack([sol.nodal[k] for k in keys]).transpose(2, 0, 1)
 
-    def probe(self, problem: Problem, opts) -> "HermiteFE | None":
-        """The coarser transcription on which the globalization first tries its Armijo attempt
+    def probe(self, problem: Problem, opts):
+        """(transcription, options) on which the globalization first tries its Armijo attempt
         from the backend's own start (:mod:`~ocp_toolbox.backends.globalization`): this
         backend at the first resolution of a pi_tol solve (``pi_tol_start``), or None unless
         that is at least twice coarser, so that the probe costs at most about half the attempt
@@ -225,7 +225,7 @@ class HermiteFE(Backend):
         coarse = first_resolution(type(self), problem.T)
         if 2 * coarse > self.nodes:
             return None
-        return transcription(type(self), problem, coarse, opts)
+        return transcription(type(self), problem, coarse, opts), opts
 
     def certify(self, sol: Solution) -> Certificate:
         """The Jacobi test of a converged solution on this transcription's own Hermite space
