@@ -163,8 +163,10 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     """Solve with the chain of the module docstring; ``backend`` provides ``attempt`` (one
     Newton solve), ``is_minimum`` (the quick Jacobi test: the second variation positive
     definite) and ``certify`` (the full test, which becomes the solution's lazy certificate),
-    and optionally ``escalations`` (indirect shooting's segment counts) and ``caps_descent``
-    (the Hermite backends: a failing pi_tol level descends no finer than its mesh)."""
+    and optionally ``probe`` (the coarser transcription and options on which the Armijo
+    attempt is tried first), ``escalations`` (indirect shooting's segment counts) and
+    ``caps_descent`` (the Hermite backends: a failing pi_tol level descends no finer than its
+    mesh)."""
     t0 = time.perf_counter()
     record = _Record(backend.name, callback)
     max_it = opts["max_iterations"]
