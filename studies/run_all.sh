@@ -12,6 +12,7 @@ for s in table1 pi_vs_T trajectories convergence pendulum stiffness_limit \
 done
 python studies/dof_scaling.py
 python studies/minimality_check.py                      # results/minimality/
+python studies/probe_check.py                           # results/probe_check/
 ocp-toolbox regress --update
 ocp-toolbox report
 ocp-toolbox report --readme README.md

@@ -176,12 +176,12 @@ def no_probe(monkeypatch):
     """A context in which the Hermite backends have no probe (the Armijo attempt runs on the
     backend's own mesh only)."""
     from contextlib import contextmanager
-    from ocp_toolbox.backends import hermite_fe
+    from ocp_toolbox.backends import globalization
 
     @contextmanager
     def disabled():
         with monkeypatch.context() as m:
-            m.setattr(hermite_fe.HermiteFE, "probe", lambda self, problem, opts: None)
+            m.setattr(globalization, "_probe", lambda backend, problem, opts: None)
             yield
     return disabled
 
@@ -229,3 +229,22 @@ def test_a_given_start_is_not_probed(two_link):
     assert sol.converged and not any("probe" in s for s in steps)
     assert steps[0].startswith("Newton (none damping) from the given start (chfe): diverged")
     assert steps[1].startswith("Newton (armijo damping) from the given start (chfe): ")
+
+
+def test_the_probe_skips_no_attempt_that_converges():
+    """On the committed comparison (``python studies/probe_check.py``: every cold auto case of
+    the stiffness study, the Armijo attempt on its probe and at the case's resolution) no case
+    is missed: wherever the probe ran and failed, the attempt fails too. Each backend that
+    globalizes has cases, and some attempts are skipped."""
+    import csv
+    from conftest import ROOT
+    rows = list(csv.DictReader(open(ROOT / "results" / "probe_check" / "probe.csv",
+                                    encoding="utf-8")))
+    assert {r["backend"] for r in rows} == {"chfe", "qhfe", "indirect-shooting"}
+    assert not [r for r in rows if r["outcome"] == "missed"]
+    for r in rows:
+        if r["outcome"] == "skipped":
+            assert r["status"] != "converged" and r["probe_status"] != "converged"
+            assert int(r["probe_steps"]) > 0
+    assert all(any(r["outcome"] == "skipped" for r in rows if r["backend"] == b)
+               for b in ("chfe", "qhfe", "indirect-shooting"))

@@ -227,7 +227,7 @@ def test_the_armijo_attempt_is_probed_with_fewer_steps(two_link, monkeypatch):
     """two_link, T = 10 s, 1000 RK4 steps: the Armijo attempt from the cubic start runs first
     with the 200 steps of a pi_tol solve's first level, fails there, and is skipped with 1000;
     the solve ends where it ends without the probe, to the bit."""
-    from ocp_toolbox.backends.indirect_shooting import IndirectShooting
+    from ocp_toolbox.backends import globalization
     p = two_link.with_horizon(10.0)
     sol = ot.solve(p, backend=BACKEND, nodes=100, steps=1000)
     steps = sol.info["globalization"]["steps"]
@@ -236,7 +236,7 @@ def test_the_armijo_attempt_is_probed_with_fewer_steps(two_link, monkeypatch):
                                "the probe: failed after ")
     assert steps[2] == ("Newton (armijo damping) from the cubic start: skipped, as it did not "
                         "converge on the probe")
-    monkeypatch.setattr(IndirectShooting, "probe", lambda self, problem, opts: None)
+    monkeypatch.setattr(globalization, "_probe", lambda backend, problem, opts: None)
     plain = ot.solve(p, backend=BACKEND, nodes=100, steps=1000)
     assert plain.pi == sol.pi and not any("probe" in x for x in
                                           plain.info["globalization"]["steps"])

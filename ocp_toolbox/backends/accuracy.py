@@ -210,16 +210,23 @@ def resolution_of(cls, nodes: int, opts: Mapping) -> int:
     return int(nodes if key is None else opts[key])
 
 
-def solve_at(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int, start,
-             callback=None) -> Solution:
-    """One solve of ``cls`` at ``resolution`` (nodes, or the resolution option)."""
+def at_resolution(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int):
+    """(transcription, options) of ``cls`` at ``resolution`` (nodes, or the resolution
+    option)."""
     from .base import transcription
     opts = dict(opts)
     if cls.resolution_option is None:
         nodes = resolution
     else:
         opts[cls.resolution_option] = int(resolution)
-    return transcription(cls, problem, nodes, opts).solve_with(problem, opts, start, callback)
+    return transcription(cls, problem, nodes, opts), opts
+
+
+def solve_at(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int, start,
+             callback=None) -> Solution:
+    """One solve of ``cls`` at ``resolution`` (nodes, or the resolution option)."""
+    backend, opts = at_resolution(cls, problem, nodes, opts, resolution)
+    return backend.solve_with(problem, opts, start, callback)
 
 
 def solve_following(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int,

@@ -11,22 +11,17 @@ certified local minimum:
    with Armijo damping, each capped at :data:`FIRST_STEPS` steps and stopped early when the
    steps grow :data:`EARLY_DIVERGENCE` times. A converged result is accepted if the Jacobi test
    (:mod:`ocp_toolbox.minimality`) certifies it a local minimum. From the backend's own start
-   the Armijo attempt is first tried on a *probe* (``probe``): the backend at the resolution of
-   a pi_tol solve's first level (chfe 6, qhfe 3 elements per second; indirect-shooting 20 RK4
-   steps per second), when that is at least twice coarser than the backend's. It is skipped
-   where the probe's iteration ran and did not converge: by the mesh-independence principle
-   (Allgower et al. 1986) the same Newton iteration from the same start behaves alike on a
-   finer discretization of the same problem. A probe that fails before its first step (RK4
-   unstable at its step) skips nothing. Measured on the cold auto cases of the stiffness study
-   (one_link, two_link, ur5_arm3; T = 1 … 100 s): on the 132 of chfe and qhfe the probe
-   converged wherever the fine attempt converged, and failed wherever it failed but once
-   (two_link, chfe, T = 8 s: the fine attempt is then made); on the 66 of indirect shooting it
-   ended as the fine attempt did, but at ur5_arm3, T = 1 s, where 20 RK4 steps blow up at the
-   start. Where it fails it costs a fifth of the attempt it spares or less (two_link at
-   T = 100 s, chfe: 67 ms for the 0.45 s of 20 Armijo steps on 4000 elements). A given solution
-   is no such start: projected on the probe's mesh it is a worse start there than on the
-   backend's (in pi_vs_T's continuation at T = 9 s the probe from the 8.75 s solution failed
-   where the attempt converges), so it is not probed.
+   the Armijo attempt is first tried on a *probe* (:func:`_probe`): the backend at the
+   resolution of a pi_tol solve's first level (chfe 6, qhfe 3 elements per second;
+   indirect-shooting 20 RK4 steps per second), when that is at least twice coarser than the
+   backend's. It is skipped where the probe's iteration ran and did not converge: by the
+   mesh-independence principle (Allgower et al. 1986) the same Newton iteration from the same
+   start behaves alike on a finer discretization of the same problem. A probe that fails before
+   its first step (RK4 unstable at its step) skips nothing. ``python studies/probe_check.py``
+   compares the probe with the attempt on every cold auto case of the stiffness study
+   (``results/probe_check/probe.md``): no attempt that converges is skipped. A given solution is
+   not probed: projected on the probe's coarse mesh it is a worse start there than on the
+   backend's.
 2. **Descent on the effort** J[q] over quintic Hermite paths (:mod:`ocp_toolbox.backends.descent`)
    from the boundary cubic, on nested meshes of 2.5, 5, 10, 20 and 40 elements per second. A
    descent can only go downhill, so it heads for a minimum, never a saddle. From the second mesh
@@ -64,8 +59,7 @@ T = 100 s this spares the failing level 600 the descents on 2000 and 4000 elemen
 converging level 2400, polished from the 1000-element path, never uses. Phase 1 too runs once
 per damping in such a solve: an attempt from the backend's own start that did not converge on
 a coarser level (or its probe) is not repeated on the finer ones, for the reason above, and the
-message says where it failed. On two_link at T = 100 s this spares levels 1200 and 2400 their
-attempts from the linearized start (0.5 s, most of it 20 Armijo steps on 2400 nodes).
+message says where it failed.
 
 References: E. L. Allgower, K. Böhmer, F. A. Potra, W. C. Rheinboldt, "A mesh-independence
 principle for operator equations and their discretizations," SIAM J. Numer. Anal. 23 (1986),
@@ -82,6 +76,7 @@ import time
 from contextlib import contextmanager
 from typing import Any, Callable, Iterator
 
+from ..errors import InputError
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from .base import Option
@@ -154,8 +149,27 @@ def _record_failure(problem: Problem, damping: str, label: str, where: str, sol)
 
 def _resolution(backend, opts) -> str:
     """What sets the backend's accuracy, as "nodes = 600" or "steps = 400"."""
-    key = getattr(backend, "resolution_option", None)
-    return f"{key} = {opts[key]}" if key else f"nodes = {backend.nodes}"
+    from .accuracy import resolution_key, resolution_of
+    cls = type(backend)
+    return f"{resolution_key(cls)} = {resolution_of(cls, backend.nodes, opts)}"
+
+
+def _probe(backend, problem: Problem, opts):
+    """(transcription, options) of the probe of the Armijo attempt (module docstring): the
+    backend at the first resolution of a pi_tol solve, if that is at least twice coarser than
+    its own, so that the probe costs at most about half the attempt it may spare; else None
+    (also where the resolution does not set the accuracy: indirect shooting with CVODES)."""
+    from .accuracy import at_resolution, first_resolution, resolution_of
+    cls = type(backend)
+    if cls.order_of_pi(opts) is None:
+        return None
+    coarse = first_resolution(cls, problem.T)
+    if 2 * coarse > resolution_of(cls, backend.nodes, opts):
+        return None
+    try:
+        return at_resolution(cls, problem, backend.nodes, opts, coarse)
+    except InputError:                     # the size guards (more segments than steps, say)
+        return None
 
 
 def auto(backend, problem: Problem, opts: dict[str, Any], start,
@@ -163,10 +177,8 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     """Solve with the chain of the module docstring; ``backend`` provides ``attempt`` (one
     Newton solve), ``is_minimum`` (the quick Jacobi test: the second variation positive
     definite) and ``certify`` (the full test, which becomes the solution's lazy certificate),
-    and optionally ``probe`` (the coarser transcription and options on which the Armijo
-    attempt is tried first), ``escalations`` (indirect shooting's segment counts) and
-    ``caps_descent`` (the Hermite backends: a failing pi_tol level descends no finer than its
-    mesh)."""
+    and optionally ``escalations`` (indirect shooting's segment counts) and ``caps_descent``
+    (the Hermite backends: a failing pi_tol level descends no finer than its mesh)."""
     t0 = time.perf_counter()
     record = _Record(backend.name, callback)
     max_it = opts["max_iterations"]
@@ -182,8 +194,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             record.note(f"{label}: skipped, it did not converge at {earlier} earlier in this "
                         f"solve")
             continue
-        coarse = backend.probe(problem, opts) if damping == "armijo" and own_start and \
-            hasattr(backend, "probe") else None
+        coarse = _probe(backend, problem, opts) if damping == "armijo" and own_start else None
         if coarse is not None:
             variant, vopts = coarse
             where = f"{_resolution(variant, vopts)}, the probe"

@@ -214,19 +214,6 @@ class HermiteFE(Backend):
         keys = ("q", "dq", "ddq")[:self.st.nf]
         return np.stack([sol.nodal[k] for k in keys]).transpose(2, 0, 1)
 
-    def probe(self, problem: Problem, opts):
-        """(transcription, options) on which the globalization first tries its Armijo attempt
-        from the backend's own start (:mod:`~ocp_toolbox.backends.globalization`): this
-        backend at the first resolution of a pi_tol solve (``pi_tol_start``), or None unless
-        that is at least twice coarser, so that the probe costs at most about half the attempt
-        it may spare."""
-        from .accuracy import first_resolution
-        from .base import transcription
-        coarse = first_resolution(type(self), problem.T)
-        if 2 * coarse > self.nodes:
-            return None
-        return transcription(type(self), problem, coarse, opts), opts
-
     def certify(self, sol: Solution) -> Certificate:
         """The Jacobi test of a converged solution on this transcription's own Hermite space
         (:func:`ocp_toolbox.minimality.second_variation`)."""
@@ -247,6 +234,7 @@ class HermiteFE(Backend):
         start = check_start(start, problem, self.starts, opts["start"])
         tn = np.linspace(0.0, problem.T, st.N + 1)
         on_step = None if callback is None else (lambda e: callback(dict(e, backend=self.name)))
+        test = StepTest(opts["tol"], "‖Δq‖")
         with self.workspace(problem.T, opts["linear_solver"]) as ws, np.errstate(all="ignore"):
             start_kind, result = "", None
             try:
@@ -254,7 +242,7 @@ class HermiteFE(Backend):
             except NewtonFailure as fail:      # a singular linearized system: a result
                 result = NewtonResult(None, fail.status, fail.message, 0, [])
             if result is None:
-                result = newton(ws, x0, StepTest(opts["tol"], "‖Δq‖"),
+                result = newton(ws, x0, test,
                                 damping_strategy=damping_strategy(damping or opts["damping"]),
                                 max_iterations=max_iterations or opts["max_iterations"],
                                 simplified_last=opts["last_step"] == "simplified",
@@ -270,7 +258,7 @@ class HermiteFE(Backend):
             X = ws.nodal(xs) if xs is not None else ws.boundary_nodal(problem)
         floor, message = result.floor, result.message
         if result.converged and floor is None and not final_corr < CHECK_FACTOR * opts["tol"]:
-            floor = StepTest(opts["tol"]).floor_at_check(result.history, final_corr)
+            floor = test.floor_at_check(result.history, final_corr)
             if floor is not None:
                 message += (f"; the correction at the returned iterate, {final_corr:.3e}, is "
                             f"at the rounding floor: attainable accuracy {floor:.2e}")

@@ -517,22 +517,6 @@ class IndirectShooting(Backend):
                 return
             yield variant, options, K
 
-    def probe(self, problem: Problem, opts):
-        """(transcription, options) on which the globalization first tries its Armijo attempt
-        from the backend's own start (:mod:`~ocp_toolbox.backends.globalization`): the same
-        segments with the RK4 steps of a pi_tol solve's first level (``pi_tol_start``), or
-        None unless that is at least half the steps (or the integrator is CVODES, whose
-        accuracy is not set by steps)."""
-        from .accuracy import first_resolution
-        coarse = first_resolution(type(self), problem.T)
-        if self.integrator_name != "rk4" or 2 * coarse > self.structure["steps"]:
-            return None
-        options = {**opts, "steps": coarse}
-        try:
-            return transcription(type(self), problem, self.nodes, options), options
-        except InputError:
-            return None
-
     @staticmethod
     def certify(sol: Solution) -> Certificate:
         """The Jacobi test of a converged solution on a quintic Hermite space through its
