@@ -223,6 +223,45 @@ def test_auto_adds_segments_where_single_shooting_blows_up():
     assert steps[2].startswith("Newton (armijo damping) from the cubic start: diverged")
 
 
+@pytest.fixture(scope="module")
+def ur5_arm3_pi_tol():
+    """ur5_arm3, T = 3 s, the default solve (pi_tol = 1e-6): its first level (60 RK4 steps)
+    ends on 4 segments, where single shooting's integration blows up from every start."""
+    p = load_problem(PROBLEMS / "ur5_arm3.toml", overrides={"boundary.T": 3.0})
+    sol = ot.solve(p, backend=BACKEND)
+    assert sol.converged, sol.message
+    return p, sol
+
+
+def test_pi_tol_levels_continue_on_the_segments_of_the_previous_level(ur5_arm3_pi_tol):
+    """The finer levels start from the previous level's solution on its 4 segments: their
+    single Newton iteration converges (2 steps each, measured). On K = 1 it ran 50 iterations
+    without converging and each level was solved again with the whole auto chain (0.7 s
+    each, against 0.06 s for the first level), to the same PI to 1e-13."""
+    _, sol = ur5_arm3_pi_tol
+    levels = sol.info["pi_tol"]["levels"]
+    assert sol.info["segments"] == 4 and len(levels) >= 2
+    assert sol.info["pi_tol"]["met"] and sol.minimality == "local-minimum"
+    for level in levels[1:]:
+        assert level["status"] == "converged" and "continuation" not in level, level
+        assert level["iterations"] <= 5
+    # the detached start of the lazy finer solve keeps the segments too
+    from ocp_toolbox.backends.accuracy import detached
+    assert detached(sol).info == {"segments": 4}
+
+
+def test_auto_from_a_solution_on_more_segments_starts_on_them(ur5_arm3_pi_tol):
+    """An auto solve from a 4-segment solution of a neighbouring horizon (a continuation in
+    T) tries Newton on those 4 segments first; it converges, and nothing on K = 1 is tried."""
+    p, sol = ur5_arm3_pi_tol
+    nxt = ot.solve(p.with_horizon(3.1), backend=BACKEND, steps=180, start=sol)
+    steps = nxt.info["globalization"]["steps"]
+    assert nxt.converged and nxt.info["segments"] == 4 and nxt.minimality == "local-minimum"
+    assert steps[0].startswith("Newton (none damping) from the given start (indirect-shooting) "
+                               "on its 4 segments: converged")
+    assert len(steps) == 2 and steps[1] == "  Jacobi test: positive definite"
+
+
 def test_the_armijo_attempt_is_probed_with_fewer_steps(two_link, monkeypatch):
     """two_link, T = 10 s, 1000 RK4 steps: the Armijo attempt from the cubic start runs first
     with the 200 steps of a pi_tol solve's first level, fails there, and is skipped with 1000;

@@ -234,7 +234,7 @@ def solve_following(cls, problem: Problem, nodes: int, opts: Mapping, resolution
     """:func:`solve_at` from a converged ``start``, on its extremal: a single Newton iteration
     where the backend globalizes (:func:`_continuation_options`), the full chain of ``opts``
     only if that fails."""
-    continued = _continuation_options(opts)
+    continued = _continuation_options(cls, opts, start)
     sol = solve_at(cls, problem, nodes, continued, resolution, start, callback)
     if continued is not opts and not sol.converged:
         failed = sol
@@ -253,9 +253,11 @@ def detached(sol: Solution) -> Solution:
     """A copy of a solution without its lazy annotations (a start that holds no workspace and
     does not refer back to ``sol``)."""
     metrics = dict(sol.metrics) if sol.metrics.computed else None
+    # of the info, only what a continuation from it reads (indirect shooting's segments)
+    info = {k: sol.info[k] for k in ("segments",) if k in sol.info}
     return dataclasses.replace(sol, metrics=metrics, certificate=None, estimate=None,
                                nodal={k: np.array(v) for k, v in sol.nodal.items()},
-                               history=[], info={})
+                               history=[], info=info)
 
 
 # -- estimates ----------------------------------------------------------------------------------
@@ -458,7 +460,7 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     return _finish(levels, good, p, pi_tol, limit, key, None, stop)
 
 
-def _continuation_options(opts: Mapping) -> Mapping:
+def _continuation_options(cls, opts: Mapping, start: Solution) -> Mapping:
     """The options of a level that starts from the previous level's converged solution: a
     single Newton iteration (``globalization = "none"``) where the backend globalizes. That start
     lies in the basin of the extremal the first level found (certified there, or reported as no
@@ -466,9 +468,10 @@ def _continuation_options(opts: Mapping) -> Mapping:
     step anyway, after a Jacobi test that only the returned level needs; the returned level's
     ``minimality`` is the full test, computed on first access (and checked against the
     previous level's, :func:`ocp_toolbox.solution.resolution_check`). A level that fails this
-    way is solved again with ``opts``."""
+    way is solved again with ``opts``. The backend keeps what the start's formulation needs
+    (:meth:`~ocp_toolbox.backends.base.Backend.continuation_options`)."""
     if opts.get("globalization") == "auto":
-        return {**opts, "globalization": "none"}
+        return cls.continuation_options({**opts, "globalization": "none"}, start)
     return opts
 
 

@@ -270,6 +270,14 @@ class Backend(ABC):
         return "its PI error has no known order in a resolution"
 
     @classmethod
+    def continuation_options(cls, options: Mapping[str, Any], start) -> Mapping[str, Any]:
+        """The (full) options of a single Newton iteration that continues from ``start``, a
+        converged solution of a neighbouring problem or resolution, on its extremal (a pi_tol
+        level from the previous one): ``options`` themselves unless the backend's formulation
+        of the start must be kept (indirect shooting's segments)."""
+        return options
+
+    @classmethod
     def check_problem(cls, problem: Problem) -> None:
         """Refuse problems this backend cannot treat, with a clear error."""
         if problem.torque_max is not None and not cls.supports_bounds:

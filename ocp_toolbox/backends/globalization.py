@@ -34,7 +34,10 @@ certified local minimum:
    grows like exp(λT): on ur5 and ur5_arm3 its integration blows up at T = 2 s from every start
    of the chain, and multiple shooting from the same path converges. The solution's
    ``info["segments"]`` says which K it came from; the build of the new transcription is part of
-   the solve time.
+   the solve time. A given solution of the backend's own with more segments than the backend (a
+   continuation in T from such a solution) is first continued on its segments, with full steps
+   (:func:`_on_the_start_segments`), before anything on K; a pi_tol level keeps the previous
+   level's segments the same way (``IndirectShooting.continuation_options``).
 4. Otherwise the run fails (status of the last attempt) and the message lists every attempt; a
    converged extremal that is not certified is returned as such (its ``minimality`` says so) when
    nothing better was found.
@@ -187,6 +190,12 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     # the backend's own start is the same on every mesh; a given solution, projected on a
     # coarser mesh, is a worse start there than on the finer one
     own_start = not isinstance(start, Solution)
+    found = _on_the_start_segments(backend, problem, opts, start, record, max_it)
+    if found is not None:
+        variant, last = found
+        done = record.check(variant, last, candidates)
+        if done is not None:
+            return record.finish(done, t0)
     for damping in ("none", "armijo"):
         label = f"Newton ({damping} damping) from {_start_label(start, opts)}"
         earlier = _earlier_failure(problem, damping, label) if own_start else None
@@ -261,6 +270,29 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                     f"({backend.nodes / problem.T:.3g} per second) may be too coarse for "
                     f"T = {problem.T:g} s; give more nodes, or pi_tol")
     return record.finish((last, None), t0, failed=True)
+
+
+def _on_the_start_segments(backend, problem: Problem, opts, start, record, max_it):
+    """Indirect shooting from a given solution of its own that has more segments than the
+    backend (an earlier pi_tol level, or the previous horizon of a continuation, after step 3
+    added them): one Newton attempt with full steps on that many segments, before anything on
+    the backend's own K; (the transcription, the attempt's Solution), or None where it does
+    not apply. Single
+    shooting's integration from such a start blows up as it did where the segments were added
+    (ur5 and ur5_arm3 at T = 2-6 s: every attempt of the chain on K = 1 fails again), and the
+    K-segment system has the same solution, the same RK4 steps only cut at the segment ends."""
+    escalations = getattr(backend, "escalations", None)
+    if escalations is None or not isinstance(start, Solution) or start.backend != backend.name:
+        return None
+    K = start.info.get("segments", 1)
+    if not isinstance(K, int) or K <= backend.K:
+        return None
+    for variant, vopts, added in escalations(problem, opts):
+        if added == K:
+            return variant, record.attempt(
+                variant, problem, vopts, start, "none", min(FIRST_STEPS, max_it),
+                f"Newton (none damping) from {_start_label(start, opts)} on its {K} segments")
+    return None
 
 
 def _start_label(start, opts) -> str:

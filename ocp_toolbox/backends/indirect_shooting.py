@@ -219,6 +219,21 @@ class IndirectShooting(Backend):
         return "with integrator = 'cvodes' the error is set by abstol and reltol, not by steps"
 
     @classmethod
+    def continuation_options(cls, options, start):
+        """On the segments of ``start`` where it has more than ``options`` (the auto chain
+        added them): single shooting from a start on which its integration blew up blows up
+        again (ur5_arm3 at T = 3 s: 50 iterations without converging, 0.67 s, where the 4
+        segments of the start take 2), and the K-segment system has the same solution, its
+        RK4 steps only cut at the segment ends. Kept only while every segment has
+        :data:`MIN_SEGMENT_STEPS` steps."""
+        K = start.info.get("segments", 1) if isinstance(start, Solution) and \
+            start.backend == cls.name else 1
+        if isinstance(K, int) and K > options["segments"] and \
+                K * MIN_SEGMENT_STEPS <= options["steps"]:
+            return {**options, "segments": K}
+        return options
+
+    @classmethod
     def estimate(cls, problem, nodes, options):
         """Memory and time: 4n states and their (4n)² sensitivities at every RK4 step of the
         output, K segments of unknowns (a dense LU of 4nK), and some 30 Newton iterations."""
