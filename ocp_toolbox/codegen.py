@@ -63,7 +63,8 @@ from .errors import ConfigError
 from .validate import env_number
 
 __all__ = ["Bundle", "block_function", "block_name", "blocked_map", "compiled", "compiled_bundle",
-           "status", "last_status", "cache_dir", "compiler", "jit_enabled", "settings", "FLAGS"]
+           "instructions", "status", "last_status", "cache_dir", "compiler", "jit_enabled",
+           "settings", "FLAGS"]
 
 #: no fused multiply-add contraction (gcc's default where the target has FMA, e.g. aarch64):
 #: the compiled code rounds operation by operation, as the interpreter's instructions do
@@ -145,7 +146,7 @@ class Bundle:
         self.funs = self.points + self.blocks
         self.names = [f.name() for f in self.funs]
         self.settings = settings()
-        self.size = sum(f.n_instructions() for f in self.funs)
+        self.size = instructions(self.funs)
         self.key = key or digest("source", _sources(self.funs))
         self.interpreted = {f.name(): f for f in self.funs}
 
@@ -229,6 +230,26 @@ class Bundle:
             _check(fun, result[fun.name()])
         _LOADED.put(self.lib_key, result)
         return result
+
+
+def instructions(funs) -> int:
+    """The CasADi instructions that compiling ``funs`` generates: each function's own and, once
+    each, those of the SX and MX functions that an MX function calls (its own count leaves its
+    callees out: direct shooting's composed stage functions, which call the right side's
+    derivatives)."""
+    seen: dict[str, int] = {}
+
+    def visit(f: ca.Function, top: bool = False) -> None:
+        if f.name() in seen or not (top or f.is_a("SXFunction") or f.is_a("MXFunction")):
+            return
+        seen[f.name()] = f.n_instructions()
+        if f.is_a("MXFunction"):
+            for k in range(f.n_instructions()):
+                if f.instruction_id(k) == ca.OP_CALL:
+                    visit(f.instruction_MX(k).which_function())
+    for fun in funs:
+        visit(fun, top=True)
+    return sum(seen.values())
 
 
 def block_name(name: str, block: int) -> str:

@@ -14,6 +14,8 @@ import ocp_toolbox as ot
 from ocp_toolbox.api import transcribe
 from ocp_toolbox.backends.nlp_structure import StagedNLP
 
+from conftest import PROBLEMS
+
 DIRECT = ("collocation", "direct-shooting")
 
 
@@ -25,7 +27,48 @@ def _dense(m):
 @pytest.mark.parametrize("bounded", [False, True])
 def test_stage_derivatives_are_casadis(two_link, backend, nodes, bounded):
     p = dataclasses.replace(two_link, torque_max=np.array([10.0, 10.0])) if bounded else two_link
-    tr = transcribe(p, backend=backend, nodes=nodes)
+    H1, H0 = _against_casadi(transcribe(p, backend=backend, nodes=nodes), p)
+    assert H1.nnz() == ca.triu(H0).nnz()          # no structural entry more than CasADi's
+
+
+@pytest.mark.parametrize("bounded", [False, True])
+def test_composed_shooting_stage_derivatives_are_casadis(two_link, bounded, monkeypatch):
+    """The composed stage functions of direct shooting (those of ur5_arm3 and ur5, whose stage
+    expanded as one SX expression is too large to compile) forced on two_link: the NLP's
+    derivatives are CasADi's own to rounding (measured 3e-16 relative on the stage Hessian).
+    The composed Hessian block of (x_k, u_k, u'_k, u_k+1, u'_k+1) is dense, so its pattern holds
+    CasADi's and may be larger."""
+    from ocp_toolbox.backends import clear_cache, direct_shooting
+    monkeypatch.setattr(direct_shooting, "COMPOSED_ABOVE", 0)
+    clear_cache()                                 # the transcriptions built with the SX stage
+    try:
+        p = dataclasses.replace(two_link, torque_max=np.array([10.0, 10.0])) if bounded \
+            else two_link
+        tr = transcribe(p, backend="direct-shooting", nodes=6)
+        assert tr.composed and tr.staged.stage.hess.is_a("MXFunction")
+        H1, H0 = _against_casadi(tr, p)
+        assert set(zip(*ca.triu(H0).sparsity().get_triplet())) <= \
+            set(zip(*H1.sparsity().get_triplet()))
+    finally:
+        clear_cache()
+
+
+def test_large_models_compose_the_shooting_stage():
+    """ur5_arm3's stage: composed, and the size its library is judged by counts the right
+    side's derivatives that it calls (the composed functions' own MX instructions do not)."""
+    from ocp_toolbox import codegen
+    p = ot.load_problem(PROBLEMS / "ur5_arm3.toml")
+    tr = transcribe(p, backend="direct-shooting", nodes=4)
+    two = transcribe(ot.load_problem(PROBLEMS / "two_link.toml"), backend="direct-shooting",
+                     nodes=4)
+    assert tr.composed and not two.composed
+    hess = tr.staged.stage.hess
+    assert codegen.instructions([hess]) > hess.n_instructions() + 5000    # f's Hessian: 5 062
+
+
+def _against_casadi(tr, p):
+    """Compare the staged NLP's functions with CasADi's own derivatives of the same NLP at a
+    random point; (the staged Hessian, CasADi's)."""
     reference = ca.nlpsol("reference", "ipopt", tr.nlp, {"ipopt.print_level": 0,
                                                         "print_time": False})
     mine = tr.staged.functions
@@ -42,7 +85,7 @@ def test_stage_derivatives_are_casadis(two_link, backend, nodes, bounded):
     np.testing.assert_allclose(_dense(mine["grad_f"](x, pv)[1]),
                                _dense(reference.get_function("nlp_grad_f")(x, pv)[1]),
                                atol=1e-14, rtol=0)
-    assert H1.nnz() == ca.triu(H0).nnz()          # no structural entry more than CasADi's
+    return H1, H0
 
 
 @pytest.mark.parametrize("backend", DIRECT)

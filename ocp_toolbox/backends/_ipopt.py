@@ -37,10 +37,11 @@ the 2-core machine shared with other jobs, load average 2.8-2.9, process time, t
       once, in a background thread (:mod:`ocp_toolbox.codegen`, cached on disk; interpreted
       until then, identical results): collocation N = 10 3.0 against 3.4 ms interpreted, N = 40
       7.0 against 8.5 ms, N = 1000 168 against 207 ms; 0.36 s of compilation for two_link. The
-      direct-shooting stage Hessian (RK4, 68 000 instructions for two_link, 860 000 for
-      ur5_arm3) is above the JIT limit and stays interpreted (with
-      ``OCP_TOOLBOX_JIT_MAX_INSTRUCTIONS`` raised it compiles in 23-48 s and evaluates 4.6x
-      faster); its value, gradient and Jacobian are compiled apart.
+      direct-shooting stage Hessian (RK4) of two_link, 68 281 instructions, compiles in about
+      30 s, apart from its value, gradient and Jacobian; for larger arms (ur5_arm3, ur5) the
+      expanded Hessian is beyond the JIT limit, and direct shooting composes its stage
+      functions of the right side's derivatives instead, which compile in seconds
+      (:mod:`ocp_toolbox.backends.direct_shooting`, "Integration").
     * ``no_nlp_grad`` and ``calc_lam_p = False``: the base class's multiplier recomputation,
       never used, is not built (it would need AD of the whole graph).
     * IPOPT options, each on top of the shipped setting: ``mu_strategy adaptive``,

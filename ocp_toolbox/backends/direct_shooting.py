@@ -28,6 +28,15 @@ Integration
     IPOPT gets the NLP as stages (:mod:`ocp_toolbox.backends.nlp_structure`): stage k is the
     interval of z_k = [x_k; u_k; u'_k; u_{k+1}; u'_{k+1}; x_{k+1}] with the constants (h, 1/N),
     so that one compiled library serves every N (tuning: :mod:`ocp_toolbox.backends._ipopt`).
+    For small arms the stage is one SX expression and its derivatives CasADi's AD of it. For
+    larger ones (:data:`COMPOSED_ABOVE`) that expression's Hessian is too large to compile
+    (608 824 instructions for ur5_arm3, 4.3 million for the 6-joint ur5): the stage functions
+    are then MX compositions of the right side f of one RK4 evaluation and of its AD
+    derivatives ∂f/∂y and ∇²(νᵀf), with the exact Hessian by a second-order adjoint
+    (:meth:`DirectShooting._composed_stage`). Their libraries compile in seconds (ur5: 1.2 MB of
+    C for the Hessian, about 12 s; the others about 3 s) and evaluate the stage Hessian in
+    0.2 ms (ur5_arm3) and 0.9 ms (ur5), against 4.5 ms and about 20 ms interpreted; the stage
+    values and derivatives agree with the expanded ones to 3e-16 relative.
 
     The nodal states x_1 … x_{N−1} are unknowns; x_0 = (q0, v0) is substituted and the last
     continuity condition reads x̃_N(h) = (qT, vT). T and the boundary values are NLP parameters,
@@ -82,6 +91,17 @@ from .integrators import rk4_steps
 from .nlp_structure import StageFunctions, StagedNLP
 
 
+#: above this many instructions of the right side f = h (q̇, q̈, γ) of one RK4 evaluation
+#: (two_link 99, ur5_arm3 639, ur5 1 632), the stage functions are composed of f's derivatives
+#: (:meth:`DirectShooting._composed_stage`). The stage expanded as one SX expression (4M
+#: evaluations: two_link 1 795 instructions, ur5_arm3 10 156) has a Hessian 34-60 times larger
+#: (68 281, 608 824; 4.3 million for ur5): beyond the JIT limit of 100 000 it is interpreted,
+#: and building it takes seconds
+COMPOSED_ABOVE = 300
+#: the stage times of one RK4 step, as fractions of the step
+RK4_NODES = (0.0, 0.5, 0.5, 1.0)
+
+
 def _cubic_weights(s: np.ndarray, r=None):
     """Weights of (u_k, u'_k, u_{k+1}, u'_{k+1}) in u(t_k + s h), u' = du/d(t/T), h = T/N:
     (len s, 4), the derivative columns times r = 1/N (a number, or a CasADi symbol so that the
@@ -123,6 +143,7 @@ class DirectShooting(IpoptBackend):
         self.nc = nc = 2 * n * (N + 1)            # controls (u_k, u'_k) per node, then states
         # interior RK4 stage times, where the torque bounds are imposed (see the docstring)
         self.s_bound = np.arange(1, 2 * M) / (2 * M)
+        self.composed = self._rhs_function().n_instructions() > COMPOSED_ABOVE
         self.interval, self.interval_states, stage = self.cached_stages(self._stage_functions)
         self.set_nlp(self._staged(stage, nc + 2 * n * (N - 1)))
         self.finish_build()
@@ -140,8 +161,118 @@ class DirectShooting(IpoptBackend):
         if self.has_bounds:
             Wb = _cubic_weights(self.s_bound, r)             # (S, 4)
             g.append(ca.vec(ca.reshape(c, n, 4) @ Wb.T))
+        if self.composed:
+            return interval, states, self._composed_stage()
         stage = StageFunctions.of("shooting_stage", z, ca.vertcat(h, r), ca.vertcat(*g), cost)
         return interval, states, stage
+
+    def _stage_key(self) -> tuple:
+        return super()._stage_key() + (("composed", self.composed),)
+
+    def _rhs_function(self) -> ca.Function:
+        """f(y, h) = h (q̇, q̈, γ) of one RK4 evaluation, y = (q, q̇, u)."""
+        n, oc = self.model.dof, self.oc
+        q, v, u, h = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("u", n), ca.SX.sym("h")
+        return ca.Function("shooting_rhs", [ca.vertcat(q, v, u), h],
+                           [h * ca.vertcat(v, oc.forward_dynamics(q, v, u),
+                                           oc.cost_integrand(q, u))])
+
+    def _composed_stage(self) -> StageFunctions:
+        """The stage functions as MX compositions of three small SX functions of the right
+        side f(y) = h (q̇, q̈, γ) of one RK4 evaluation, y = (q, q̇, u): f, (f, ∂f/∂y) and
+        ∇²_yy(νᵀf). Every other operation of an interval (the RK4 combinations, u = C w(s) of the
+        spline coefficients) is linear in z, so with D_e = dy_e/dz the total derivative of
+        evaluation e's input (forward through the steps) and ν_e the adjoint of its output
+        (backward from the Lagrangian μᵀx̃_end, μ = (λ, σ)), the exact stage Hessian is
+
+            ∇²_zz (σ c + λᵀ g) = Σ_e D_eᵀ ∇²_yy(ν_eᵀ f)(y_e) D_e
+
+        (A. Griewank, A. Walther, *Evaluating Derivatives*, 2nd ed., SIAM 2008, ch. 4 and 5:
+        second-order adjoints; the forward D and the adjoints ν are the first-order sweeps).
+        The derivatives of f come from CasADi's AD. Used where the stage expanded as one SX
+        expression is large (:data:`COMPOSED_ABOVE`): its Hessian is then over the JIT limit and
+        interpreted, while the three functions of f compile in seconds (module docstring)."""
+        n, M = self.model.dof, self.structure["substeps"]
+        rhs = self._rhs_function()
+        y, hs = rhs.sx_in()
+        f = rhs(y, hs)
+        nu = ca.SX.sym("nu", 2 * n + 1)
+        rhs_jac = ca.Function("shooting_rhs_jac", [y, hs], [f, ca.jacobian(f, y)])
+        rhs_hess = ca.Function("shooting_rhs_hess", [y, hs, nu],
+                               [ca.hessian(ca.dot(nu, f), y)[0]])
+        z, s = ca.MX.sym("z", 8 * n), ca.MX.sym("s", 2)
+        h, r = s[0], s[1]
+        C, xn = ca.reshape(z[2 * n:6 * n], n, 4), z[6 * n:]
+        lam, sigma = ca.MX.sym("lam", 2 * n + self._bound_rows()), ca.MX.sym("sigma")
+
+        def sweep(derivatives: bool):
+            """x̃_end, and with ``derivatives`` D_end = dx̃_end/d(x_k, c) and per evaluation
+            (y_e, D_e, ∂f/∂y at y_e)."""
+            X = ca.vertcat(z[:2 * n], 0)
+            start = np.zeros((2 * n + 1, 6 * n))
+            start[:2 * n, :2 * n] = np.eye(2 * n)             # x_k; the cost J starts at 0
+            D, evals, ds = ca.MX(ca.DM(start)), [], 1.0 / M
+            for i in range(M):
+                ks, dks = [], []
+                for j, a in enumerate(RK4_NODES):
+                    w = _cubic_weights(np.array([(i + a) * ds]), r)        # (1, 4)
+                    Xe = X if j == 0 else X + a * ds * ks[-1]
+                    ye = ca.vertcat(Xe[:2 * n], ca.mtimes(C, w.T))
+                    if not derivatives:
+                        ks.append(rhs(ye, h))
+                        continue
+                    k, A = rhs_jac(ye, h)
+                    DXe = D if j == 0 else D + a * ds * dks[-1]
+                    De = ca.vertcat(DXe[:2 * n, :],
+                                    ca.horzcat(ca.MX(n, 2 * n), ca.kron(w, ca.MX.eye(n))))
+                    ks.append(k)
+                    dks.append(ca.mtimes(A, De))
+                    evals.append((ye, De, A))
+                X = X + ds / 6 * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
+                if derivatives:
+                    D = D + ds / 6 * (dks[0] + 2 * dks[1] + 2 * dks[2] + dks[3])
+            return X, D, evals
+
+        X, _, _ = sweep(False)
+        bounds = self._bounds_of(C, r)
+        value = ca.Function("shooting_stage_value", [z, s],
+                            [ca.vertcat(X[:2 * n] - xn, bounds), X[2 * n]])
+        X, D, evals = sweep(True)
+        jac = ca.vertcat(ca.horzcat(D[:2 * n, :], -ca.MX.eye(2 * n)),
+                         ca.jacobian(bounds, z))
+        grad = ca.densify(ca.vertcat(D[2 * n, :].T, ca.MX(2 * n, 1)))
+        # adjoints of the evaluations' outputs, backward through the steps; the bound rows are
+        # linear in z and add nothing to the Hessian
+        mu = ca.vertcat(lam[:2 * n], sigma)
+        nus, ds = [None] * len(evals), 1.0 / M
+
+        def rho(A, nu_e):                    # the adjoint x̃ receives from an evaluation's input
+            return ca.vertcat(ca.mtimes(A[:, :2 * n].T, nu_e), 0)
+        for i in reversed(range(M)):
+            A = [evals[4 * i + j][2] for j in range(4)]
+            n4 = ds / 6 * mu
+            n3 = ds / 3 * mu + ds * rho(A[3], n4)
+            n2 = ds / 3 * mu + ds / 2 * rho(A[2], n3)
+            n1 = ds / 6 * mu + ds / 2 * rho(A[1], n2)
+            nus[4 * i:4 * i + 4] = [n1, n2, n3, n4]
+            mu = mu + rho(A[0], n1) + rho(A[1], n2) + rho(A[2], n3) + rho(A[3], n4)
+        H = 0
+        for (ye, De, _), nu_e in zip(evals, nus):
+            H = H + ca.mtimes([De.T, rhs_hess(ye, h, nu_e), De])
+        return StageFunctions(
+            value, ca.Function("shooting_stage_grad", [z, s], [grad]),
+            ca.Function("shooting_stage_jac", [z, s], [jac]),
+            ca.Function("shooting_stage_hess", [z, s, lam, sigma],
+                        [ca.diagcat(H, ca.MX(2 * n, 2 * n))]))
+
+    def _bound_rows(self) -> int:
+        return self.model.dof * self.s_bound.size if self.has_bounds else 0
+
+    def _bounds_of(self, C, r):
+        """The torque samples of the bound rows (none without bounds)."""
+        if not self.has_bounds:
+            return ca.MX(0, 1)
+        return ca.vec(ca.mtimes(C, _cubic_weights(self.s_bound, r).T))
 
     def _staged(self, stage: StageFunctions, nw: int) -> StagedNLP:
         """The NLP as N stages (x_0, x_N from p; see
