@@ -106,6 +106,20 @@ def test_compiled_stage_functions_change_nothing(two_link, backend):
     assert float(res["f"]) == pytest.approx(sol.info["nlp_cost"], rel=1e-13)
 
 
+@pytest.mark.parametrize("backend", DIRECT)
+def test_a_new_N_solves_compiled_from_its_first_solve(two_link, backend):
+    """Once the stage functions of a structure are compiled, a transcription at another N (a
+    pi_tol level, a sweep in N) is built with them: its first solve is compiled too. (It ran
+    interpreted while its own background thread fetched the same library.)"""
+    status = transcribe(two_link, backend=backend, nodes=10).wait_compiled()
+    if not status.startswith("compiled"):
+        pytest.skip(f"no compiled stage functions here: {status}")
+    tr = transcribe(two_link, backend=backend, nodes=13)
+    assert tr.current_nlp().compiled
+    sol = ot.solve(two_link, backend=backend, nodes=13)
+    assert sol.converged and sol.info["jit"].startswith("compiled")
+
+
 def test_shooting_stage_does_not_depend_on_N(two_link):
     # one compiled library serves every N: the stage functions are the same functions
     a = transcribe(two_link, backend="direct-shooting", nodes=10).staged.stage

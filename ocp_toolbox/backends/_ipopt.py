@@ -241,11 +241,22 @@ class IpoptBackend(Backend):
         self.ubg0 = zeros if ubg is None else np.asarray(ubg, float)
         self._solvers = Cache(f"{self.name} nlpsol", maxsize=8)
         self._jit = {"staged": None, "status": "interpreted (compilation pending)"}
+        self._jit_thread = None
+        ready = COMPILED_STAGES.peek(self._stage_key())
+        if ready is not None:
+            # compiled for another N of this structure (a pi_tol level, a sweep in N): used
+            # from the first solve on (it ran interpreted while a thread fetched the same
+            # library: two_link collocation N = 17 38 against 24 ms, ur5 direct shooting 1.8
+            # against 0.30 s); ``staged`` stays the interpreted NLP (the one with derivatives)
+            self._use_compiled(*ready)
+            return
         self._jit_thread = threading.Thread(target=self._compile, name="ocp-jit-nlp", daemon=True)
         self._jit_thread.start()
 
     def _compile(self) -> None:
-        compiled, status = COMPILED_STAGES.get(self._stage_key(), self._compile_stages)
+        self._use_compiled(*COMPILED_STAGES.get(self._stage_key(), self._compile_stages))
+
+    def _use_compiled(self, compiled: dict, status: str) -> None:
         if compiled:
             self._jit["staged"] = self.staged.with_functions(compiled)
         self._jit["status"] = status
@@ -263,7 +274,8 @@ class IpoptBackend(Backend):
     def wait_compiled(self) -> str:
         """Wait for the background compilation of the stage functions; how they are provided
         (compiled, cached or interpreted, with the reason: :func:`codegen.last_status`)."""
-        self._jit_thread.join()
+        if self._jit_thread is not None:
+            self._jit_thread.join()
         return self._jit["status"]
 
     def current_nlp(self) -> StagedNLP:
