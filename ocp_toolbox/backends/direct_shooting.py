@@ -98,8 +98,6 @@ from .nlp_structure import StageFunctions, StagedNLP
 #: (68 281, 608 824; 4.3 million for ur5): beyond the JIT limit of 100 000 it is interpreted,
 #: and building it takes seconds
 COMPOSED_ABOVE = 300
-#: the stage times of one RK4 step, as fractions of the step
-RK4_NODES = (0.0, 0.5, 0.5, 1.0)
 
 
 def _cubic_weights(s: np.ndarray, r=None):
@@ -154,6 +152,8 @@ class DirectShooting(IpoptBackend):
         samples if bounded, the cost; none depends on N (r = 1/N is an input)."""
         n = self.model.dof
         interval, states = self._rk4_interval()
+        if self.composed:
+            return interval, states, self._composed_stage()
         z, h, r = ca.SX.sym("z", 8 * n), ca.SX.sym("h"), ca.SX.sym("r")
         xk, c, xn = z[:2 * n], z[2 * n:6 * n], z[6 * n:]
         xend, cost = interval(xk, c, h, r)
@@ -161,8 +161,6 @@ class DirectShooting(IpoptBackend):
         if self.has_bounds:
             Wb = _cubic_weights(self.s_bound, r)             # (S, 4)
             g.append(ca.vec(ca.reshape(c, n, 4) @ Wb.T))
-        if self.composed:
-            return interval, states, self._composed_stage()
         stage = StageFunctions.of("shooting_stage", z, ca.vertcat(h, r), ca.vertcat(*g), cost)
         return interval, states, stage
 
@@ -205,44 +203,36 @@ class DirectShooting(IpoptBackend):
         C, xn = ca.reshape(z[2 * n:6 * n], n, 4), z[6 * n:]
         lam, sigma = ca.MX.sym("lam", 2 * n + self._bound_rows()), ca.MX.sym("sigma")
 
-        def sweep(derivatives: bool):
-            """x̃_end, and with ``derivatives`` D_end = dx̃_end/d(x_k, c) and per evaluation
-            (y_e, D_e, ∂f/∂y at y_e)."""
-            X = ca.vertcat(z[:2 * n], 0)
-            start = np.zeros((2 * n + 1, 6 * n))
-            start[:2 * n, :2 * n] = np.eye(2 * n)             # x_k; the cost J starts at 0
-            D, evals, ds = ca.MX(ca.DM(start)), [], 1.0 / M
-            for i in range(M):
-                ks, dks = [], []
-                for j, a in enumerate(RK4_NODES):
-                    w = _cubic_weights(np.array([(i + a) * ds]), r)        # (1, 4)
-                    Xe = X if j == 0 else X + a * ds * ks[-1]
-                    ye = ca.vertcat(Xe[:2 * n], ca.mtimes(C, w.T))
-                    if not derivatives:
-                        ks.append(rhs(ye, h))
-                        continue
-                    k, A = rhs_jac(ye, h)
-                    DXe = D if j == 0 else D + a * ds * dks[-1]
-                    De = ca.vertcat(DXe[:2 * n, :],
-                                    ca.horzcat(ca.MX(n, 2 * n), ca.kron(w, ca.MX.eye(n))))
-                    ks.append(k)
-                    dks.append(ca.mtimes(A, De))
-                    evals.append((ye, De, A))
-                X = X + ds / 6 * (ks[0] + 2 * ks[1] + 2 * ks[2] + ks[3])
-                if derivatives:
-                    D = D + ds / 6 * (dks[0] + 2 * dks[1] + 2 * dks[2] + dks[3])
-            return X, D, evals
+        def u_at(sv):
+            w = _cubic_weights(np.array([sv]), r)                         # (1, 4)
+            return ca.mtimes(C, w.T), ca.horzcat(ca.MX(n, 2 * n), ca.kron(w, ca.MX.eye(n)))
 
-        X, _, _ = sweep(False)
+        x0 = ca.vertcat(z[:2 * n], 0)
+        X = rk4_steps(lambda x, sv: rhs(ca.vertcat(x[:2 * n], u_at(sv)[0]), h), x0, M)[-1]
         bounds = self._bounds_of(C, r)
         value = ca.Function("shooting_stage_value", [z, s],
                             [ca.vertcat(X[:2 * n] - xn, bounds), X[2 * n]])
-        X, D, evals = sweep(True)
+        # the same steps on [x̃ | D], D = dx̃/d(x_k, c): each evaluation gives (f, ∂f/∂y D_e),
+        # and is recorded, in the order of the steps, for the backward sweep
+        evals = []
+
+        def rhs_and_derivative(Y, sv):
+            u, du = u_at(sv)
+            ye, De = ca.vertcat(Y[:2 * n, 0], u), ca.vertcat(Y[:2 * n, 1:], du)
+            k, A = rhs_jac(ye, h)
+            evals.append((ye, De, A))
+            return ca.horzcat(k, ca.mtimes(A, De))
+        D0 = np.zeros((2 * n + 1, 6 * n))
+        D0[:2 * n, :2 * n] = np.eye(2 * n)                 # x_k; the cost J starts at 0
+        Y = rk4_steps(rhs_and_derivative, ca.horzcat(x0, ca.DM(D0)), M)[-1]
+        D = Y[:, 1:]
         jac = ca.vertcat(ca.horzcat(D[:2 * n, :], -ca.MX.eye(2 * n)),
                          ca.jacobian(bounds, z))
         grad = ca.densify(ca.vertcat(D[2 * n, :].T, ca.MX(2 * n, 1)))
-        # adjoints of the evaluations' outputs, backward through the steps; the bound rows are
-        # linear in z and add nothing to the Hessian
+        # adjoints of the evaluations' outputs, backward through the steps of
+        # :func:`~ocp_toolbox.backends.integrators.rk4_step` (k_j's input is x̃ + a_j ds k_j-1,
+        # x̃' = x̃ + ds/6 (k_1 + 2 k_2 + 2 k_3 + k_4)); the bound rows are linear in z and add
+        # nothing to the Hessian
         mu = ca.vertcat(lam[:2 * n], sigma)
         nus, ds = [None] * len(evals), 1.0 / M
 
