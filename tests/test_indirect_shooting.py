@@ -258,7 +258,7 @@ def test_auto_from_a_solution_on_more_segments_starts_on_them(ur5_arm3_pi_tol):
     steps = nxt.info["globalization"]["steps"]
     assert nxt.converged and nxt.info["segments"] == 4 and nxt.minimality == "local-minimum"
     assert steps[0].startswith("Newton (none damping) from the given start (indirect-shooting) "
-                               "on its 4 segments: converged")
+                               "with its segments = 4: converged")
     assert len(steps) == 2 and steps[1] == "  Jacobi test: positive definite"
 
 

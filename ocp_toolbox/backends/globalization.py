@@ -82,7 +82,7 @@ from typing import Any, Callable, Iterator
 from ..errors import InputError
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
-from .base import Option
+from .base import Option, transcription
 from .descent import initial_path, mesh_sizes, refine
 from .starts import path_start
 
@@ -273,26 +273,28 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
 
 
 def _on_the_start_segments(backend, problem: Problem, opts, start, record, max_it):
-    """Indirect shooting from a given solution of its own that has more segments than the
-    backend (an earlier pi_tol level, or the previous horizon of a continuation, after step 3
-    added them): one Newton attempt with full steps on that many segments, before anything on
-    the backend's own K; (the transcription, the attempt's Solution), or None where it does
-    not apply. Single
-    shooting's integration from such a start blows up as it did where the segments were added
-    (ur5 and ur5_arm3 at T = 2-6 s: every attempt of the chain on K = 1 fails again), and the
-    K-segment system has the same solution, the same RK4 steps only cut at the segment ends."""
-    escalations = getattr(backend, "escalations", None)
-    if escalations is None or not isinstance(start, Solution) or start.backend != backend.name:
+    """From a given solution whose formulation the backend must keep
+    (:meth:`~ocp_toolbox.backends.base.Backend.continuation_options`: indirect shooting's
+    segments, where step 3 added them to an earlier pi_tol level or to the previous horizon of
+    a continuation), one Newton attempt with full steps in that formulation, before anything
+    in the backend's own; (the transcription, the attempt's Solution), or None where it does
+    not apply. Single shooting's integration from such a start blows up as it did where the
+    segments were added (ur5 and ur5_arm3 at T = 2-6 s: every attempt of the chain on K = 1
+    fails again), and the K-segment system has the same solution, the same RK4 steps only cut
+    at the segment ends."""
+    if not isinstance(start, Solution):
         return None
-    K = start.info.get("segments", 1)
-    if not isinstance(K, int) or K <= backend.K:
+    kept = type(backend).continuation_options(opts, start)
+    if kept is opts:
         return None
-    for variant, vopts, added in escalations(problem, opts):
-        if added == K:
-            return variant, record.attempt(
-                variant, problem, vopts, start, "none", min(FIRST_STEPS, max_it),
-                f"Newton (none damping) from {_start_label(start, opts)} on its {K} segments")
-    return None
+    try:
+        variant = transcription(type(backend), problem, backend.nodes, kept)
+    except InputError:                     # the size guards
+        return None
+    changed = ", ".join(f"{k} = {v}" for k, v in kept.items() if opts.get(k) != v)
+    return variant, record.attempt(
+        variant, problem, kept, start, "none", min(FIRST_STEPS, max_it),
+        f"Newton (none damping) from {_start_label(start, opts)} with its {changed}")
 
 
 def _start_label(start, opts) -> str:
