@@ -37,11 +37,11 @@ the 2-core machine shared with other jobs, load average 2.8-2.9, process time, t
       once, in a background thread (:mod:`ocp_toolbox.codegen`, cached on disk; interpreted
       until then, identical results): collocation N = 10 3.0 against 3.4 ms interpreted, N = 40
       7.0 against 8.5 ms, N = 1000 168 against 207 ms; 0.36 s of compilation for two_link. The
-      direct-shooting stage Hessian (RK4) of two_link, 68 281 instructions, compiles in about
-      30 s, apart from its value, gradient and Jacobian; for larger arms (ur5_arm3, ur5) the
-      expanded Hessian is beyond the JIT limit, and direct shooting composes its stage
-      functions of the right side's derivatives instead, which compile in seconds
-      (:mod:`ocp_toolbox.backends.direct_shooting`, "Integration").
+      direct-shooting stage Hessian (RK4) of two_link compiles apart from its value, gradient
+      and Jacobian; for larger arms (ur5_arm3, ur5) the expanded Hessian is beyond the JIT
+      limit, and direct shooting composes its stage functions of the right side's derivatives
+      instead, which compile in seconds (:mod:`ocp_toolbox.backends.direct_shooting`,
+      "Integration").
     * ``no_nlp_grad`` and ``calc_lam_p = False``: the base class's multiplier recomputation,
       never used, is not built (it would need AD of the whole graph).
     * IPOPT options, each on top of the shipped setting: ``mu_strategy adaptive``,
@@ -245,9 +245,8 @@ class IpoptBackend(Backend):
         ready = COMPILED_STAGES.peek(self._stage_key())
         if ready is not None:
             # compiled for another N of this structure (a pi_tol level, a sweep in N): used
-            # from the first solve on (it ran interpreted while a thread fetched the same
-            # library: two_link collocation N = 17 38 against 24 ms, ur5 direct shooting 1.8
-            # against 0.30 s); ``staged`` stays the interpreted NLP (the one with derivatives)
+            # from the first solve on, which ran interpreted while a thread fetched the same
+            # library; ``staged`` stays the interpreted NLP (the one with derivatives)
             self._use_compiled(*ready)
             return
         self._jit_thread = threading.Thread(target=self._compile, name="ocp-jit-nlp", daemon=True)

@@ -30,13 +30,12 @@ Integration
     so that one compiled library serves every N (tuning: :mod:`ocp_toolbox.backends._ipopt`).
     For small arms the stage is one SX expression and its derivatives CasADi's AD of it. For
     larger ones (:data:`COMPOSED_ABOVE`) that expression's Hessian is too large to compile
-    (608 824 instructions for ur5_arm3, 4.3 million for the 6-joint ur5): the stage functions
-    are then MX compositions of the right side f of one RK4 evaluation and of its AD
-    derivatives ∂f/∂y and ∇²(νᵀf), with the exact Hessian by a second-order adjoint
-    (:meth:`DirectShooting._composed_stage`). Their libraries compile in seconds (ur5: 1.2 MB of
-    C for the Hessian, about 12 s; the others about 3 s) and evaluate the stage Hessian in
-    0.2 ms (ur5_arm3) and 0.9 ms (ur5), against 4.5 ms and about 20 ms interpreted; the stage
-    values and derivatives agree with the expanded ones to 3e-16 relative.
+    (hundreds of thousands of instructions for ur5_arm3, millions for the 6-joint ur5, beyond
+    the JIT limit): the stage functions are then MX compositions of the right side f of one
+    RK4 evaluation and of its AD derivatives ∂f/∂y and ∇²(νᵀf), with the exact Hessian by a
+    second-order adjoint (:meth:`DirectShooting._composed_stage`), whose libraries compile in
+    seconds. The stage values and derivatives agree with the expanded ones to rounding
+    (``tests/test_nlp_structure.py``).
 
     The nodal states x_1 … x_{N−1} are unknowns; x_0 = (q0, v0) is substituted and the last
     continuity condition reads x̃_N(h) = (qT, vT). T and the boundary values are NLP parameters,
@@ -92,11 +91,10 @@ from .nlp_structure import StageFunctions, StagedNLP
 
 
 #: above this many instructions of the right side f = h (q̇, q̈, γ) of one RK4 evaluation
-#: (two_link 99, ur5_arm3 639, ur5 1 632), the stage functions are composed of f's derivatives
-#: (:meth:`DirectShooting._composed_stage`). The stage expanded as one SX expression (4M
-#: evaluations: two_link 1 795 instructions, ur5_arm3 10 156) has a Hessian 34-60 times larger
-#: (68 281, 608 824; 4.3 million for ur5): beyond the JIT limit of 100 000 it is interpreted,
-#: and building it takes seconds
+#: (two_link's has about 100, ur5_arm3's about 640, ur5's about 1 600), the stage functions are
+#: composed of f's derivatives (:meth:`DirectShooting._composed_stage`). The stage expanded as
+#: one SX expression of its 4M evaluations has a Hessian some 35-60 times larger than the
+#: stage: beyond the JIT limit for ur5_arm3 and ur5, so interpreted, and slow to build
 COMPOSED_ABOVE = 300
 
 

@@ -222,9 +222,9 @@ class IndirectShooting(Backend):
     def continuation_options(cls, options, start):
         """On the segments of ``start`` where it has more than ``options`` (the auto chain
         added them): single shooting from a start on which its integration blew up blows up
-        again (ur5_arm3 at T = 3 s: 50 iterations without converging, 0.67 s, where the 4
-        segments of the start take 2), and the K-segment system has the same solution, its
-        RK4 steps only cut at the segment ends. Kept only while every segment has
+        again (ur5_arm3 at T = 3 s: it reached its iteration limit, where the start's 4
+        segments converge in a few steps; ``tests/test_indirect_shooting.py``), and the
+        K-segment system has the same solution, its RK4 steps only cut at the segment ends. Kept only while every segment has
         :data:`MIN_SEGMENT_STEPS` steps."""
         K = start.info.get("segments", 1) if isinstance(start, Solution) and \
             start.backend == cls.name else 1
