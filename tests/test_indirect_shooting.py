@@ -247,7 +247,8 @@ def test_pi_tol_levels_continue_on_the_segments_of_the_previous_level(ur5_arm3_p
         assert level["iterations"] <= 5
     # the detached start of the lazy finer solve keeps the segments too
     from ocp_toolbox.backends.accuracy import detached
-    assert detached(sol).info == {"segments": 4}
+    from ocp_toolbox.backends.indirect_shooting import IndirectShooting
+    assert detached(sol, IndirectShooting.continuation_info).info == {"segments": 4}
 
 
 def test_auto_from_a_solution_on_more_segments_starts_on_them(ur5_arm3_pi_tol):

@@ -249,12 +249,12 @@ def solve_following(cls, problem: Problem, nodes: int, opts: Mapping, resolution
     return sol
 
 
-def detached(sol: Solution) -> Solution:
+def detached(sol: Solution, keep: tuple[str, ...] = ()) -> Solution:
     """A copy of a solution without its lazy annotations (a start that holds no workspace and
-    does not refer back to ``sol``)."""
+    does not refer back to ``sol``); of its ``info`` only the entries ``keep`` (what a
+    continuation from it reads: the backend's ``continuation_info``)."""
     metrics = dict(sol.metrics) if sol.metrics.computed else None
-    # of the info, only what a continuation from it reads (indirect shooting's segments)
-    info = {k: sol.info[k] for k in ("segments",) if k in sol.info}
+    info = {k: sol.info[k] for k in keep if k in sol.info}
     return dataclasses.replace(sol, metrics=metrics, certificate=None, estimate=None,
                                nodal={k: np.array(v) for k, v in sol.nodal.items()},
                                history=[], info=info)
@@ -338,7 +338,8 @@ def attach_estimate(cls, problem: Problem, nodes: int, opts: Mapping, sol: Solut
     # detached when asked (the copy costs a call that does not ask); by a weak reference, so
     # that the estimate does not keep the solution alive
     ref, opts = weakref.ref(sol), dict(opts)
-    sol.estimate = Lazy(lambda: _fixed_estimate(cls, problem, nodes, opts, detached(ref())))
+    sol.estimate = Lazy(lambda: _fixed_estimate(cls, problem, nodes, opts,
+                                                detached(ref(), cls.continuation_info)))
 
 
 # -- pi_tol -----------------------------------------------------------------------------------
@@ -482,7 +483,8 @@ def _finer(cls, problem: Problem, nodes: int, opts: Mapping, R: int, sol: Soluti
 
     def solve():
         try:
-            fine = solve_following(cls, problem, nodes, opts, 2 * R, detached(ref()))
+            fine = solve_following(cls, problem, nodes, opts, 2 * R,
+                                   detached(ref(), cls.continuation_info))
         except InputError:
             return None
         return fine if fine.converged else None

@@ -269,6 +269,10 @@ class Backend(ABC):
     def no_estimate_reason(cls) -> str:
         return "its PI error has no known order in a resolution"
 
+    #: the entries of a solution's ``info`` that :meth:`continuation_options` reads (a start
+    #: detached from its solution keeps them)
+    continuation_info: tuple[str, ...] = ()
+
     @classmethod
     def continuation_options(cls, options: Mapping[str, Any], start) -> Mapping[str, Any]:
         """The (full) options of a single Newton iteration that continues from ``start``, a

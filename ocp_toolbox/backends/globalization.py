@@ -36,7 +36,7 @@ certified local minimum:
    ``info["segments"]`` says which K it came from; the build of the new transcription is part of
    the solve time. A given solution of the backend's own with more segments than the backend (a
    continuation in T from such a solution) is first continued on its segments, with full steps
-   (:func:`_on_the_start_segments`), before anything on K; a pi_tol level keeps the previous
+   (:func:`_in_the_start_formulation`), before anything on K; a pi_tol level keeps the previous
    level's segments the same way (``IndirectShooting.continuation_options``).
 4. Otherwise the run fails (status of the last attempt) and the message lists every attempt; a
    converged extremal that is not certified is returned as such (its ``minimality`` says so) when
@@ -135,17 +135,21 @@ def _descend(problem: Problem, path, N: int):
     return path, False
 
 
+def _phase1_key(problem: Problem, damping: str, label: str) -> tuple:
+    return ("phase 1", id(problem), damping, label)
+
+
 def _earlier_failure(problem: Problem, damping: str, label: str) -> str | None:
     """Where phase 1 with this damping and start failed on a coarser level of the enclosing
     :func:`shared_descent` ("nodes = 600 (diverged)"), or None."""
     shared = _SHARED.get()
-    hit = shared.get(("phase 1", id(problem), damping, label)) if shared is not None else None
+    hit = shared.get(_phase1_key(problem, damping, label)) if shared is not None else None
     return hit[1] if hit is not None and hit[0] is problem else None
 
 
 def _record_failure(problem: Problem, damping: str, label: str, where: str, sol) -> None:
     shared = _SHARED.get()
-    key = ("phase 1", id(problem), damping, label)
+    key = _phase1_key(problem, damping, label)
     if shared is not None and key not in shared:
         shared[key] = (problem, f"{where} ({sol.status_name})")
 
@@ -190,7 +194,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     # the backend's own start is the same on every mesh; a given solution, projected on a
     # coarser mesh, is a worse start there than on the finer one
     own_start = not isinstance(start, Solution)
-    found = _on_the_start_segments(backend, problem, opts, start, record, max_it)
+    found = _in_the_start_formulation(backend, problem, opts, start, record, max_it)
     if found is not None:
         variant, last = found
         done = record.check(variant, last, candidates)
@@ -272,7 +276,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     return record.finish((last, None), t0, failed=True)
 
 
-def _on_the_start_segments(backend, problem: Problem, opts, start, record, max_it):
+def _in_the_start_formulation(backend, problem: Problem, opts, start, record, max_it):
     """From a given solution whose formulation the backend must keep
     (:meth:`~ocp_toolbox.backends.base.Backend.continuation_options`: indirect shooting's
     segments, where step 3 added them to an earlier pi_tol level or to the previous horizon of

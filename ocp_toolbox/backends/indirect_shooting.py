@@ -218,14 +218,16 @@ class IndirectShooting(Backend):
     def no_estimate_reason(cls) -> str:
         return "with integrator = 'cvodes' the error is set by abstol and reltol, not by steps"
 
+    continuation_info = ("segments",)
+
     @classmethod
     def continuation_options(cls, options, start):
         """On the segments of ``start`` where it has more than ``options`` (the auto chain
         added them): single shooting from a start on which its integration blew up blows up
         again (ur5_arm3 at T = 3 s: it reached its iteration limit, where the start's 4
         segments converge in a few steps; ``tests/test_indirect_shooting.py``), and the
-        K-segment system has the same solution, its RK4 steps only cut at the segment ends. Kept only while every segment has
-        :data:`MIN_SEGMENT_STEPS` steps."""
+        K-segment system has the same solution, its RK4 steps only cut at the segment ends.
+        Kept only while every segment has :data:`MIN_SEGMENT_STEPS` steps."""
         K = start.info.get("segments", 1) if isinstance(start, Solution) and \
             start.backend == cls.name else 1
         if isinstance(K, int) and K > options["segments"] and \

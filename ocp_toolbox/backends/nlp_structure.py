@@ -129,7 +129,6 @@ class StagedNLP:
         # the global sparsities and scatter matrices depend on the structure alone: shared
         # with the compiled version (:meth:`with_functions`)
         self._scatters = {} if scatters is None else scatters
-        scatter = self._scatter
         funs = {f.name(): f for f in stage.bundle()} | (compiled or {})
         value, grad, jac, hess = (funs[f.name()] for f in stage.bundle())
         self.Z, self.R = np.asarray(Z), np.asarray(R)
@@ -152,7 +151,7 @@ class StagedNLP:
         # ∇f: local gradients summed into w
         valid = self.Z < self.nw
         rows = self.Z
-        sp, S = scatter("grad", rows, np.zeros_like(rows), valid, (self.nw, 1))
+        sp, S = self._scatter("grad", rows, np.zeros_like(rows), valid, (self.nw, 1))
         grad_nz = ca.mtimes(S, ca.vec(grad.map(self.N)(Zm, s)))
         self.grad = ca.densify(ca.sparsity_cast(grad_nz, sp))
         # ∂g/∂w: local Jacobians placed at (R_k, Z_k), the linear rows' constant entries
@@ -160,8 +159,8 @@ class StagedNLP:
         lr, lc = (np.asarray(v) for v in lsp.get_triplet())
         jrows, jcols = self.R[lr, :], self.Z[lc, :]
         extra = (np.asarray(lin_rows, int)[E.row], E.col)
-        self.jac_sp, S = scatter("jac", jrows, jcols, jcols < self.nw, (self.ng, self.nw),
-                                 extra)
+        self.jac_sp, S = self._scatter("jac", jrows, jcols, jcols < self.nw,
+                                       (self.ng, self.nw), extra)
         jnz = ca.vertcat(_nonzeros(jac.map(self.N)(Zm, s)), ca.DM(E.data))
         self.jac = ca.sparsity_cast(ca.mtimes(S, jnz), self.jac_sp)
         # triu(∇²L): local Hessians summed at (Z_k, Z_k), upper triangle only
@@ -171,7 +170,7 @@ class StagedNLP:
         hr, hc = (np.asarray(v) for v in hsp.get_triplet())
         hrows, hcols = self.Z[hr, :], self.Z[hc, :]
         keep = (hrows < self.nw) & (hcols < self.nw) & (hrows <= hcols)
-        self.hess_sp, S = scatter("hess", hrows, hcols, keep, (self.nw, self.nw))
+        self.hess_sp, S = self._scatter("hess", hrows, hcols, keep, (self.nw, self.nw))
         hnz = ca.mtimes(S, _nonzeros(hess.map(self.N)(Zm, s, Lam, sigma)))
         self.hess = ca.sparsity_cast(hnz, self.hess_sp)
         self.lam_g, self.sigma = lam_g, sigma
