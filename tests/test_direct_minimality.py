@@ -20,6 +20,7 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.sparse
 
 import ocp_toolbox as ot
 from ocp_toolbox.api import transcribe
@@ -180,6 +181,66 @@ def test_agrees_with_feasible_perturbations(backend, nodes, T):
         # second order: ½ ε² μ; the third-order remainder is O(ε): measured 7e-5 (collocation)
         # and 1.0e-4 (direct-shooting) relative at ε = 1e-3, 7e-4 and 1.0e-3 at ε = 1e-2
         assert drop == pytest.approx(0.5 * eps ** 2 * eig[0], rel=1e-3)
+
+
+# -- rounding: the units of the unknowns, and the parity of the count ----------------------------------
+def test_equilibration_keeps_the_inertia_and_levels_the_rows():
+    rng = np.random.default_rng(3)
+    A = scipy.sparse.random(60, 60, density=0.1, random_state=4)
+    K = (A + A.T + scipy.sparse.identity(60) * 0.3).tocsr()
+    D = scipy.sparse.diags(10.0 ** rng.uniform(-7, 7, 60))
+    E = so.equilibrated((D @ K @ D).tocsr())
+    largest = abs(E).max(axis=1).toarray().ravel()
+    assert largest.min() > 0.5 and largest.max() <= 1.0 + 1e-12
+    inertia = lambda M: tuple(np.sum(f(np.linalg.eigvalsh(M.toarray()))) for f in (
+        lambda e: e > 0, lambda e: e < 0))
+    assert inertia(E) == inertia(K)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_determinant_sign_is_numpys(seed):
+    rng = np.random.default_rng(seed)
+    M = scipy.sparse.random(40, 40, density=0.15, random_state=seed) + \
+        scipy.sparse.diags(rng.standard_normal(40))
+    sign, _ = np.linalg.slogdet(M.toarray())
+    assert so.determinant_sign(M) == int(sign)
+
+
+def test_verdict_does_not_depend_on_the_units_of_the_unknowns(two_link):
+    # the NLP's unknowns rescaled by 1e-8 ... 1: the KKT matrix changes by a congruence, its
+    # inertia does not. Unequilibrated, the pivots of the small units fall below SINGULAR_TOL
+    # and the verdict was unknown
+    problem = two_link.with_horizon(3.0)
+    tr, x, lam_g, lam_x, (lbx, ubx, lbg, ubg) = kkt_point(problem, "direct-shooting", 30)
+    nlp = tr.current_nlp()
+    H, A, g = so.hessian_and_jacobian(nlp, tr.parameter_values(problem), x, lam_g)
+    strong, _ = so.active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg)
+    t = np.linspace(0.0, 3.0, nlp.N + 1)
+    plain = so.inertia_test(nlp, H, A, strong, t)
+    D = scipy.sparse.diags(10.0 ** np.random.default_rng(0).uniform(-8, 0, H.shape[0]))
+    scaled = so.inertia_test(nlp, (D @ H @ D).tocsc(), (A @ D).tocsr(), strong, t)
+    assert plain["verdict"] == scaled["verdict"] == "local-minimum", scaled["detail"]
+    assert (scaled["positive"], scaled["negative"]) == (plain["positive"], plain["negative"])
+
+
+def test_a_count_of_the_wrong_parity_is_not_a_verdict():
+    K = scipy.sparse.csr_matrix(np.array([[2.0, 1.0, 0.0], [1.0, -1.0, 0.5], [0.0, 0.5, 3.0]]))
+    right = {"verdict": "local-minimum", "detail": "d", "negative": 1, "smallest_pivot": 0.1}
+    so._check_parity(K, right)
+    assert right["verdict"] == "local-minimum"
+    wrong = {"verdict": "not-a-minimum", "detail": "d", "negative": 2, "smallest_pivot": 0.1}
+    so._check_parity(K, wrong)
+    assert wrong["verdict"] == "unknown" and "lost to rounding" in wrong["detail"]
+
+
+@pytest.mark.slow
+def test_long_direct_shooting_minimum_on_ur5_arm3_is_certified():
+    # a minimum with the Jacobi test's μ = 0.84 (chfe); unequilibrated, one pivot of the
+    # control derivatives' small units lost its sign at N = 558 and the verdict was not resolved
+    p = ot.load_problem(_problems() / "ur5_arm3.toml").with_horizon(20.0)
+    sol = ot.solve(p, backend="direct-shooting", nodes=279)
+    assert sol.converged
+    assert sol.minimality == "local-minimum", sol.minimality_detail
 
 
 # -- what is not certified ---------------------------------------------------------------------------

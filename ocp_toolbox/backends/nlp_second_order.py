@@ -20,6 +20,24 @@ Method: the inertia of the KKT matrix
     the eigenvalues of one small dense S_k (so that near-zero pivots are seen, not hidden).
     The cost is linear in N: about N eigen-decompositions of 40 × 40 matrices.
 
+    Rounding. The recursion eliminates in time order, without pivoting across blocks, so a
+    small pivot's sign is only as good as the rounding of the Schur complements before it.
+    Two guards:
+
+    * where no bound is active, K is first equilibrated (Ruiz's symmetric scaling, D K D with
+      every row's largest entry about 1: a congruence, so the inertia is unchanged). Unscaled,
+      the pivots of unknowns in small units were tiny only through those units: direct
+      shooting's control derivatives u'_k = T u̇ enter the cost with weight about h/N², and on
+      ur5_arm3 at T = 20 s (N = 279) their pivots sat at 6e-12 of the largest entry, where one
+      lost its sign: a healthy minimum (the Jacobi test's μ = 0.84) was called not-a-minimum.
+      Equilibrated, the smallest pivot there is 1e-8. With active bounds, the unscaled matrix
+      is kept: the exact zeros of dependent active rows come out at 1e-22 to 1e-15 of its
+      largest entry, and at up to 4e-11 once equilibrated (the bounds' rows scaled up), which
+      would leave no gap to the genuine small pivots;
+    * where the recursion finds no zero pivot, the parity of its count of negative pivots is
+      checked against sign(det K) from SuperLU's pivoted LU (backward stable: it sees K, not
+      the elimination order). A mismatch means a sign was lost, and the verdict is unknown.
+
     When the inertia shows negative curvature, the directions of it are computed (shift-invert
     Lanczos, ARPACK, on the (1, 1) block of K⁻¹ = Z(ZᵀHZ)⁻¹Zᵀ, one sparse LU of K) and the
     most negative curvature dᵀHd/dᵀd (in the Euclidean metric of the NLP's unknowns) is
@@ -37,8 +55,8 @@ Verdicts
     on the null space of all active constraints, weakly active ones included (a necessary
     condition fails). ``unknown``: the two disagree (weakly active bounds), a pivot block is
     near-singular (relative eigenvalue below :data:`SINGULAR_TOL`: degenerate or rank-deficient
-    constraints), fewer negative eigenvalues than constraints (rank-deficient A), or the NLP
-    has more than :data:`MAX_UNKNOWNS` unknowns.
+    constraints), fewer negative eigenvalues than constraints (rank-deficient A), the parity
+    check fails, or the NLP has more than :data:`MAX_UNKNOWNS` unknowns.
 
 References
     N. I. M. Gould, "On practical conditions for the existence and uniqueness of solutions to
@@ -46,7 +64,9 @@ References
     Haynsworth, "Determination of the inertia of a partitioned Hermitian matrix," Linear Algebra
     Appl. 1, 1968; J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed., Springer 2006,
     Sec. 12.5 and 16.2; D. H. Jacobson, D. Q. Mayne, *Differential Dynamic Programming*,
-    Elsevier 1970 (the Riccati recursion and conjugate points of discrete problems).
+    Elsevier 1970 (the Riccati recursion and conjugate points of discrete problems); D. Ruiz,
+    "A scaling algorithm to equilibrate both rows and columns norms in matrices," Rutherford
+    Appleton Laboratory report RAL-TR-2001-034, 2001.
 """
 from __future__ import annotations
 
@@ -62,10 +82,14 @@ from ..solution import Certificate
 MULTIPLIER_TOL = 1e-6
 #: a bound is at its limit within this relative distance (IPOPT's bound_relax_factor is 1e-8)
 ACTIVE_TOL = 1e-6
-#: a pivot block's eigenvalue below this, relative to the largest entry of K, is a zero
-#: (measured: the zeros of dependent active rows at 1e-17 to 1e-22; the smallest genuine
-#: pivots at 2.5e-11, two_link direct shooting at T = 90 s, N = 900)
+#: a pivot block's eigenvalue below this, relative to the largest entry of K (equilibrated
+#: where no bound is active), is a zero (measured, unscaled: the zeros of dependent active
+#: rows at 1e-22 to 1e-15; equilibrated, the smallest genuine pivots of the unbounded direct
+#: cases at 9e-11, ur5_arm3 collocation at T = 10 s, N = 100)
 SINGULAR_TOL = 1e-14
+#: sweeps of the equilibration of the KKT matrix (:func:`equilibrated`); Ruiz's iteration
+#: brings every row's largest entry to within a few per cent of 1 in a handful
+EQUILIBRATION_SWEEPS = 8
 #: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
 MAX_UNKNOWNS = 400_000
 #: ARPACK restarts allowed to the search of a negative-curvature direction
@@ -125,15 +149,19 @@ def active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg) -> tuple[dict, dict]:
 
     big_x, big_g = np.abs(lam_x) > MULTIPLIER_TOL * scale, np.abs(lam_g) > MULTIPLIER_TOL * scale
     bx, bg = at_bound(x, lbx, ubx), at_bound(g, lbg, ubg) & ~equal
-    strong = {"vars": bx & big_x, "rows": equal | (bg & big_g)}
-    weak = {"vars": bx & ~big_x, "rows": bg & ~big_g}
+    free_bound = lbx < ubx                     # not a boundary value fixed by its bounds
+    strong = {"vars": bx & big_x, "rows": equal | (bg & big_g),
+              "bounds": int(np.sum(bx & big_x & free_bound) + np.sum(bg & big_g))}
+    weak = {"vars": bx & ~big_x, "rows": bg & ~big_g,
+            "bounds": int(np.sum(bx & ~big_x & free_bound) + np.sum(bg & ~big_g))}
     weak["count"] = int(weak["vars"].sum() + weak["rows"].sum())
     weak["any"] = weak["count"] > 0
     return strong, weak
 
 
 def _union(a: dict, b: dict) -> dict:
-    return {"vars": a["vars"] | b["vars"], "rows": a["rows"] | b["rows"]}
+    return {"vars": a["vars"] | b["vars"], "rows": a["rows"] | b["rows"],
+            "bounds": a["bounds"] + b["bounds"]}
 
 
 def owners(nlp) -> np.ndarray:
@@ -173,7 +201,11 @@ def inertia_test(nlp, H, A, active: dict, t_break) -> dict:
     if coo.nnz and np.max(np.abs(blocks[coo.row] - blocks[coo.col])) > 1:
         return {"verdict": "unknown", "_system": None, "detail": "the KKT matrix is not block tridiagonal in "
                 "the order of the intervals", "unknowns": n, "active": m}
+    if not active["bounds"]:
+        K = equilibrated(K)
     out = _recursion(K, blocks, kind[order], n, m, t_break)
+    if out["verdict"] != "unknown" and not out["zero"]:
+        _check_parity(K, out)
     out["dependent_rows_dropped"] = int(dropped)
     out["_system"] = (fw, Hf.tocsc(), Af.tocsc())
     if dropped and out["verdict"] != "unknown":
@@ -197,6 +229,71 @@ def independent_rows(Af, owner_g, rtol: float = 1e-10) -> np.ndarray:
         rank = int(np.sum(d > rtol * d[0])) if d.size and d[0] > 0 else 0
         keep.append(rows[np.sort(piv[:rank])])
     return np.sort(np.concatenate(keep)) if keep else np.zeros(0, int)
+
+
+def equilibrated(K: sps.csr_matrix, sweeps: int = EQUILIBRATION_SWEEPS) -> sps.csr_matrix:
+    """D K D for the positive diagonal D of Ruiz's symmetric equilibration: every row's (and
+    column's) largest entry about 1. A congruence, so In(DKD) = In(K) (Sylvester); it makes a
+    pivot's size measure the conditioning of the reduced Hessian, not the units of an unknown."""
+    K = K.tocsr()
+    n = K.shape[0]
+    counts = np.diff(K.indptr)
+    rows = np.repeat(np.arange(n), counts)
+    cols, size = K.indices, np.abs(K.data)
+    nonempty = counts > 0
+    d = np.ones(n)
+    for _ in range(sweeps):
+        entry = size * d[rows] * d[cols]
+        largest = np.ones(n)
+        if entry.size:
+            largest[nonempty] = np.maximum.reduceat(entry, K.indptr[:-1][nonempty])
+        largest[largest == 0.0] = 1.0
+        d /= np.sqrt(largest)
+    return sps.csr_matrix((K.data * d[rows] * d[cols], K.indices.copy(), K.indptr.copy()),
+                          shape=K.shape)
+
+
+def determinant_sign(K) -> int | None:
+    """sign(det K) from SuperLU's pivoted LU (sign of U's diagonal and of the two
+    permutations), or None where K is singular to working precision."""
+    try:
+        lu = spla.splu(sps.csc_matrix(K))
+    except RuntimeError:
+        return None
+    d = lu.U.diagonal()
+    if not np.all(np.isfinite(d)) or np.any(d == 0.0):
+        return None
+    negative = int(np.sum(d < 0)) + _odd(lu.perm_r) + _odd(lu.perm_c)
+    return -1 if negative % 2 else 1
+
+
+def _odd(perm: np.ndarray) -> int:
+    """1 if the permutation is odd (n minus its number of cycles is odd), else 0. Cycles are
+    counted by pointer doubling: after k rounds every index knows the smallest index among the
+    next 2^k of its cycle, so log2(n) rounds label each cycle by its smallest member."""
+    n = perm.size
+    label, jump = np.arange(n), np.asarray(perm, dtype=np.intp).copy()
+    for _ in range(max(1, int(n).bit_length())):
+        label = np.minimum(label, label[jump])
+        jump = jump[jump]
+    cycles = int(np.sum(label == np.arange(n)))
+    return (n - cycles) % 2
+
+
+def _check_parity(K, out: dict) -> None:
+    """Demote the verdict to unknown where the recursion's count of negative pivots has the
+    wrong parity for sign(det K) of a pivoted LU: the unpivoted block elimination lost the
+    sign of a small pivot to rounding (see the module docstring)."""
+    sign = determinant_sign(K)
+    if sign is None or sign == (-1 if out["negative"] % 2 else 1):
+        return
+    out.update(verdict="unknown",
+               detail=f"not decided: the block recursion counts {out['negative']} negative "
+                      f"pivots ({out['detail']}), but the sign of det K from a pivoted LU says "
+                      f"their number is {'odd' if sign < 0 else 'even'}: a small pivot's sign "
+                      f"is lost to rounding (smallest relative pivot "
+                      f"{out['smallest_pivot']:.1e})")
+    out["parity_mismatch"] = True
 
 
 def _recursion(K, blocks, kind, n, m, t_break) -> dict:
