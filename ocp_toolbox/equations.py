@@ -592,7 +592,8 @@ _SOURCES = (__file__, geometry_module.__file__, rigid_body.__file__)
 _SOURCE_DIGESTS = cache("equations.source digests", maxsize=None)
 
 
-def _source_digest(paths: tuple[str, ...]) -> str:
+def source_digest(paths: tuple[str, ...]) -> str:
+    """A digest of the files at ``paths`` (read once per process: the code in use)."""
     return _SOURCE_DIGESTS.get(paths, lambda: digest(
         *[Path(p).read_bytes() if p and Path(p).is_file() else p for p in paths]))
 
@@ -611,7 +612,7 @@ def _key(model: RobotModel, form: str) -> str:
         model_key = digest(model.key)
     except TypeError:                # a key of other objects: its text
         model_key = repr(model.key)
-    return digest("optimality conditions", model_key, form, _source_digest(tuple(files)))
+    return digest("optimality conditions", model_key, form, source_digest(tuple(files)))
 
 
 _BY_MODEL = cache("optimality conditions by model key", maxsize=64)

@@ -5,6 +5,9 @@ assembled from per-stage AD) must be CasADi's own derivatives of the same NLP: c
 random points, to rounding (measured: 4e-16 on the Hessian, 1.3e-15 on the Jacobian).
 """
 import dataclasses
+import json
+import subprocess
+import sys
 
 import casadi as ca
 import numpy as np
@@ -118,6 +121,32 @@ def test_a_new_N_solves_compiled_from_its_first_solve(two_link, backend):
     assert tr.current_nlp().compiled
     sol = ot.solve(two_link, backend=backend, nodes=13)
     assert sol.converged and sol.info["jit"].startswith("compiled")
+
+
+FRESH_PROCESS = """
+import json, sys
+import ocp_toolbox as ot
+p = ot.load_problem(sys.argv[1])
+s = ot.solve(p, backend=sys.argv[2], nodes=11)
+print(json.dumps({"converged": s.converged, "jit": s.info["jit"]}))
+"""
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_a_fresh_process_solves_compiled_from_its_first_solve(two_link, backend):
+    """The stage libraries on disk are found by a content key, without generating their C
+    source: the first solve of a new process is compiled, not interpreted while a thread
+    fetches them (a long first solve ran about 10 times slower)."""
+    status = transcribe(two_link, backend=backend, nodes=10).wait_compiled()
+    if not status.startswith("compiled"):
+        pytest.skip(f"no compiled stage functions here: {status}")
+    proc = subprocess.run([sys.executable, "-c", FRESH_PROCESS,
+                           str(PROBLEMS / "two_link.toml"), backend],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["converged"]
+    assert out["jit"].startswith("compiled, cached"), out["jit"]
 
 
 def test_shooting_stage_does_not_depend_on_N(two_link):

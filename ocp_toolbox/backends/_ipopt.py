@@ -95,6 +95,7 @@ The callback, if given, is called after the solve with one dict per IPOPT iterat
 """
 from __future__ import annotations
 
+import inspect
 import threading
 import time
 
@@ -102,10 +103,11 @@ import casadi as ca
 import numpy as np
 
 from .. import codegen
-from ..cache import Cache, cache
-from ..equations import optimality_conditions
+from ..cache import Cache, cache, digest
+from ..equations import optimality_conditions, source_digest
 from ..problem import Problem
 from ..solution import Lazy, Solution
+from . import integrators, nlp_structure
 from .base import Backend, Callback, Option
 from .nlp_second_order import certify
 from .nlp_structure import StagedNLP
@@ -243,10 +245,18 @@ class IpoptBackend(Backend):
         self._jit = {"staged": None, "status": "interpreted (compilation pending)"}
         self._jit_thread = None
         ready = COMPILED_STAGES.peek(self._stage_key())
+        if ready is None:
+            # on disk from an earlier process: a file test and a dlopen, no code generation
+            # (the bundles are named by a content key, not by their C source), so the first
+            # solve of a process is compiled too. A long first solve ran interpreted
+            # otherwise: two_link direct shooting at T = 70 s (N = 700, 152 iterations) took
+            # 66-74 s in a fresh process against 5.8 s in a warm one
+            ready = self._load_stages()
+            if ready is not None:
+                COMPILED_STAGES.put(self._stage_key(), ready)
         if ready is not None:
-            # compiled for another N of this structure (a pi_tol level, a sweep in N): used
-            # from the first solve on, which ran interpreted while a thread fetched the same
-            # library; ``staged`` stays the interpreted NLP (the one with derivatives)
+            # also: compiled for another N of this structure (a pi_tol level, a sweep in N);
+            # ``staged`` stays the interpreted NLP (the one with derivatives)
             self._use_compiled(*ready)
             return
         self._jit_thread = threading.Thread(target=self._compile, name="ocp-jit-nlp", daemon=True)
@@ -255,6 +265,40 @@ class IpoptBackend(Backend):
     def _compile(self) -> None:
         self._use_compiled(*COMPILED_STAGES.get(self._stage_key(), self._compile_stages))
 
+    def _stage_bundles(self) -> list[codegen.Bundle]:
+        """The two libraries of the stage functions (value, gradient and Jacobian; Hessian),
+        named by a content key: the equations' key (model, form, their source), the stage key
+        and the source of the modules that build the stage expressions. A stale library is
+        still caught on loading (:mod:`ocp_toolbox.codegen` checks its values)."""
+        funs = self.staged.stage.bundle()
+        files = tuple(sorted({inspect.getsourcefile(k) for k in type(self).__mro__
+                              if k.__module__.startswith("ocp_toolbox.")}
+                             | {nlp_structure.__file__, integrators.__file__}))
+        key = digest("ipopt stage", self.oc.key, repr(self._stage_key()[2:]), self.name,
+                     source_digest(files))
+        return [codegen.Bundle(part, f"{key}-{i}") for i, part in
+                enumerate((funs[:3], funs[3:]))]
+
+    def _load_stages(self) -> tuple[dict, str] | None:
+        """(compiled functions, status) if every stage library is on disk (or compilation is
+        not possible: then the interpreted functions), else None."""
+        found = []
+        for bundle in self._stage_bundles():
+            result = bundle.load()
+            if result is None:
+                return None
+            found.append((bundle, result))
+        return self._collect(found)
+
+    @staticmethod
+    def _collect(found) -> tuple[dict, str]:
+        compiled, status = {}, []
+        for bundle, result in found:
+            compiled.update({f.name(): result[f.name()] for f in bundle.points
+                             if result[f.name()] is not f})
+            status.append(codegen.last_status(bundle.points[-1].name()))
+        return compiled, "; ".join(status)
+
     def _use_compiled(self, compiled: dict, status: str) -> None:
         if compiled:
             self._jit["staged"] = self.staged.with_functions(compiled)
@@ -262,13 +306,7 @@ class IpoptBackend(Backend):
 
     def _compile_stages(self) -> tuple[dict, str]:
         # two libraries: a Hessian over the instruction limit leaves the others compiled
-        compiled, status = {}, []
-        for funs in (self.staged.stage.bundle()[:3], self.staged.stage.bundle()[3:]):
-            result = codegen.compiled_bundle(funs)
-            compiled.update({f.name(): result[f.name()] for f in funs
-                             if result[f.name()] is not f})
-            status.append(codegen.last_status(funs[-1].name()))
-        return compiled, "; ".join(status)
+        return self._collect([(b, b.build()) for b in self._stage_bundles()])
 
     def wait_compiled(self) -> str:
         """Wait for the background compilation of the stage functions; how they are provided
