@@ -598,21 +598,29 @@ def source_digest(paths: tuple[str, ...]) -> str:
         *[Path(p).read_bytes() if p and Path(p).is_file() else p for p in paths]))
 
 
+def class_sources(klass: type) -> tuple[str, ...]:
+    """The source files of ``klass`` and of its bases (built-in classes have none)."""
+    files = []
+    for k in klass.__mro__:
+        try:
+            path = inspect.getsourcefile(k)
+        except TypeError:            # a built-in class
+            continue
+        if path:
+            files.append(path)
+    return tuple(files)
+
+
 def _key(model: RobotModel, form: str) -> str:
     """Content digest of the equations of ``model`` in ``form``: the model's key and the
     source files of the code that builds them (this module, the geometry, the rigid-body
     algorithms and every class of the model)."""
-    files = list(_SOURCES)
-    for klass in type(model).__mro__[:-1]:
-        try:
-            files.append(inspect.getsourcefile(klass))
-        except TypeError:            # a built-in class
-            pass
+    files = _SOURCES + class_sources(type(model))
     try:
         model_key = digest(model.key)
     except TypeError:                # a key of other objects: its text
         model_key = repr(model.key)
-    return digest("optimality conditions", model_key, form, source_digest(tuple(files)))
+    return digest("optimality conditions", model_key, form, source_digest(files))
 
 
 _BY_MODEL = cache("optimality conditions by model key", maxsize=64)

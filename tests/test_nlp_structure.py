@@ -136,7 +136,7 @@ print(json.dumps({"converged": s.converged, "jit": s.info["jit"]}))
 def test_a_fresh_process_solves_compiled_from_its_first_solve(two_link, backend):
     """The stage libraries on disk are found by a content key, without generating their C
     source: the first solve of a new process is compiled, not interpreted while a thread
-    fetches them (a long first solve ran about 10 times slower)."""
+    fetches them."""
     status = transcribe(two_link, backend=backend, nodes=10).wait_compiled()
     if not status.startswith("compiled"):
         pytest.skip(f"no compiled stage functions here: {status}")

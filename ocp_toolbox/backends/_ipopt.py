@@ -34,7 +34,8 @@ the 2-core machine shared with other jobs, load average 2.8-2.9, process time, t
       1-9 ms: rejected.
     * CasADi's ``jit`` of the whole NLP: 4-9 s of compilation per N for 0.3 ms a solve at
       N = 10: rejected. Instead the stage functions, which do not depend on N, are compiled
-      once, in a background thread (:mod:`ocp_toolbox.codegen`, cached on disk; interpreted
+      once, in a background thread (:mod:`ocp_toolbox.codegen`, cached on disk under a
+      content key, so that a later process loads them before its first solve; interpreted
       until then, identical results): collocation N = 10 3.0 against 3.4 ms interpreted, N = 40
       7.0 against 8.5 ms, N = 1000 168 against 207 ms; 0.36 s of compilation for two_link. The
       direct-shooting stage Hessian (RK4) of two_link compiles apart from its value, gradient
@@ -95,7 +96,6 @@ The callback, if given, is called after the solve with one dict per IPOPT iterat
 """
 from __future__ import annotations
 
-import inspect
 import threading
 import time
 
@@ -104,7 +104,7 @@ import numpy as np
 
 from .. import codegen
 from ..cache import Cache, cache, digest
-from ..equations import optimality_conditions, source_digest
+from ..equations import class_sources, optimality_conditions, source_digest
 from ..problem import Problem
 from ..solution import Lazy, Solution
 from . import integrators, nlp_structure
@@ -245,13 +245,14 @@ class IpoptBackend(Backend):
         self._jit = {"staged": None, "status": "interpreted (compilation pending)"}
         self._jit_thread = None
         ready = COMPILED_STAGES.peek(self._stage_key())
+        bundles = None
         if ready is None:
             # on disk from an earlier process: a file test and a dlopen, no code generation
-            # (the bundles are named by a content key, not by their C source), so the first
-            # solve of a process is compiled too. A long first solve ran interpreted
-            # otherwise: two_link direct shooting at T = 70 s (N = 700, 152 iterations) took
-            # 66-74 s in a fresh process against 5.8 s in a warm one
-            ready = self._load_stages()
+            # (the bundles are named by a content key, not by their C source), so that the
+            # first solve of a process is compiled too, not interpreted while a thread fetches
+            # the same libraries
+            bundles = self._stage_bundles()
+            ready = self._load_stages(bundles)
             if ready is not None:
                 COMPILED_STAGES.put(self._stage_key(), ready)
         if ready is not None:
@@ -259,11 +260,14 @@ class IpoptBackend(Backend):
             # ``staged`` stays the interpreted NLP (the one with derivatives)
             self._use_compiled(*ready)
             return
-        self._jit_thread = threading.Thread(target=self._compile, name="ocp-jit-nlp", daemon=True)
+        self._jit_thread = threading.Thread(target=self._compile, args=(bundles,),
+                                            name="ocp-jit-nlp", daemon=True)
         self._jit_thread.start()
 
-    def _compile(self) -> None:
-        self._use_compiled(*COMPILED_STAGES.get(self._stage_key(), self._compile_stages))
+    def _compile(self, bundles: list[codegen.Bundle]) -> None:
+        # two libraries: a Hessian over the instruction limit leaves the others compiled
+        self._use_compiled(*COMPILED_STAGES.get(
+            self._stage_key(), lambda: self._collect([(b, b.build()) for b in bundles])))
 
     def _stage_bundles(self) -> list[codegen.Bundle]:
         """The two libraries of the stage functions (value, gradient and Jacobian; Hessian),
@@ -271,19 +275,18 @@ class IpoptBackend(Backend):
         and the source of the modules that build the stage expressions. A stale library is
         still caught on loading (:mod:`ocp_toolbox.codegen` checks its values)."""
         funs = self.staged.stage.bundle()
-        files = tuple(sorted({inspect.getsourcefile(k) for k in type(self).__mro__
-                              if k.__module__.startswith("ocp_toolbox.")}
+        files = tuple(sorted(set(class_sources(type(self)))
                              | {nlp_structure.__file__, integrators.__file__}))
         key = digest("ipopt stage", self.oc.key, repr(self._stage_key()[2:]), self.name,
                      source_digest(files))
         return [codegen.Bundle(part, f"{key}-{i}") for i, part in
                 enumerate((funs[:3], funs[3:]))]
 
-    def _load_stages(self) -> tuple[dict, str] | None:
+    def _load_stages(self, bundles: list[codegen.Bundle]) -> tuple[dict, str] | None:
         """(compiled functions, status) if every stage library is on disk (or compilation is
         not possible: then the interpreted functions), else None."""
         found = []
-        for bundle in self._stage_bundles():
+        for bundle in bundles:
             result = bundle.load()
             if result is None:
                 return None
@@ -296,7 +299,7 @@ class IpoptBackend(Backend):
         for bundle, result in found:
             compiled.update({f.name(): result[f.name()] for f in bundle.points
                              if result[f.name()] is not f})
-            status.append(codegen.last_status(bundle.points[-1].name()))
+            status.append(codegen.status(bundle.key, bundle.points[-1].name()))
         return compiled, "; ".join(status)
 
     def _use_compiled(self, compiled: dict, status: str) -> None:
@@ -304,13 +307,9 @@ class IpoptBackend(Backend):
             self._jit["staged"] = self.staged.with_functions(compiled)
         self._jit["status"] = status
 
-    def _compile_stages(self) -> tuple[dict, str]:
-        # two libraries: a Hessian over the instruction limit leaves the others compiled
-        return self._collect([(b, b.build()) for b in self._stage_bundles()])
-
     def wait_compiled(self) -> str:
         """Wait for the background compilation of the stage functions; how they are provided
-        (compiled, cached or interpreted, with the reason: :func:`codegen.last_status`)."""
+        (compiled, cached or interpreted, with the reason: :func:`codegen.status`)."""
         if self._jit_thread is not None:
             self._jit_thread.join()
         return self._jit["status"]
