@@ -13,6 +13,7 @@ done
 python studies/dof_scaling.py
 python studies/minimality_check.py                      # results/minimality/
 python studies/probe_check.py                           # results/probe_check/
+python studies/kkt_scaling.py                           # results/kkt_scaling/
 ocp-toolbox regress --update
 ocp-toolbox report
 ocp-toolbox report --readme README.md

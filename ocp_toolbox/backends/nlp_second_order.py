@@ -26,14 +26,16 @@ Method: the inertia of the KKT matrix
 
     * where no bound is active, K is first equilibrated (Ruiz's symmetric scaling, D K D with
       every row's largest entry about 1: a congruence, so the inertia is unchanged). Unscaled,
-      the pivots of unknowns in small units were tiny only through those units: direct
-      shooting's control derivatives u'_k = T u̇ enter the cost with weight about h/N², and on
-      ur5_arm3 at T = 20 s (N = 279) their pivots sat at 6e-12 of the largest entry, where one
-      lost its sign: a healthy minimum (the Jacobi test's μ = 0.84) was called not-a-minimum.
-      Equilibrated, the smallest pivot there is 1e-8. With active bounds, the unscaled matrix
-      is kept: the exact zeros of dependent active rows come out at 1e-22 to 1e-15 of its
-      largest entry, and at up to 4e-11 once equilibrated (the bounds' rows scaled up), which
-      would leave no gap to the genuine small pivots;
+      the pivots of unknowns in small units are tiny only through those units: direct
+      shooting's control derivatives u'_k = T u̇ on ur5_arm3 at T = 12-20 s, where the
+      smallest pivot falls with N, to 8e-13 of the largest entry at T = 20 s, N = 558, and one
+      loses its sign there (the parity check below catches it); equilibrated, the smallest
+      pivots of those cases are 3e-7 to 2e-9. With active bounds, the unscaled matrix is kept:
+      equilibration scales the bounds' rows up, and on two_link with its torque bound the
+      genuine pivots of direct shooting, where many bounds are active, fall to 1e-14 .. 4e-12,
+      among the zeros of dependent active rows (up to 5e-15); unscaled, the zeros stay below
+      3e-15 and the genuine pivots above 2e-9. ``python studies/kkt_scaling.py`` measures both
+      (``results/kkt_scaling/table.md``);
     * where the recursion finds no zero pivot, the parity of its count of negative pivots is
       checked against sign(det K) from SuperLU's pivoted LU (backward stable: it sees K, not
       the elimination order). A mismatch means a sign was lost, and the verdict is unknown.
@@ -83,13 +85,16 @@ MULTIPLIER_TOL = 1e-6
 #: a bound is at its limit within this relative distance (IPOPT's bound_relax_factor is 1e-8)
 ACTIVE_TOL = 1e-6
 #: a pivot block's eigenvalue below this, relative to the largest entry of K (equilibrated
-#: where no bound is active), is a zero (measured, unscaled: the zeros of dependent active
-#: rows at 1e-22 to 1e-15; equilibrated, the smallest genuine pivots of the unbounded direct
-#: cases at 9e-11, ur5_arm3 collocation at T = 10 s, N = 100)
+#: where no bound is active), is a zero (``results/kkt_scaling/table.md``: the zeros of
+#: dependent active rows below 3e-15 unscaled; the smallest genuine pivots 2e-9 unscaled with
+#: active bounds, 9e-11 equilibrated without, ur5_arm3 collocation at T = 10 s, N = 100)
 SINGULAR_TOL = 1e-14
 #: sweeps of the equilibration of the KKT matrix (:func:`equilibrated`); Ruiz's iteration
 #: brings every row's largest entry to within a few per cent of 1 in a handful
 EQUILIBRATION_SWEEPS = 8
+#: when the KKT matrix is equilibrated: "auto" (where no bound is active, module docstring,
+#: "Rounding"), "always" or "never" (``python studies/kkt_scaling.py`` compares the two)
+EQUILIBRATE = "auto"
 #: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
 MAX_UNKNOWNS = 400_000
 #: ARPACK restarts allowed to the search of a negative-curvature direction
@@ -201,12 +206,13 @@ def inertia_test(nlp, H, A, active: dict, t_break) -> dict:
     if coo.nnz and np.max(np.abs(blocks[coo.row] - blocks[coo.col])) > 1:
         return {"verdict": "unknown", "_system": None, "detail": "the KKT matrix is not block tridiagonal in "
                 "the order of the intervals", "unknowns": n, "active": m}
-    if not active["bounds"]:
+    if EQUILIBRATE == "always" or (EQUILIBRATE == "auto" and not active["bounds"]):
         K = equilibrated(K)
     out = _recursion(K, blocks, kind[order], n, m, t_break)
     if out["verdict"] != "unknown" and not out["zero"]:
         _check_parity(K, out)
     out["dependent_rows_dropped"] = int(dropped)
+    out["active_bounds"] = int(active["bounds"])
     out["_system"] = (fw, Hf.tocsc(), Af.tocsc())
     if dropped and out["verdict"] != "unknown":
         out["detail"] += f"; {dropped} dependent active rows dropped"
@@ -304,7 +310,7 @@ def _recursion(K, blocks, kind, n, m, t_break) -> dict:
     starts = np.flatnonzero(np.r_[True, blocks[1:] != blocks[:-1]])
     ends = np.r_[starts[1:], blocks.size]
     pos = neg = zero = 0
-    smallest, first_zero, prev = np.inf, None, None
+    smallest, largest_zero, first_zero, prev = np.inf, 0.0, None, None
     for a, b in zip(starts, ends):
         D = K[a:b, a:b].toarray()
         if prev is not None:
@@ -315,8 +321,9 @@ def _recursion(K, blocks, kind, n, m, t_break) -> dict:
         # the process (its BLAS threads), scipy's 0.13 ms
         e, V = scipy.linalg.eigh((D + D.T) / 2, check_finite=False)
         null = np.abs(e) <= SINGULAR_TOL * scale
-        if null.any() and first_zero is None:
-            first_zero = int(blocks[a])
+        if null.any():
+            first_zero = int(blocks[a]) if first_zero is None else first_zero
+            largest_zero = max(largest_zero, float(np.max(np.abs(e[null]))) / scale)
         if (~null).any():
             smallest = min(smallest, float(np.min(np.abs(e[~null]))) / scale)
         pos += int(np.sum(e[~null] > 0))
@@ -324,7 +331,7 @@ def _recursion(K, blocks, kind, n, m, t_break) -> dict:
         zero += int(null.sum())
         prev = (a, b, V, np.where(null, 0.0, 1.0 / np.where(null, 1.0, e)))
     out = {"unknowns": n, "active": m, "positive": pos, "negative": neg, "zero": zero,
-           "smallest_pivot": smallest}
+           "smallest_pivot": smallest, "largest_zero": largest_zero}
     inertia = f"KKT inertia ({pos}, {neg}, {zero}), {n} unknowns, {m} active constraints"
     if pos == n:
         why = "" if not zero else (f"; {zero} zero pivot(s) from dependent active constraints "
