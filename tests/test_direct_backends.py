@@ -240,3 +240,34 @@ def test_bad_options(two_link):
         ot.solve(two_link, backend="collocation", scheme="lobatto")
     with pytest.raises(InputError, match="start"):
         ot.solve(two_link, backend="collocation", start="linearized")
+
+
+@pytest.mark.parametrize("backend", DIRECT)
+def test_an_acceptable_point_is_restarted_from(two_link, backend):
+    # tol = 1e-16 is below the rounding floor: IPOPT stops at the acceptable level, the
+    # restart from that point too, and the solve reports both runs as one
+    seen = []
+    sol = ot.solve(two_link, backend=backend, nodes=20, tol=1e-16, callback=seen.append)
+    info = sol.info["acceptable_restart"]
+    assert sol.converged and sol.info["return_status"] == "Solved_To_Acceptable_Level"
+    assert sol.niter == info["first"] + info["restart"] and info["restart"] >= 1
+    assert "restarted from that point: Solved_To_Acceptable_Level" in sol.message
+    assert [e["iteration"] for e in seen] == list(range(sol.niter + 1))
+    assert rel(sol.pi, PI_TWO_LINK_T1) < 1e-6
+    plain = ot.solve(two_link, backend=backend, nodes=20)
+    assert "acceptable_restart" not in plain.info and "restarted" not in plain.message
+
+
+@pytest.mark.slow
+def test_an_acceptable_crawl_is_solved_by_the_restart():
+    # one_link, direct shooting, T = 100 s, N = 1000 from the cubic: IPOPT stops acceptable
+    # after 257 iterations at PI 3.9505 (an indefinite KKT inertia); the restart from there
+    # succeeds at PI 3.94702, which the solve at N = 2000 (3.94701, estimate below 1e-6)
+    # confirms, and the inertia certifies a local minimum at both resolutions
+    problem = ot.load_problem("studies/problems/one_link.toml").with_horizon(100.0)
+    sol = ot.solve(problem, backend="direct-shooting", nodes=1000)
+    assert sol.converged and sol.info["return_status"] == "Solve_Succeeded"
+    assert sol.info["acceptable_restart"]["return_status"] == "Solve_Succeeded"
+    assert sol.minimality == "local-minimum", sol.minimality_detail
+    assert "the same at nodes = 2000" in sol.minimality_detail
+    assert sol.pi_error_estimate < 1e-5

@@ -81,7 +81,16 @@ anything else (``Restoration_Failed``, ...)                5 other failure
 tolerances held for 15 consecutive iterations (typically the requested ``tol`` is below the
 round-off floor); the acceptable constraint violation is tightened from IPOPT's 1e-2 to
 :data:`ACCEPTABLE_CONSTR_VIOL` (1e-6, absolute), so such a point still satisfies the motion
-equations and boundary values to 1e-6 before a PI is reported.
+equations and boundary values to 1e-6 before a PI is reported. But IPOPT's acceptable dual
+infeasibility is 1e10 by default: an acceptable point can be an iteration that crawled, far
+from stationary, and then neither its PI nor its second-order test is the extremal's. So an
+acceptable point is solved once more, by IPOPT from that point (a primal warm start, as a
+user's restart is); the restart's status is the solve's, unless it fails, in which case the
+acceptable point is kept (the message says both; ``info["acceptable_restart"]`` has the two
+iteration counts). In the committed studies this happens once, on one_link, direct shooting,
+T = 100 s, N = 1000 from the cubic (``results/stiffness_limit``): the acceptable point's KKT
+inertia was indefinite and its PI 9e-4 above the extremal's; the restart's solution is
+certified a local minimum at N and 2N (``tests/test_direct_backends.py``, slow).
 
 Starts
     ``start`` may be a :class:`~ocp_toolbox.solution.Solution` of any backend at any T: its
@@ -366,19 +375,39 @@ class IpoptBackend(Backend):
                       "solver_setup_s": setup, "jit": self._jit["status"]}
         history: list[dict] = []
         multipliers = None
+        restart = ""
         try:
             with IPOPT_LOCK:
                 res = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
                 stats = solver.stats()
+                return_status = str(stats.get("return_status", "unknown"))
+                niter = int(stats.get("iter_count", 0))
+                history = _history(stats)
+                if return_status == "Solved_To_Acceptable_Level":
+                    # acceptable is not stationary (module docstring): once more from there
+                    again = solver(x0=res["x"], p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                    stats2 = solver.stats()
+                    status2 = str(stats2.get("return_status", "unknown"))
+                    n2 = int(stats2.get("iter_count", 0))
+                    info["acceptable_restart"] = {"first": niter, "restart": n2,
+                                                  "return_status": status2}
+                    # the restart's iteration 0 is the acceptable point, the last one above
+                    history += [dict(e, iteration=niter + e["iteration"], restart=True)
+                                for e in _history(stats2)[1:]]
+                    kept = map_status(status2) != 0 or \
+                        not np.all(np.isfinite(np.asarray(again["x"])))
+                    restart = (f"; Solved_To_Acceptable_Level after {niter}, restarted from "
+                               f"that point: {status2} after {n2}" +
+                               (", the acceptable point kept" if kept else ""))
+                    if not kept:
+                        res, return_status = again, status2
+                    niter += n2
             x = np.asarray(res["x"]).ravel()
             multipliers = (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
-            return_status = str(stats.get("return_status", "unknown"))
-            niter = int(stats.get("iter_count", 0))
             info["nlp_cost"] = float(res["f"])
             g = np.asarray(res["g"]).ravel()
             viol = np.maximum(np.maximum(lbg - g, g - ubg), 0.0)
             info["constraint_violation"] = float(np.max(viol)) if viol.size else 0.0
-            history = _history(stats)
         except RuntimeError as exc:   # an evaluation error inside CasADi/IPOPT
             x, return_status, niter = x0, f"exception: {exc}".splitlines()[0], 0
         info["return_status"] = return_status
@@ -389,7 +418,7 @@ class IpoptBackend(Backend):
             for entry in history:
                 callback(dict(entry, backend=self.name))
         message = (f"IPOPT: {return_status} after {niter} iterations"
-                   f" (tol = {opts['tol']:g}; start: {start_kind})")
+                   f" (tol = {opts['tol']:g}; start: {start_kind}{restart})")
         if "constraint_violation" in info:
             message += f", max constraint violation {info['constraint_violation']:.1e}"
         fields = self.trajectories(problem, x)
