@@ -110,8 +110,9 @@ TUNING_VARIANTS = {
 def tuning_benchmark(problem: Problem, backend: str = "collocation", nodes: int = 10,
                      rounds: int = 41, variants: dict | None = None) -> list[dict]:
     """Each setting of :data:`TUNING_VARIANTS` on the same NLP and start, solved in
-    alternation ``rounds`` times (after an untimed solve each): median wall and process times
-    of the IPOPT call, its creation time, iterations, return status and cost."""
+    alternation ``rounds`` times (after an untimed solve each; the order shuffled in every
+    round, with a fixed seed): median wall and process times of the IPOPT call, its creation
+    time, iterations, return status and cost."""
     import os
     from .api import transcribe
     from .backends._ipopt import NLPSOL_OPTIONS, ipopt_options
@@ -134,8 +135,13 @@ def tuning_benchmark(problem: Problem, backend: str = "collocation", nodes: int 
     wall = {k: [] for k in solvers}
     cpu = {k: [] for k in solvers}
     last = {}
+    # a solve right after a heavier one runs with colder caches (measured 10-20 % at N = 10):
+    # in a fixed order that would bias whichever setting follows the heavy ones
+    order, rng = list(solvers), np.random.default_rng(20261225)
     for _ in range(rounds):
-        for label, solver in solvers.items():
+        rng.shuffle(order)
+        for label in order:
+            solver = solvers[label]
             c0, t0 = time.process_time(), time.perf_counter()
             out = solver(**args)
             wall[label].append(time.perf_counter() - t0)

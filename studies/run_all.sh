@@ -2,7 +2,8 @@
 # Regenerate every committed result from scratch (about 30 minutes on a 2-core machine; the
 # stiffness study is half of it). Run from the repository root after `pip install -e '.[test]'`.
 # The benchmark is separate and wants a quiet machine: ocp-toolbox bench --out results/bench,
-# then ocp-toolbox report --readme README.md.
+# then ocp-toolbox report --readme README.md; so is python studies/ipopt_tuning.py (the direct
+# backends' NLP settings timed, results/ipopt_tuning/).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ocp-toolbox reference                                   # results/references.csv (tables use it)

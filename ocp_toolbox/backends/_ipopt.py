@@ -18,42 +18,43 @@ The NLP
     exact Hessian of the Lagrangian) are CasADi's AD of each stage, assembled by a constant
     scatter and given to IPOPT as its ``grad_f``, ``jac_g`` and ``hess_lag`` functions.
 
-Tuning (issue 14; the numbers: :func:`ocp_toolbox.baselines.tuning_benchmark`, each setting
-against the shipped one on the same NLP, in alternation, medians; figures below measured on
-the 2-core machine shared with other jobs, load average 2.8-2.9, process time, two_link T = 1)
+Tuning (issue 14). The figures: ``python studies/ipopt_tuning.py`` (``results/ipopt_tuning/
+table.md``: each setting against the shipped one on the same NLP, two_link from the cubic
+start, solved in alternation, shuffled each round, medians; :func:`ocp_toolbox.baselines.
+tuning_benchmark`).
     * Stage derivatives instead of CasADi's derivatives of the mapped MX graph (the former
-      setting): collocation N = 10 3.0 ms against 5.2 ms, N = 40 7.0 against 14.4 ms,
-      direct-shooting N = 20 19.9 against 43.0 ms; at N = 1000 (collocation) 168 against
-      342 ms. Same iterates: the costs agree to 1e-15 and the goldens
-      (``results/reference_pi.csv``) to 2e-15 relative.
-    * ``expand = True`` (the whole NLP as SX) is as fast per solve at N = 10 (3.4 ms) but its
-      creation grows superlinearly with N (SX sparsity propagation over the whole NLP):
-      0.13-0.19 s at N = 40, 4.5 s at N = 1000 (collocation), 1.7 s at N = 20 and 107 s at
-      N = 1000 (direct shooting); the staged transcription builds in 0.18 s (collocation)
-      and 0.40 s (direct shooting) at N = 1000, solver included, a further solver in
-      1-9 ms: rejected.
-    * CasADi's ``jit`` of the whole NLP: 4-9 s of compilation per N for 0.3 ms a solve at
-      N = 10: rejected. Instead the stage functions, which do not depend on N, are compiled
-      once, in a background thread (:mod:`ocp_toolbox.codegen`, cached on disk under a
-      content key, so that a later process loads them before its first solve; interpreted
-      until then, identical results): collocation N = 10 3.0 against 3.4 ms interpreted, N = 40
-      7.0 against 8.5 ms, N = 1000 168 against 207 ms; 0.36 s of compilation for two_link. The
-      direct-shooting stage Hessian (RK4) of two_link compiles apart from its value, gradient
-      and Jacobian; for larger arms (ur5_arm3, ur5) the expanded Hessian is beyond the JIT
-      limit, and direct shooting composes its stage functions of the right side's derivatives
-      instead, which compile in seconds (:mod:`ocp_toolbox.backends.direct_shooting`,
-      "Integration").
+      setting), compiled: 1.8-2.0 times faster for collocation at T = 1 s, N = 10 to 1000,
+      7 times for direct shooting at N = 20, with the same iterates (the same costs in the
+      table; the goldens, ``results/reference_pi.csv``, agree to 2e-15 relative).
+    * ``expand = True`` (the whole NLP as SX) costs 1.1 times the shipped solve for
+      collocation and 4.7 times for direct shooting, and its creation grows superlinearly
+      with N (SX sparsity propagation over the whole NLP): from 0.04 s at N = 10 to 7 s at
+      N = 1000 for collocation and 1.6 s at N = 20 for direct shooting, against 1-2 ms for a
+      further solver of the staged transcription: rejected.
+    * CasADi's ``jit`` of the whole NLP (seconds of compilation per N) is not used. The stage
+      functions, which do not depend on N, are compiled once, in a background thread
+      (:mod:`ocp_toolbox.codegen`, cached on disk under a content key, so that a later process
+      loads them before its first solve; interpreted until then, identical results): the
+      table's "stage derivatives, interpreted" rows are 1.2 times the compiled solve for
+      collocation and 4.4 times for direct shooting. The direct-shooting stage Hessian (RK4)
+      of two_link compiles apart from its value, gradient and Jacobian; for larger arms
+      (ur5_arm3, ur5) the expanded Hessian is beyond the JIT limit, and direct shooting
+      composes its stage functions of the right side's derivatives instead, which compile in
+      seconds (:mod:`ocp_toolbox.backends.direct_shooting`, "Integration").
     * ``no_nlp_grad`` and ``calc_lam_p = False``: the base class's multiplier recomputation,
       never used, is not built (it would need AD of the whole graph).
-    * IPOPT options, each on top of the shipped setting: ``mu_strategy adaptive``,
-      ``fast_step_computation``, ``constr_mult_init_max 0``, ``mumps_pivot_order 0`` changed
-      nothing beyond the noise of the alternation (±10 %: the NLP has no inequalities
-      unless bounded, so the barrier strategy does not matter); ``mumps_scaling 0`` saves 12 %
-      at T = 1 but fails at T = 50 s (two_link, N = 500: 501 iterations against 154);
-      ``hessian_approximation limited-memory`` takes 59-62 iterations against 4 (20-30x
-      slower) and fails on direct shooting (500 iterations); ``linear_solver spral`` is 3x
-      slower than MUMPS. None is kept: the tolerances and IPOPT's defaults are as before, so
-      the accuracy is unchanged.
+    * IPOPT options, each on top of the shipped setting: at T = 1 s, N <= 40,
+      ``mumps_scaling 0``, ``fast_step_computation`` and ``mumps_pivot_order 0`` save 5-17 %
+      with the same iterates; ``constr_mult_init_max 0`` and ``mu_strategy adaptive`` are
+      within 7 % either way (the NLP has no inequalities unless bounded, so the barrier
+      strategy does not matter). None holds up: at N = 1000 ``mumps_scaling 0`` costs 1.8
+      times the shipped solve and the others 0.95-1.4 times (three rounds), and at T = 50 s, N = 500 the
+      options change the path of collocation's iterates and the extremal it lands on (PI
+      2.99 shipped; 3.53, 6.64 and 0.575 with ``fast_step_computation``, ``mumps_pivot_order
+      0`` and ``constr_mult_init_max 0``), and ``constr_mult_init_max 0`` takes direct
+      shooting 110 iterations against 81. ``hessian_approximation limited-memory`` takes 50-62
+      iterations against 4 (20-25 times slower) and fails on direct shooting (500
+      iterations). So IPOPT's defaults stay, and with them the accuracy.
     * Warm starts stay primal (a ``start`` Solution of any backend carries no NLP
       multipliers for IPOPT's ``warm_start_init_point``).
 

@@ -16,11 +16,11 @@ by a constant sparse scatter:
 * ``grad_f`` = (f, ∇f), ``jac_g`` = (g, ∂g/∂w) and ``hess_lag`` = triu(σ∇²f + Σ λ_i ∇²g_i),
   passed to CasADi's IPOPT interface as its ``grad_f``, ``jac_g`` and ``hess_lag`` options.
 
-Why (measured; :func:`ocp_toolbox.backends._ipopt.tuning_benchmark`): CasADi's automatic NLP
-derivatives of the mapped MX graph cost most of a solve (graph colouring over the whole NLP,
-one sweep of the MX virtual machine per colour), and ``expand = True`` trades that for a
-creation time that grows superlinearly with N (SX sparsity propagation over the whole expanded
-graph: 4.5 s for collocation at N = 1000, 107 s for direct shooting). The stage derivatives are
+Why (measured: ``python studies/ipopt_tuning.py``, :mod:`ocp_toolbox.backends._ipopt`,
+"Tuning"): CasADi's automatic NLP derivatives of the mapped MX graph cost most of a solve
+(graph colouring over the whole NLP, one sweep of the MX virtual machine per colour), and
+``expand = True`` trades that for a creation time that grows superlinearly with N (SX sparsity
+propagation over the whole expanded graph: seconds for collocation at N = 1000). The stage derivatives are
 SX functions of a few dozen variables, exact (AD of the same expressions), independent of N,
 and their global sparsity follows from the index map without any propagation. The same
 functions give the second-order test its ∇²L and ∂g/∂w
