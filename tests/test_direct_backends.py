@@ -271,3 +271,29 @@ def test_an_acceptable_crawl_is_solved_by_the_restart():
     assert sol.minimality == "local-minimum", sol.minimality_detail
     assert "the same at nodes = 2000" in sol.minimality_detail
     assert sol.pi_error_estimate < 1e-5
+
+
+def test_a_failed_restart_keeps_the_acceptable_point():
+    from ocp_toolbox.backends._ipopt import _restart
+    first = {"x": np.array([1.0, 2.0])}
+
+    class Failing:
+        def __init__(self, status=None):
+            self.status = status
+
+        def __call__(self, x0, **args):
+            assert np.array_equal(x0, first["x"])
+            if self.status is None:
+                raise RuntimeError("Error in Function::call for 'nlp_f'\nmore")
+            return {"x": np.array([np.nan, 0.0])}
+
+        def stats(self):
+            return {"return_status": self.status, "iter_count": 7,
+                    "iterations": {"obj": [1.0] * 8}}
+
+    for solver, said in ((Failing(), "exception: Error in Function::call for 'nlp_f' after 0"),
+                         (Failing("Restoration_Failed"), "Restoration_Failed after 7")):
+        res, status, n2, more, text = _restart(solver, first, 30, {})
+        assert res is first and status == "Solved_To_Acceptable_Level"
+        assert said in text and text.endswith("the acceptable point kept")
+    assert [e["iteration"] for e in more["history"]] == list(range(31, 38))

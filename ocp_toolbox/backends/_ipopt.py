@@ -386,22 +386,11 @@ class IpoptBackend(Backend):
                 history = _history(stats)
                 if return_status == "Solved_To_Acceptable_Level":
                     # acceptable is not stationary (module docstring): once more from there
-                    again = solver(x0=res["x"], p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-                    stats2 = solver.stats()
-                    status2 = str(stats2.get("return_status", "unknown"))
-                    n2 = int(stats2.get("iter_count", 0))
+                    res, return_status, n2, more, restart = _restart(
+                        solver, res, niter, dict(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg))
                     info["acceptable_restart"] = {"first": niter, "restart": n2,
-                                                  "return_status": status2}
-                    # the restart's iteration 0 is the acceptable point, the last one above
-                    history += [dict(e, iteration=niter + e["iteration"], restart=True)
-                                for e in _history(stats2)[1:]]
-                    kept = map_status(status2) != 0 or \
-                        not np.all(np.isfinite(np.asarray(again["x"])))
-                    restart = (f"; Solved_To_Acceptable_Level after {niter}, restarted from "
-                               f"that point: {status2} after {n2}" +
-                               (", the acceptable point kept" if kept else ""))
-                    if not kept:
-                        res, return_status = again, status2
+                                                  "return_status": more.pop("status")}
+                    history += more.pop("history")
                     niter += n2
             x = np.asarray(res["x"]).ravel()
             multipliers = (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
@@ -432,6 +421,30 @@ class IpoptBackend(Backend):
         return Solution(backend=self.name, problem=problem, status=status, message=message,
                         niter=niter, nodes=self.nodes, history=history,
                         solve_time_s=solve_time, info=info, certificate=certificate, **fields)
+
+
+def _restart(solver, res: dict, niter: int, args: dict):
+    """IPOPT once more from the acceptable point ``res`` (reached after ``niter`` iterations;
+    call under IPOPT_LOCK): (the result kept, its return_status, the restart's iterations,
+    {"status": the restart's return_status, "history": its records numbered on from
+    ``niter``}, the text for the message). The restart's result is kept unless it failed
+    (an evaluation error included), else the acceptable point."""
+    try:
+        again = solver(x0=res["x"], **args)
+        stats = solver.stats()
+        status = str(stats.get("return_status", "unknown"))
+        n2 = int(stats.get("iter_count", 0))
+        # its iteration 0 is the acceptable point, the last record of the first run
+        history = [dict(e, iteration=niter + e["iteration"], restart=True)
+                   for e in _history(stats)[1:]]
+        kept = map_status(status) != 0 or not np.all(np.isfinite(np.asarray(again["x"])))
+    except RuntimeError as exc:   # an evaluation error inside CasADi/IPOPT
+        again, status, n2, history, kept = None, f"exception: {exc}".splitlines()[0], 0, [], True
+    text = (f"; Solved_To_Acceptable_Level after {niter}, restarted from that point: {status} "
+            f"after {n2}" + (", the acceptable point kept" if kept else ""))
+    if kept:
+        return res, "Solved_To_Acceptable_Level", n2, {"status": status, "history": history}, text
+    return again, status, n2, {"status": status, "history": history}, text
 
 
 def _history(stats: dict) -> list[dict]:
