@@ -264,16 +264,15 @@ def test_too_large_is_unknown(two_link, monkeypatch):
     # results/stiffness_limit/cases.csv marks these cold cases non-min (a lower PI exists at the
     # same T); measured verdicts of this test (the cold solves land on other extremals than the
     # committed ones at one_link T = 25 and 40: long cold IPOPT paths are sensitive to rounding).
-    # one_link T = 100 s: the reduced Hessian's most negative curvature at N = 1000 is -2.2e-9,
-    # and at N = 2000 it is positive definite: the verdict is not resolved (as committed)
+    # one_link T = 100 s: IPOPT stops at its acceptable level (PI 3.95049, the reduced Hessian
+    # indefinite at N = 1000, positive definite at 2000: not resolved); the restart from that
+    # point ends at a local minimum, certified at both resolutions
     ("two_link", "collocation", 50.0, "local-minimum"),        # PI 2.98869 (lowest 0.575)
-    ("one_link", "direct-shooting", 100.0, "unknown"),         # PI 3.95049, μ = -2.2e-9
+    ("one_link", "direct-shooting", 100.0, "local-minimum"),   # PI 3.94702 (lowest 0.0955)
 ])
 def test_stiffness_cold_cases(problem, backend, T, verdict):
     p = ot.load_problem(_problems() / f"{problem}.toml").with_horizon(T)
     sol = ot.solve(p, backend=backend, nodes=int(10 * T))
     assert sol.converged
     assert sol.minimality == verdict, sol.minimality_detail
-    if verdict == "unknown":
-        assert sol.minimality_detail.startswith("not resolved: not-a-minimum at nodes = 1000") \
-            and "local-minimum at nodes = 2000" in sol.minimality_detail
+    assert sol.minimality_detail.endswith("the same at nodes = %d" % int(20 * T))

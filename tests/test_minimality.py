@@ -140,16 +140,21 @@ def test_a_finer_resolution_breaks_a_tie_with_a_coarser_level(two_link):
 
 @pytest.mark.slow
 def test_a_long_shooting_pi_tol_solve_is_certified(two_link):
-    """two_link at T = 50 s, indirect shooting with pi_tol = 1e-6: levels 1000, 2000 and 6221
-    RK4 steps; the Jacobi test finds a conjugate point near 48.4 s on the path of 2000 steps and
-    none on those of 6221 and 12442 steps (the smallest eigenvalue is 1e-5 of the Legendre
-    term, a narrow margin): a local minimum, confirmed at the finer resolution."""
+    """two_link at T = 50 s, indirect shooting with pi_tol = 1e-6: levels 1000, 2000 and 6228
+    RK4 steps, the finer two on the 64 segments that the first level's chain needed (a level
+    continues on its start's segments). The Jacobi test on the quintic space of 2000 elements
+    finds no conjugate point at the last level and at the coarser one, each with a narrow
+    margin (the smallest eigenvalue 1e-5 and 2e-8 of the Legendre term; on the single-shooting
+    path of 2000 steps it found one near 48.4 s): a local minimum, confirmed at the coarser
+    resolution, within the tolerance asked of the best-resolved minimum of the stiffness study
+    (qhfe, N = 1000: 0.57462339)."""
     sol = ot.solve(two_link.with_horizon(50.0), backend="indirect-shooting", pi_tol=1e-6)
     assert sol.converged and sol.minimality == "local-minimum", sol.minimality_detail
-    assert "not-a-minimum at the coarser steps = 2000" in sol.minimality_detail
-    assert "the same at steps = 12442" in sol.minimality_detail
-    assert sol.info["pi_tol"]["levels"][-1]["resolution"] == 6221
-    assert "near t = 48.35 s" in sol.estimate.get().reference.minimality_detail
+    assert "the same at steps = 2000" in sol.minimality_detail
+    levels = sol.info["pi_tol"]["levels"]
+    assert [lv["resolution"] for lv in levels[:2]] == [1000, 2000] and len(levels) == 3
+    assert sol.info["segments"] == 64
+    assert abs(sol.pi / 0.57462339 - 1) < 1e-6
 
 
 def test_the_test_applies_to_any_backends_path(two_link):
