@@ -135,8 +135,8 @@ def tuning_benchmark(problem: Problem, backend: str = "collocation", nodes: int 
     wall = {k: [] for k in solvers}
     cpu = {k: [] for k in solvers}
     last = {}
-    # a solve right after a heavier one runs with colder caches (measured 10-20 % at N = 10):
-    # in a fixed order that would bias whichever setting follows the heavy ones
+    # a solve right after a heavier one runs with colder caches: in a fixed order every
+    # setting after the heavy ones looked faster than the shipped one, which followed them
     order, rng = list(solvers), np.random.default_rng(20261225)
     for _ in range(rounds):
         rng.shuffle(order)

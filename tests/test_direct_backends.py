@@ -267,7 +267,9 @@ def test_an_acceptable_crawl_is_solved_by_the_restart():
     problem = ot.load_problem("studies/problems/one_link.toml").with_horizon(100.0)
     sol = ot.solve(problem, backend="direct-shooting", nodes=1000)
     assert sol.converged and sol.info["return_status"] == "Solve_Succeeded"
-    assert sol.info["acceptable_restart"]["return_status"] == "Solve_Succeeded"
+    restart = sol.info["acceptable_restart"]
+    assert restart["return_status"] == "Solve_Succeeded"
+    assert 5e-4 < restart["acceptable_cost"] / sol.info["nlp_cost"] - 1 < 2e-3
     assert sol.minimality == "local-minimum", sol.minimality_detail
     assert "the same at nodes = 2000" in sol.minimality_detail
     assert sol.pi_error_estimate < 1e-5
@@ -275,7 +277,7 @@ def test_an_acceptable_crawl_is_solved_by_the_restart():
 
 def test_a_failed_restart_keeps_the_acceptable_point():
     from ocp_toolbox.backends._ipopt import _restart
-    first = {"x": np.array([1.0, 2.0])}
+    first = {"x": np.array([1.0, 2.0]), "f": 3.0}
 
     class Failing:
         def __init__(self, status=None):

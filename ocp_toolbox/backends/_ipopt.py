@@ -48,13 +48,13 @@ tuning_benchmark`).
       with the same iterates; ``constr_mult_init_max 0`` and ``mu_strategy adaptive`` are
       within 7 % either way (the NLP has no inequalities unless bounded, so the barrier
       strategy does not matter). None holds up: at N = 1000 ``mumps_scaling 0`` costs 1.8
-      times the shipped solve and the others 0.95-1.4 times (three rounds), and at T = 50 s, N = 500 the
-      options change the path of collocation's iterates and the extremal it lands on (PI
-      2.99 shipped; 3.53, 6.64 and 0.575 with ``fast_step_computation``, ``mumps_pivot_order
-      0`` and ``constr_mult_init_max 0``), and ``constr_mult_init_max 0`` takes direct
-      shooting 110 iterations against 81. ``hessian_approximation limited-memory`` takes 50-62
-      iterations against 4 (20-25 times slower) and fails on direct shooting (500
-      iterations). So IPOPT's defaults stay, and with them the accuracy.
+      times the shipped solve and the others 0.95-1.4 times (three rounds), and at T = 50 s,
+      N = 500 the options change the path of collocation's iterates and the extremal it
+      lands on (PI 2.99 shipped; 3.53, 6.64 and 0.575 with ``fast_step_computation``,
+      ``mumps_pivot_order 0`` and ``constr_mult_init_max 0``), and ``constr_mult_init_max 0``
+      takes direct shooting 110 iterations against 81. ``hessian_approximation
+      limited-memory`` takes 50-62 iterations against 4 (20-25 times slower) and fails on
+      direct shooting (500 iterations). So IPOPT's defaults stay, and with them the accuracy.
     * Warm starts stay primal (a ``start`` Solution of any backend carries no NLP
       multipliers for IPOPT's ``warm_start_init_point``).
 
@@ -88,10 +88,11 @@ from stationary, and then neither its PI nor its second-order test is the extrem
 acceptable point is solved once more, by IPOPT from that point (a primal warm start, as a
 user's restart is); the restart's status is the solve's, unless it fails, in which case the
 acceptable point is kept (the message says both; ``info["acceptable_restart"]`` has the two
-iteration counts). In the committed studies this happens once, on one_link, direct shooting,
-T = 100 s, N = 1000 from the cubic (``results/stiffness_limit``): the acceptable point's KKT
-inertia was indefinite and its PI 9e-4 above the extremal's; the restart's solution is
-certified a local minimum at N and 2N (``tests/test_direct_backends.py``, slow).
+iteration counts and the acceptable point's NLP cost). In the committed studies this happens
+once, on one_link, direct shooting, T = 100 s, N = 1000 from the cubic
+(``results/stiffness_limit``): the acceptable point's KKT inertia was indefinite, not resolved
+at 2N, and its cost 9e-4 above the extremal's; the restart's solution is certified a local
+minimum at N and 2N (``tests/test_direct_backends.py``, slow).
 
 Starts
     ``start`` may be a :class:`~ocp_toolbox.solution.Solution` of any backend at any T: its
@@ -389,7 +390,8 @@ class IpoptBackend(Backend):
                     res, return_status, n2, more, restart = _restart(
                         solver, res, niter, dict(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg))
                     info["acceptable_restart"] = {"first": niter, "restart": n2,
-                                                  "return_status": more.pop("status")}
+                                                  "return_status": more.pop("status"),
+                                                  "acceptable_cost": more.pop("cost")}
                     history += more.pop("history")
                     niter += n2
             x = np.asarray(res["x"]).ravel()
@@ -427,8 +429,9 @@ def _restart(solver, res: dict, niter: int, args: dict):
     """IPOPT once more from the acceptable point ``res`` (reached after ``niter`` iterations;
     call under IPOPT_LOCK): (the result kept, its return_status, the restart's iterations,
     {"status": the restart's return_status, "history": its records numbered on from
-    ``niter``}, the text for the message). The restart's result is kept unless it failed
-    (an evaluation error included), else the acceptable point."""
+    ``niter``, "cost": the acceptable point's NLP cost}, the text for the message). The
+    restart's result is kept unless it failed (an evaluation error included), else the
+    acceptable point."""
     try:
         again = solver(x0=res["x"], **args)
         stats = solver.stats()
@@ -442,9 +445,10 @@ def _restart(solver, res: dict, niter: int, args: dict):
         again, status, n2, history, kept = None, f"exception: {exc}".splitlines()[0], 0, [], True
     text = (f"; Solved_To_Acceptable_Level after {niter}, restarted from that point: {status} "
             f"after {n2}" + (", the acceptable point kept" if kept else ""))
+    more = {"status": status, "history": history, "cost": float(res["f"])}
     if kept:
-        return res, "Solved_To_Acceptable_Level", n2, {"status": status, "history": history}, text
-    return again, status, n2, {"status": status, "history": history}, text
+        return res, "Solved_To_Acceptable_Level", n2, more, text
+    return again, status, n2, more, text
 
 
 def _history(stats: dict) -> list[dict]:

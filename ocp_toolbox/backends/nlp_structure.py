@@ -20,10 +20,10 @@ Why (measured: ``python studies/ipopt_tuning.py``, :mod:`ocp_toolbox.backends._i
 "Tuning"): CasADi's automatic NLP derivatives of the mapped MX graph cost most of a solve
 (graph colouring over the whole NLP, one sweep of the MX virtual machine per colour), and
 ``expand = True`` trades that for a creation time that grows superlinearly with N (SX sparsity
-propagation over the whole expanded graph: seconds for collocation at N = 1000). The stage derivatives are
-SX functions of a few dozen variables, exact (AD of the same expressions), independent of N,
-and their global sparsity follows from the index map without any propagation. The same
-functions give the second-order test its ∇²L and ∂g/∂w
+propagation over the whole expanded graph: seconds for collocation at N = 1000). The stage
+derivatives are SX functions of a few dozen variables, exact (AD of the same expressions),
+independent of N, and their global sparsity follows from the index map without any
+propagation. The same functions give the second-order test its ∇²L and ∂g/∂w
 (:mod:`ocp_toolbox.backends.nlp_second_order`).
 
 References
