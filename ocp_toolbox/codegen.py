@@ -63,7 +63,7 @@ from .errors import ConfigError
 from .validate import env_number
 
 __all__ = ["Bundle", "block_function", "block_name", "blocked_map", "compiled", "compiled_bundle",
-           "instructions", "status", "last_status", "cache_dir", "compiler", "jit_enabled",
+           "instructions", "status", "cache_dir", "compiler", "jit_enabled",
            "settings", "FLAGS"]
 
 #: no fused multiply-add contraction (gcc's default where the target has FMA, e.g. aarch64):
@@ -76,8 +76,6 @@ _ON, _OFF = ("1", "true", "yes", "on"), ("0", "false", "no", "off")   # as valid
 _LOADED = cache("codegen.loaded", maxsize=None)
 #: what happened to each function, by (bundle key, function name)
 _STATUS = cache("codegen.status", maxsize=None)
-#: the bundle key a function name was last provided by (for :func:`last_status`)
-_LAST = cache("codegen.last", maxsize=None)
 _PENDING = "interpreted (compilation pending)"
 
 
@@ -167,7 +165,6 @@ class Bundle:
     def _record(self, how: str) -> None:
         for name in self.names:
             _STATUS.put((self.key, name), how)
-            _LAST.put(name, self.key)
 
     def _fallback(self, reason: str) -> dict:
         self._record(f"interpreted ({reason})")
@@ -418,12 +415,3 @@ def status(key: str, name: str) -> str:
     """How function ``name`` of the bundle ``key`` is provided: compiled, cached, interpreted
     (with the reason), or pending."""
     return _STATUS.peek((key, name), _PENDING)
-
-
-def last_status(name: str) -> str:
-    """How the function called ``name`` was provided by the bundle that provided it last, in
-    any model. Prefer :func:`status` (or ``OptimalityConditions.jit_status``), which names the
-    bundle."""
-    key = _LAST.peek(name)
-    return _PENDING if key is None else status(key, name)
-

@@ -24,8 +24,8 @@ start, solved in alternation, shuffled each round, medians; :func:`ocp_toolbox.b
 tuning_benchmark`).
     * Stage derivatives instead of CasADi's derivatives of the mapped MX graph (the former
       setting), compiled: 1.8-2.0 times faster for collocation at T = 1 s, N = 10 to 1000,
-      7 times for direct shooting at N = 20, with the same iterates (the same costs in the
-      table; the goldens, ``results/reference_pi.csv``, agree to 2e-15 relative).
+      7 times for direct shooting at N = 20, with the same iterates (the same iterations and
+      costs in the table).
     * ``expand = True`` (the whole NLP as SX) costs 1.1 times the shipped solve for
       collocation and 4.7 times for direct shooting, and its creation grows superlinearly
       with N (SX sparsity propagation over the whole NLP): from 0.04 s at N = 10 to 7 s at
@@ -90,9 +90,9 @@ user's restart is); the restart's status is the solve's, unless it fails, in whi
 acceptable point is kept (the message says both; ``info["acceptable_restart"]`` has the two
 iteration counts and the acceptable point's NLP cost). In the committed studies this happens
 once, on one_link, direct shooting, T = 100 s, N = 1000 from the cubic
-(``results/stiffness_limit``): the acceptable point's KKT inertia was indefinite, not resolved
-at 2N, and its cost 9e-4 above the extremal's; the restart's solution is certified a local
-minimum at N and 2N (``tests/test_direct_backends.py``, slow).
+(``results/stiffness_limit``, the row's message): the acceptable point's cost is 9e-4 above
+the extremal's, and the restart's solution is certified a local minimum at N and 2N
+(``tests/test_direct_backends.py``, slow, holds both).
 
 Starts
     ``start`` may be a :class:`~ocp_toolbox.solution.Solution` of any backend at any T: its
@@ -378,22 +378,21 @@ class IpoptBackend(Backend):
         history: list[dict] = []
         multipliers = None
         restart = ""
+        args = dict(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         try:
             with IPOPT_LOCK:
-                res = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+                res = solver(x0=x0, **args)
                 stats = solver.stats()
                 return_status = str(stats.get("return_status", "unknown"))
                 niter = int(stats.get("iter_count", 0))
                 history = _history(stats)
                 if return_status == "Solved_To_Acceptable_Level":
                     # acceptable is not stationary (module docstring): once more from there
-                    res, return_status, n2, more, restart = _restart(
-                        solver, res, niter, dict(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg))
-                    info["acceptable_restart"] = {"first": niter, "restart": n2,
-                                                  "return_status": more.pop("status"),
-                                                  "acceptable_cost": more.pop("cost")}
-                    history += more.pop("history")
-                    niter += n2
+                    res, return_status, more, record = _restart(solver, res, niter, args)
+                    info["acceptable_restart"] = record
+                    history += more
+                    niter += record["restart"]
+                    restart = _restart_note(record)
             x = np.asarray(res["x"]).ravel()
             multipliers = (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
             info["nlp_cost"] = float(res["f"])
@@ -427,28 +426,34 @@ class IpoptBackend(Backend):
 
 def _restart(solver, res: dict, niter: int, args: dict):
     """IPOPT once more from the acceptable point ``res`` (reached after ``niter`` iterations;
-    call under IPOPT_LOCK): (the result kept, its return_status, the restart's iterations,
-    {"status": the restart's return_status, "history": its records numbered on from
-    ``niter``, "cost": the acceptable point's NLP cost}, the text for the message). The
-    restart's result is kept unless it failed (an evaluation error included), else the
-    acceptable point."""
+    call under IPOPT_LOCK): the result kept, its return_status, the restart's history records
+    (numbered on from ``niter``) and the record of ``info["acceptable_restart"]`` (both
+    iteration counts, the restart's return_status, the acceptable point's NLP cost, whether
+    it was kept). The restart's result is kept unless it failed (an evaluation error
+    included), else the acceptable point."""
+    record = {"first": niter, "restart": 0, "acceptable_cost": float(res["f"]), "kept": True}
     try:
         again = solver(x0=res["x"], **args)
         stats = solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        n2 = int(stats.get("iter_count", 0))
+        record.update(return_status=str(stats.get("return_status", "unknown")),
+                      restart=int(stats.get("iter_count", 0)))
         # its iteration 0 is the acceptable point, the last record of the first run
         history = [dict(e, iteration=niter + e["iteration"], restart=True)
                    for e in _history(stats)[1:]]
-        kept = map_status(status) != 0 or not np.all(np.isfinite(np.asarray(again["x"])))
+        record["kept"] = map_status(record["return_status"]) != 0 or \
+            not np.all(np.isfinite(np.asarray(again["x"])))
     except RuntimeError as exc:   # an evaluation error inside CasADi/IPOPT
-        again, status, n2, history, kept = None, f"exception: {exc}".splitlines()[0], 0, [], True
-    text = (f"; Solved_To_Acceptable_Level after {niter}, restarted from that point: {status} "
-            f"after {n2}" + (", the acceptable point kept" if kept else ""))
-    more = {"status": status, "history": history, "cost": float(res["f"])}
-    if kept:
-        return res, "Solved_To_Acceptable_Level", n2, more, text
-    return again, status, n2, more, text
+        record["return_status"], history = f"exception: {exc}".splitlines()[0], []
+    if record["kept"]:
+        return res, "Solved_To_Acceptable_Level", history, record
+    return again, record["return_status"], history, record
+
+
+def _restart_note(record: dict) -> str:
+    """What the message says of a restart (:func:`_restart`'s record)."""
+    return (f"; Solved_To_Acceptable_Level after {record['first']}, restarted from that point: "
+            f"{record['return_status']} after {record['restart']}"
+            + (", the acceptable point kept" if record["kept"] else ""))
 
 
 def _history(stats: dict) -> list[dict]:

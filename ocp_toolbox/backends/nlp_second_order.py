@@ -75,6 +75,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sps
+import scipy.sparse.csgraph
 import scipy.sparse.linalg as spla
 
 from ..solution import Certificate
@@ -274,15 +275,11 @@ def determinant_sign(K) -> int | None:
 
 
 def _odd(perm: np.ndarray) -> int:
-    """1 if the permutation is odd (n minus its number of cycles is odd), else 0. Cycles are
-    counted by pointer doubling: after k rounds every index knows the smallest index among the
-    next 2^k of its cycle, so log2(n) rounds label each cycle by its smallest member."""
+    """1 if the permutation is odd (n minus its number of cycles is odd), else 0; the cycles are
+    the connected components of the graph i -> perm[i]."""
     n = perm.size
-    label, jump = np.arange(n), np.asarray(perm, dtype=np.intp).copy()
-    for _ in range(max(1, int(n).bit_length())):
-        label = np.minimum(label, label[jump])
-        jump = jump[jump]
-    cycles = int(np.sum(label == np.arange(n)))
+    graph = sps.csr_matrix((np.ones(n), (np.arange(n), perm)), shape=(n, n))
+    cycles = scipy.sparse.csgraph.connected_components(graph, directed=False)[0]
     return (n - cycles) % 2
 
 

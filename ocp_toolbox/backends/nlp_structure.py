@@ -182,7 +182,7 @@ class StagedNLP:
 
     def with_functions(self, compiled: dict) -> "StagedNLP":
         """The same NLP evaluated by ``compiled`` (name -> function: compiled equivalents of
-        some or all of the stage functions, :func:`ocp_toolbox.codegen.compiled_bundle`)."""
+        some or all of the stage functions, from :class:`ocp_toolbox.codegen.Bundle`)."""
         return StagedNLP(*self._args, compiled=compiled, scatters=self._scatters)
 
     # -- what IPOPT is given ----------------------------------------------------------------------
