@@ -35,8 +35,9 @@ decided otherwise when the discretization error is of the size of the margin, so
 resolution (:func:`ocp_toolbox.solution.resolution_check`): opposite verdicts are ``"unknown"``.
 
 The test needs the path only (q, q̇, q̈), so it applies to any backend's solution: the Hermite
-backends use their own space (their N and degree), indirect shooting a quintic space through its
-integrated samples.
+backends use their own space (their N and degree), indirect shooting and the peers (scipy-bvp;
+rockit where no torque bound is active) a quintic space through their interpolants
+(:func:`certify_path`).
 
 :func:`brute_force` is an independent check: second differences of J along random admissible
 directions, J evaluated by quadrature of the inverse dynamics.
@@ -62,6 +63,8 @@ from .solution import Certificate
 #: |μ| below this (μ the smallest eigenvalue of δ²J in the metric of its Legendre part) is
 #: degenerate: the verdict is "unknown"
 MU_TOL = 1e-8
+#: a torque bound counts as active along a path where |u_i| >= (1 - this) torque_max_i
+BOUND_MARGIN = 1e-6
 
 
 def _band_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -193,9 +196,35 @@ def path_space(solution, elements_per_second: float = 40.0, min_elements: int = 
 
 def certify_path(solution, elements_per_second: float = 40.0, min_elements: int = 40) -> Certificate:
     """The Jacobi test of any solution's path, on a quintic Hermite space of at least
-    ``elements_per_second`` elements per second through its interpolant."""
+    ``elements_per_second`` elements per second through its interpolant.
+
+    The test is that of the unconstrained problem: with torque bounds it applies only where no
+    bound is active along the path (:func:`active_bound`); otherwise the verdict is
+    ``"unknown"`` (the direct backends test their NLP's active set instead,
+    :mod:`ocp_toolbox.backends.nlp_second_order`)."""
     X, N = path_space(solution, elements_per_second, min_elements)
+    active = active_bound(solution, N)
+    if active is not None:
+        return Certificate("unknown", f"not tested: a torque bound is active along the path "
+                           f"({active}), and the Jacobi test of the path is that of the "
+                           "unconstrained problem", {"bound_active": True})
     return second_variation(solution.problem, X, N, 5)
+
+
+def active_bound(solution, N: int) -> str | None:
+    """Where a torque bound |u_i| <= torque_max_i is active along ``solution`` (within
+    :data:`BOUND_MARGIN`, relative), sampled at the 2N + 1 points of the bisected path space
+    and at the solution's breakpoints; None without bounds or where none is active."""
+    tm = solution.problem.torque_max
+    if tm is None:
+        return None
+    t = np.union1d(np.linspace(0.0, solution.T, 2 * N + 1),
+                   np.clip(np.asarray(solution.breakpoints, float), 0.0, solution.T))
+    ratio = np.abs(solution.u(t)) / np.asarray(tm, float)[:, None]
+    i, k = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    if not ratio[i, k] >= 1.0 - BOUND_MARGIN:   # NaN too: the test reports a non-finite path
+        return None
+    return f"|u_{i + 1}| = {ratio[i, k]:.6g} torque_max_{i + 1} at t = {t[k]:.4g} s"
 
 
 def brute_force(solution, directions: int | None = None, eps: float = 1e-3,

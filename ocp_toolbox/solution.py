@@ -373,6 +373,8 @@ class Solution:
     def minimality_detail(self) -> str:
         if not self.converged:
             return "not tested: the run did not converge"
+        if self.problem.is_ivp:
+            return "not tested: an initial-value problem has no cost to minimize"
         cert = self._certificate()
         return cert.detail if cert is not None else "no minimality test for this backend"
 
@@ -501,5 +503,11 @@ class Solution:
             lines.append(f"PI = {fmt(d['pi'])}   ||f^m|| = {fmt(d['f_m'])}   "
                          f"||f^c|| = {fmt(d['f_c'])}   boundary error = "
                          f"{fmt(d['boundary_error'])}")
+            if not self.problem.is_ivp:
+                est, how = d["pi_error_estimate"], self.error_estimate_method
+                lines.append("relative PI error estimate: " + (
+                    f"{est:.2g} ({how})" if est is not None
+                    else "none (" + how.removeprefix("none: ") + ")"))
+            lines.append(f"minimality: {d['minimality']} ({d['minimality_detail']})")
         lines.append(f"build {self.build_time_s:.3f} s, solve {self.solve_time_s:.3f} s")
         return "\n".join(lines)

@@ -27,15 +27,41 @@ def test_compare_table_and_refusals(problems_dir, capsys):
     assert code == 0 and "‖fᵐ‖" in out and out.count("converged") == 2
 
 
-def test_compare_flags_a_worse_extremal(problems_dir):
+def test_compare_flags_another_local_minimum(problems_dir):
     """From its cubic start, direct shooting with 20 intervals ends at a local minimum
-    (PI 17.309) of experiment 2, where collocation finds the minimum 16.863."""
+    (PI 17.309) of experiment 2, where collocation finds the minimum 16.863: both certified,
+    so the comparison calls the first another local minimum, by the studies' rule."""
     p = ot.load_problem(problems_dir / "two_link.toml",
                         overrides={"boundary.T": 3.0, "boundary.qT": [1.1, 1.2]})
     rows = compare(p, ["collocation", "direct-shooting"], nodes=20)
-    assert all(r["converged"] for r in rows)
-    assert rows[0]["note"] == ""
-    assert "another extremal" in rows[1]["note"], rows[1]
+    assert all(r["converged"] and r["minimality"] == "local-minimum" for r in rows)
+    assert rows[0]["note"] == "" and rows[0]["extremal"] == "min"
+    assert rows[1]["extremal"] == "local-min" and rows[1]["pi_excess"] > 0.02
+    assert rows[1]["note"].startswith("another local minimum: PI 1.026x the lowest found")
+
+
+def test_compare_shows_a_saddle_and_the_error_estimates(problems_dir, capsys):
+    """The paper's method from the straight start stays on the one-link arm held horizontal at
+    T = 2.9 s, a saddle (tests/test_minimality.py); qhfe's default finds the minimum, a swing
+    with 1/1449 of its PI. The table shows the verdicts, the PI error estimates and why the
+    first row is not the minimum."""
+    args = ["--set", "boundary.T=2.9", "--set", "boundary.q0=[1.5707963267948966]",
+            "--set", "boundary.qT=[1.5707963267948966]", "--set", "solver.chfe.start=straight",
+            "--set", "solver.chfe.globalization=none", "--set", "solver.chfe.nodes=116"]
+    code = main(["compare", str(problems_dir / "one_link.toml"), "--backends", "chfe,qhfe",
+                 "--json", *args])
+    rows = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert [r["minimality"] for r in rows] == ["not-a-minimum", "local-minimum"]
+    assert [r["extremal"] for r in rows] == ["non-min", "min"]
+    assert rows[0]["note"].startswith("not a minimum: second variation indefinite")
+    assert rows[0]["pi"] > 1000 * rows[1]["pi"]
+    assert all(0 < r["pi_error_estimate"] < 1e-5 for r in rows)
+    main(["compare", str(problems_dir / "one_link.toml"), "--backends", "chfe,qhfe", *args])
+    out = capsys.readouterr().out
+    assert "err. est." in out and "minimality" in out
+    assert out.count("not-a-minimum") == 1 and out.count("local-minimum") == 1
+    assert "chfe: not a minimum: second variation indefinite" in out
 
 
 def test_compare_bad_backend_is_bad_input(problems_dir, capsys):

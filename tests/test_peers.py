@@ -137,6 +137,14 @@ def test_rockit_torque_bounds_and_failures(rockit, two_link):
     assert sol.pi > REFS["two_link-T1"].pi * 1.01
     short = ot.solve(bounded, backend="rockit", max_iterations=3)
     assert short.status == 1 and short.pi is None and "Maximum_Iterations" in short.message
+    # the Jacobi test of the path is that of the unconstrained problem: not applied here
+    assert sol.minimality == "unknown"
+    assert sol.minimality_detail.startswith("not tested: a torque bound is active along the path")
+    assert short.minimality == "unknown" and "did not converge" in short.minimality_detail
+    # a bound that the solution does not reach leaves the test to the path (max |u_1| = 18.6)
+    loose = ot.solve(dataclasses.replace(two_link, torque_max=np.array([19.0, 19.0])),
+                     backend="rockit")
+    assert loose.minimality == "local-minimum", loose.minimality_detail
 
 
 def test_rockit_reuses_its_transcription_in_a_sweep_of_T(rockit, two_link):
@@ -147,3 +155,41 @@ def test_rockit_reuses_its_transcription_in_a_sweep_of_T(rockit, two_link):
                       start=first)
     assert second.build_time_s == 0.0 and second.converged
     assert rel(first, "two_link-T2") < 4e-7
+
+
+# -- minimality: the Jacobi test of the path ------------------------------------------------------
+def held(one_link, T):
+    """The one-link arm held horizontal (tests/test_minimality.py): an exact extremal, a local
+    minimum for T < 1.8130 s, a saddle of Morse index 1 up to 3.0100 s."""
+    return one_link.with_boundary(T=T, q0=[math.pi / 2], qT=[math.pi / 2])
+
+
+@pytest.mark.parametrize("backend", ["scipy-bvp", "rockit"])
+def test_peers_are_tested_for_minimality_and_a_saddle_is_found(one_link, two_link, backend):
+    """Both peers stop at the extremal near their start: from the straight start (the hold
+    itself) at T = 2.9 s that is the saddle, whose conjugate point (exact: 1.8130 s) the test of
+    the path locates within an element of its space (h = 2.9 / 116 s). At T = 1.5 s the hold
+    is a minimum, and so is the two-link solution of the references."""
+    if backend == "rockit":
+        pytest.importorskip("rockit")
+    sol = ot.solve(two_link, backend=backend)
+    assert sol.minimality == "local-minimum", sol.minimality_detail
+    assert "quintic Hermite space, N = 40" in sol.minimality_detail
+    assert ot.solve(held(one_link, 1.5), backend=backend,
+                    start="straight").minimality == "local-minimum"
+    saddle = ot.solve(held(one_link, 2.9), backend=backend, start="straight")
+    assert saddle.converged and saddle.pi == pytest.approx(0.5 * 1.384 * 2.609 ** 4 * 2.9,
+                                                           rel=1e-6)
+    assert saddle.minimality == "not-a-minimum", saddle.minimality_detail
+    cert = saddle.certificate.get()
+    assert cert.data["morse_index"] == 1
+    assert abs(cert.data["first_conjugate_point"] - 1.8130) <= 2.9 / 116
+    assert saddle.to_dict()["minimality"] == "not-a-minimum"
+
+
+def test_a_peer_saddle_agrees_with_the_brute_force_check(one_link):
+    from ocp_toolbox.minimality import brute_force
+    saddle = ot.solve(held(one_link, 2.9), backend="scipy-bvp", start="straight")
+    assert brute_force(saddle)["mu_min"] < 0
+    minimum = ot.solve(held(one_link, 1.5), backend="scipy-bvp", start="straight")
+    assert brute_force(minimum)["mu_min"] > 0

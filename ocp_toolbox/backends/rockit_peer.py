@@ -55,6 +55,16 @@ Trajectories
     (constant, linear or quadratic), so ü (and u̇ for order 0) vanish inside the pieces and
     ‖fᶜ‖ is not meaningful for this backend. ``info["nlp_cost"]`` is rockit's own value of J.
 
+Minimality
+    rockit's NLP is not open to the KKT inertia test of the project's direct backends, so
+    ``Solution.minimality`` is the Jacobi test of the path
+    (:func:`ocp_toolbox.minimality.certify_path`: the second variation on a quintic Hermite
+    space of 40 elements per second through the trajectories, computed on first access), the
+    test of the unconstrained problem: where a torque bound is active along the path it is
+    ``"unknown"``. IPOPT stops at any stationary point of its NLP: from the straight start, the
+    one-link arm held horizontal for T = 2.9 s is one, a saddle of Morse index 1
+    (``tests/test_peers.py``).
+
 Options
     {options}
 
@@ -80,8 +90,9 @@ import numpy as np
 from .. import hermite
 from ..equations import optimality_conditions
 from ..errors import InputError
+from ..minimality import certify_path
 from ..problem import Problem
-from ..solution import Solution
+from ..solution import Lazy, Solution
 from ._ipopt import IPOPT_LOCK, IPOPT_OPTIONS, STARTS, guess_jet, ipopt_options, map_status
 from .base import Backend, Callback, Option, document_options
 from .starts import check_start
@@ -269,9 +280,11 @@ class Rockit(Backend):
             callback({"iteration": niter, "backend": self.name, "return_status": return_status})
         message = (f"rockit {self.structure['method']} + IPOPT: {return_status} after {niter} "
                    f"iterations (tol = {self.structure['tol']:g}; start: {label})")
-        return Solution(backend=self.name, problem=problem, status=status, message=message,
-                        niter=niter, nodes=self.nodes, solve_time_s=time.perf_counter() - t0,
-                        info=info, **fields)
+        sol = Solution(backend=self.name, problem=problem, status=status, message=message,
+                       niter=niter, nodes=self.nodes, solve_time_s=time.perf_counter() - t0,
+                       info=info, **fields)
+        sol.certificate = Lazy(lambda: certify_path(sol))      # computed on first access
+        return sol
 
     # -- trajectories ---------------------------------------------------------------------------
     def _guess_fields(self, problem: Problem, start) -> dict:

@@ -54,6 +54,14 @@ Trajectories
 Options
     {options}
 
+Minimality
+    solve_bvp converges to whichever extremal of (10) is near its start, as every indirect
+    method does. ``Solution.minimality`` is the Jacobi test of the path
+    (:func:`ocp_toolbox.minimality.certify_path`: the second variation on a quintic Hermite
+    space of 40 elements per second through the spline, computed on first access). From the
+    straight start, the one-link arm held horizontal for T = 2.9 s is such an extremal: a
+    saddle of Morse index 1, its conjugate point near 1.81 s (``tests/test_peers.py``).
+
 Status codes: 0 converged (solve_bvp's status 0), 1 ``max_nodes`` exceeded (solve_bvp's 1),
 2 singular collocation Jacobian (solve_bvp's 2), 3 non-finite values, 5 other failures
 (solve_bvp's 3: the boundary conditions not met to ``bc_tol``); solve_bvp's own status and
@@ -81,8 +89,9 @@ import numpy as np
 from ..cache import Cache
 from ..equations import optimality_conditions
 from ..errors import InputError
+from ..minimality import certify_path
 from ..problem import Problem
-from ..solution import Solution
+from ..solution import Lazy, Solution
 from .base import Backend, Callback, Option, document_options
 from .starts import check_start
 
@@ -279,12 +288,14 @@ class ScipyBVP(Backend):
         q_traj, u_traj = sys_.trajectories(res)
         message = (f"solve_bvp: {res.message} ({res.x.size} mesh nodes, max relative residual "
                    f"{worst:.1e}, tol = {opts['tol']:g}; start: {label})")
-        return Solution(backend=self.name, problem=problem, status=status, message=message,
-                        niter=int(res.niter), nodes=self.nodes, t=res.x, q_traj=q_traj,
-                        u_traj=u_traj, breakpoints=res.x,
-                        nodal={"q": res.y[:self.model.dof],
-                               "dq": res.y[self.model.dof:2 * self.model.dof]},
-                        history=history, solve_time_s=time.perf_counter() - t0, info=info)
+        sol = Solution(backend=self.name, problem=problem, status=status, message=message,
+                       niter=int(res.niter), nodes=self.nodes, t=res.x, q_traj=q_traj,
+                       u_traj=u_traj, breakpoints=res.x,
+                       nodal={"q": res.y[:self.model.dof],
+                              "dq": res.y[self.model.dof:2 * self.model.dof]},
+                       history=history, solve_time_s=time.perf_counter() - t0, info=info)
+        sol.certificate = Lazy(lambda: certify_path(sol))      # computed on first access
+        return sol
 
 
 __doc__ = document_options(__doc__, ScipyBVP)

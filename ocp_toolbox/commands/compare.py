@@ -3,13 +3,12 @@ from __future__ import annotations
 
 from ..cli import add_problem_arguments, check_backend_list, check_nodes, load_from_args, \
     print_json
+from ..extremals import flag
 from .solve import add_allow_large, add_pi_tol, check_pi_tol_flag
 
 NAME = "compare"
-HELP = "run every backend on one problem and tabulate PI, ‖fᵐ‖, ‖fᶜ‖, iterations and times"
-
-#: a converged PI this much above the best one is flagged as another extremal
-EXTREMAL_RTOL = 0.01
+HELP = ("run every backend on one problem and tabulate PI, its error estimate, minimality, "
+        "‖fᵐ‖, ‖fᶜ‖, iterations and times")
 
 
 def add_arguments(p) -> None:
@@ -26,8 +25,11 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
     """Solve ``problem`` with each backend; refused combinations are reported, not raised.
 
     Returns the ``Solution.to_dict()`` of every run (``status`` ``"refused"`` with the reason
-    when a backend cannot treat the problem, e.g. torque bounds on an indirect method), with
-    ``note`` set when a converged PI is more than 1 % above the best PI of the comparison.
+    when a backend cannot treat the problem, e.g. torque bounds on an indirect method), with the
+    toolbox's one extremal rule applied (:func:`ocp_toolbox.extremals.flag`): ``pi_excess``
+    (PI over the lowest converged PI, minus 1), ``extremal`` (``min``, ``local-min`` or
+    ``non-min``, from the solution's own minimality test and that comparison) and ``note``,
+    which says why a converged row is not the minimum, or that its minimality is unknown.
     ``nodes`` and ``pi_tol`` are passed to every backend (see :func:`ocp_toolbox.solve`)."""
     from ..api import solve
     from ..backends import BACKENDS, backend_class
@@ -53,26 +55,48 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
                          "solve_time_s": 0.0, "message": exc.detail})
             continue
         rows.append(solve(problem, backend=name, nodes=nodes, pi_tol=pi_tol).to_dict())
-    pis = [r["pi"] for r in rows if r["converged"] and r["pi"] is not None]
-    best = min(pis) if pis else None
+    flag(rows)
     for r in rows:
-        r["note"] = ""
-        if best is not None and r["converged"] and r["pi"] > best * (1 + EXTREMAL_RTOL):
-            r["note"] = f"PI {r['pi'] / best:.3g}x the best: another extremal or a poorer optimum"
+        r["note"] = _note(r)
     return rows
 
 
+def _note(row: dict) -> str:
+    """Why a converged row is not the minimum of the comparison, or that its test could not
+    tell; "" for a certified minimum at the lowest PI (and for rows that did not converge: the
+    table gives their message)."""
+    kind, verdict, detail = row.get("extremal"), row.get("minimality"), row.get("minimality_detail")
+    ratio = 1.0 + (row.get("pi_excess") or 0.0)
+    if not kind:
+        return ""
+    if verdict == "not-a-minimum":
+        return f"not a minimum: {detail}"
+    if kind == "local-min":
+        return f"another local minimum: PI {ratio:.4g}x the lowest found"
+    if kind == "non-min":
+        return (f"PI {ratio:.4g}x the lowest found and its minimality unknown ({detail}): "
+                "another extremal or a poorer optimum")
+    return f"minimality unknown: {detail}" if verdict == "unknown" else ""
+
+
 def format_table(rows) -> str:
-    f = lambda x, spec: "—" if x is None else format(x, spec)
-    head = (f"{'backend':<18} {'status':<15} {'PI':>14} {'‖fᵐ‖':>10} {'‖fᶜ‖':>10} {'iter':>5} "
-            f"{'nodes':>6} {'build [s]':>9} {'solve [s]':>9}")
+    """The text table of :func:`compare`'s rows: PI with its relative error estimate
+    (``err. est.``; — where the backend has none), the minimality verdict, ‖fᵐ‖, ‖fᶜ‖, iterations, resolution and
+    times; then a note per row that is not a certified minimum at the lowest PI."""
+    def f(x, spec):             # "—" for a missing value, in the column's width
+        return format(x, spec) if x is not None else "—".rjust(int(spec.split(".")[0].rstrip("d")))
+    head = (f"{'backend':<18} {'status':<15} {'PI':>14} {'err. est.':>9} {'minimality':<13} "
+            f"{'‖fᵐ‖':>10} {'‖fᶜ‖':>10} {'iter':>5} {'nodes':>6} {'build [s]':>9} "
+            f"{'solve [s]':>9}")
     lines = [head, "-" * len(head)]
     for r in rows:
+        verdict = r.get("minimality") if r["converged"] else None
         lines.append(f"{r['backend']:<18} {r['status']:<15} {f(r['pi'], '14.8f')} "
+                     f"{f(r.get('pi_error_estimate'), '9.1e')} {verdict or '—':<13} "
                      f"{f(r['f_m'], '10.2e')} {f(r['f_c'], '10.2e')} {r['iterations']:>5} "
                      f"{f(r['nodes'], '6d')} {r['build_time_s']:>9.3f} {r['solve_time_s']:>9.3f}")
-    notes = [f"{r['backend']}: {r['note'] or r['message']}" for r in rows
-             if r["note"] or not r["converged"]]
+    notes = [f"{r['backend']}: {r.get('note') or r['message']}" for r in rows
+             if r.get("note") or not r["converged"]]
     return "\n".join(lines + ([""] + notes if notes else []))
 
 
