@@ -104,8 +104,8 @@ def test_rockit_reproduces_the_references_at_its_default(rockit, one_link, two_l
     1.2e-7 (two_link) at N = 40, 16x those at N = 20 (2 of the 4 measured bounds below carry
     a factor 3 of margin)."""
     problem = one_link if case.startswith("one") else two_link
-    sol = ot.solve(problem, backend="rockit")
-    assert sol.nodes == 40 and sol.info["method"] == "collocation"
+    sol = ot.solve(problem, backend="rockit", nodes=40)
+    assert sol.info["method"] == "collocation"
     assert rel(sol, case) < 4e-7
     coarse = ot.solve(problem, backend="rockit", nodes=20)
     observed = math.log2(rel(coarse, case) / rel(sol, case))
@@ -122,6 +122,34 @@ def test_rockit_orders_of_the_docstring(rockit, two_link, method, order, expecte
     e = [rel(ot.solve(two_link, backend="rockit", nodes=N, method=method,
                       control_order=order), "two_link-T1") for N in (20, 40)]
     assert expected - 0.3 < math.log2(e[0] / e[1]) < expected + 0.5, e
+
+
+@pytest.mark.parametrize("options, order", [({}, 4), ({"control_order": 0}, 2),
+                                            ({"control_order": 2}, 6),
+                                            ({"control_order": 2, "degree": 2}, 4),
+                                            ({"scheme": "radau", "degree": 2}, 3),
+                                            ({"method": "multiple-shooting"}, 4),
+                                            ({"method": "multiple-shooting",
+                                              "integrator": "cvodes"}, None)])
+def test_rockit_pi_order_follows_the_torque_and_the_method(options, order):
+    from ocp_toolbox.backends.rockit_peer import Rockit
+    assert Rockit.order_of_pi(Rockit.resolve_options(options)) == order
+
+
+def test_rockit_estimates_its_pi_error_and_meets_pi_tol(rockit, two_link):
+    """Richardson at order 4 against the solve at 2N: at N = 20 the true error is 2.0e-6
+    (module docstring) and the estimate within a factor 2 of it; pi_tol = 1e-8 is met, as
+    measured against the reference, and is the default resolution's contract at 1e-6."""
+    sol = ot.solve(two_link, backend="rockit", nodes=20)
+    true = rel(sol, "two_link-T1")
+    assert 0.5 * true < sol.pi_error_estimate < 2.0 * true, (sol.pi_error_estimate, true)
+    assert "order 4" in sol.error_estimate_method
+    fine = ot.solve(two_link, backend="rockit", pi_tol=1e-8)
+    assert fine.converged and fine.pi_error_estimate <= 1e-8
+    assert rel(fine, "two_link-T1") <= 1e-8
+    default = ot.solve(two_link, backend="rockit")
+    assert default.pi_error_estimate <= 1e-6 and rel(default, "two_link-T1") <= 1e-6
+    assert default.info["pi_tol"]["pi_tol"] == 1e-6
 
 
 def test_rockit_torque_bounds_and_failures(rockit, two_link):

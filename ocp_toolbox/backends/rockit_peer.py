@@ -48,6 +48,19 @@ against ``results/references.csv``; ``tests/test_peers.py`` checks the orders)
     Control intervals N (default 40), each with ``substeps`` integrator steps or collocation
     polynomials; the accuracy follows N (see above).
 
+Accuracy
+    The PI error is of order 2(k + 1) in N for ``control_order`` k, at most the method's own
+    (:meth:`Rockit.order_of_pi`), so the toolbox's estimate (Richardson against the solve at 2N,
+    ``Solution.pi_error_estimate``) and ``pi_tol`` apply as to the project's backends
+    (:mod:`ocp_toolbox.backends.accuracy`); without ``nodes`` or ``pi_tol`` a solve is at
+    pi_tol = 1e-6, as theirs are. Each level of a pi_tol solve is a new transcription (rockit
+    builds its NLP for a fixed N). The first level is the default (4, 4 per second); measured
+    with pi_tol = 1e-6 against QHFE at pi_tol = 1e-8 (every T = 1 … 10 s of one_link and
+    ur5_arm3, T ≤ 9 s of double_pendulum): achieved errors 3e-8 … 5.3e-7 with estimates of
+    1.0–2.9 times them; on two_link at T = 8, 9 and 10 s IPOPT from the cubic start ends on
+    another local minimum (PI 1.86–4.24 times the lowest) at first levels of 4, 5, 8 and 10
+    intervals per second alike, a basin of rockit's transcription, not of the levels.
+
 Trajectories
     q, q̇ at the integrator grid from ``sol.sample(..., grid="integrator")``, joined by quintic
     Hermite pieces through (q, q̇, q̈) with q̈ from the forward dynamics at each piece's ends (one-
@@ -177,6 +190,21 @@ class Rockit(Backend):
     def check_problem(cls, problem: Problem) -> None:
         _require(problem.source)
         super().check_problem(problem)
+
+    @classmethod
+    def order_of_pi(cls, options) -> int | None:
+        """The order of the PI error in N (module docstring, ``tests/test_peers.py``): the
+        square of the torque's approximation error, 2(k + 1) for ``control_order`` k, at most
+        the method's own, 2d (Legendre) or 2d - 1 (Radau) for collocation of degree d and 4
+        for RK4; None with CVODES, whose error follows its tolerances, not N."""
+        if options["method"] == "collocation":
+            d = int(options["degree"])
+            method = 2 * d if options["scheme"] == "legendre" else 2 * d - 1
+        elif options["integrator"] == "rk":
+            method = 4
+        else:
+            return None
+        return min(2 * (int(options["control_order"]) + 1), method)
 
     def build(self, problem: Problem) -> None:
         _require(problem.source)

@@ -72,7 +72,8 @@ def pi_tol_costs(quick: bool, repeats: int | None = None) -> list[dict]:
     the smallest uniform resolution meeting the same tolerance against
     ``results/references.csv``, medians of 15 in alternation; quick 1: 5 were too few for
     the direct backends' solves of a few milliseconds, whose ratio crossed the goal from one
-    run to the next). The peers take no pi_tol."""
+    run to the next). Not the peers: scipy-bvp has no PI error estimate, and rockit builds a
+    new transcription per level (:func:`ocp_toolbox.bench.precision.tolerances`)."""
     from .tolerance import pi_tol_cost
     repeats = repeats or (1 if quick else 15)
     p, ref = problem("two_link", 1.0), reference_pi("two_link", 1.0)

@@ -94,8 +94,10 @@ def speedups(wp: list[dict], tols=(1e-6, 1e-8, 1e-10)) -> dict:
 def tolerances(quick: bool, repeats: int) -> list[dict]:
     """``pi_tol`` solves of every toolbox backend (:func:`ocp_toolbox.backends.accuracy.
     work_precision`): wall time against the requested and the achieved tolerance
-    (``work_precision_tol.csv``). The peers have no PI error estimate and take no pi_tol;
-    their ladders (``work_precision.csv``) are their work-precision curves."""
+    (``work_precision_tol.csv``). The peers' ladders (``work_precision.csv``) are their
+    work-precision curves: scipy-bvp has no PI error estimate, and a rockit pi_tol solve
+    builds a new transcription per level (its NLP is built for one N), a cost of that
+    wrapping, not of a method."""
     from .tolerance import work_precision
     rows = []
     for name, T in CASES[:1] if quick else CASES:
