@@ -67,3 +67,10 @@ def test_compare_shows_a_saddle_and_the_error_estimates(problems_dir, capsys):
 def test_compare_bad_backend_is_bad_input(problems_dir, capsys):
     code = main(["compare", str(problems_dir / "one_link.toml"), "--backends", "chfe,nope"])
     assert code == 2 and "unknown backend 'nope'" in capsys.readouterr().err
+
+
+def test_compare_on_an_initial_value_problem_has_no_verdicts(problems_dir, capsys):
+    code = main(["compare", str(problems_dir / "pendulum.toml"), "--backends", "chfe,qhfe"])
+    out = capsys.readouterr().out
+    assert code == 0 and out.count("converged") == 2
+    assert "unknown" not in out and "minimum" not in out

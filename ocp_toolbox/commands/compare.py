@@ -90,7 +90,8 @@ def format_table(rows) -> str:
             f"{'solve [s]':>9}")
     lines = [head, "-" * len(head)]
     for r in rows:
-        verdict = r.get("minimality") if r["converged"] else None
+        # an initial-value problem has no PI: nothing to minimize, no verdict
+        verdict = r.get("minimality") if r["converged"] and r["pi"] is not None else None
         lines.append(f"{r['backend']:<18} {r['status']:<15} {f(r['pi'], '14.8f')} "
                      f"{f(r.get('pi_error_estimate'), '9.1e')} {verdict or '—':<13} "
                      f"{f(r['f_m'], '10.2e')} {f(r['f_c'], '10.2e')} {r['iterations']:>5} "
