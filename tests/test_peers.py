@@ -91,6 +91,26 @@ def test_scipy_bvp_options_are_checked(two_link):
         ot.solve(two_link, backend="scipy-bvp", control_form="tensor")
 
 
+@pytest.mark.parametrize("case", ["one_link-T1", "two_link-T1"])
+def test_scipy_bvp_estimates_its_pi_error_by_a_solve_at_a_tenth_of_its_tol(one_link, two_link,
+                                                                          case):
+    """The difference from the solve at tol / 10, times 1.2, bounds the true error (module
+    docstring: the difference alone was 0.85-0.99 of it); measured 1.15-1.18 times it here, so
+    the upper bound 1.5 fails if the factor or the finer tol changes."""
+    problem = one_link if case.startswith("one") else two_link
+    sol = ot.solve(problem, backend="scipy-bvp")
+    true = rel(sol, case)
+    assert true <= sol.pi_error_estimate < 1.5 * true, (sol.pi_error_estimate, true)
+    assert sol.error_estimate_method.startswith("the difference from the solve at tol = 1e-07")
+    assert sol.error_estimate.shape == (sol.t.size - 1,)
+    assert sol.minimality_detail.endswith("the same at tol = 1e-07")
+    finest = ot.solve(problem, backend="scipy-bvp", tol=1e-9)
+    assert finest.converged and finest.pi_error_estimate is None
+    assert "below 1e-09" in finest.error_estimate_method
+    with pytest.raises(InputError, match="no PI error estimate"):
+        ot.solve(problem, backend="scipy-bvp", pi_tol=1e-6)
+
+
 # -- rockit ---------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def rockit():

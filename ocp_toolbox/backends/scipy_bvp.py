@@ -62,6 +62,17 @@ Minimality
     straight start, the one-link arm held horizontal for T = 2.9 s is such an extremal: a
     saddle of Morse index 1, its conjugate point near 1.81 s (``tests/test_peers.py``).
 
+Accuracy
+    ``tol`` sets the accuracy; the PI error has no order in a resolution, so there is no
+    ``pi_tol``. ``Solution.pi_error_estimate`` (computed on first access) is the difference
+    from the PI of a second solve at tol / 10 started from the solution, times
+    1 / (1 - 1/6): measured against ``results/references.csv`` (one_link and two_link at
+    T = 1, 5 and 10 s, tol = 1e-5 … 1e-8), the finer solve's PI error was 7 to 124 times
+    smaller, and the difference alone 0.85 to 0.99 times the true error. Below tol = 1e-8 the
+    finer solve would be below :data:`MIN_TOL`: no estimate. Where the finer solve exceeds
+    ``max_nodes`` (two_link at T = 10 s from tol = 1e-7) there is none either, and
+    ``error_estimate_method`` says why. The Jacobi test is checked against the finer solve's.
+
 Status codes: 0 converged (solve_bvp's status 0), 1 ``max_nodes`` exceeded (solve_bvp's 1),
 2 singular collocation Jacobian (solve_bvp's 2), 3 non-finite values, 5 other failures
 (solve_bvp's 3: the boundary conditions not met to ``bc_tol``); solve_bvp's own status and
@@ -82,6 +93,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+import weakref
 
 import casadi as ca
 import numpy as np
@@ -91,7 +103,8 @@ from ..equations import optimality_conditions
 from ..errors import InputError
 from ..minimality import certify_path
 from ..problem import Problem
-from ..solution import Lazy, Solution
+from ..solution import ErrorEstimate, Lazy, Solution
+from .accuracy import detached, indicator, quadrature_pi
 from .base import Backend, Callback, Option, document_options
 from .starts import check_start
 
@@ -99,6 +112,11 @@ from .starts import check_start
 MIN_TOL = 1e-9
 #: resolution of the default start, a collocation solution (Legendre, degree 3)
 SEED_INTERVALS_PER_S = 10
+#: the PI error estimate's finer solve is at tol / TOL_STEP; its PI error was at least
+#: MIN_GAIN times smaller than the coarser solve's in every case measured (7 to 124 times;
+#: module docstring), so the difference of the two PIs, times 1 / (1 - 1 / MIN_GAIN), bounds
+#: the coarser error
+TOL_STEP, MIN_GAIN = 10.0, 6.0
 
 _SYSTEMS = Cache("Euler-Lagrange first-order systems (scipy-bvp)", maxsize=16)
 
@@ -295,7 +313,30 @@ class ScipyBVP(Backend):
                               "dq": res.y[self.model.dof:2 * self.model.dof]},
                        history=history, solve_time_s=time.perf_counter() - t0, info=info)
         sol.certificate = Lazy(lambda: certify_path(sol))      # computed on first access
+        if status == 0:
+            # by a weak reference, so that the estimate does not keep the solution alive
+            ref = weakref.ref(sol)
+            sol.estimate = Lazy(lambda: self._estimate(problem, opts, detached(ref())))
         return sol
+
+    def _estimate(self, problem: Problem, opts, sol: Solution) -> ErrorEstimate:
+        """The PI error estimate of a converged ``sol`` against a solve at tol / TOL_STEP
+        (module docstring, "Accuracy")."""
+        tol = opts["tol"] / TOL_STEP
+        labels = {"resolution": f"tol = {opts['tol']:g}", "reference_resolution": f"tol = {tol:g}"}
+        if tol < MIN_TOL:
+            return ErrorEstimate(None, f"not estimated: the finer solve's tol = {tol:g} would be "
+                                       f"below {MIN_TOL:g}, where solve_bvp's residual is rounding")
+        fine = self.solve_with(problem, {**opts, "tol": tol}, start=sol)
+        fine_pi = quadrature_pi(fine) if fine.converged else float("nan")
+        if not fine_pi or not math.isfinite(fine_pi):
+            return ErrorEstimate(None, f"not estimated: the solve at tol = {tol:g} did not "
+                                       f"converge ({fine.message})", reference=fine, **labels)
+        factor = 1.0 / (1.0 - 1.0 / MIN_GAIN)
+        est = abs(quadrature_pi(sol) - fine_pi) * factor / abs(fine_pi)
+        return ErrorEstimate(est, f"the difference from the solve at tol = {tol:g} from this "
+                                  f"solution, times {factor:.2g} (module docstring)",
+                             indicator(sol, fine, factor), reference=fine, **labels)
 
 
 __doc__ = document_options(__doc__, ScipyBVP)
