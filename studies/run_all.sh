@@ -15,6 +15,7 @@ python studies/dof_scaling.py
 python studies/minimality_check.py                      # results/minimality/
 python studies/probe_check.py                           # results/probe_check/
 python studies/kkt_scaling.py                           # results/kkt_scaling/
+python studies/peer_accuracy.py                         # results/peer_accuracy/
 ocp-toolbox regress --update
 ocp-toolbox report
 ocp-toolbox report --readme README.md

@@ -54,12 +54,13 @@ Accuracy
     ``Solution.pi_error_estimate``) and ``pi_tol`` apply as to the project's backends
     (:mod:`ocp_toolbox.backends.accuracy`); without ``nodes`` or ``pi_tol`` a solve is at
     pi_tol = 1e-6, as theirs are. Each level of a pi_tol solve is a new transcription (rockit
-    builds its NLP for a fixed N). The first level is the default (4, 4 per second); measured
-    with pi_tol = 1e-6 against QHFE at pi_tol = 1e-8 (every T = 1 … 10 s of one_link and
-    ur5_arm3, T ≤ 9 s of double_pendulum): achieved errors 3e-8 … 5.3e-7 with estimates of
-    1.0–2.9 times them; on two_link at T = 8, 9 and 10 s IPOPT from the cubic start ends on
-    another local minimum (PI 1.86–4.24 times the lowest) at first levels of 4, 5, 8 and 10
-    intervals per second alike, a basin of rockit's transcription, not of the levels.
+    builds its NLP for a fixed N). The first level is the default (4, 4 per second). Measured
+    with pi_tol = 1e-6 (``results/peer_accuracy/table.md``, ``python studies/peer_accuracy.py``:
+    one_link, two_link and ur5_arm3 at T = 1 … 10 s, double_pendulum at T = 1 … 5 s, against
+    ``results/references.csv`` or QHFE at pi_tol = 1e-8): achieved errors 3.1e-8 … 5.3e-7 with
+    estimates of 1.07–3.07 times them; on two_link at T = 8, 9 and 10 s IPOPT from the cubic
+    start ends on another local minimum (PI 1.86–4.24 times the lowest) at first levels of 4, 5,
+    8 and 10 intervals per second alike, a basin of rockit's transcription, not of the levels.
 
 Trajectories
     q, q̇ at the integrator grid from ``sol.sample(..., grid="integrator")``, joined by quintic

@@ -51,9 +51,6 @@ Trajectories
     q, q̇, u, u̇ are the components of solve_bvp's C¹ cubic spline (``sol.sol``); q̈ and ü are
     the derivatives of the q̇ and u̇ components. ``breakpoints`` are the final mesh.
 
-Options
-    {options}
-
 Minimality
     solve_bvp converges to whichever extremal of (10) is near its start, as every indirect
     method does. ``Solution.minimality`` is the Jacobi test of the path
@@ -67,11 +64,16 @@ Accuracy
     ``pi_tol``. ``Solution.pi_error_estimate`` (computed on first access) is the difference
     from the PI of a second solve at tol / 10 started from the solution, times
     1 / (1 - 1/6): measured against ``results/references.csv`` (one_link and two_link at
-    T = 1, 5 and 10 s, tol = 1e-5 … 1e-8), the finer solve's PI error was 7 to 124 times
-    smaller, and the difference alone 0.85 to 0.99 times the true error. Below tol = 1e-8 the
+    T = 1, 5 and 10 s, tol = 1e-5 … 1e-8: ``results/peer_accuracy/table.md``, ``python
+    studies/peer_accuracy.py``), the finer solve's PI error was 6.6 to 124 times smaller, the
+    difference alone 0.85 to 0.99 times the true error, the estimate 1.02 to 1.19 times it.
+    Below tol = 1e-8 the
     finer solve would be below :data:`MIN_TOL`: no estimate. Where the finer solve exceeds
     ``max_nodes`` (two_link at T = 10 s from tol = 1e-7) there is none either, and
     ``error_estimate_method`` says why. The Jacobi test is checked against the finer solve's.
+
+Options
+    {options}
 
 Status codes: 0 converged (solve_bvp's status 0), 1 ``max_nodes`` exceeded (solve_bvp's 1),
 2 singular collocation Jacobian (solve_bvp's 2), 3 non-finite values, 5 other failures
@@ -113,7 +115,7 @@ MIN_TOL = 1e-9
 #: resolution of the default start, a collocation solution (Legendre, degree 3)
 SEED_INTERVALS_PER_S = 10
 #: the PI error estimate's finer solve is at tol / TOL_STEP; its PI error was at least
-#: MIN_GAIN times smaller than the coarser solve's in every case measured (7 to 124 times;
+#: MIN_GAIN times smaller than the coarser solve's in every case measured (6.6 to 124 times;
 #: module docstring), so the difference of the two PIs, times 1 / (1 - 1 / MIN_GAIN), bounds
 #: the coarser error
 TOL_STEP, MIN_GAIN = 10.0, 6.0
@@ -325,8 +327,9 @@ class ScipyBVP(Backend):
         tol = opts["tol"] / TOL_STEP
         labels = {"resolution": f"tol = {opts['tol']:g}", "reference_resolution": f"tol = {tol:g}"}
         if tol < MIN_TOL:
-            return ErrorEstimate(None, f"not estimated: the finer solve's tol = {tol:g} would be "
-                                       f"below {MIN_TOL:g}, where solve_bvp's residual is rounding")
+            return ErrorEstimate(None, f"not estimated: the finer solve's tol = {tol:g} would "
+                                       f"be below {MIN_TOL:g}, where solve_bvp's residual is "
+                                       "rounding")
         fine = self.solve_with(problem, {**opts, "tol": tol}, start=sol)
         fine_pi = quadrature_pi(fine) if fine.converged else float("nan")
         if not fine_pi or not math.isfinite(fine_pi):

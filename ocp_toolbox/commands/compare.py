@@ -65,7 +65,8 @@ def _note(row: dict) -> str:
     """Why a converged row is not the minimum of the comparison, or that its test could not
     tell; "" for a certified minimum at the lowest PI (and for rows that did not converge: the
     table gives their message)."""
-    kind, verdict, detail = row.get("extremal"), row.get("minimality"), row.get("minimality_detail")
+    kind, verdict = row.get("extremal"), row.get("minimality")
+    detail = row.get("minimality_detail")
     ratio = 1.0 + (row.get("pi_excess") or 0.0)
     if not kind:
         return ""
@@ -81,8 +82,9 @@ def _note(row: dict) -> str:
 
 def format_table(rows) -> str:
     """The text table of :func:`compare`'s rows: PI with its relative error estimate
-    (``err. est.``; — where the backend has none), the minimality verdict, ‖fᵐ‖, ‖fᶜ‖, iterations, resolution and
-    times; then a note per row that is not a certified minimum at the lowest PI."""
+    (``err. est.``; — where the backend has none), the minimality verdict, ‖fᵐ‖, ‖fᶜ‖,
+    iterations, resolution and times; then a note per row that is not a certified minimum at
+    the lowest PI."""
     def f(x, spec):             # "—" for a missing value, in the column's width
         return format(x, spec) if x is not None else "—".rjust(int(spec.split(".")[0].rstrip("d")))
     head = (f"{'backend':<18} {'status':<15} {'PI':>14} {'err. est.':>9} {'minimality':<13} "
