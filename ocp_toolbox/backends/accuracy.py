@@ -197,8 +197,9 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
         elif file_res is None and order is not None:
             pi_tol = DEFAULT_PI_TOL
     if pi_tol is not None and order is None:
-        raise InputError(f"backend {cls.name!r} has no PI error estimate with these options "
-                         f"({cls.no_estimate_reason()}); give {key} instead", source, "pi_tol")
+        raise InputError(f"backend {cls.name!r} has no PI error estimate of known order in a "
+                         f"resolution with these options ({cls.no_estimate_reason()}), so pi_tol "
+                         f"cannot choose one; give {key} instead", source, "pi_tol")
     if key != "nodes" or pi_tol is None:
         nodes = nodes if nodes is not None else (solver.nodes_for(name) or cls.default_nodes)
     return Plan(nodes=nodes, pi_tol=pi_tol, max_nodes=max_nodes)

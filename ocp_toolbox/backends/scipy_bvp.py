@@ -264,6 +264,11 @@ class ScipyBVP(Backend):
         Option("verbose", False, "print solve_bvp's progress (verbose = 2)", bool),
     )
 
+    @classmethod
+    def no_estimate_reason(cls) -> str:
+        return ("its accuracy is set by its option tol, solve_bvp's residual tolerance, not by "
+                "a resolution")
+
     def build(self, problem: Problem) -> None:
         self.system = euler_lagrange_system(self.model, self.structure["control_form"])
 
@@ -338,7 +343,8 @@ class ScipyBVP(Backend):
         factor = 1.0 / (1.0 - 1.0 / MIN_GAIN)
         est = abs(quadrature_pi(sol) - fine_pi) * factor / abs(fine_pi)
         return ErrorEstimate(est, f"the difference from the solve at tol = {tol:g} from this "
-                                  f"solution, times {factor:.2g} (module docstring)",
+                                  f"solution, times {factor:.2g} (ocp_toolbox.backends.scipy_bvp, "
+                                  "Accuracy)",
                              indicator(sol, fine, factor), reference=fine, **labels)
 
 
