@@ -325,8 +325,14 @@ ROWS = [
       edit=[("nodes = 10", "nodes = 10\n[solver.indirect-shooting]\nsteps = 400\n"
              "pi_tol = 1e-8")]),
     H("indirect CVODES with pi_tol", "solve p.toml --backend indirect-shooting --pi-tol 1e-8",
-      "[pi_tol]: backend 'indirect-shooting' has no PI error estimate",
+      "--pi-tol: backend 'indirect-shooting' has no PI error estimate of known order",
       edit=[("nodes = 10", "nodes = 10\n[solver.indirect-shooting]\nintegrator = 'cvodes'")]),
+    H("pi_tol on an initial-value problem", "solve p.toml --pi-tol 1e-8",
+      "--pi-tol: an initial-value problem has no PI (6) for pi_tol to bound",
+      edit=[("qT = [0.8, 1.0]\nvT = [0.0, 0.0]\n", "")]),
+    H("scipy-bvp with pi_tol", "solve p.toml --backend scipy-bvp --pi-tol 1e-8",
+      "--pi-tol: backend 'scipy-bvp' has no PI error estimate of known order in a resolution "
+      "with these options (its accuracy is set by its option tol"),
     H("max_nodes zero", "solve p.toml", "p.toml [solver.max_nodes]: expected an integer 1 <=",
       edit=[("nodes = 10", "pi_tol = 1e-8\nmax_nodes = 0")]),
     H("max_nodes a float", "solve p.toml", "p.toml [solver.max_nodes]: expected an integer",

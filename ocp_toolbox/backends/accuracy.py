@@ -163,6 +163,14 @@ class Plan:
     max_nodes: int | None
 
 
+def no_order_refusal(cls) -> str:
+    """Why ``cls`` with the options at hand takes no pi_tol (its PI error has no known order
+    in a resolution), and what to give instead."""
+    return (f"backend {cls.name!r} has no PI error estimate of known order in a resolution with "
+            f"these options ({cls.no_estimate_reason()}), so pi_tol cannot choose one; give "
+            f"{resolution_key(cls)} instead")
+
+
 def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Mapping,
          opts: Mapping, source: str = "<python>") -> Plan:
     """The resolution rule of a solve (:func:`ocp_toolbox.solve`): the call's ``nodes`` (or
@@ -197,9 +205,7 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
         elif file_res is None and order is not None:
             pi_tol = DEFAULT_PI_TOL
     if pi_tol is not None and order is None:
-        raise InputError(f"backend {cls.name!r} has no PI error estimate of known order in a "
-                         f"resolution with these options ({cls.no_estimate_reason()}), so pi_tol "
-                         f"cannot choose one; give {key} instead", source, "pi_tol")
+        raise InputError(no_order_refusal(cls), source, "pi_tol")
     if key != "nodes" or pi_tol is None:
         nodes = nodes if nodes is not None else (solver.nodes_for(name) or cls.default_nodes)
     return Plan(nodes=nodes, pi_tol=pi_tol, max_nodes=max_nodes)

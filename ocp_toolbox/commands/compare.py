@@ -33,6 +33,7 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
     ``nodes`` and ``pi_tol`` are passed to every backend (see :func:`ocp_toolbox.solve`)."""
     from ..api import solve
     from ..backends import BACKENDS, backend_class
+    from ..backends.accuracy import no_order_refusal
     from ..errors import InputError
     if backends is None:
         backends = list(BACKENDS)
@@ -46,8 +47,7 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
             cls.check_problem(problem)
             if pi_tol is not None and cls.order_of_pi(
                     cls.resolve_options(problem.solver.options_for(name))) is None:
-                raise InputError(f"no PI error estimate for pi_tol ({cls.no_estimate_reason()})",
-                                 problem.source, "pi_tol")
+                raise InputError(no_order_refusal(cls), problem.source, "pi_tol")
         except InputError as exc:
             rows.append({"problem": problem.name, "backend": name, "status": "refused",
                          "converged": False, "pi": None, "f_m": None, "f_c": None,

@@ -56,6 +56,22 @@ def check_pi_tol_flag(args, backends) -> None:
                          "to meet it), not both", "--pi-tol")
 
 
+def _check_pi_tol_applies(problem, backend) -> None:
+    """--pi-tol refused, naming the flag, for a backend whose PI error has no order in a
+    resolution with the problem file's options (the API would name ``pi_tol``)."""
+    from ..backends import backend_class
+    from ..backends.accuracy import no_order_refusal
+    from ..errors import InputError
+    if problem.is_ivp:
+        raise InputError("an initial-value problem has no PI (6) for pi_tol to bound; give "
+                         "--nodes", "--pi-tol")
+    name = backend or problem.solver.backend
+    cls = backend_class(name, problem.source, "solver.backend")
+    if cls.order_of_pi(cls.resolve_options(problem.solver.options_for(name),
+                                           problem.source)) is None:
+        raise InputError(no_order_refusal(cls), "--pi-tol")
+
+
 def add_allow_large(p) -> None:
     p.add_argument("--allow-large", action="store_true",
                    help="run even when a size guard estimates more memory or time than its "
@@ -100,6 +116,8 @@ def _run(args) -> int:
     _check_outputs(args)
     problem = load_from_args(args)
     check_pi_tol_flag(args, [backend or problem.solver.backend])
+    if args.pi_tol is not None:
+        _check_pi_tol_applies(problem, backend)
     if args.save:
         from ..tracking import sample_time_of
         if args.sample is not None:
