@@ -330,6 +330,9 @@ ROWS = [
     H("pi_tol on an initial-value problem", "solve p.toml --pi-tol 1e-8",
       "--pi-tol: an initial-value problem has no PI (6) for pi_tol to bound",
       edit=[("qT = [0.8, 1.0]\nvT = [0.0, 0.0]\n", "")]),
+    H("compare with pi_tol on an initial-value problem", "compare p.toml --pi-tol 1e-8",
+      "--pi-tol: an initial-value problem has no PI (6) for pi_tol to bound",
+      edit=[("qT = [0.8, 1.0]\nvT = [0.0, 0.0]\n", "")]),
     H("scipy-bvp with pi_tol", "solve p.toml --backend scipy-bvp --pi-tol 1e-8",
       "--pi-tol: backend 'scipy-bvp' has no PI error estimate of known order in a resolution "
       "with these options (its accuracy is set by its option tol"),

@@ -110,6 +110,10 @@ def run(args) -> int:
     from ..backends import BACKENDS
     check_pi_tol_flag(args, names or list(BACKENDS))
     problem = load_from_args(args)
+    if args.pi_tol is not None and problem.is_ivp:
+        from ..errors import InputError
+        raise InputError("an initial-value problem has no PI (6) for pi_tol to bound; give "
+                         "--nodes", "--pi-tol")
     with allow_large(args.allow_large):
         rows = compare(problem, names, args.nodes, args.pi_tol)
     if args.json:
