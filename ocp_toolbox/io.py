@@ -2,7 +2,9 @@
 an interrupted run never leaves a half-written file behind."""
 from __future__ import annotations
 
+import csv
 import errno
+import io
 import json
 import os
 import tempfile
@@ -44,6 +46,19 @@ def write_text(path: Path | str, text: str) -> None:
 
 def write_json(path: Path | str, data: Any) -> None:
     write_text(path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+
+
+def write_csv(path: Path | str, rows: list[dict], fields=None) -> None:
+    """``rows`` (dicts) as CSV, atomically: the columns ``fields`` (default: the union of the
+    rows' keys, in first-seen order), quoted where needed, None as an empty field."""
+    keys = list(fields) if fields is not None else \
+        (list(dict.fromkeys(k for r in rows for k in r)) or ["empty"])
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n", extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
+    write_text(path, buf.getvalue())
 
 
 def save_figure(fig, path: Path | str, **kwargs) -> None:

@@ -25,7 +25,7 @@ import numpy as np
 
 import ocp_toolbox as ot
 from ocp_toolbox.backends import nlp_second_order as so
-from ocp_toolbox.io import write_text
+from ocp_toolbox.io import write_csv, write_text
 
 ROOT = Path(__file__).resolve().parent
 MODES = ("never", "always")
@@ -109,8 +109,7 @@ def main(argv=None) -> int:
             rows.append(solve(case, mode))
             print(json.dumps(rows[-1]), flush=True)
     out = Path(args.out)
-    write_text(out / "kkt.csv", ",".join(FIELDS) + "\n" + "".join(
-        ",".join(str(r[c]) for c in FIELDS) + "\n" for r in rows))
+    write_csv(out / "kkt.csv", rows, FIELDS)
     write_text(out / "table.md", markdown(rows))
     return 0
 

@@ -28,7 +28,7 @@ import ocp_toolbox as ot
 from ocp_toolbox import references
 from ocp_toolbox.backends import rockit_peer, scipy_bvp
 from ocp_toolbox.backends.accuracy import quadrature_pi
-from ocp_toolbox.io import write_text
+from ocp_toolbox.io import write_csv, write_text
 
 ROOT = Path(__file__).resolve().parent
 BVP_CASES = ("one_link-T1", "one_link-T5", "one_link-T10", "two_link-T1", "two_link-T5",
@@ -170,11 +170,6 @@ def markdown(bvp: list[dict], rk: list[dict]) -> str:
     return "\n".join(out) + "\n"
 
 
-def _csv(rows, fields) -> str:
-    return ",".join(fields) + "\n" + "".join(
-        ",".join(str(r.get(c, "")) for c in fields) + "\n" for r in rows)
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT.parent / "results" / "peer_accuracy"))
@@ -183,8 +178,8 @@ def main(argv=None) -> int:
     bvp = scipy_bvp_rows(refs)
     rk = rockit_rows(refs)
     out = Path(args.out)
-    write_text(out / "scipy_bvp.csv", _csv(bvp, BVP_FIELDS))
-    write_text(out / "rockit.csv", _csv(rk, ROCKIT_FIELDS))
+    write_csv(out / "scipy_bvp.csv", bvp, BVP_FIELDS)
+    write_csv(out / "rockit.csv", rk, ROCKIT_FIELDS)
     write_text(out / "table.md", markdown(bvp, rk))
     return 0
 

@@ -23,7 +23,7 @@ import ocp_toolbox as ot
 from ocp_toolbox.api import resolve
 from ocp_toolbox.backends import globalization
 from ocp_toolbox.backends.base import transcription
-from ocp_toolbox.io import write_text
+from ocp_toolbox.io import write_csv, write_text
 from ocp_toolbox.studies.fields import base_backend
 from ocp_toolbox.studies.loader import load_study
 
@@ -119,8 +119,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     rows = check()
     out = Path(args.out)
-    write_text(out / "probe.csv", ",".join(FIELDS) + "\n" + "".join(
-        ",".join(str(r[c]) for c in FIELDS) + "\n" for r in rows))
+    write_csv(out / "probe.csv", rows, FIELDS)
     write_text(out / "probe.md", markdown(rows))
     return 0 if not any(r["outcome"] == "missed" for r in rows) else 1
 

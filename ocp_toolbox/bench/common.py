@@ -2,8 +2,6 @@
 machine load, cold caches and CSV output."""
 from __future__ import annotations
 
-import csv
-import io
 import os
 import tempfile
 import time
@@ -14,7 +12,6 @@ from typing import Callable
 
 import numpy as np
 
-from ..io import write_text
 
 ROOT = Path(__file__).resolve().parents[2]
 PROBLEMS = ROOT / "studies" / "problems"
@@ -161,17 +158,6 @@ def wait_compiled(problem, backend: str, nodes: int, options: dict) -> None:
 
 def fit_slope(x, y) -> float:
     return float(np.polyfit(np.log(x), np.log(y), 1)[0])
-
-
-def write_csv(path: Path, rows: list[dict]) -> None:
-    """``rows`` as CSV (the union of their keys, in first-seen order), atomically."""
-    keys = list(dict.fromkeys(k for r in rows for k in r)) or ["empty"]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in keys})
-    write_text(path, buf.getvalue())
 
 
 def options_text(opts: dict) -> str:
