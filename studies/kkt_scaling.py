@@ -5,7 +5,7 @@
 :mod:`ocp_toolbox.backends.nlp_second_order` equilibrates the KKT matrix before counting its
 inertia where no bound is active, and keeps it unscaled where one is (module docstring,
 "Rounding"). This script measures why: every case is solved twice, with
-``EQUILIBRATE = "never"`` and ``"always"``, and the backend's own certificate gives the
+``equilibration("never")`` and ``("always")``, and the backend's own certificate gives the
 verdict, the smallest genuine pivot and the largest pivot counted as a zero (both relative to
 the largest entry of the matrix the recursion sees; a zero is below ``SINGULAR_TOL``).
 Unbounded cases: ur5_arm3 direct shooting at long horizons (control derivatives in small
@@ -48,12 +48,9 @@ def solve(case, mode: str) -> dict:
     problem = ot.load_problem(ROOT / "problems" / f"{name}.toml").with_horizon(T)
     if tmax is not None:
         problem = dataclasses.replace(problem, torque_max=np.full(problem.n, tmax))
-    so.EQUILIBRATE = mode
-    try:
+    with so.equilibration(mode):
         sol = ot.solve(problem, backend=backend, nodes=N)
         cert = sol.own_certificate()
-    finally:
-        so.EQUILIBRATE = "auto"
     d = cert.data if cert is not None else {}
     row = {"problem": name, "backend": backend, "T": T, "nodes": N,
            "torque_max": "" if tmax is None else tmax, "active_bounds": d.get("active_bounds", ""),

@@ -276,3 +276,32 @@ def test_stiffness_cold_cases(problem, backend, T, verdict):
     assert sol.converged
     assert sol.minimality == verdict, sol.minimality_detail
     assert sol.minimality_detail.endswith("the same at nodes = %d" % int(20 * T))
+
+
+def test_equilibration_is_set_per_context_and_thread(two_link):
+    """kkt_scaling.py compares the certificates with and without equilibration through
+    so.equilibration(mode); the setting is the calling thread's (contextvars), so a certificate
+    computed elsewhere meanwhile keeps the toolbox's "auto"."""
+    import threading
+    problem = two_link.with_horizon(3.0)
+    tr, x, lam_g, lam_x, (lbx, ubx, lbg, ubg) = kkt_point(problem, "direct-shooting", 30)
+    nlp = tr.current_nlp()
+    H, A, g = so.hessian_and_jacobian(nlp, tr.parameter_values(problem), x, lam_g)
+    strong, _ = so.active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg)
+    t = np.linspace(0.0, 3.0, nlp.N + 1)
+
+    def pivot():
+        return so.inertia_test(nlp, H, A, strong, t)["smallest_pivot"]
+    auto = pivot()                          # no active bound: "auto" equilibrates
+    with so.equilibration("never"):
+        never = pivot()
+        elsewhere = []
+        th = threading.Thread(target=lambda: elsewhere.append(pivot()))
+        th.start()
+        th.join()
+    with so.equilibration("always"):
+        assert pivot() == auto
+    assert never != auto and elsewhere == [auto] and pivot() == auto
+    with pytest.raises(ValueError, match="sometimes"):
+        with so.equilibration("sometimes"):
+            pass

@@ -72,6 +72,10 @@ References
 """
 from __future__ import annotations
 
+import contextvars
+from collections.abc import Iterator
+from contextlib import contextmanager
+
 import numpy as np
 import scipy.linalg
 import scipy.sparse as sps
@@ -94,8 +98,25 @@ SINGULAR_TOL = 1e-14
 #: brings every row's largest entry to within a few per cent of 1 in a handful
 EQUILIBRATION_SWEEPS = 8
 #: when the KKT matrix is equilibrated: "auto" (where no bound is active, module docstring,
-#: "Rounding"), "always" or "never" (``python studies/kkt_scaling.py`` compares the two)
-EQUILIBRATE = "auto"
+#: "Rounding"), "always" or "never"; set for a block of code by :func:`equilibration`
+#: (``python studies/kkt_scaling.py`` compares the two), per thread and task
+EQUILIBRATIONS = ("auto", "always", "never")
+_EQUILIBRATE: contextvars.ContextVar[str] = contextvars.ContextVar("ocp_toolbox_equilibrate",
+                                                                   default="auto")
+
+
+@contextmanager
+def equilibration(mode: str) -> Iterator[None]:
+    """Within this context (in this thread or task), the certificates equilibrate the KKT
+    matrix per ``mode``, one of :data:`EQUILIBRATIONS` (a study's comparison; the toolbox
+    always runs with "auto")."""
+    if mode not in EQUILIBRATIONS:
+        raise ValueError(f"expected one of {EQUILIBRATIONS}, got {mode!r}")
+    token = _EQUILIBRATE.set(mode)
+    try:
+        yield
+    finally:
+        _EQUILIBRATE.reset(token)
 #: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
 MAX_UNKNOWNS = 400_000
 #: ARPACK restarts allowed to the search of a negative-curvature direction
@@ -207,7 +228,8 @@ def inertia_test(nlp, H, A, active: dict, t_break) -> dict:
     if coo.nnz and np.max(np.abs(blocks[coo.row] - blocks[coo.col])) > 1:
         return {"verdict": "unknown", "_system": None, "detail": "the KKT matrix is not block tridiagonal in "
                 "the order of the intervals", "unknowns": n, "active": m}
-    if EQUILIBRATE == "always" or (EQUILIBRATE == "auto" and not active["bounds"]):
+    mode = _EQUILIBRATE.get()
+    if mode == "always" or (mode == "auto" and not active["bounds"]):
         K = equilibrated(K)
     out = _recursion(K, blocks, kind[order], n, m, t_break)
     if out["verdict"] != "unknown" and not out["zero"]:
