@@ -33,7 +33,6 @@ resolutions and below the closest distinct extremals seen (0.87 %, two_link at T
 from __future__ import annotations
 
 import math
-from collections import defaultdict
 from collections.abc import Callable, Iterable, Sequence
 
 #: relative PI difference above which two converged solutions are different extremals
@@ -59,23 +58,37 @@ def classify(pi: float, lowest: float, minimality: str | None = None,
 
 
 def flag(rows: Iterable[dict], rtol: float = RTOL,
-         point: Callable[[dict], object] = lambda row: None) -> None:
+         point: Callable[[dict], object] = lambda row: None, estimates: bool = False) -> None:
     """Set ``extremal`` and ``pi_excess`` in every row (dicts with ``converged``, ``pi`` and
-    optionally ``minimality``), comparing the rows of one ``point(row)``."""
+    optionally ``minimality``), comparing the rows of one ``point(row)``.
+
+    With ``estimates``, a row is above the lowest only by more than ``rtol`` plus the PI error
+    estimates of both rows (``pi_error_estimate``; none counts as 0): a PI lower than another
+    by less than their estimated errors is no evidence of a lower extremal. ``ocp-toolbox
+    compare`` uses it, since its resolutions are the user's (a coarse one can put a PI below
+    the others by its discretization error); the studies choose resolutions whose errors lie
+    below ``rtol``."""
     rows = list(rows)
-    best: dict = defaultdict(lambda: math.inf)
+    best: dict = {}
     for r in rows:
         pi = _pi(r)
-        if pi is not None:
-            best[point(r)] = min(best[point(r)], pi)
+        if pi is not None and (point(r) not in best or pi < _pi(best[point(r)])):
+            best[point(r)] = r
     for r in rows:
         pi = _pi(r)
         if pi is None:
             r["pi_excess"], r["extremal"] = None, ""
             continue
-        low = best[point(r)]
+        low_row = best[point(r)]
+        low = _pi(low_row)
+        tol = rtol + (_estimate(r) + _estimate(low_row) if estimates else 0.0)
         r["pi_excess"] = pi / low - 1.0 if low > 0 else 0.0
-        r["extremal"] = classify(pi, low, r.get("minimality"), rtol)
+        r["extremal"] = classify(pi, low, r.get("minimality"), tol)
+
+
+def _estimate(row) -> float:
+    est = row.get("pi_error_estimate")
+    return float(est) if est is not None and math.isfinite(est) else 0.0
 
 
 def pick(candidates: Sequence, rtol: float = RTOL) -> int | None:

@@ -61,3 +61,21 @@ def test_new_solution_keys_reach_cases_csv_typed(tmp_path):
     back = read_cases(path)
     assert back[0]["minimality"] == "local-minimum" and back[0]["pi_error_estimate"] == 3e-9
     assert back[1]["minimality"] is None and back[1]["pi_error_estimate"] is None
+
+
+def test_estimates_widen_the_comparison_in_compare():
+    """A coarse solve whose PI is 1 % low by its discretization error (estimate 1.1e-2, as
+    chfe at N = 60 on two_link at T = 12 s) is no evidence that the accurate solutions lie on
+    another extremal: with the estimates they are all "min"; a PI 4.7 times the lowest still
+    is another local minimum."""
+    rows = [{"converged": True, "pi": 2.4011536, "minimality": "unknown",
+             "pi_error_estimate": 1.1e-2},
+            {"converged": True, "pi": 2.4270053, "minimality": "local-minimum",
+             "pi_error_estimate": 1.0e-7},
+            {"converged": True, "pi": 11.334886, "minimality": "local-minimum",
+             "pi_error_estimate": 9.6e-7}]
+    flag(rows)
+    assert [r["extremal"] for r in rows] == ["min", "local-min", "local-min"]
+    flag(rows, estimates=True)
+    assert [r["extremal"] for r in rows] == ["min", "min", "local-min"]
+    assert rows[1]["pi_excess"] == pytest.approx(2.4270053 / 2.4011536 - 1)

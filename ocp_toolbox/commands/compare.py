@@ -26,9 +26,10 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
 
     Returns the ``Solution.to_dict()`` of every run (``status`` ``"refused"`` with the reason
     when a backend cannot treat the problem, e.g. torque bounds on an indirect method), with the
-    toolbox's one extremal rule applied (:func:`ocp_toolbox.extremals.flag`): ``pi_excess``
-    (PI over the lowest converged PI, minus 1), ``extremal`` (``min``, ``local-min`` or
-    ``non-min``, from the solution's own minimality test and that comparison) and ``note``,
+    toolbox's one extremal rule applied (:func:`ocp_toolbox.extremals.flag`, with the PI error
+    estimates widening its tolerance): ``pi_excess`` (PI over the lowest converged PI, minus 1),
+    ``extremal`` (``min``, ``local-min`` or ``non-min``, from the solution's own minimality
+    test and that comparison) and ``note``,
     which says why a converged row is not the minimum, or that its minimality is unknown.
     ``nodes`` and ``pi_tol`` are passed to every backend (see :func:`ocp_toolbox.solve`)."""
     from ..api import solve
@@ -55,7 +56,7 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
                          "solve_time_s": 0.0, "message": exc.detail})
             continue
         rows.append(solve(problem, backend=name, nodes=nodes, pi_tol=pi_tol).to_dict())
-    flag(rows)
+    flag(rows, estimates=True)
     for r in rows:
         r["note"] = _note(r)
     return rows
