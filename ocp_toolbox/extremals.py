@@ -4,7 +4,8 @@ For long horizons the optimality conditions (10) have several extremals, and a b
 converge to one that is not the minimum (an arm taking another number of swings). Every place
 that compares converged solutions of one problem — the study tables (``extremal`` and
 ``pi_excess`` of ``cases.csv``), ``ocp-toolbox compare`` and the choice of a plan among starts in
-:mod:`ocp_toolbox.tracking` — uses this rule, with one tolerance.
+:mod:`ocp_toolbox.tracking` — uses this rule, with one tolerance (``compare`` widens it by the
+PI error estimates of the rows it compares: :func:`flag`).
 
 Two pieces of evidence, kept apart:
 
