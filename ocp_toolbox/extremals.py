@@ -88,8 +88,11 @@ def flag(rows: Iterable[dict], rtol: float = RTOL,
 
 
 def _estimate(row) -> float:
-    est = row.get("pi_error_estimate")
-    return float(est) if est is not None and math.isfinite(est) else 0.0
+    try:
+        est = float(row.get("pi_error_estimate"))
+    except (TypeError, ValueError):          # none, or an empty CSV field
+        return 0.0
+    return est if math.isfinite(est) else 0.0
 
 
 def pick(candidates: Sequence, rtol: float = RTOL) -> int | None:

@@ -103,6 +103,10 @@ EQUILIBRATION_SWEEPS = 8
 EQUILIBRATIONS = ("auto", "always", "never")
 _EQUILIBRATE: contextvars.ContextVar[str] = contextvars.ContextVar("ocp_toolbox_equilibrate",
                                                                    default="auto")
+#: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
+MAX_UNKNOWNS = 400_000
+#: ARPACK restarts allowed to the search of a negative-curvature direction
+MAX_RESTARTS = 200
 
 
 @contextmanager
@@ -117,10 +121,6 @@ def equilibration(mode: str) -> Iterator[None]:
         yield
     finally:
         _EQUILIBRATE.reset(token)
-#: the largest NLP tested (collocation at N = 1000 on two_link has 22 000 unknowns)
-MAX_UNKNOWNS = 400_000
-#: ARPACK restarts allowed to the search of a negative-curvature direction
-MAX_RESTARTS = 200
 
 
 def certify(backend, problem, x, lam_g, lam_x, bounds) -> Certificate:
