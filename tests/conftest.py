@@ -1,6 +1,8 @@
+import math
 from pathlib import Path
 
 import pytest
+from scipy.optimize import brentq
 
 ROOT = Path(__file__).resolve().parent.parent
 PROBLEMS = ROOT / "studies" / "problems"
@@ -32,6 +34,19 @@ vT = [0.0, 0.0]
 backend = "chfe"
 nodes = {nodes}
 """)
+
+
+#: the one-link arm held horizontal (tests/test_minimality.py, module docstring): its ω and
+#: inertia (one_link.toml), and its conjugate points, where cos(ω t) cosh(ω t) = 1
+OMEGA, HELD_INERTIA = 2.609, 1.384
+T_CONJUGATE = [brentq(lambda x: math.cos(x) * math.cosh(x) - 1.0, a, b) / OMEGA
+               for a, b in ((4, 5.5), (7, 8.5))]                 # 1.8130 s, 3.0100 s
+
+
+def held(one_link, T):
+    """The one-link arm held horizontal for T s: q0 = qT = π/2 at rest, an exact extremal (a
+    local minimum for T < T_CONJUGATE[0], a saddle of Morse index 1 up to T_CONJUGATE[1])."""
+    return one_link.with_boundary(T=T, q0=[math.pi / 2], qT=[math.pi / 2])
 
 
 @pytest.fixture

@@ -55,6 +55,16 @@ def kkt_point(problem, backend, nodes):
     return tr, x, lam_g, lam_x, bounds
 
 
+def kkt_system(problem, backend, nodes):
+    """(nlp, ∇²L, A, the strongly active sets, the interval breakpoints) at IPOPT's solution:
+    what :func:`so.inertia_test` takes."""
+    tr, x, lam_g, lam_x, (lbx, ubx, lbg, ubg) = kkt_point(problem, backend, nodes)
+    nlp = tr.current_nlp()
+    H, A, g = so.hessian_and_jacobian(nlp, tr.parameter_values(problem), x, lam_g)
+    strong, _ = so.active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg)
+    return nlp, H, A, strong, np.linspace(0.0, problem.T, nlp.N + 1)
+
+
 def dense_reduced_hessian(problem, backend, nodes):
     """Brute force: the eigenvalues of Zᵀ∇²L Z with a dense orthonormal null-space basis Z of
     the active constraints (free unknowns), and (Z, eigenvectors, free, tr, x) for the
@@ -210,12 +220,7 @@ def test_verdict_does_not_depend_on_the_units_of_the_unknowns(two_link):
     # the NLP's unknowns rescaled by 1e-8 ... 1: the KKT matrix changes by a congruence, its
     # inertia does not. Unequilibrated, the pivots of the small units fall below SINGULAR_TOL
     # and the verdict was unknown
-    problem = two_link.with_horizon(3.0)
-    tr, x, lam_g, lam_x, (lbx, ubx, lbg, ubg) = kkt_point(problem, "direct-shooting", 30)
-    nlp = tr.current_nlp()
-    H, A, g = so.hessian_and_jacobian(nlp, tr.parameter_values(problem), x, lam_g)
-    strong, _ = so.active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg)
-    t = np.linspace(0.0, 3.0, nlp.N + 1)
+    nlp, H, A, strong, t = kkt_system(two_link.with_horizon(3.0), "direct-shooting", 30)
     plain = so.inertia_test(nlp, H, A, strong, t)
     D = scipy.sparse.diags(10.0 ** np.random.default_rng(0).uniform(-8, 0, H.shape[0]))
     scaled = so.inertia_test(nlp, (D @ H @ D).tocsc(), (A @ D).tocsr(), strong, t)
@@ -283,12 +288,7 @@ def test_equilibration_is_set_per_context_and_thread(two_link):
     so.equilibration(mode); the setting is the calling thread's (contextvars), so a certificate
     computed elsewhere meanwhile keeps the toolbox's "auto"."""
     import threading
-    problem = two_link.with_horizon(3.0)
-    tr, x, lam_g, lam_x, (lbx, ubx, lbg, ubg) = kkt_point(problem, "direct-shooting", 30)
-    nlp = tr.current_nlp()
-    H, A, g = so.hessian_and_jacobian(nlp, tr.parameter_values(problem), x, lam_g)
-    strong, _ = so.active_sets(x, lam_x, lbx, ubx, g, lam_g, lbg, ubg)
-    t = np.linspace(0.0, 3.0, nlp.N + 1)
+    nlp, H, A, strong, t = kkt_system(two_link.with_horizon(3.0), "direct-shooting", 30)
 
     def pivot():
         return so.inertia_test(nlp, H, A, strong, t)["smallest_pivot"]

@@ -13,19 +13,12 @@ import math
 
 import numpy as np
 import pytest
-from scipy.optimize import brentq
 
 import ocp_toolbox as ot
 from ocp_toolbox.effort import Effort
 from ocp_toolbox.minimality import brute_force, certify_path, second_variation
 
-OMEGA = 2.609          # one_link.toml
-ROOTS = [brentq(lambda x: math.cos(x) * math.cosh(x) - 1.0, a, b) for a, b in ((4, 5.5), (7, 8.5))]
-T_CONJUGATE = [r / OMEGA for r in ROOTS]          # 1.8130 s, 3.0100 s
-
-
-def held(one_link, T):
-    return one_link.with_boundary(T=T, q0=[np.pi / 2], qT=[np.pi / 2])
+from conftest import HELD_INERTIA, OMEGA, T_CONJUGATE, held  # noqa: E402
 
 
 @pytest.mark.parametrize("backend, rate", [("chfe", 40), ("qhfe", 20)])
@@ -42,7 +35,7 @@ def test_the_held_arm_has_its_conjugate_points_where_the_beam_equation_puts_them
     sol = ot.solve(problem, backend=backend, nodes=math.ceil(rate * T), start="straight",
                    globalization="none")
     assert sol.converged and sol.niter == 1
-    assert sol.pi == pytest.approx(0.5 * 1.384 * OMEGA ** 4 * T, rel=1e-12)
+    assert sol.pi == pytest.approx(0.5 * HELD_INERTIA * OMEGA ** 4 * T, rel=1e-12)
     assert sol.minimality == verdict, sol.minimality_detail
     if index is not None:
         cert = sol.certificate.get()

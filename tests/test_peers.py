@@ -16,6 +16,8 @@ from ocp_toolbox.cli import main
 from ocp_toolbox.commands.compare import compare
 from ocp_toolbox.errors import InputError
 
+from conftest import HELD_INERTIA, OMEGA, T_CONJUGATE, held  # noqa: E402
+
 REFS = references.load()
 
 
@@ -206,12 +208,6 @@ def test_rockit_reuses_its_transcription_in_a_sweep_of_T(rockit, two_link):
 
 
 # -- minimality: the Jacobi test of the path ------------------------------------------------------
-def held(one_link, T):
-    """The one-link arm held horizontal (tests/test_minimality.py): an exact extremal, a local
-    minimum for T < 1.8130 s, a saddle of Morse index 1 up to 3.0100 s."""
-    return one_link.with_boundary(T=T, q0=[math.pi / 2], qT=[math.pi / 2])
-
-
 @pytest.mark.parametrize("backend", ["scipy-bvp", "rockit"])
 def test_peers_are_tested_for_minimality_and_a_saddle_is_found(one_link, two_link, backend):
     """Both peers stop at the extremal near their start: from the straight start (the hold
@@ -226,12 +222,12 @@ def test_peers_are_tested_for_minimality_and_a_saddle_is_found(one_link, two_lin
     assert ot.solve(held(one_link, 1.5), backend=backend,
                     start="straight").minimality == "local-minimum"
     saddle = ot.solve(held(one_link, 2.9), backend=backend, start="straight")
-    assert saddle.converged and saddle.pi == pytest.approx(0.5 * 1.384 * 2.609 ** 4 * 2.9,
-                                                           rel=1e-6)
+    assert saddle.converged and saddle.pi == pytest.approx(
+        0.5 * HELD_INERTIA * OMEGA ** 4 * 2.9, rel=1e-6)
     assert saddle.minimality == "not-a-minimum", saddle.minimality_detail
     cert = saddle.certificate.get()
     assert cert.data["morse_index"] == 1
-    assert abs(cert.data["first_conjugate_point"] - 1.8130) <= 2.9 / 116
+    assert abs(cert.data["first_conjugate_point"] - T_CONJUGATE[0]) <= 2.9 / 116
     assert saddle.to_dict()["minimality"] == "not-a-minimum"
 
 

@@ -163,12 +163,23 @@ class Plan:
     max_nodes: int | None
 
 
-def no_order_refusal(cls) -> str:
-    """Why ``cls`` with the options at hand takes no pi_tol (its PI error has no known order
-    in a resolution), and what to give instead."""
-    return (f"backend {cls.name!r} has no PI error estimate of known order in a resolution with "
-            f"these options ({cls.no_estimate_reason()}), so pi_tol cannot choose one; give "
-            f"{resolution_key(cls)} instead")
+def ivp_refusal(key: str) -> str:
+    """Why an initial-value problem takes no pi_tol, and what to give instead (``key``)."""
+    return f"an initial-value problem has no PI (6) for pi_tol to bound; give {key}"
+
+
+def pi_tol_refusal(cls, problem: Problem, opts: Mapping) -> str | None:
+    """Why pi_tol cannot choose the resolution of ``cls`` on ``problem`` with the full options
+    ``opts`` (an initial-value problem; a PI error of no known order in a resolution), and
+    what to give instead; None where it can. The API, ``compare`` and the CLI refuse with it."""
+    key = resolution_key(cls)
+    if problem.is_ivp:
+        return ivp_refusal(key)
+    if cls.order_of_pi(opts) is None:
+        return (f"backend {cls.name!r} has no PI error estimate of known order in a resolution "
+                f"with these options ({cls.no_estimate_reason()}), so pi_tol cannot choose one; "
+                f"give {key} instead")
+    return None
 
 
 def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Mapping,
@@ -187,8 +198,7 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
         max_nodes = check_max_nodes(max_nodes, source)
     order = None if problem.is_ivp else cls.order_of_pi(opts)
     if pi_tol is not None and problem.is_ivp:
-        raise InputError("an initial-value problem has no PI (6) for pi_tol to bound; give "
-                         f"{key}", source, "pi_tol")
+        raise InputError(pi_tol_refusal(cls, problem, opts), source, "pi_tol")
     if pi_tol is not None:
         pi_tol = check_pi_tol(pi_tol, source)
         if call_res is not None:
@@ -205,7 +215,7 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
         elif file_res is None and order is not None:
             pi_tol = DEFAULT_PI_TOL
     if pi_tol is not None and order is None:
-        raise InputError(no_order_refusal(cls), source, "pi_tol")
+        raise InputError(pi_tol_refusal(cls, problem, opts), source, "pi_tol")
     if key != "nodes" or pi_tol is None:
         nodes = nodes if nodes is not None else (solver.nodes_for(name) or cls.default_nodes)
     return Plan(nodes=nodes, pi_tol=pi_tol, max_nodes=max_nodes)
@@ -329,13 +339,22 @@ def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Soluti
         fine = solve_following(cls, problem, nodes, opts, 2 * R, start)
     except InputError as exc:          # the size guards refuse the finer solve
         return ErrorEstimate(None, f"not estimated: {exc}")
+    return against_finer(start, fine, 1.0 / (1.0 - 2.0 ** -p), method, **labels)
+
+
+def against_finer(sol: Solution, fine: Solution, factor: float, method: str, resolution: str,
+                  reference_resolution: str) -> ErrorEstimate:
+    """The estimate of ``sol`` from a more accurate solve ``fine`` of the same problem:
+    ``factor`` |J - J_fine| / |J_fine|, with its indicator; none, saying why, where ``fine``
+    did not converge. ``resolution`` and ``reference_resolution`` name both (for the check of
+    the minimality verdict against ``fine``'s)."""
+    labels = {"resolution": resolution, "reference_resolution": reference_resolution}
     fine_pi = quadrature_pi(fine) if fine.converged else float("nan")
     if not fine_pi or not math.isfinite(fine_pi):
-        return ErrorEstimate(None, f"not estimated: the solve at {key} = {2 * R} did not "
-                                   f"converge ({fine.message})", reference=fine, **labels)
-    factor = 1.0 / (1.0 - 2.0 ** -p)
-    est = abs(quadrature_pi(start) - fine_pi) * factor / abs(fine_pi)
-    return ErrorEstimate(est, method, indicator(start, fine, factor), reference=fine, **labels)
+        return ErrorEstimate(None, f"not estimated: the solve at {reference_resolution} did "
+                                   f"not converge ({fine.message})", reference=fine, **labels)
+    est = abs(quadrature_pi(sol) - fine_pi) * factor / abs(fine_pi)
+    return ErrorEstimate(est, method, indicator(sol, fine, factor), reference=fine, **labels)
 
 
 def attach_estimate(cls, problem: Problem, nodes: int, opts: Mapping, sol: Solution) -> None:

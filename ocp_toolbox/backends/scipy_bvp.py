@@ -67,10 +67,10 @@ Accuracy
     T = 1, 5 and 10 s, tol = 1e-5 … 1e-8: ``results/peer_accuracy/table.md``, ``python
     studies/peer_accuracy.py``), the finer solve's PI error was 6.6 to 124 times smaller, the
     difference alone 0.85 to 0.99 times the true error, the estimate 1.02 to 1.19 times it.
-    Below tol = 1e-8 the
-    finer solve would be below :data:`MIN_TOL`: no estimate. Where the finer solve exceeds
-    ``max_nodes`` (two_link at T = 10 s from tol = 1e-7) there is none either, and
-    ``error_estimate_method`` says why. The Jacobi test is checked against the finer solve's.
+    Below tol = 1e-8 the finer solve would be below :data:`MIN_TOL`: no estimate. Where the
+    finer solve exceeds ``max_nodes`` (two_link at T = 10 s from tol = 1e-7) there is none
+    either, and ``error_estimate_method`` says why. The Jacobi test is checked against the
+    finer solve's (:func:`ocp_toolbox.backends.accuracy.against_finer`).
 
 Options
     {options}
@@ -106,7 +106,7 @@ from ..errors import InputError
 from ..minimality import certify_path
 from ..problem import Problem
 from ..solution import ErrorEstimate, Lazy, Solution
-from .accuracy import detached, indicator, quadrature_pi
+from .accuracy import against_finer, detached
 from .base import Backend, Callback, Option, document_options
 from .starts import check_start
 
@@ -330,22 +330,16 @@ class ScipyBVP(Backend):
         """The PI error estimate of a converged ``sol`` against a solve at tol / TOL_STEP
         (module docstring, "Accuracy")."""
         tol = opts["tol"] / TOL_STEP
-        labels = {"resolution": f"tol = {opts['tol']:g}", "reference_resolution": f"tol = {tol:g}"}
         if tol < MIN_TOL:
             return ErrorEstimate(None, f"not estimated: the finer solve's tol = {tol:g} would "
                                        f"be below {MIN_TOL:g}, where solve_bvp's residual is "
                                        "rounding")
         fine = self.solve_with(problem, {**opts, "tol": tol}, start=sol)
-        fine_pi = quadrature_pi(fine) if fine.converged else float("nan")
-        if not fine_pi or not math.isfinite(fine_pi):
-            return ErrorEstimate(None, f"not estimated: the solve at tol = {tol:g} did not "
-                                       f"converge ({fine.message})", reference=fine, **labels)
         factor = 1.0 / (1.0 - 1.0 / MIN_GAIN)
-        est = abs(quadrature_pi(sol) - fine_pi) * factor / abs(fine_pi)
-        return ErrorEstimate(est, f"the difference from the solve at tol = {tol:g} from this "
-                                  f"solution, times {factor:.2g} (ocp_toolbox.backends.scipy_bvp, "
-                                  "Accuracy)",
-                             indicator(sol, fine, factor), reference=fine, **labels)
+        return against_finer(sol, fine, factor, f"the difference from the solve at tol = "
+                             f"{tol:g} from this solution, times {factor:.2g} "
+                             "(ocp_toolbox.backends.scipy_bvp, Accuracy)",
+                             f"tol = {opts['tol']:g}", f"tol = {tol:g}")
 
 
 __doc__ = document_options(__doc__, ScipyBVP)

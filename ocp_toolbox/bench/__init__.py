@@ -113,8 +113,7 @@ def _measure(quick: bool, repeats: int, load, log) -> dict:
 
 
 def _write(out: Path, res: dict, summary: dict) -> None:
-    from ..io import write_json, write_text
-    from ..io import write_csv
+    from ..io import write_csv, write_json, write_text
     from .figures import scaling_figure, work_precision_figure
     h2h = [dict(r, timing="repeated") for r in res["head_to_head"]] + \
           [dict(r, timing="sweep") for r in res["head_to_head_sweep"]]

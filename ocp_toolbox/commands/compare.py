@@ -34,7 +34,7 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
     ``nodes`` and ``pi_tol`` are passed to every backend (see :func:`ocp_toolbox.solve`)."""
     from ..api import solve
     from ..backends import BACKENDS, backend_class
-    from ..backends.accuracy import no_order_refusal
+    from ..backends.accuracy import pi_tol_refusal
     from ..errors import InputError
     if backends is None:
         backends = list(BACKENDS)
@@ -46,9 +46,10 @@ def compare(problem, backends=None, nodes=None, pi_tol=None) -> list[dict]:
     for name, cls in zip(backends, classes):
         try:
             cls.check_problem(problem)
-            if pi_tol is not None and cls.order_of_pi(
-                    cls.resolve_options(problem.solver.options_for(name))) is None:
-                raise InputError(no_order_refusal(cls), problem.source, "pi_tol")
+            why = None if pi_tol is None else pi_tol_refusal(
+                cls, problem, cls.resolve_options(problem.solver.options_for(name)))
+            if why is not None:
+                raise InputError(why, problem.source, "pi_tol")
         except InputError as exc:
             rows.append({"problem": problem.name, "backend": name, "status": "refused",
                          "converged": False, "pi": None, "f_m": None, "f_c": None,
@@ -112,9 +113,9 @@ def run(args) -> int:
     check_pi_tol_flag(args, names or list(BACKENDS))
     problem = load_from_args(args)
     if args.pi_tol is not None and problem.is_ivp:
+        from ..backends.accuracy import ivp_refusal
         from ..errors import InputError
-        raise InputError("an initial-value problem has no PI (6) for pi_tol to bound; give "
-                         "--nodes", "--pi-tol")
+        raise InputError(ivp_refusal("--nodes"), "--pi-tol")
     with allow_large(args.allow_large):
         rows = compare(problem, names, args.nodes, args.pi_tol)
     if args.json:

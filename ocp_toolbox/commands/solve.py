@@ -57,19 +57,17 @@ def check_pi_tol_flag(args, backends) -> None:
 
 
 def _check_pi_tol_applies(problem, backend) -> None:
-    """--pi-tol refused, naming the flag, for a backend whose PI error has no order in a
-    resolution with the problem file's options (the API would name ``pi_tol``)."""
+    """--pi-tol refused, naming the flag (the API would name ``pi_tol``), where pi_tol cannot
+    choose the backend's resolution (:func:`ocp_toolbox.backends.accuracy.pi_tol_refusal`)."""
     from ..backends import backend_class
-    from ..backends.accuracy import no_order_refusal
+    from ..backends.accuracy import pi_tol_refusal
     from ..errors import InputError
-    if problem.is_ivp:
-        raise InputError("an initial-value problem has no PI (6) for pi_tol to bound; give "
-                         "--nodes", "--pi-tol")
     name = backend or problem.solver.backend
     cls = backend_class(name, problem.source, "solver.backend")
-    if cls.order_of_pi(cls.resolve_options(problem.solver.options_for(name),
-                                           problem.source)) is None:
-        raise InputError(no_order_refusal(cls), "--pi-tol")
+    why = pi_tol_refusal(cls, problem, cls.resolve_options(problem.solver.options_for(name),
+                                                           problem.source))
+    if why is not None:
+        raise InputError(why, "--pi-tol")
 
 
 def add_allow_large(p) -> None:
