@@ -3,6 +3,7 @@ target of issues 14, 12 and 13 is in summary.json with its goal, measured value 
 and the head-to-head times what it says it times (no timing assertions: this machine is
 shared, and the targets are judged by the full run)."""
 import json
+import re
 
 import pytest
 
@@ -47,6 +48,8 @@ def test_bench_quick_writes_every_file_and_reports_every_target(tmp_path, capsys
     h2h = (out / "head_to_head.csv").read_text()
     assert "repeated" in h2h and "sweep" in h2h and "(peer)" in h2h and "baseline" in h2h
     assert summary["machine"]["load_1min"].keys() >= {"head_to_head", "head_to_head_sweep"}
+    # the commit measured, quoted by summary.md (README's performance table)
+    assert summary["source"] and summary["source"] in (out / "summary.md").read_text()
     text = capsys.readouterr().out
     assert "goal" in text and "measured" in text and "load average" in text
 
@@ -147,3 +150,11 @@ def test_the_fastest_setting_is_not_picked_by_timing_noise():
     wp[1]["wall_s"] = 1.83e-3 / (1.0 + TIMING_NOISE) * 0.99      # clearly faster now
     assert fastest(wp, "chfe")["nodes"] == 40
     assert fastest(wp, "chfe", tol=1e-8) is None and fastest(wp, "qhfe") is None
+
+
+def test_the_source_revision_names_a_commit_or_says_unknown(monkeypatch, tmp_path):
+    from ocp_toolbox.bench import common
+    rev = common.source_revision()
+    assert rev == "unknown" or re.fullmatch(r"[0-9a-f]{7,}( \+ local changes)?", rev), rev
+    monkeypatch.setattr(common, "ROOT", tmp_path)          # not a git checkout
+    assert common.source_revision() == "unknown"

@@ -5,7 +5,8 @@ Run ``ocp-toolbox bench [--quick] [--repeats R] [--out results/bench]`` or ``pyt
 ocp_toolbox.bench``. Most of a full run goes to the ladders, then to the fresh processes of
 the n-DOF speed (the 6-joint UR5's C build on an empty cache among them) and to the
 globalization costs at T = 100 s; ``summary.json`` records the wall time of every family
-(``family_wall_s``) and the load average around it (``machine``), and ``summary.md`` the total.
+(``family_wall_s``), the load average around it (``machine``) and the commit measured
+(``source``: :func:`~.common.source_revision`), and ``summary.md`` the total and the commit.
 ``--quick`` runs every family on small problems with one repeat (``tests/test_bench.py``); its
 figures are not the targets' and its targets have no verdict
 where they are not measured at the targets' conditions.
@@ -135,7 +136,7 @@ def _write(out: Path, res: dict, summary: dict) -> None:
 
 def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -> dict:
     """Run every family (module docstring), write the outputs into ``out``; the summary."""
-    from .common import Load, fit_slope
+    from .common import Load, fit_slope, source_revision
     from .endtoend import ratios
     from .precision import speedups
     from .targets import all_targets
@@ -148,6 +149,7 @@ def run(out: Path, quick: bool = False, repeats: int | None = None, log=print) -
                   for k in ("wall_s", "solve_time_s")} for b in ("chfe", "qhfe")}
     summary = {"quick": quick, "repeats": repeats,
                "machine": {**load.record(), "python": sys.version.split()[0]},
+               "source": source_revision(),
                "targets": all_targets(res, quick), "build": res["build"],
                "head_to_head": res["head_to_head"],
                "head_to_head_sweep": res["head_to_head_sweep"],
@@ -196,7 +198,9 @@ def format_summary(summary: dict) -> str:
 
 def summary_markdown(summary: dict) -> str:
     flag = " --quick" if summary["quick"] else ""
-    return (f"Measured by `ocp-toolbox bench{flag}` ({summary['repeats']} repeats, medians; "
+    source = summary.get("source")
+    at = f" at commit {source}" if source else ""
+    return (f"Measured by `ocp-toolbox bench{flag}`{at} ({summary['repeats']} repeats, medians; "
             f"{summary['machine']['cpus']} CPUs). Each target: goal, measured value, met "
             "(n/a: a report without a goal, or not measured at the target's conditions; the "
             "line below says why).\n\n```\n" + format_summary(summary) + "\n```\n")

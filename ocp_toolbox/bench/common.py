@@ -17,6 +17,23 @@ ROOT = Path(__file__).resolve().parents[2]
 PROBLEMS = ROOT / "studies" / "problems"
 
 
+def source_revision() -> str:
+    """The commit of the measured source: ``git`` at the package's checkout, abbreviated, with
+    "+ local changes" when ``ocp_toolbox/`` differs from it (the numbers then belong to no
+    commit); "unknown" outside a git checkout or without git."""
+    import subprocess
+
+    def git(*args) -> str:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+    try:
+        commit = git("rev-parse", "--short=7", "HEAD")
+        dirty = git("status", "--porcelain", "--", "ocp_toolbox")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return f"{commit} + local changes" if dirty else commit
+
+
 def problem(name: str, T: float | None = None):
     """A shipped problem file (``studies/problems/<name>.toml``), at horizon ``T`` if given."""
     from ..config import load_problem
