@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from . import interrupts
 from .backends import backend_class, transcription
 from .backends.base import Callback
 from .errors import InputError
@@ -76,6 +77,11 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
     The call never raises because a backend did not converge: check ``solution.converged``,
     ``status`` and ``message``. Bad input raises :class:`~ocp_toolbox.errors.InputError`.
     """
+    with interrupts.guard():       # the build too: a Ctrl-C that CasADi caught ends the call
+        return _solve(problem, backend, nodes, start, callback, pi_tol, max_nodes, options)
+
+
+def _solve(problem, backend, nodes, start, callback, pi_tol, max_nodes, options) -> Solution:
     from .backends import accuracy
     name = problem.solver.backend if backend is None else backend   # "" is a mistake
     cls = backend_class(name)

@@ -46,10 +46,10 @@ def _rows(path):
         return list(csv.DictReader(fh))
 
 
-def _start(study, out):
+def _start(study, out, jobs=2):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.Popen([sys.executable, "-m", "ocp_toolbox.cli", "study", str(study),
-                             "--out", str(out), "--jobs", "2", "-q"],
+                             "--out", str(out), "--jobs", str(jobs), "-q"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)
 
@@ -76,9 +76,9 @@ def _group_gone(pgid, timeout=10.0) -> bool:
     return False
 
 
-def _interrupt(tmp_path, send):
+def _interrupt(tmp_path, send, jobs=2):
     study, out = _study(tmp_path), tmp_path / "out"
-    proc = _start(study, out)
+    proc = _start(study, out, jobs)
     csv_path = out / "slow" / "cases.csv"
     try:
         _wait_for_rows(proc, csv_path, 2)
@@ -128,3 +128,17 @@ def test_sigterm_exits_143_and_ends_every_worker(tmp_path):
     assert "Traceback" not in stderr, stderr
     assert f"interrupted: {len(_rows(csv_path))} cases saved, rerun to resume" in stderr
     assert gone, "a worker or the resource tracker outlived the study"
+
+
+def test_sigterm_during_an_in_process_ipopt_solve_is_an_interrupt_not_a_failure(tmp_path):
+    """With --jobs 1 the signal comes during IPOPT's solve in this process, where CasADi
+    catches the exception of the study's handler and ends the solve as a failure
+    (NonIpopt_Exception_Thrown): the study must stop with 143 all the same and save no row
+    for the interrupted case."""
+    code, stderr, gone, *_, csv_path = _interrupt(
+        tmp_path, lambda p: os.kill(p.pid, signal.SIGTERM), jobs=1)
+    assert code == 143, stderr
+    saved = _rows(csv_path)
+    assert f"interrupted: {len(saved)} cases saved, rerun to resume" in stderr, stderr
+    assert 2 <= len(saved) < 7
+    assert [r["status"] for r in saved] == ["converged"] * len(saved), saved

@@ -30,7 +30,7 @@ from typing import Any, ClassVar
 import threading
 from types import MappingProxyType
 
-from .. import guards
+from .. import guards, interrupts
 from ..cache import cache
 from ..errors import ConfigError, InputError
 from ..problem import Problem
@@ -326,7 +326,8 @@ class Backend(ABC):
                 raise InputError(f"option {name} = {opts[name]!r} changes the structure this "
                                  f"transcription was built for ({value!r})", problem.source,
                                  f"solver.{name}")
-        sol = self.run(problem, opts, start, callback)
+        with interrupts.guard():       # a Ctrl-C that CasADi caught ends the call all the same
+            sol = self.run(problem, opts, start, callback)
         with self._first_solve:
             first, self._solved_once = not self._solved_once, True
         sol.build_time_s = self.build_time_s if first else 0.0

@@ -301,12 +301,16 @@ def _collect(run: _Run, task: Task, result) -> list[dict]:
     return new
 
 
-def _execute(run: _Run, ex: Executor, bar: Progress) -> None:
+def _execute(run: _Run, ex: Executor, bar: Progress, sig: _Signals) -> None:
     tasks = run.plan.tasks
     waiting = set(range(len(tasks)))
     _submit_ready(run, ex, waiting)
     while ex.pending:
         for k, result in ex.wait():
+            if sig.received is not None:
+                # a signal whose exception C++ code caught (CasADi ends IPOPT as a failure):
+                # the case was interrupted, not failed, and is not saved
+                raise StudyInterrupted(sig.received)
             new = _collect(run, tasks[k], result)
             run.flush()
             bar.update(new)
@@ -368,7 +372,7 @@ def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResul
             _mark(outdir, spec)
             run.flush()
             if tasks:
-                _execute(run, ex, bar)
+                _execute(run, ex, bar, sig)
         except KeyboardInterrupt as exc:      # StudyInterrupted, or a Ctrl-C without handler
             stop = _stop(exc, run)
             if own:
