@@ -65,7 +65,8 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
     max_nodes : int, optional
         The largest resolution a pi_tol solve tries (default: the problem file's
         ``[solver] max_nodes``, else the backend's ``max_resolution``); beyond it the solve
-        ends in status 1.
+        ends in status 1. For a backend with an option of that name (scipy-bvp: solve_bvp's
+        mesh cap) it is that option.
     **options
         Backend options, overriding the problem file's.
 
@@ -85,6 +86,9 @@ def _solve(problem, backend, nodes, start, callback, pi_tol, max_nodes, options)
     from .backends import accuracy
     name = problem.solver.backend if backend is None else backend   # "" is a mistake
     cls = backend_class(name)
+    if max_nodes is not None and "max_nodes" in cls.option_map():
+        # the backend's own option of that name (scipy-bvp: solve_bvp's mesh cap)
+        options, max_nodes = {**options, "max_nodes": max_nodes}, None
     given = problem.solver.options_for(name)
     given.update(options)
     opts = cls.resolve_options(given, "<python>")

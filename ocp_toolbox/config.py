@@ -335,7 +335,8 @@ def _accuracy_keys(table: dict, source: str, section: str, backend: str) -> dict
             raise ConfigError(f"give {section}.{res} (a fixed resolution) or pi_tol (the "
                               f"resolution chosen to meet it), not both", source,
                               f"{section}.pi_tol")
-    if "max_nodes" in table:
+    # a backend's own option of that name (scipy-bvp: solve_bvp's mesh cap) stays its option
+    if "max_nodes" in table and "max_nodes" not in backend_class(backend).option_map():
         out["max_nodes"] = accuracy.check_max_nodes(table.pop("max_nodes"), source,
                                                     f"{section}.max_nodes")
     return out

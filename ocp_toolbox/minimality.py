@@ -65,6 +65,19 @@ from .solution import Certificate
 MU_TOL = 1e-8
 #: a torque bound counts as active along a path where |u_i| >= (1 - this) torque_max_i
 BOUND_MARGIN = 1e-6
+#: spaces of at most this many free unknowns (ARPACK needs two) get their smallest eigenvalue
+#: from a dense pencil
+DENSE_MAX = 1
+
+
+def _dense(ab: np.ndarray) -> np.ndarray:
+    """The symmetric matrix of lower band storage ``ab``."""
+    kd, n = ab.shape[0] - 1, ab.shape[1]
+    A = np.zeros((n, n))
+    for k in range(min(kd, n - 1) + 1):
+        i = np.arange(n - k)
+        A[i + k, i] = A[i, i + k] = ab[k, :n - k]
+    return A
 
 
 def _band_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -78,6 +91,9 @@ def _smallest_generalized(chol: np.ndarray, H: np.ndarray, G: np.ndarray,
     Lanczos iteration in its generalized mode (the factor solves with H − shift G)."""
     import scipy.sparse.linalg as spla
     n = chol.shape[1]
+    if n <= DENSE_MAX:
+        return float(scipy.linalg.eigh(_dense(H), _dense(G), eigvals_only=True,
+                                       subset_by_index=(0, 0))[0])
     K = H - shift * G
 
     def solve(v):
@@ -109,6 +125,9 @@ def second_variation(problem: Problem, q_nodal: np.ndarray, N: int, degree: int)
         G = E.legendre(x)
     space = f"{'cubic' if degree == 3 else 'quintic'} Hermite space, N = {N}"
     data = {"space": space, "N": N, "degree": degree}
+    if E.st.n_free == 0:
+        return Certificate("unknown", f"nothing to test: the {space} has no free unknowns (the "
+                           "boundary values fix its one path); give more nodes", data)
     if not (np.isfinite(H).all() and np.isfinite(G).all()):
         return Certificate("unknown", f"second variation not finite on the {space}", data)
     chol, info = scipy.linalg.lapack.dpbtrf(H - MU_TOL * G, lower=1)

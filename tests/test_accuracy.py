@@ -415,6 +415,36 @@ def test_bad_max_nodes_from_python():
         ot.solve(problem_of(REFS["two_link-T1"]), backend="chfe", pi_tol=1e-8, max_nodes=0)
 
 
+def test_max_nodes_below_the_first_level_is_refused_naming_its_source():
+    """chfe's first pi_tol level at T = 1 s is nodes = 6: a cap below it cannot be met by any
+    level (it used to end in an IndexError after no level ran)."""
+    p = problem_of(REFS["two_link-T1"])
+    with pytest.raises(InputError, match=r"<python> \[max_nodes\]: expected max_nodes >= 6"):
+        ot.solve(p, backend="chfe", pi_tol=1e-8, max_nodes=5)
+    file_problem = dataclasses.replace(p, solver=SolverSettings(max_nodes=5))   # [solver]
+    with pytest.raises(InputError, match=r"\[solver.max_nodes\]: expected max_nodes >= 6"):
+        ot.solve(file_problem, backend="chfe", pi_tol=1e-6)
+    assert ot.solve(p, backend="chfe", pi_tol=1e-6, max_nodes=6).status == 1  # one level
+
+
+def test_indirect_shooting_levels_are_the_steps_it_runs():
+    """RK4 steps are rounded up to a whole number per segment: on 64 segments steps = 20 and
+    40 both run 64 steps, and the estimate from those two levels was exactly 0 (pi_tol "met"
+    with a true error 127 times pi_tol). The levels and the fixed-resolution estimate now
+    compare the steps run."""
+    row = REFS["two_link-T1"]
+    p, ref = problem_of(row), float(row["pi"])
+    sol = ot.solve(p, backend="indirect-shooting", segments=64, pi_tol=1e-8)
+    levels = [lv["resolution"] for lv in sol.info["pi_tol"]["levels"]]
+    assert levels[0] == 64 and all(b > a and b % 64 == 0 for a, b in zip(levels, levels[1:]))
+    err = abs(sol.pi - ref) / ref
+    assert sol.converged and err <= 1e-8 and sol.pi_error_estimate >= UNDER * err
+    fixed = ot.solve(p, backend="indirect-shooting", segments=64, steps=10)
+    err = abs(fixed.pi - ref) / ref                       # 64 steps: 1.3e-6
+    assert err > 1e-7 and 0.5 * err <= fixed.pi_error_estimate <= 2.0 * err
+    assert "steps = 128 (twice 64)" in fixed.error_estimate_method
+
+
 # -- studies and benchmarks ------------------------------------------------------------------------
 def test_pi_tol_is_a_study_sweep_axis(tmp_path):
     from ocp_toolbox.studies.loader import load_study

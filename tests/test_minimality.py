@@ -157,6 +157,17 @@ def test_the_test_applies_to_any_backends_path(two_link):
     assert certify_path(sol).verdict == "local-minimum" == sol.minimality
 
 
+def test_the_smallest_spaces_get_a_verdict_or_say_why_not(two_link, one_link):
+    """One cubic element has no free unknowns (the boundary values fix its path): nothing to
+    test, "unknown" with the reason (the eigenvalue solver used to raise); one_link on two
+    elements has two free unknowns, the fewest ARPACK takes."""
+    sol = ot.solve(two_link, backend="chfe", nodes=1)
+    assert sol.converged and sol.minimality == "unknown"
+    assert "no free unknowns" in sol.minimality_detail and "minimality" in sol.to_dict()
+    two = ot.solve(one_link, backend="chfe", nodes=2)
+    assert two.converged and two.minimality == "local-minimum"
+
+
 def test_no_verdict_without_convergence(two_link):
     sol = ot.solve(two_link.with_horizon(6.0), backend="chfe", nodes=240, max_iterations=2,
                    globalization="none")

@@ -16,7 +16,7 @@ from ocp_toolbox.cli import main
 from ocp_toolbox.commands.compare import compare
 from ocp_toolbox.errors import InputError
 
-from conftest import HELD_INERTIA, OMEGA, T_CONJUGATE, held  # noqa: E402
+from conftest import HELD_INERTIA, OMEGA, PROBLEMS, T_CONJUGATE, held  # noqa: E402
 
 REFS = references.load()
 
@@ -78,12 +78,25 @@ def test_scipy_bvp_from_a_direct_solution_on_a_longer_horizon(two_link):
     failed = ot.solve(problem, backend="scipy-bvp", start="cubic", max_nodes=2000)
     assert failed.status == 1 and failed.pi is None
     assert "maximum number of mesh nodes" in failed.message
+    # max_nodes is solve_bvp's: it stopped the mesh at 2000, not at the default 10000
+    assert failed.info["mesh_nodes"] <= 2000
     sol = ot.solve(problem, backend="scipy-bvp")
     assert sol.info["seed"]["nodes"] == 30 and "collocation" in sol.message
     assert rel(sol, "two_link-T3") < 1.2e-8
     seed = ot.solve(problem, backend="collocation", nodes=30)
     again = ot.solve(problem, backend="scipy-bvp", start=seed)      # the same, by hand
     assert again.pi == pytest.approx(sol.pi, rel=1e-13)
+
+
+def test_scipy_bvp_max_nodes_from_a_file_is_solve_bvps(two_link):
+    """A problem file's max_nodes for scipy-bvp is its option (solve_bvp's mesh cap), not the
+    cap of pi_tol levels that it has none of (the file's value was taken and dropped)."""
+    from ocp_toolbox.config import problem_from_dict
+    import tomllib
+    data = tomllib.loads((PROBLEMS / "two_link.toml").read_text())
+    data["solver"] = {"backend": "scipy-bvp", "max_nodes": 3}
+    sol = ot.solve(problem_from_dict(data, "capped.toml", base_dir=PROBLEMS))
+    assert sol.status == 1 and "maximum number of mesh nodes" in sol.message
 
 
 def test_scipy_bvp_options_are_checked(two_link):

@@ -192,6 +192,7 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
     key = resolution_key(cls)
     call_res = nodes if key == "nodes" else options.get(key)
     solver = problem.solver
+    max_nodes_given = max_nodes
     if max_nodes is None:
         max_nodes = solver.max_nodes_for(name)
     else:
@@ -216,6 +217,15 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
             pi_tol = DEFAULT_PI_TOL
     if pi_tol is not None and order is None:
         raise InputError(pi_tol_refusal(cls, problem, opts), source, "pi_tol")
+    if pi_tol is not None and max_nodes is not None:
+        first = cls.effective_resolution(first_resolution(cls, problem.T), opts)
+        if max_nodes < first:
+            given = max_nodes_given is not None
+            where = "solver" + (f".{name}" if name in solver.backend_max_nodes else "")
+            raise InputError(f"expected max_nodes >= {first}, the first level of a pi_tol "
+                             f"solve with {cls.name!r} at T = {problem.T:g} s ({key} = {first}), "
+                             f"got {max_nodes}", source if given else problem.source,
+                             "max_nodes" if given else f"{where}.max_nodes")
     if key != "nodes" or pi_tol is None:
         nodes = nodes if nodes is not None else (solver.nodes_for(name) or cls.default_nodes)
     return Plan(nodes=nodes, pi_tol=pi_tol, max_nodes=max_nodes)
@@ -223,8 +233,10 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
 
 # -- one solve at a resolution ----------------------------------------------------------------
 def resolution_of(cls, nodes: int, opts: Mapping) -> int:
+    """The resolution of a solve with ``nodes`` and ``opts``, as the backend runs it
+    (:meth:`~ocp_toolbox.backends.base.Backend.effective_resolution`)."""
     key = cls.resolution_option
-    return int(nodes if key is None else opts[key])
+    return cls.effective_resolution(int(nodes if key is None else opts[key]), opts)
 
 
 def at_resolution(cls, problem: Problem, nodes: int, opts: Mapping, resolution: int):
@@ -451,7 +463,9 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
     with shared_descent():
         while True:
-            if R > limit and levels and limit >= LAST_RATIO * levels[-1].resolution:
+            R = cls.effective_resolution(R, opts)      # > the last level's: R grew from it
+            if R > limit and levels and limit >= LAST_RATIO * levels[-1].resolution and \
+                    cls.effective_resolution(limit, opts) <= limit:
                 R = limit                  # the last level the bound allows
             if R > limit:
                 stop = f"the next level, {key} = {R}, exceeds max_nodes = {limit}"

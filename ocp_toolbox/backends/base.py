@@ -266,6 +266,13 @@ class Backend(ABC):
         return cls.pi_order
 
     @classmethod
+    def effective_resolution(cls, resolution: int, options: Mapping[str, Any]) -> int:
+        """The resolution a solve at ``resolution`` (nodes, or the resolution option) really
+        has with these options: the Richardson estimate and the pi_tol levels compare these,
+        so that two requests the backend rounds to the same one are not taken for two."""
+        return int(resolution)
+
+    @classmethod
     def no_estimate_reason(cls) -> str:
         return "its PI error has no known order in a resolution"
 

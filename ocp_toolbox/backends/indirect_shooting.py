@@ -236,6 +236,13 @@ class IndirectShooting(Backend):
         return options
 
     @classmethod
+    def effective_resolution(cls, resolution, options):
+        """RK4 steps are rounded up to a whole number per segment: ``steps = 20`` on 64
+        segments runs 64 steps (and so does 40: one estimate from both would be 0)."""
+        K = options.get("segments", 1)
+        return K * max(1, math.ceil(int(resolution) / K))
+
+    @classmethod
     def estimate(cls, problem, nodes, options):
         """Memory and time: 4n states and their (4n)² sensitivities at every RK4 step of the
         output, K segments of unknowns (a dense LU of 4nK), and some 30 Newton iterations."""
