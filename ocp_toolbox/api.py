@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from . import interrupts
 from .backends import backend_class, transcription
 from .backends.base import Callback
@@ -20,6 +22,7 @@ def resolve(problem: Problem, backend: str | None = None, nodes: int | None = No
     opts = problem.solver.options_for(name)
     opts.update(options)
     opts = cls.resolve_options(opts, "<python>")
+    nodes = _integer(nodes)
     if nodes is None:
         nodes = problem.solver.nodes_for(name) or cls.default_nodes
     _check_nodes(nodes)
@@ -79,7 +82,8 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
     ``status`` and ``message``. Bad input raises :class:`~ocp_toolbox.errors.InputError`.
     """
     with interrupts.guard():       # the build too: a Ctrl-C that CasADi caught ends the call
-        return _solve(problem, backend, nodes, start, callback, pi_tol, max_nodes, options)
+        return _solve(problem, backend, _integer(nodes), start, callback, pi_tol,
+                      _integer(max_nodes), options)
 
 
 def _solve(problem, backend, nodes, start, callback, pi_tol, max_nodes, options) -> Solution:
@@ -106,5 +110,11 @@ def _solve(problem, backend, nodes, start, callback, pi_tol, max_nodes, options)
 
 
 def _check_nodes(nodes) -> None:
-    if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 1:
+    if isinstance(nodes, bool) or not isinstance(nodes, (int, np.integer)) or nodes < 1:
         raise InputError(f"expected an integer >= 1, got {nodes!r}", "<python>", "solver.nodes")
+
+
+def _integer(nodes):
+    """A NumPy integer as a Python int (as every integer option takes it); anything else as
+    given, for the checks to judge."""
+    return int(nodes) if isinstance(nodes, np.integer) else nodes

@@ -400,7 +400,8 @@ class Solution:
 
     # -- callables ----------------------------------------------------------------------------
     def q(self, t) -> np.ndarray:
-        """q(t), shape (n,) for a scalar t, (n, len(t)) for an array."""
+        """q(t), shape (n,) for a scalar t, (n, len(t)) for a 1-D array; t in [0, T] (a
+        ValueError otherwise), as for every trajectory below."""
         return self._eval(self.q_traj, t, 0)
 
     def dq(self, t) -> np.ndarray:
@@ -419,9 +420,25 @@ class Solution:
     def ddu(self, t) -> np.ndarray:
         return self._eval(self.u_traj, t, 2)
 
+    def _times(self, t) -> np.ndarray:
+        """``t`` as a 1-D float array within [0, T] (to 1e-9 T, rounding); a ValueError
+        otherwise: the trajectories are defined on the horizon only, and each backend's
+        interpolant would extrapolate differently beyond it."""
+        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        if tt.ndim != 1:
+            raise ValueError(f"expected a time or a 1-D array of times, got an array of shape "
+                             f"{tt.shape}")
+        if tt.size:
+            lo, hi = float(tt.min()), float(tt.max())
+            slack = 1e-9 * max(1.0, self.T)
+            if not (lo >= -slack and hi <= self.T + slack):      # NaN fails too
+                raise ValueError(f"expected times in [0, T] = [0, {self.T:g}] s, got "
+                                 f"{lo if not lo >= -slack else hi:g}")
+        return tt
+
     def _eval(self, traj, t, nu):
         scalar = np.ndim(t) == 0
-        tt = np.atleast_1d(np.asarray(t, dtype=float))
+        tt = self._times(t)
         if traj is None:
             out = np.zeros((self.problem.n, tt.size))
         else:
@@ -429,8 +446,8 @@ class Solution:
         return out[:, 0] if scalar else out
 
     def jet(self, t) -> np.ndarray:
-        """The stacked jet [q, q̇, q̈, u, u̇, ü] at times t, shape (6n, len(t))."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+        """The stacked jet [q, q̇, q̈, u, u̇, ü] at times t in [0, T], shape (6n, len(t))."""
+        t = self._times(t)
         n = self.problem.n
         if hasattr(self.q_traj, "jet_with"):        # q and u on one Hermite mesh: one product
             z = self.q_traj.jet_with(self.u_traj, t)
@@ -447,8 +464,8 @@ class Solution:
         return np.vstack(parts)
 
     def sample(self, t) -> dict[str, np.ndarray]:
-        """Every trajectory quantity on the grid ``t`` (rockit's ``solution.sample``)."""
-        t = np.atleast_1d(np.asarray(t, dtype=float))
+        """Every trajectory quantity on the grid ``t`` in [0, T] (rockit's ``solution.sample``)."""
+        t = self._times(t)
         return {"t": t, "q": self.q(t), "dq": self.dq(t), "ddq": self.ddq(t),
                 "u": self.u(t), "du": self.du(t), "ddu": self.ddu(t)}
 

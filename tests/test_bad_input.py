@@ -237,3 +237,25 @@ def test_allow_large_reaches_the_solves(command, tmp_path, capsys, monkeypatch):
     assert run_cli(capsys, command, path, *extra)[0] == 0
     assert run_cli(capsys, command, path, *extra, "--allow-large")[0] == 0
     assert seen == [False, True]
+
+
+# -- the Python API's arguments ------------------------------------------------------------------
+def test_numpy_integers_are_integers(two_link):
+    """nodes from np.arange is a resolution, as every integer option already took it."""
+    import numpy as np
+    sols = [ot.solve(two_link, backend="chfe", nodes=n) for n in np.arange(10, 12)]
+    assert [s.nodes for s in sols] == [10, 11] and all(s.converged for s in sols)
+    assert all(type(s.nodes) is int for s in sols)
+
+
+@pytest.mark.parametrize("t, words", [(1.5, "times in [0, T] = [0, 1] s, got 1.5"),
+                                      (-0.1, "got -0.1"), (float("nan"), "got nan"),
+                                      ([[0.1, 0.2]], "1-D array of times")])
+def test_trajectories_are_evaluated_on_the_horizon_only(two_link, t, words):
+    """Beyond [0, T] each backend's interpolant extrapolated differently (chfe, qhfe and
+    indirect shooting gave three different q(1.5)), and a 2-D t gave 3-D arrays on some."""
+    sol = ot.solve(two_link, backend="chfe", nodes=20)
+    for evaluate in (sol.q, sol.u, sol.jet, sol.sample):
+        with pytest.raises(ValueError, match=words.replace("[", r"\[").replace("]", r"\]")):
+            evaluate(t)
+    assert sol.q(1.0 + 1e-12).shape == (2,)           # rounding at the end is the end

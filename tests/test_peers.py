@@ -250,3 +250,24 @@ def test_a_peer_saddle_agrees_with_the_brute_force_check(one_link):
     assert brute_force(saddle)["mu_min"] < 0
     minimum = ot.solve(held(one_link, 1.5), backend="scipy-bvp", start="straight")
     assert brute_force(minimum)["mu_min"] > 0
+
+
+@pytest.mark.parametrize("backend, kwargs, key", [
+    ("rockit", {"nodes": 10 ** 7}, "solver.nodes"),
+    ("rockit", {"nodes": 10, "substeps": 10 ** 6}, "solver.substeps"),
+    ("scipy-bvp", {"nodes": 10 ** 8}, "solver.nodes"),
+    ("scipy-bvp", {"max_nodes": 10 ** 7}, "solver.max_nodes")])
+def test_absurd_peer_sizes_are_refused_before_anything_is_built(two_link, backend, kwargs, key):
+    """The size guards cover the peers too (rockit at substeps = 10⁶ grew past 6 GB before it
+    was stopped; scipy-bvp at 10⁸ nodes ended in numpy's MemoryError)."""
+    if backend == "rockit":
+        pytest.importorskip("rockit")
+    with pytest.raises(InputError, match=rf"\[{key}\]: backend '{backend}' .* would need about"):
+        ot.solve(two_link, backend=backend, **kwargs)
+
+
+def test_rockit_degree_beyond_casadis_collocation_is_refused(two_link):
+    """CasADi's collocation_points stop at degree 9 (it raised from integration_tools.cpp)."""
+    pytest.importorskip("rockit")
+    with pytest.raises(InputError, match=r"\[solver.degree\]: expected a number <= 9"):
+        ot.solve(two_link, backend="rockit", nodes=10, degree=10)

@@ -240,6 +240,10 @@ class Backend(ABC):
         return (cls.name, problem.model.key, int(nodes), problem.is_ivp,
                 problem.torque_max is not None) + structural
 
+    #: per-solve options that :meth:`estimate` reads besides the structural ones (a refusal
+    #: names them; a backend with any is checked at every solve, not only when built)
+    size_options: ClassVar[tuple[str, ...]] = ()
+
     @classmethod
     def estimate(cls, problem: Problem, nodes: int, options: Mapping[str, Any]) -> tuple[float, float]:
         """(memory in bytes, seconds) that a build and a solve at this size need, roughly;
@@ -253,7 +257,8 @@ class Backend(ABC):
         the message names ``nodes`` and every structural option set away from its default."""
         memory, seconds = cls.estimate(problem, nodes, options)
         sizes = [f"nodes = {nodes}"] + [f"{o.name} = {options[o.name]}" for o in cls.options
-                                         if o.structural and o.name in options
+                                         if (o.structural or o.name in cls.size_options)
+                                         and o.name in options
                                          and options[o.name] != o.default
                                          and o.kind in (int, float)]
         key = "solver.nodes" if len(sizes) == 1 else f"solver.{sizes[-1].split(' =')[0]}"
@@ -368,6 +373,8 @@ def transcription(cls: type[Backend], problem: Problem, nodes: int,
     """The cached transcription of ``problem``'s structure, built on first use (after the size
     guard); keyed by content (the model's key, the resolution, the structural options)."""
     key = cls.structure_key(problem, nodes, options)
+    if cls.size_options:           # per-solve sizes: checked at every call, not at the build
+        cls.check_size(problem, nodes, options)
 
     def build():
         check_environment()    # a bad OCP_TOOLBOX_* value: refused here, not in the JIT thread

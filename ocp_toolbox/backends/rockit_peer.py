@@ -177,7 +177,7 @@ class Rockit(Backend):
         Option("control_order", 1, "polynomial order of the torque per interval (0: rockit's "
                "piecewise constant; 1, 2: u (and u̇) as states)", int, minimum=0,
                structural=True),
-        Option("degree", 3, "collocation degree (method = collocation)", int, minimum=1,
+        Option("degree", 3, "collocation degree (method = collocation)", int, minimum=1, maximum=9,
                structural=True),
         Option("scheme", "legendre", "collocation points (method = collocation)", str,
                choices=("legendre", "radau"), structural=True),
@@ -191,6 +191,17 @@ class Rockit(Backend):
     def check_problem(cls, problem: Problem) -> None:
         _require(problem.source)
         super().check_problem(problem)
+
+    @classmethod
+    def estimate(cls, problem, nodes, options):
+        """Memory and time of rockit's build, which dominates: its MX graph and exact
+        Hessian grow with the N·M integrator steps or collocation sub-intervals, measured on
+        two_link (n = 2) at about 0.4 MB and 11 ms each for collocation, 2.4 MB and 18 ms
+        for multiple shooting (N·M = 2000: 4.5 GB, 40 s), and scaled here as n²."""
+        units = nodes * options.get("substeps", 1) * (problem.n / 2.0) ** 2
+        shooting = options.get("method", "collocation") == "multiple-shooting"
+        memory = 5e7 + units * (2.4e6 if shooting else 4e5)
+        return memory, units * (0.018 if shooting else 0.011)
 
     @classmethod
     def order_of_pi(cls, options) -> int | None:

@@ -264,6 +264,15 @@ class ScipyBVP(Backend):
         Option("verbose", False, "print solve_bvp's progress (verbose = 2)", bool),
     )
 
+    size_options = ("max_nodes",)
+
+    @classmethod
+    def estimate(cls, problem, nodes, options):
+        """Memory and time of solve_bvp on a mesh of up to max(nodes, max_nodes) points of the
+        4n states: its sparse Jacobian's blocks and their LU, some 30 iterations."""
+        mesh, ny = max(nodes, options.get("max_nodes", 10000)), 4 * problem.n
+        return 8.0 * mesh * ny * ny * 20, 30 * 2e-8 * mesh * ny ** 3
+
     @classmethod
     def no_estimate_reason(cls) -> str:
         return ("its accuracy is set by its option tol, solve_bvp's residual tolerance, not by "
