@@ -3,7 +3,8 @@
 Exit status: 0 when every requested solve converged, 1 when a backend did not converge (its
 status and message are still printed), 2 on bad input (one line on stderr naming the file, the
 key and what was expected; also a bad value of one of the project's environment variables,
-checked before any command runs), 130 when interrupted (Ctrl-C).
+checked before any command runs, and an output file that could not be written), 130 when
+interrupted (Ctrl-C).
 
 Subcommands live in modules that define ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 ``run(args) -> int``; :data:`COMMANDS` lists them.
@@ -66,6 +67,14 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("ocp-toolbox: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        if exc.filename is None or isinstance(exc, BrokenPipeError):
+            raise
+        # a file that could not be written after the checks (disk full, a directory that
+        # went away): one line, and the atomic writes left nothing half-written
+        print(f"ocp-toolbox: error: {exc.filename}: cannot write: {exc.strerror or exc}",
+              file=sys.stderr)
+        return 2
     except BrokenPipeError:  # pragma: no cover
         return 1
 

@@ -259,3 +259,29 @@ def test_trajectories_are_evaluated_on_the_horizon_only(two_link, t, words):
         with pytest.raises(ValueError, match=words.replace("[", r"\[").replace("]", r"\]")):
             evaluate(t)
     assert sol.q(1.0 + 1e-12).shape == (2,)           # rounding at the end is the end
+
+
+@pytest.mark.skipif(not __import__("os").path.isdir("/proc/self"), reason="needs Linux's /proc")
+@pytest.mark.parametrize("flag, target", [("--save", "/proc/plan.csv"), ("--plot", "/proc/p.png")])
+def test_an_output_where_nothing_can_be_created_is_one_line_and_exit_2(tmp_path, capsys,
+                                                                      flag, target):
+    """/proc refuses new files even to root, for whom os.access (the check before the solve)
+    says yes: the write fails after the solve, and says so in one line naming the file."""
+    code, out, err = run_cli(capsys, "solve", write(tmp_path, GOOD), flag, target)
+    assert code == 2 and f"error: {target}: cannot write:" in err, err
+    assert "Traceback" not in err and err.count("\n") == 1
+
+
+def test_a_write_that_fails_after_the_solve_is_one_line_and_exit_2(tmp_path, capsys,
+                                                                   monkeypatch):
+    """A disk that fills up during the command: no traceback, nothing half-written."""
+    import errno
+    from ocp_toolbox import io
+    plan, problem = tmp_path / "plan.csv", write(tmp_path, GOOD)
+
+    def full(tmp, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+    monkeypatch.setattr(io.Path, "write_text", full)
+    code, out, err = run_cli(capsys, "solve", problem, "--save", plan)
+    assert code == 2 and "cannot write: No space left on device" in err, err
+    assert not plan.exists() and not list(tmp_path.glob(".plan.csv*"))

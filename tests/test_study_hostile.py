@@ -95,6 +95,21 @@ def _plan_for_another_horizon(tmp):
     return ["track", PROBLEMS / "two_link.toml", "--plan", plan, "--set", "boundary.T=2"]
 
 
+def _plan_for_other_boundary_values(tmp):
+    plan = tmp / "plan.csv"
+    assert main(["solve", str(PROBLEMS / "two_link.toml"), "--nodes", "20", "--save",
+                 str(plan)]) == 0
+    return ["track", PROBLEMS / "two_link.toml", "--plan", plan, "--set",
+            "boundary.q0=[0.5, 0.5]"]
+
+
+def _plan_and_a_planner(tmp):
+    plan = tmp / "plan.csv"
+    assert main(["solve", str(PROBLEMS / "two_link.toml"), "--nodes", "20", "--save",
+                 str(plan)]) == 0
+    return ["track", PROBLEMS / "two_link.toml", "--plan", plan, "--backend", "qhfe"]
+
+
 def _not_utf8_plan(tmp):
     plan = tmp / "plan.csv"
     plan.write_bytes("t,q1,q2,dq1,dq2,ddq1,ddq2,u1,u2\n0,0,0,0,0,0,0,0,0 é\n".encode("latin-1"))
@@ -134,6 +149,11 @@ HOSTILE = {
         study(edit=('starts = ["cold"]', 'starts = ["cold"]\n'
                     'backend_starts = { chfe = ["continuation"] }')),
         2, "[backend_starts.chfe]: 'continuation' is not one of the study's starts (cold)"),
+    "misspelt override": (study(edit=("nodes = 20",
+                                      'nodes = 20\noverrides = { "boundary.Tx" = 1 }')),
+                          2, '[problem[0].overrides."boundary.Tx"]: unknown key'),
+    "empty variant tag": (study(edit=('["chfe"]', '["chfe", "chfe@"]')), 2,
+                          "[backends[1]]: a backend variant is NAME@TAG"),
     "misspelt kind": (study(edit=('name = "tiny"', 'name = "tiny"\nkind = "sweeps"')), 2,
                       "[kind]: expected one of 'sweep'"),
     "study not UTF-8": (_not_utf8_study, 2, "not UTF-8"),
@@ -159,6 +179,13 @@ HOSTILE = {
                               "[controller.sample_time]: 2e+09 samples"),
     "plan for another horizon": (_plan_for_another_horizon, 2,
                                  "the plan's horizon is T = 1 s, the problem's boundary.T = 2"),
+    "plan for other boundary values": (_plan_for_other_boundary_values, 2,
+                                       "the plan's boundary value q0 = [0.0, 0.0] is not the "
+                                       "problem's boundary.q0 = [0.5, 0.5]"),
+    "plan and a planner": (_plan_and_a_planner, 2, "--backend: --backend sets the planner, "
+                                                   "and --plan takes a plan instead"),
+    "misspelt planner backend": (track("--backend", "qhef"), 2,
+                                 "--backend: unknown backend 'qhef'"),
     "plan not UTF-8": (_not_utf8_plan, 2, "not UTF-8"),
     "plot into a missing directory": (track("--plot", "@TMP@/missing/fig.png"), 2,
                                       "does not exist"),

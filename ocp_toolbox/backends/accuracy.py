@@ -485,6 +485,7 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
             if not sol.converged or not level.pi or not math.isfinite(level.pi):
                 failures += 1
                 if failures == (2 if good else 3):
+                    stop = f"{'two' if good else 'three'} levels in a row did not converge"
                     break
                 R = 2 * R
                 continue
@@ -558,7 +559,7 @@ def _finish(levels, good, p, pi_tol, limit, key, factor, stop, finer=None) -> So
         record["met"] = False
         reached = f"estimate reached {est:.2e} at {key} = {good[-1].resolution}" \
             if est is not None else "no estimate reached"
-        why = stop or "two levels in a row did not converge"
+        why = stop
         if sol.converged:
             sol.status = 1
             sol.estimate = None

@@ -73,6 +73,8 @@ def run(args) -> int:
         return _run_study(args)
     if not args.problem:
         raise InputError("expected PROBLEM.toml (or --study STUDY.toml)", "track")
+    from ..cli import check_backend_name
+    check_backend_name(args.backend, "--backend")
     if args.nodes is not None and args.nodes < 1:
         raise InputError(f"expected an integer >= 1, got {args.nodes}", "--nodes")
     if args.plot:       # a path that cannot be written is bad input: refuse before computing
@@ -83,6 +85,10 @@ def run(args) -> int:
     controller = tracking.Controller.from_problem(problem, plant)
     plan = None
     if args.plan:
+        for flag, value in (("--backend", args.backend), ("--nodes", args.nodes)):
+            if value is not None:
+                raise InputError(f"{flag} sets the planner, and --plan takes a plan instead of "
+                                 "planning: give one or the other", flag)
         plan = tracking.load_plan(args.plan, n=problem.n)
         tracking.check_plan_fits(plan, problem)
     sol, res = tracking.track(problem, plan=plan, backend=args.backend, nodes=args.nodes,

@@ -53,8 +53,8 @@ def check_backend(name, src: str, key: str) -> str:
     (TAG: letters, digits, ``_`` and ``-``); else a ConfigError with the choices."""
     from ..backends import BACKENDS
     name = as_str(name, src, key)
-    base, _, tag = name.partition("@")
-    if tag and not re.fullmatch(r"[A-Za-z0-9_-]+", tag):
+    base, at, tag = name.partition("@")
+    if at and not re.fullmatch(r"[A-Za-z0-9_-]+", tag):      # "chfe@" too: an empty TAG
         raise ConfigError(f"a backend variant is NAME@TAG, TAG letters, digits, _ or -; got "
                           f"{name!r}", src, key)
     if base in BACKENDS or base in optional_backends():

@@ -331,6 +331,9 @@ def _problem_entry(table, i, src, base, cont_default, backends) -> ProblemEntry:
     try:
         problem = problems.load(file, overrides)
     except InputError as exc:
+        if exc.key in overrides:        # the study's override, not the problem file, is wrong
+            raise ConfigError(f"{exc.detail} (overriding {exc.key} of {file.name})", src,
+                              f'{pre}.overrides."{exc.key}"') from None
         raise ConfigError(f"{exc}", src, f"{pre}.file") from None
     label = as_str(table.get("label", problem.name), src, f"{pre}.label")
     if not NAME_RE.match(label):

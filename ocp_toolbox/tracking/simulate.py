@@ -220,9 +220,15 @@ def _simulate_stepwise(step, acc0, R, th):
     return np.array(accs).T, np.array(quads).T, 0, "simulated (sample by sample)"
 
 
+#: a plan's boundary values must be the problem's to this (relative above 1): a solution meets
+#: them to 1e-8, a saved plan keeps them to its file's digits
+PLAN_BOUNDARY_TOL = 1e-6
+
+
 def check_plan_fits(plan: Plan, problem) -> None:
-    """Refuse a plan for another robot or another horizon than ``problem``'s: a plan made for
-    T = 1 s tracked on a T = 2 s problem would simulate the wrong motion without a word."""
+    """Refuse a plan for another robot, another horizon or other boundary values than
+    ``problem``'s: a plan made for T = 1 s tracked on a T = 2 s problem, or for another q0,
+    would simulate the wrong motion without a word."""
     if plan.n != problem.n:
         raise InputError(f"the plan has {plan.n} joints, the problem's model {problem.n}",
                          plan.source, "--plan")
@@ -231,6 +237,18 @@ def check_plan_fits(plan: Plan, problem) -> None:
                          f"boundary.T = {problem.T:g} s; track it on a problem with that T "
                          f"(--set boundary.T={plan.T:g}) or plan again for T = {problem.T:g} s",
                          plan.source, "--plan")
+    b = problem.boundary
+    ends = [("q0", plan.q(0.0, 0), b.q0), ("v0", plan.q(0.0, 1), b.v0)]
+    if not problem.is_ivp:
+        ends += [("qT", plan.q(plan.T, 0), b.qT), ("vT", plan.q(plan.T, 1), b.vT)]
+    for key, value, wanted in ends:
+        value, wanted = np.asarray(value, float)[:, 0], np.asarray(wanted, float)
+        if not np.all(np.abs(value - wanted) <= PLAN_BOUNDARY_TOL
+                      * np.maximum(1.0, np.abs(wanted))):
+            shown = (np.round(value, 9) + 0.0).tolist()
+            raise InputError(f"the plan's boundary value {key} = {shown} is not the problem's "
+                             f"boundary.{key} = {wanted.tolist()}: it plans another motion; "
+                             "plan again for this problem", plan.source, "--plan")
 
 
 def track(problem, plan: Plan | None = None, backend: str | None = None,
