@@ -17,6 +17,7 @@ def resolve(problem: Problem, backend: str | None = None, nodes: int | None = No
             **options: Any):
     """The backend class, resolution and full options that :func:`solve` would use at a
     fixed resolution (``nodes``, else the problem file's, else the backend's default)."""
+    _check_arguments(problem, None)
     name = problem.solver.backend if backend is None else backend   # "" is a mistake
     cls = backend_class(name)
     opts = problem.solver.options_for(name)
@@ -86,8 +87,20 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
                       _integer(max_nodes), options)
 
 
+def _check_arguments(problem, callback) -> None:
+    if not isinstance(problem, Problem):
+        hint = " (a path: load it with ot.load_problem first)" \
+            if isinstance(problem, (str, bytes)) or hasattr(problem, "__fspath__") else ""
+        raise InputError(f"expected a Problem{hint}, got {type(problem).__name__} {problem!r}",
+                         "<python>", "problem")
+    if callback is not None and not callable(callback):
+        raise InputError(f"expected a callable taking one dict per iteration, or None; got "
+                         f"{type(callback).__name__} {callback!r}", "<python>", "callback")
+
+
 def _solve(problem, backend, nodes, start, callback, pi_tol, max_nodes, options) -> Solution:
     from .backends import accuracy
+    _check_arguments(problem, callback)
     name = problem.solver.backend if backend is None else backend   # "" is a mistake
     cls = backend_class(name)
     if max_nodes is not None and "max_nodes" in cls.option_map():

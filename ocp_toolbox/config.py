@@ -79,12 +79,30 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise ConfigError(f"expected KEY=VALUE (e.g. boundary.T=5), got {text!r}", "--set")
     key, value = text.split("=", 1)
     key = key.strip()
+    if '"' in key or "'" in key:        # TOML's quoted keys: solver."qhfe".nodes
+        key = _unquoted_key(key)
     if not key or any(not part.strip() for part in key.split(".")):
         raise ConfigError(f"expected a dotted key such as boundary.T, got {key!r}", "--set")
     if not value.strip():
         raise ConfigError(f"expected a TOML value after '{key}=', got nothing (quote an empty "
                           "string: KEY='\"\"')", "--set", key)
     return key, parse_value(value.strip())
+
+
+def _unquoted_key(key: str) -> str:
+    """A TOML dotted key with quoted parts as the plain dotted key (its parts hold no dot)."""
+    try:
+        node = tomllib.loads(f"{key} = 0")
+    except tomllib.TOMLDecodeError:
+        raise ConfigError(f"expected a dotted key such as boundary.T, got {key!r}",
+                          "--set") from None
+    parts = []
+    while isinstance(node, dict) and len(node) == 1:
+        (part, node), = node.items()
+        parts.append(part)
+    if any("." in part for part in parts):
+        raise ConfigError(f"no key of a problem file contains a dot, got {key!r}", "--set")
+    return ".".join(parts)
 
 
 def _check_overrides(overrides: Any, source: str) -> Mapping[str, Any]:

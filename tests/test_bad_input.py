@@ -285,3 +285,26 @@ def test_a_write_that_fails_after_the_solve_is_one_line_and_exit_2(tmp_path, cap
     code, out, err = run_cli(capsys, "solve", problem, "--save", plan)
     assert code == 2 and "cannot write: No space left on device" in err, err
     assert not plan.exists() and not list(tmp_path.glob(".plan.csv*"))
+
+
+@pytest.mark.parametrize("args, kwargs, words", [
+    ((None,), {}, "[problem]: expected a Problem, got NoneType"),
+    (("two_link.toml",), {}, "[problem]: expected a Problem (a path: load it with "
+                             "ot.load_problem first)"),
+    (("@",), {"callback": 5}, "[callback]: expected a callable")])
+def test_solve_checks_its_arguments_first(two_link, args, kwargs, words):
+    """They raised AttributeError, or TypeError in the middle of a solve."""
+    args = tuple(two_link if a == "@" else a for a in args)
+    with pytest.raises(ot.InputError) as info:
+        ot.solve(*args, **kwargs)
+    assert words in str(info.value)
+
+
+def test_set_takes_tomls_quoted_keys(tmp_path, capsys):
+    """--set 'solver."qhfe".nodes=5' is TOML's spelling of solver.qhfe.nodes."""
+    path = write(tmp_path, GOOD)
+    code, out, err = run_cli(capsys, "solve", path, "--backend", "qhfe", "--set",
+                             'solver."qhfe".nodes=5', "--json")
+    assert code == 0 and json.loads(out)["nodes"] == 5, err
+    code, out, err = run_cli(capsys, "solve", path, "--set", '"a.b".c=1')
+    assert code == 2 and "no key of a problem file contains a dot" in err
