@@ -17,7 +17,25 @@ with H the exact Hessian (band storage), μ ≥ 0 the smallest shift of the sequ
 4×, … that makes the banded Cholesky succeed (so Δ is a descent direction and negative curvature
 is never followed uphill), and α from Armijo backtracking on J_h. μ shrinks tenfold after a full
 step and grows fourfold otherwise. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
-``tol`` · J_h, or after ``max_iterations`` steps.
+``tol`` · J_h with H itself positive definite, or after ``max_iterations`` steps.
+
+A small decrement with μ > 0 is no minimum if H is not positive definite: at a stationary point
+of J_h that is a saddle ∇J_h ≈ 0, so Δ ≈ 0 whatever μ (the boundary cubic of the one-link arm
+held horizontal beyond its conjugate point, a constant path, is such a saddle exactly). There
+the step is one of **negative curvature** (Nocedal & Wright § 3.4, Moré & Sorensen 1979): d the
+unit eigenvector of the smallest eigenvalue λ of H (inverse iteration, its shift bracketed by
+banded Cholesky factors: :func:`_smallest_eigenpair`), signed so that ∇J_hᵀd ≤ 0, and
+x ← x + α d. The first α is the quadratic model's scale, α₀ = √(2 J_h / |λ|), where
+½ α² |λ| = J_h (the model would take J_h to zero); α is halved until the curvilinear Armijo
+condition J_h(x + α d) ≤ J_h + c (α ∇J_hᵀd + ½ α² λ) holds (c the Armijo constant) with a
+decrease above ``tol`` · J_h, then doubled while J_h keeps falling. The same search runs along
+−d (where ∇J_h ≈ 0 the sign of ∇J_hᵀd is rounding, and both halves of the line go downhill)
+and the lower of the two points is taken; the Newton descent goes on from it. An eigenvalue
+above −:data:`NEGATIVE_CURVATURE` · max H_ii is rounding (H semidefinite). If no α decreases
+J_h, the mesh ends as converged and its :class:`Level` is marked ``saddle``. The extra work (a
+Cholesky factor of H unshifted; if that fails, the eigenpair and the line searches) is done
+only where the decrement test passes with μ > 0, and the iterates are those without this step
+wherever it is not taken.
 
 Meshes: ``rates`` elements per second (default :data:`RATES`), each the bisection of the previous
 one, so that the transfer of a path to the next mesh is exact (a quintic piece restricted to half
@@ -27,7 +45,10 @@ Newton iteration of the indirect backend converges from it.
 
 References
     J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed., Springer 2006, §§ 3.4 (Newton
-    with Hessian modification), 4 (trust regions), 3.1 (Armijo).
+    with Hessian modification, directions of negative curvature), 4 (trust regions), 3.1
+    (Armijo).
+    J. J. Moré, D. C. Sorensen, "On the use of directions of negative curvature in a modified
+    Newton method," Mathematical Programming 16, 1979 (the curvilinear Armijo condition).
     S. G. Nash, "A multigrid approach to discretized optimization problems," Optimization Methods
     and Software 14, 2000 (coarse-to-fine optimization).
 """
@@ -37,6 +58,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg.blas
 import scipy.linalg.lapack
 
 from ..effort import Effort
@@ -48,6 +70,15 @@ from .starts import boundary_cubic
 RATES = (2.5, 5.0, 10.0, 20.0, 40.0)
 #: Armijo constant and the largest number of halvings of a step
 ARMIJO, HALVINGS = 1e-4, 40
+#: an eigenvalue of H below −NEGATIVE_CURVATURE · max H_ii is negative curvature, not rounding
+#: (the negative mode of the held arm at T = 2.5 s: −1.2e-2 max H_ii on 7 elements, −2.4e-7 on
+#: 112; the ratio falls like h⁴)
+NEGATIVE_CURVATURE = 1e-12
+#: doublings of a negative-curvature step whose first trial decreased J_h
+EXPANSIONS = 8
+#: the smallest eigenvalue of H is bracketed to this relative width before the inverse
+#: iteration, which then takes at most INVERSE_ITERATIONS solves
+BRACKET, INVERSE_ITERATIONS = 1e-3, 20
 
 
 @dataclass
@@ -60,6 +91,18 @@ class Level:
     decrement: float
     converged: bool
     seconds: float = 0.0
+    #: negative-curvature steps taken (from stationary points of J_h that are no minimum)
+    curvature_steps: int = 0
+    #: the mesh ended on a stationary point whose Hessian has negative curvature that no step
+    #: along it could use (a saddle to rounding)
+    saddle: bool = False
+
+    def describe(self) -> str:
+        text = f"N = {self.N}: {self.iterations} steps"
+        if self.curvature_steps:
+            text += f" ({self.curvature_steps} of negative curvature)"
+        text += f", J = {self.J:.6g}"
+        return text + (", ended on a saddle" if self.saddle else "")
 
 
 @dataclass
@@ -75,7 +118,7 @@ class DescentPath:
         return self.effort.interpolant(self.x)
 
     def describe(self) -> str:
-        return ", ".join(f"N = {lv.N}: {lv.iterations} steps, J = {lv.J:.6g}" for lv in self.levels)
+        return ", ".join(lv.describe() for lv in self.levels)
 
 
 def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
@@ -84,7 +127,7 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
     import time
     t0 = time.perf_counter()
     mu, J, dec, it = 0.0, math.nan, math.inf, 0
-    converged = False
+    converged, curvature_steps, saddle = False, 0, False
     with np.errstate(all="ignore"):
         for it in range(1, max_iterations + 1):
             J, G, H = E.derivatives(x)
@@ -102,6 +145,12 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
             dx, _ = scipy.linalg.lapack.dpbtrs(chol, -G, lower=1)
             dec = float(-G @ dx)
             if dec <= tol * abs(J):
+                if mu > 0.0:                # stationary, but is H positive definite?
+                    step, saddle = _negative_curvature(E, x, J, G, H, mu, chol, dmax,
+                                                         tol)
+                    if step is not None:
+                        (x, J), curvature_steps, saddle = step, curvature_steps + 1, False
+                        continue
                 converged = True
                 break
             alpha = 1.0
@@ -117,7 +166,101 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
             mu = mu / 10.0 if alpha == 1.0 else 4.0 * mu
             if mu < 1e-10 * dmax:
                 mu = 0.0
-    return x, Level(E.st.N, J, it, dec, converged, time.perf_counter() - t0)
+    return x, Level(E.st.N, J, it, dec, converged, time.perf_counter() - t0, curvature_steps,
+                    saddle)
+
+
+def _factor(H: np.ndarray, shift: float):
+    """The banded Cholesky factor of H + shift I, or None where it is not positive definite."""
+    shifted = np.array(H, order="F")
+    shifted[0] += shift
+    chol, info = scipy.linalg.lapack.dpbtrf(shifted, lower=1, overwrite_ab=1)
+    return chol if info == 0 else None
+
+
+def _smallest_eigenpair(H: np.ndarray, mu: float, chol: np.ndarray, dmax: float):
+    """(λ, d): the smallest eigenvalue of H (band storage) and its unit eigenvector, given the
+    factor ``chol`` of H + μ I; None if H is positive definite or its smallest eigenvalue is
+    above −:data:`NEGATIVE_CURVATURE` · ``dmax`` (rounding). −λ is bracketed between shifts
+    whose banded Cholesky fails and succeeds (μ/16ᵏ, then geometric bisection), to a relative
+    width of :data:`BRACKET`; then the inverse iteration with the factor of H + μ⁺ I (μ⁺ the
+    upper end) gains a factor BRACKET · |λ| / (the gap to the next eigenvalue) per solve. All in
+    O(n kd²): LAPACK's dsbevx (``scipy.linalg.eig_banded``) costs O(n² kd) and an n × n matrix,
+    4.6 GB at the n = 24 000 of two_link at T = 100 s on 40 elements per second."""
+    if _factor(H, 0.0) is not None:
+        return None                         # μ was a leftover of earlier steps
+    lo, hi = 0.0, mu
+    while hi > NEGATIVE_CURVATURE * dmax:
+        if lo > 0.0 and hi <= (1.0 + BRACKET) * lo:
+            break
+        mid = math.sqrt(lo * hi) if lo > 0.0 else hi / 16.0
+        factor = _factor(H, mid)
+        if factor is None:
+            lo = mid
+        else:
+            hi, chol = mid, factor
+    else:
+        return None                         # semidefinite to rounding
+    v = np.random.default_rng(0).standard_normal(H.shape[1])
+    v /= np.linalg.norm(v)
+    for _ in range(INVERSE_ITERATIONS):
+        w, _ = scipy.linalg.lapack.dpbtrs(chol, v, lower=1)
+        w /= np.linalg.norm(w)
+        done = abs(abs(float(w @ v)) - 1.0) <= 1e-14
+        v = w
+        if done:
+            break
+    lam = float(v @ scipy.linalg.blas.dsbmv(H.shape[0] - 1, 1.0, H, v, lower=1))
+    return lam, v
+
+
+def _negative_curvature(E: Effort, x: np.ndarray, J: float, G: np.ndarray, H: np.ndarray,
+                        mu: float, chol: np.ndarray, dmax: float, tol: float):
+    """At a point that passed the decrement test with the factor of H + μ I (μ > 0): ((the
+    point after a negative-curvature step, its J_h), True) if H has negative curvature that
+    decreases J_h, (None, True) if it has but no step along it decreases J_h, (None, False) if
+    H is positive definite or semidefinite to rounding (module docstring)."""
+    found = _smallest_eigenpair(H, mu, chol, dmax)
+    if found is None:
+        return None, False
+    lam, d = found
+    if not lam < 0.0:
+        return None, True                   # not positive definite, but no direction found
+    slope = float(G @ d)
+    if slope > 0.0:
+        d, slope = -d, -slope
+    first = math.sqrt(2.0 * max(abs(J), tol) / -lam)
+
+    def search(d, slope):
+        """(the point, its J_h) of the line search along d, or None."""
+        def trial(alpha):
+            point = E.retract(x, d, alpha)
+            Jt = E.value(point)
+            model = alpha * slope + 0.5 * alpha * alpha * lam
+            ok = math.isfinite(Jt) and Jt <= J + ARMIJO * model and J - Jt > tol * abs(J)
+            return ok, point, Jt
+
+        alpha = first
+        for k in range(HALVINGS):
+            ok, point, Jt = trial(alpha)
+            if ok:
+                break
+            alpha *= 0.5
+        else:
+            return None
+        if k == 0:                          # the first trial decreased J_h: expand
+            for _ in range(EXPANSIONS):
+                ok, wider, Jw = trial(2.0 * alpha)
+                if not ok or Jw >= Jt:
+                    break
+                alpha, point, Jt = 2.0 * alpha, wider, Jw
+        return point, Jt
+
+    # −d too: where ∇J_h ≈ 0 its sign is rounding, and both halves of the line are downhill
+    found = [f for f in (search(d, slope), search(-d, -slope)) if f is not None]
+    if not found:
+        return None, True                   # negative curvature, but no decrease along it
+    return min(found, key=lambda f: f[1]), True
 
 
 def transfer(E_from: Effort, x: np.ndarray, E_to: Effort) -> np.ndarray:

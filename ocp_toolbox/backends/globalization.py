@@ -24,10 +24,13 @@ certified local minimum:
    backend's.
 2. **Descent on the effort** J[q] over quintic Hermite paths (:mod:`ocp_toolbox.backends.descent`)
    from the boundary cubic, on nested meshes of 2.5, 5, 10, 20 and 40 elements per second. A
-   descent can only go downhill, so it heads for a minimum, never a saddle. From the second mesh
-   on, the backend's Newton iteration polishes the path (u from the inverse dynamics along it) at
-   the backend's own resolution, capped at :data:`POLISH_STEPS` steps; the first polished
-   solution that the Jacobi test certifies is returned.
+   descent can only go downhill, so it heads for a minimum, never a saddle: a stationary point
+   that is no minimum (the boundary cubic can be one, exactly: the constant path of the one-link
+   arm held horizontal beyond its conjugate point) it leaves along a direction of negative
+   curvature, and the note of the mesh counts those steps. From the second mesh on, the
+   backend's Newton iteration polishes the path (u from the inverse dynamics along it) at the
+   backend's own resolution, capped at :data:`POLISH_STEPS` steps; the first polished solution
+   that the Jacobi test certifies is returned.
 3. **More shooting segments** (indirect-shooting only): the finest descent path is polished by
    the same Newton iteration on K · 4, K · 16 and K · 64 segments (K the ``segments`` given, each
    segment keeping at least 8 RK4 steps), until one is certified. Single shooting's sensitivity
@@ -242,8 +245,13 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         lv = path.levels[-1]
         record.note(f"descent on J over quintic Hermite paths, N = {N}: "
                     + ("reused from an earlier level of this solve, " if reused else "")
-                    + f"{lv.iterations} steps, J_h = {lv.J:.8g}"
-                    + ("" if lv.converged else " (not converged)"))
+                    + f"{lv.iterations} steps"
+                    + (f" ({lv.curvature_steps} of negative curvature)" if lv.curvature_steps
+                       else "")
+                    + f", J_h = {lv.J:.8g}"
+                    + ("" if lv.converged else " (not converged)")
+                    + (", ended on a saddle (no decrease along its negative curvature)"
+                       if lv.saddle else ""))
         if k < FIRST_POLISH_LEVEL:
             continue
         seed = path_start(problem, path.interpolant, f"descent (N = {N})")
@@ -268,7 +276,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
         return record.finish((sol, cert), t0)
     finest = path.levels[-1]
-    if escalations is None and finest.converged:
+    if escalations is None and finest.converged and not finest.saddle:
         record.note(f"the descent converged (N = {finest.N} quintic elements, J_h = "
                     f"{finest.J:.8g}) and every polish failed: nodes = {backend.nodes} "
                     f"({backend.nodes / problem.T:.3g} per second) may be too coarse for "

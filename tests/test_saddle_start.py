@@ -1,0 +1,103 @@
+"""The descent of ``globalization = "auto"`` leaves a saddle it starts on.
+
+The one-link arm held horizontal (q0 = qT = π/2 at rest, tests/test_minimality.py) beyond its
+first conjugate point: the boundary cubic, the descent's start, is the constant hold, an exact
+stationary point of J and a saddle there. Newton's decrement vanishes on it whatever the
+Levenberg shift, so the descent used to stop at once on every mesh and every polish returned the
+saddle (PI ½ M ω⁴ T = 80.157 at T = 2.5 s). A negative-curvature step
+(:func:`ocp_toolbox.backends.descent.newton_descent`) takes it downhill, to the certified minimum
+that Newton from the linearized start finds (PI 3.0724).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import ocp_toolbox as ot
+from ocp_toolbox.backends.descent import initial_path, mesh_sizes, newton_descent
+from ocp_toolbox.effort import Effort
+
+from conftest import HELD_INERTIA, OMEGA, T_CONJUGATE, held  # noqa: E402
+
+T = 2.5
+SADDLE_PI = 0.5 * HELD_INERTIA * OMEGA ** 4 * T               # 80.157
+LINEARIZED_PI = 3.0723646388723433                             # chfe's default, a minimum
+
+
+def test_the_horizon_is_past_the_first_conjugate_point():
+    assert T_CONJUGATE[0] < T < T_CONJUGATE[1]                 # the hold: Morse index 1
+
+
+@pytest.fixture(scope="module")
+def saddle_path(one_link):
+    path = initial_path(held(one_link, T), mesh_sizes(T)[0])
+    return path.effort, path.x
+
+
+def test_the_boundary_cubic_is_the_saddle(saddle_path):
+    E, x = saddle_path
+    J, G, H = E.derivatives(x)
+    assert J == pytest.approx(SADDLE_PI, rel=1e-10)
+    assert np.max(np.abs(G)) < 1e-10 * J                       # stationary
+    eig = scipy.linalg.eig_banded(H, lower=True, eigvals_only=True)
+    assert eig[0] < 0 < eig[1]                                 # one direction of descent
+
+
+def test_newton_descent_leaves_the_saddle_along_its_negative_curvature(saddle_path):
+    E, x0 = saddle_path
+    x, level = newton_descent(E, x0)
+    assert level.converged and not level.saddle
+    assert level.curvature_steps == 1
+    assert level.J == pytest.approx(E.value(x)) and level.J < 0.05 * SADDLE_PI
+    assert level.J == pytest.approx(LINEARIZED_PI, rel=1e-3)   # the same minimum, N = 7
+    _, info = scipy.linalg.lapack.dpbtrf(np.array(E.hessian(x), order="F"), lower=1)
+    assert info == 0                                           # a minimum of J_h
+    assert "(1 of negative curvature)" in level.describe()
+    q = E.nodal(x)[:, 0, 0]
+    assert np.min(q) < 0.0                                     # the arm swings down through 0
+
+
+def test_a_minimum_takes_no_negative_curvature_step(one_link):
+    """Before the conjugate point the hold is a minimum: the descent stays on it."""
+    path = initial_path(held(one_link, 1.5), mesh_sizes(1.5)[0])
+    x, level = newton_descent(path.effort, path.x)
+    assert level.converged and level.curvature_steps == 0 and not level.saddle
+    assert np.array_equal(x, path.x)
+
+
+class _NoDecrease(Effort):
+    """J_h with every trial point worse: the step of negative curvature finds no decrease."""
+
+    def value(self, x):
+        return math.inf
+
+
+def test_no_decrease_along_the_negative_curvature_is_reported(one_link):
+    problem = held(one_link, T)
+    E = _NoDecrease(problem, mesh_sizes(T)[0], 5)
+    x0 = initial_path(problem, E.st.N).x
+    x, level = newton_descent(E, x0)
+    assert level.converged and level.saddle and level.curvature_steps == 0
+    assert np.array_equal(x, x0)
+    assert level.describe().endswith("ended on a saddle")
+
+
+@pytest.mark.parametrize("backend, kwargs", [
+    ("indirect-shooting", {}), ("chfe", {"start": "straight"}), ("qhfe", {"start": "straight"}),
+    ("indirect-shooting", {"steps": 150}), ("qhfe", {"start": "straight", "nodes": 50})])
+def test_auto_from_the_saddle_ends_on_a_certified_minimum(one_link, backend, kwargs):
+    sol = ot.solve(held(one_link, T), backend=backend, **kwargs)
+    assert sol.converged and sol.minimality == "local-minimum", sol.message
+    assert sol.pi <= SADDLE_PI
+    # the linearized start's minimum, to the discretizations' PI error (the minimum on the
+    # other side of the saddle, swinging up instead of down, has J_h = 71.6)
+    assert sol.pi == pytest.approx(LINEARIZED_PI, rel=1e-5)
+    steps = sol.info.get("globalization", {}).get("steps")
+    if steps is not None:           # a fixed resolution (a pi_tol solve returns a later level,
+        # continued from the first one's solution, without the first one's notes)
+        assert "Jacobi test: not-a-minimum" in steps[1]            # Newton found the saddle
+        assert any("N = 7: " in s and "(1 of negative curvature)" in s for s in steps), steps
+        assert "negative curvature" in sol.message
