@@ -104,6 +104,9 @@ EARLY_DIVERGENCE, STALL_ALPHA = 1e4, 1.0 / 64
 DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
 #: the polish starts from the second mesh on
 FIRST_POLISH_LEVEL = 1
+#: a polish whose PI exceeds the descent path's J_h this many times left the path's basin
+#: (in every polished case of the committed studies the ratio is 0.992 ... 1.0000006)
+POLISH_BASIN = 1.1
 
 #: the descent paths of the enclosing :func:`shared_descent`, by (id of the problem, N), and
 #: where its phase-1 attempts failed, by ("phase 1", id of the problem, damping, label)
@@ -259,7 +262,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                              f"Newton polish of the descent path (N = {N})")
         last = sol
         done = record.check(backend, sol, candidates)
-        if done is not None:
+        if done is not None and not record.left_the_basin(done, lv.J, candidates):
             return record.finish(done, t0)
     escalations = getattr(backend, "escalations", None)      # more shooting segments
     if escalations is not None:
@@ -270,7 +273,8 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                                  f"path (N = {sizes[-1]}) with {K} segments")
             last = sol
             done = record.check(variant, sol, candidates)
-            if done is not None:
+            if done is not None and not record.left_the_basin(done, path.levels[-1].J,
+                                                              candidates):
                 return record.finish(done, t0)
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
@@ -358,6 +362,20 @@ class _Record:
             return sol, cert
         candidates.append((sol, cert))
         return None
+
+    def left_the_basin(self, done, J_h: float, candidates) -> bool:
+        """Whether the certified polish ``done`` = (solution, certificate) ended on a minimum
+        of a PI above :data:`POLISH_BASIN` times the descent path's J_h: Newton's iteration
+        went from the path to another, poorer extremal (indirect shooting on the held one-link
+        arm at T = 4 s: PI 357 from a path of J_h = 4.19). It is kept as a candidate and the
+        chain goes on."""
+        pi = done[0].metrics["pi"]
+        if not pi > POLISH_BASIN * J_h:
+            return False
+        self.note(f"  PI {pi:.8g} is {pi / J_h:.3g} times the descent path's J_h: the polish "
+                  "left its basin (kept as a candidate)")
+        candidates.append(done)
+        return True
 
     def finish(self, chosen, t0, failed: bool = False) -> Solution:
         sol, cert = chosen
