@@ -308,3 +308,21 @@ def test_set_takes_tomls_quoted_keys(tmp_path, capsys):
     assert code == 0 and json.loads(out)["nodes"] == 5, err
     code, out, err = run_cli(capsys, "solve", path, "--set", '"a.b".c=1')
     assert code == 2 and "no key of a problem file contains a dot" in err
+
+
+def test_a_block_without_its_end_marker_is_refused(tmp_path, capsys):
+    """report --check said "0 of 0 generated blocks up to date" for a README whose block had
+    lost its END line; a marker quoted in prose (mid-line) is not a block."""
+    readme = tmp_path / "README.md"
+    readme.write_text("Blocks sit between `<!-- BEGIN … -->` and its END.\n\n"
+                      "<!-- BEGIN results/a.md -->\nold\n")
+    code, out, err = run_cli(capsys, "report", "--check", "--readme", readme)
+    assert code == 2 and "<!-- BEGIN results/a.md --> has no matching" in err, err
+
+
+def test_the_backend_listing_says_how_pi_tol_applies(capsys):
+    code, out, err = run_cli(capsys, "backends")
+    lines = [ln for ln in out.splitlines() if ln.strip().startswith("pi_tol")]
+    assert code == 0 and len(lines) == len(ot.backends.BACKENDS)
+    assert "max_nodes : int, default 6400" in lines[0]                # chfe
+    assert any("none (its accuracy is set by its option tol" in ln for ln in lines)  # scipy-bvp

@@ -34,10 +34,19 @@ def repository_root(readme: Path) -> Path:
     return readme.resolve().parent.parent
 
 
+_BEGIN = re.compile(r"^<!-- BEGIN (?P<path>[^ ]+) -->$", re.M)     # a marker on its own line
+
+
 def _render(readme: Path) -> tuple[str, str, list[str]]:
     text = readme.read_text(encoding="utf-8")
     root = repository_root(readme)
     stale: list[str] = []
+    closed = {m.start() for m in _BLOCK.finditer(text)}
+    for m in _BEGIN.finditer(text):
+        if m.start() not in closed:     # a block whose END is missing or misspelt
+            raise ConfigError(f"<!-- BEGIN {m.group('path')} --> has no matching "
+                              f"<!-- END {m.group('path')} --> after it", str(readme),
+                              m.group("path"))
 
     def sub(m: re.Match) -> str:
         src = root / m.group("path")
