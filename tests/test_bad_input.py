@@ -326,3 +326,12 @@ def test_the_backend_listing_says_how_pi_tol_applies(capsys):
     assert code == 0 and len(lines) == len(ot.backends.BACKENDS)
     assert "max_nodes : int, default 6400" in lines[0]                # chfe
     assert any("none (its accuracy is set by its option tol" in ln for ln in lines)  # scipy-bvp
+
+
+def test_a_files_pi_tol_refused_for_its_backend_names_the_file(tmp_path, capsys):
+    """scipy-bvp takes no pi_tol: the file's [solver] pi_tol was refused as `<python> [pi_tol]`."""
+    text = GOOD.replace('backend = "chfe"\nnodes = 20', 'backend = "scipy-bvp"\npi_tol = 1e-6')
+    assert "pi_tol = 1e-6" in text
+    path = write(tmp_path, text)
+    code, out, err = run_cli(capsys, "solve", path)
+    assert code == 2 and f"{path} [solver.pi_tol]: backend 'scipy-bvp' has no PI error" in err, err

@@ -48,7 +48,9 @@ The indicator (``Solution.error_estimate``)
     interval), the share of the estimate: |∫_e γ_R dt - ∫_e γ_ref dt| times the estimate's
     factor, divided by |J_ref|, with γ = ½ uᵀM⁻¹u the integrand of (6) and "ref" the finer (or,
     for ``pi_tol``, the previous level's) solution, integrated on the union of both meshes. The
-    indicators add up to at least the estimate; the large ones mark where to refine.
+    indicators add up to at least the factor times |J_R − J_ref| / |J_ref|, which is the estimate
+    at a fixed resolution; a pi_tol estimate can be larger, where it takes the previous levels'
+    prediction (:func:`level_estimate`). The large ones mark where to refine.
 
 ``pi_tol`` (:func:`solve_to_tolerance`)
     Uniform refinement on a sequence of levels R_0 = max(first, ⌈per_second · T⌉) (the
@@ -192,7 +194,7 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
     key = resolution_key(cls)
     call_res = nodes if key == "nodes" else options.get(key)
     solver = problem.solver
-    max_nodes_given = max_nodes
+    max_nodes_given, pi_tol_given = max_nodes, pi_tol is not None
     if max_nodes is None:
         max_nodes = solver.max_nodes_for(name)
     else:
@@ -216,7 +218,11 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
         elif file_res is None and order is not None:
             pi_tol = DEFAULT_PI_TOL
     if pi_tol is not None and order is None:
-        raise InputError(pi_tol_refusal(cls, problem, opts), source, "pi_tol")
+        raise InputError(pi_tol_refusal(cls, problem, opts),
+                         *((source, "pi_tol") if pi_tol_given else
+                           (problem.source, "solver." + (f"{name}." if name in
+                                                         solver.backend_pi_tol else "")
+                            + "pi_tol")))
     if pi_tol is not None and max_nodes is not None:
         first = cls.effective_resolution(first_resolution(cls, problem.T), opts)
         if max_nodes < first:
