@@ -83,8 +83,21 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
     ``status`` and ``message``. Bad input raises :class:`~ocp_toolbox.errors.InputError`.
     """
     with interrupts.guard():       # the build too: a Ctrl-C that CasADi caught ends the call
-        return _solve(problem, backend, _integer(nodes), start, callback, pi_tol,
-                      _integer(max_nodes), options)
+        try:
+            return _solve(problem, backend, _integer(nodes), start, callback, pi_tol,
+                          _integer(max_nodes), options)
+        except InputError as exc:
+            raise _attributed(exc, problem, nodes, start, options) from None
+
+
+def _attributed(exc: InputError, problem, nodes, start, options) -> InputError:
+    """``exc`` named by the call when the call's argument, not the problem file, gave the
+    value it refuses (the size guards and the option checks name the problem's file)."""
+    given = {f"solver.{k}" for k in options}
+    given |= {key for key, arg in (("solver.nodes", nodes), ("start", start)) if arg is not None}
+    if not isinstance(problem, Problem) or exc.source != problem.source or exc.key not in given:
+        return exc
+    return type(exc)(exc.detail, "<python>", exc.key)
 
 
 def _check_arguments(problem, callback) -> None:

@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         check_environment()
         return int(args._run(args))
     except InputError as exc:
-        print(f"ocp-toolbox: error: {exc}", file=sys.stderr)
+        print(f"ocp-toolbox: error: {_named_by_flag(exc, args)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("ocp-toolbox: interrupted", file=sys.stderr)
@@ -77,6 +77,19 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except BrokenPipeError:  # pragma: no cover
         return 1
+
+
+#: keys of the Python API's arguments that a command's flags give: (flag, argparse dest)
+_FLAGS = {"solver.nodes": ("--nodes", "nodes"), "pi_tol": ("--pi-tol", "pi_tol")}
+
+
+def _named_by_flag(exc: InputError, args) -> InputError:
+    """An error about an argument that the command passed to the API from a flag the user gave
+    (``<python> [solver.nodes]``), named by that flag (``--nodes``)."""
+    flag, dest = _FLAGS.get(exc.key, (None, None))
+    if exc.source == "<python>" and flag and getattr(args, dest, None) is not None:
+        return type(exc)(exc.detail, flag)
+    return exc
 
 
 def add_problem_arguments(p: argparse.ArgumentParser) -> None:

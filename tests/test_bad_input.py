@@ -335,3 +335,20 @@ def test_a_files_pi_tol_refused_for_its_backend_names_the_file(tmp_path, capsys)
     path = write(tmp_path, text)
     code, out, err = run_cli(capsys, "solve", path)
     assert code == 2 and f"{path} [solver.pi_tol]: backend 'scipy-bvp' has no PI error" in err, err
+
+
+@pytest.mark.parametrize("kwargs, key", [({"nodes": 10 ** 9}, "solver.nodes"),
+                                         ({"start": "bogus"}, "start"),
+                                         ({"nodes": 20, "max_iterations": 0},
+                                          "solver.max_iterations")])
+def test_an_argument_of_the_call_is_named_as_the_calls(two_link, kwargs, key):
+    """The size guards and the start check named the problem's file for a value the call gave."""
+    with pytest.raises(ot.InputError) as info:
+        ot.solve(two_link, backend="chfe", **kwargs)
+    assert (info.value.source, info.value.key) == ("<python>", key)
+
+
+def test_a_flags_value_is_named_by_the_flag(tmp_path, capsys):
+    code, out, err = run_cli(capsys, "solve", write(tmp_path, GOOD), "--nodes", 10 ** 9)
+    assert code == 2 and err.startswith("ocp-toolbox: error: --nodes: backend 'chfe' with "
+                                        "nodes = 1000000000 would need about"), err
