@@ -271,3 +271,13 @@ def test_rockit_degree_beyond_casadis_collocation_is_refused(two_link):
     pytest.importorskip("rockit")
     with pytest.raises(InputError, match=r"\[solver.degree\]: expected a number <= 9"):
         ot.solve(two_link, backend="rockit", nodes=10, degree=10)
+
+
+def test_rockits_history_is_ipopts_iterations(two_link):
+    """It was empty, and the callback got one summary dict instead of the iterations."""
+    pytest.importorskip("rockit")
+    seen = []
+    sol = ot.solve(two_link, backend="rockit", nodes=20, callback=seen.append)
+    assert sol.converged and len(sol.history) == sol.niter + 1 == len(seen)
+    assert sol.history[-1]["iteration"] == sol.niter
+    assert sol.history[-1]["primal_infeasibility"] < 1e-8 and seen[0]["backend"] == "rockit"

@@ -385,7 +385,7 @@ class IpoptBackend(Backend):
                 stats = solver.stats()
                 return_status = str(stats.get("return_status", "unknown"))
                 niter = int(stats.get("iter_count", 0))
-                history = _history(stats)
+                history = ipopt_history(stats)
                 if return_status == "Solved_To_Acceptable_Level":
                     # acceptable is not stationary (module docstring): once more from there
                     res, return_status, more, record = _restart(solver, res, niter, args)
@@ -439,7 +439,7 @@ def _restart(solver, res: dict, niter: int, args: dict):
                       restart=int(stats.get("iter_count", 0)))
         # its iteration 0 is the acceptable point, the last record of the first run
         history = [dict(e, iteration=niter + e["iteration"], restart=True)
-                   for e in _history(stats)[1:]]
+                   for e in ipopt_history(stats)[1:]]
         record["kept"] = map_status(record["return_status"]) != 0 or \
             not np.all(np.isfinite(np.asarray(again["x"])))
     except RuntimeError as exc:   # an evaluation error inside CasADi/IPOPT
@@ -456,7 +456,9 @@ def _restart_note(record: dict) -> str:
             + (", the acceptable point kept" if record["kept"] else ""))
 
 
-def _history(stats: dict) -> list[dict]:
+def ipopt_history(stats: dict) -> list[dict]:
+    """One dict per IPOPT iteration from a solve's ``stats()`` (the ``history`` of a
+    Solution, and what the callback receives)."""
     it = stats.get("iterations") or {}
     keys = [k for k in ("obj", "inf_pr", "inf_du", "mu", "alpha_pr", "alpha_du") if k in it]
     if not keys:

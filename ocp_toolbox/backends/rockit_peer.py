@@ -107,7 +107,8 @@ from ..errors import InputError
 from ..minimality import certify_path
 from ..problem import Problem
 from ..solution import Lazy, Solution
-from ._ipopt import IPOPT_LOCK, IPOPT_OPTIONS, STARTS, guess_jet, ipopt_options, map_status
+from ._ipopt import IPOPT_LOCK, IPOPT_OPTIONS, STARTS, guess_jet, ipopt_history, \
+    ipopt_options, map_status
 from .base import Backend, Callback, Option, document_options
 from .starts import check_start
 
@@ -307,22 +308,24 @@ class Rockit(Backend):
                 stats = fun.stats()
             return_status = str(stats.get("return_status", "unknown"))
             niter = int(stats.get("iter_count", 0))
+            history = ipopt_history(stats)          # IPOPT's iterations, as collocation's
             info["nlp_cost"] = float(cost)
             fields = self._fields(problem.T, np.asarray(X), np.asarray(U))
         except RuntimeError as exc:           # an evaluation error inside CasADi/IPOPT
-            return_status, niter = f"exception: {exc}".splitlines()[0], 0
+            return_status, niter, history = f"exception: {exc}".splitlines()[0], 0, []
             fields = self._guess_fields(problem, start)
         info["return_status"] = return_status
         status = map_status(return_status, self.structure["acceptable"])
         if status == 0 and not all(np.all(np.isfinite(v)) for v in fields["nodal"].values()):
             status = 3
         if callback is not None:
-            callback({"iteration": niter, "backend": self.name, "return_status": return_status})
+            for entry in history:
+                callback(dict(entry, backend=self.name))
         message = (f"rockit {self.structure['method']} + IPOPT: {return_status} after {niter} "
                    f"iterations (tol = {self.structure['tol']:g}; start: {label})")
         sol = Solution(backend=self.name, problem=problem, status=status, message=message,
                        niter=niter, nodes=self.nodes, solve_time_s=time.perf_counter() - t0,
-                       info=info, **fields)
+                       info=info, history=history, **fields)
         sol.certificate = Lazy(lambda: certify_path(sol))      # computed on first access
         return sol
 
