@@ -68,3 +68,41 @@ def test_bad_golden_file_exit_2(tmp_path, capsys):
     assert main(["regress", "--file", str(path)]) == 2
     err = capsys.readouterr().err
     assert str(path) in err and "[header]" in err
+
+
+def test_a_broken_backend_cannot_erase_its_goldens(tmp_path, capsys):
+    """--update with a solve that fails keeps the old row and exits 1 (it wrote a header-only
+    file and exited 0, and the next check passed with 0 of 0 rows); a file without rows fails."""
+    problems = tmp_path / "problems"
+    problems.mkdir()
+    text = (PROBLEMS / "two_link.toml").read_text()
+    (problems / "two_link.toml").write_text(text + '\n[solver.chfe]\nmax_iterations = 1\n'
+                                            'globalization = "none"\n')
+    spec = tmp_path / "regression.toml"
+    spec.write_text('backends = ["chfe"]\n[nodes]\ndefault = 60\n[rtol]\ndefault = 1.2345678e-8\n'
+                    '[[point]]\nproblem = "two_link"\nT = 1.0\n')
+    path = tmp_path / "reference_pi.csv"
+    row = next(g for g in ROWS if g.backend == "chfe" and g.problem == "two_link" and g.T == 1)
+    regression.write_golden(path, [row])
+    args = ["regress", "--update", "--file", str(path), "--spec", str(spec), "--problems",
+            str(problems)]
+    assert main(args) == 1
+    out, err = capsys.readouterr()
+    assert "kept     two_link chfe T=1 N=60: the solve failed" in out and "1 solves failed" in err
+    assert regression.read_golden(path) == [row]
+    path.write_text(",".join(regression.COLUMNS) + "\n")
+    assert main(["regress", "--file", str(path), "--problems", str(PROBLEMS)]) == 1
+    assert "no golden PI values to check" in capsys.readouterr().err
+
+
+def test_update_keeps_rtol_to_the_bit(tmp_path, capsys):
+    """rtol was written with %g: 1.2345678e-8 became 1.23457e-08 and every later --update
+    reported a change."""
+    spec = tmp_path / "regression.toml"
+    spec.write_text('backends = ["chfe"]\n[nodes]\ndefault = 60\n[rtol]\ndefault = 1.2345678e-8\n'
+                    '[[point]]\nproblem = "two_link"\nT = 1.0\n')
+    path = tmp_path / "reference_pi.csv"
+    args = ["regress", "--update", "--file", str(path), "--spec", str(spec), "--problems",
+            str(PROBLEMS)]
+    assert main(args) == 0 and regression.read_golden(path)[0].rtol == 1.2345678e-8
+    assert main(args) == 0 and "changed" not in capsys.readouterr().out

@@ -62,15 +62,20 @@ def run(args) -> int:
         rows, lines = regression.update(args.file, args.spec, args.problems)
         for line in lines:
             print(line)
+        failed = sum(1 for x in lines if x.startswith(("kept", "left out")))
         print(f"wrote {args.file}: {len(rows)} golden PI values "
               f"({sum(1 for x in lines if x.startswith(('added', 'changed', 'removed')))} "
-              f"changes)")
-        return 0
+              f"changes)" + (f"; {failed} solves failed (their old rows kept)" if failed else ""),
+              file=sys.stderr if failed else sys.stdout)
+        return 1 if failed else 0
 
     def show(c):
         if not args.quiet or not c.ok:
             print(c.text(), flush=True)
     checks = regression.check(args.file, args.problems, progress=show)
+    if not checks:
+        print(f"{args.file}: no golden PI values to check", file=sys.stderr)
+        return 1
     bad = [c for c in checks if not c.ok]
     print(f"{len(checks) - len(bad)}/{len(checks)} golden PI values reproduced"
           + (f"; {len(bad)} failed" if bad else ""), file=sys.stderr if bad else sys.stdout)

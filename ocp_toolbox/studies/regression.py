@@ -10,7 +10,9 @@ justification.
 :func:`check` recomputes every row and reports drift beyond ``rtol``; :func:`update` rewrites
 the file (atomically) from the spec — every point of the spec times every registered backend —
 and says what changed. A row whose solve does not converge is a failure of the check; at update
-time such a point is left out of the file, with a warning.
+time such a point keeps its previous row (or is left out when it had none), and ``ocp-toolbox
+regress --update`` exits 1: a backend that broke cannot erase its own golden values. A check of
+a file without rows fails too.
 """
 from __future__ import annotations
 
@@ -113,7 +115,7 @@ def to_csv(rows: list[Golden]) -> str:
     for g in rows:
         w.writerow([g.problem, g.backend, repr(float(g.T)),
                     "" if g.qT is None else json.dumps([float(v) for v in g.qT]), g.nodes,
-                    repr(float(g.pi)), f"{g.rtol:g}"])
+                    repr(float(g.pi)), repr(float(g.rtol))])
     return buf.getvalue()
 
 
@@ -246,10 +248,15 @@ def update(path: Path | str, spec_path: Path | str | None = None,
             sol = solve_row(pname, b, T, qT, n, problems_dir)
             g = Golden(pname, b, float(T), qT, int(n), float(sol.pi) if sol.converged else
                        math.nan, spec.rtol_for(b))
-            if not sol.converged:
-                lines.append(f"left out {g.label()}: {sol.status_name}: {sol.message[:160]}")
-                continue
             prev = old.pop(g.key, None)
+            if not sol.converged:
+                # a backend that broke must not erase its own goldens: the old row stays
+                what = "kept    " if prev is not None else "left out"
+                lines.append(f"{what} {g.label()}: the solve failed, {sol.status_name}: "
+                             f"{sol.message[:160]}")
+                if prev is not None:
+                    rows.append(prev)
+                continue
             if prev is None:
                 lines.append(f"added    {g.label()}: PI {g.pi:.12g} (rtol {g.rtol:g})")
             elif prev.pi != g.pi or prev.rtol != g.rtol:
