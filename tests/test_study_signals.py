@@ -128,6 +128,10 @@ def test_sigterm_exits_143_and_ends_every_worker(tmp_path):
     assert "Traceback" not in stderr, stderr
     assert f"interrupted: {len(_rows(csv_path))} cases saved, rerun to resume" in stderr
     assert gone, "a worker or the resource tracker outlived the study"
+    # the report is of the rows saved, not the previous run's
+    import json
+    summary = json.loads((csv_path.parent / "summary.json").read_text())
+    assert summary["cases"] == len(_rows(csv_path)) and "interrupted" in summary
 
 
 def test_sigterm_during_an_in_process_ipopt_solve_is_an_interrupt_not_a_failure(tmp_path):

@@ -378,6 +378,7 @@ def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResul
             if own:
                 ex.close(kill=True)
                 own = False
+            _report_saved(run)
             raise stop from None
         finally:
             if own:
@@ -389,7 +390,21 @@ def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResul
             raise _stop(exc, run) from None
 
 
-def _finish(run: _Run, ex, n_pending: int) -> StudyResult:
+def _report_saved(run: _Run) -> None:
+    """After an interrupt: the report of the rows saved, marked ``"interrupted": true`` in
+    summary.json (the previous run's summary.json and table.md would contradict the new
+    cases.csv); where the kind cannot report on part of its cases, those two files are removed
+    rather than left stale."""
+    computed = sum(1 for cid in run.rows if cid not in run.plan.reused
+                   and cid not in run.plan.static)
+    try:
+        _finish(run, None, computed, interrupted=True)
+    except Exception:               # noqa: BLE001 - a partial report is optional, staleness not
+        for name in ("summary.json", "table.md"):
+            (run.outdir / name).unlink(missing_ok=True)
+
+
+def _finish(run: _Run, ex, n_pending: int, interrupted: bool = False) -> StudyResult:
     spec, outdir = run.spec, run.outdir
     ordered = run.flush()
     keep = {r["case_id"] for r in ordered}
@@ -409,7 +424,11 @@ def _finish(run: _Run, ex, n_pending: int) -> StudyResult:
         except (OSError, ValueError):
             pass
     analysis = spec.kind_class.report(spec, ordered, outdir, outdir / "samples")
-    write_json(outdir / "summary.json", _summary(spec, result, ex, run.fresh, analysis))
+    summary = _summary(spec, result, ex, run.fresh, analysis)
+    if interrupted:
+        summary["interrupted"] = (f"the run was interrupted with {len(ordered)} of "
+                                  f"{len(spec.cases())} cases saved: rerun to complete")
+    write_json(outdir / "summary.json", summary)
     return result
 
 
