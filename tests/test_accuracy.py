@@ -539,3 +539,26 @@ def test_long_horizons_at_the_default_accuracy(tmp_path):
     for r in rows:
         assert r["status"] == "converged" and r["minimality"] == "local-minimum", r
         assert abs(float(r["rel_to_reference"])) <= 1e-6, r
+
+
+def test_a_finer_solve_that_does_not_move_gives_no_estimate():
+    """Below the solvers' tolerances the solve at 2R from the solution meets its tolerance at
+    once (0 iterations) and its PI is the coarser extremal's evaluated again: indirect shooting
+    at its default steps = 1000 estimated 1/10 of the true 2.1e-11, direct shooting at N = 160
+    exactly 0. No estimate then, saying why; one that moves is still an estimate."""
+    p = problem_of(REFS["two_link-T1"])
+    for backend, kwargs in (("indirect-shooting", {"nodes": 50}), ("direct-shooting",
+                                                                    {"nodes": 160})):
+        sol = ot.solve(p, backend=backend, **kwargs)
+        assert sol.converged and sol.pi_error_estimate is None
+        assert "met its tolerance at its start (0 iterations)" in sol.error_estimate_method
+    assert ot.solve(p, backend="direct-shooting", nodes=40).pi_error_estimate > 0
+
+
+def test_pi_tol_below_what_the_solver_resolves_is_not_met():
+    """indirect shooting, pi_tol = 1e-10: the level at 960 steps took 0 iterations from 640's
+    and was accepted with the 640-step PI (true error 1.2e-10 > pi_tol); now status 1."""
+    row = REFS["two_link-T1"]
+    sol = ot.solve(problem_of(row), backend="indirect-shooting", pi_tol=1e-10)
+    assert sol.status == 1 and sol.pi is None
+    assert "met its tolerance at its start (0 iterations)" in sol.message

@@ -116,6 +116,8 @@ MIN_RATIO, MAX_RATIO = 1.5, 4.0
 #: a next level beyond max_nodes is replaced by max_nodes itself if that is at least this many
 #: times the last level (so the ladder ends with the estimate the bound allows)
 LAST_RATIO = 1.25
+#: two PIs this close (relative) are one to rounding (:func:`unresolved`)
+SAME_PI = 1e-13
 #: the lowest order an estimate assumes (:func:`observed_order`)
 MIN_ORDER = 1.0
 #: parts of every mesh interval in the quadrature of a level's PI (:func:`quadrature_pi`)
@@ -360,6 +362,23 @@ def _fixed_estimate(cls, problem: Problem, nodes: int, opts: dict, start: Soluti
     return against_finer(start, fine, 1.0 / (1.0 - 2.0 ** -p), method, **labels)
 
 
+def _same(a: float, b: float) -> bool:
+    """Two PIs equal to rounding."""
+    return abs(a - b) <= SAME_PI * abs(b)
+
+
+def unresolved(resolution: str) -> str:
+    """Why a finer solve that met its tolerance at its start (0 iterations) gives no estimate:
+    its PI is the coarser extremal evaluated again, so their difference is not the error
+    (indirect shooting on two_link at T = 1 s, steps = 1000: 1/10 of the true 2.1e-11;
+    direct shooting at N = 160: exactly 0). Not where the coarser solve too stopped at its
+    start with the same PI: the start is then an extremal at both resolutions (the one-link arm
+    held horizontal from the straight start, a constant path every mesh represents exactly)."""
+    return (f"not estimated: the solve at {resolution} met its tolerance at its start (0 "
+            "iterations), so the discretization error is below what the solver's tolerance "
+            "resolves; tighten tol for an estimate")
+
+
 def against_finer(sol: Solution, fine: Solution, factor: float, method: str, resolution: str,
                   reference_resolution: str) -> ErrorEstimate:
     """The estimate of ``sol`` from a more accurate solve ``fine`` of the same problem:
@@ -371,6 +390,9 @@ def against_finer(sol: Solution, fine: Solution, factor: float, method: str, res
     if not fine_pi or not math.isfinite(fine_pi):
         return ErrorEstimate(None, f"not estimated: the solve at {reference_resolution} did "
                                    f"not converge ({fine.message})", reference=fine, **labels)
+    if fine.niter == 0 and not (sol.niter == 0 and _same(quadrature_pi(sol), fine_pi)):
+        # (both at their start with one PI: the start is an extremal at both resolutions)
+        return ErrorEstimate(None, unresolved(reference_resolution), reference=fine, **labels)
     est = abs(quadrature_pi(sol) - fine_pi) * factor / abs(fine_pi)
     return ErrorEstimate(est, method, indicator(sol, fine, factor), reference=fine, **labels)
 
@@ -495,6 +517,13 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                     break
                 R = 2 * R
                 continue
+            if good and sol.niter == 0 and not all(_same(lv.pi, level.pi) for lv in good):
+                # the previous level's extremal met this level's tolerance as it was: the
+                # levels no longer differ by their discretization (module docstring)
+                stop = (f"the level {key} = {R} met its tolerance at its start (0 "
+                        f"iterations): pi_tol = {pi_tol:g} is below what the solver's "
+                        "tolerance resolves; tighten tol")
+                break
             failures, prev = 0, sol
             good.append(level)
             if len(good) >= 3:
