@@ -554,3 +554,49 @@ def test_an_unknown_variant_base_is_refused(tmp_path):
     spec = study_file(tmp_path, TINY.replace('backends = ["chfe"]', 'backends = ["chfee@x"]'))
     with pytest.raises(ot.InputError, match="unknown backend 'chfee'"):
         load_study(spec)
+
+
+def test_a_renamed_label_relabels_the_reused_rows(tmp_path):
+    """The label is no part of a case id: after renaming it, the reused rows kept the old one
+    and the tables, which select rows by label, came out empty."""
+    text = TINY.replace('file = "@PROBLEMS@/two_link.toml"',
+                        'file = "@PROBLEMS@/two_link.toml"\n    label = "first"')
+    out = tmp_path / "res"
+    assert main(["study", str(study_file(tmp_path, text)), "--out", str(out), "--jobs", "1",
+                 "-q"]) == 0
+    renamed = study_file(tmp_path, text.replace('"first"', '"second"'))
+    assert main(["study", str(renamed), "--out", str(out), "--jobs", "1", "-q"]) == 0
+    rows = read_csv(out / "tiny" / "cases.csv")
+    assert {r["group"] for r in rows} == {"second"}
+    assert "32.00" in (out / "tiny" / "table.md").read_text()
+
+
+def test_files_that_share_a_problem_name_are_not_compared(tmp_path):
+    """Two [[problem]] entries whose files both call their problem one_link, one arm heavier:
+    the heavier arm's PI was flagged "another local minimum, 2.17x the lowest"."""
+    from conftest import PROBLEMS
+    heavy = tmp_path / "heavy"
+    heavy.mkdir()
+    text = (PROBLEMS / "one_link.toml").read_text()
+    assert "inertia = 1.384" in text
+    (heavy / "one_link.toml").write_text(text.replace("inertia = 1.384", "inertia = 3.0"))
+    body = f"""
+        name = "pair"
+        backends = ["chfe"]
+        starts = ["cold"]
+        [[problem]]
+        file = "{(PROBLEMS / 'one_link.toml').as_posix()}"
+        label = "light"
+        T = [1.0]
+        nodes = 30
+        [[problem]]
+        file = "{(heavy / 'one_link.toml').as_posix()}"
+        label = "heavy"
+        T = [1.0]
+        nodes = 30
+    """
+    out = tmp_path / "res"
+    assert main(["study", str(study_file(tmp_path, body, "pair")), "--out", str(out), "--jobs",
+                 "1", "-q"]) == 0
+    rows = read_csv(out / "pair" / "cases.csv")
+    assert len({r["pi"] for r in rows}) == 2 and [r["extremal"] for r in rows] == ["min", "min"]

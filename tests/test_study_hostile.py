@@ -152,6 +152,9 @@ HOSTILE = {
     "misspelt override": (study(edit=("nodes = 20",
                                       'nodes = 20\noverrides = { "boundary.Tx" = 1 }')),
                           2, '[problem[0].overrides."boundary.Tx"]: unknown key'),
+    "a resolution the size guards refuse": (study(edit=("nodes = 20", "nodes = 3000000")), 2,
+                                            "[nodes]: chfe at T = 1 s: backend 'chfe' with "
+                                            "nodes = 3000000 would need about"),
     "empty variant tag": (study(edit=('["chfe"]', '["chfe", "chfe@"]')), 2,
                           "[backends[1]]: a backend variant is NAME@TAG"),
     "misspelt kind": (study(edit=('name = "tiny"', 'name = "tiny"\nkind = "sweeps"')), 2,

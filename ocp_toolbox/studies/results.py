@@ -195,9 +195,12 @@ def read_cases(path: Path | str, extra=()) -> list[dict]:
 
 
 def point_key(row: dict) -> tuple:
-    """Rows at one point of the problem space: same problem (and overrides), T and q(T)."""
+    """Rows at one point of the problem space: same [[problem]] entry (its label: two files may
+    share a problem name, a heavier arm's PI is no "poorer optimum" of a lighter one's), problem
+    (and overrides), T and q(T)."""
     qT = row.get("qT")
-    return (row["problem"], row.get("overrides") or "", round(float(row["T"]), 9),
+    return (row.get("group") or "", row["problem"], row.get("overrides") or "",
+            round(float(row["T"]), 9),
             None if qT is None else tuple(round(float(v), 12) for v in qT))
 
 

@@ -252,12 +252,34 @@ def _mark(outdir: Path, spec: StudySpec) -> None:
                                        "name": spec.name, "kind": spec.kind})
 
 
+def _check_sizes(spec, pl) -> None:
+    """The size guards (:mod:`ocp_toolbox.guards`) for every case to run, before anything is
+    written: a resolution refused there is bad input of the study file, not a result (saved as
+    "unsupported", it became permanent, whatever limits a later run had)."""
+    from ..backends import backend_class
+    from ..errors import ConfigError, InputError
+    from .fields import base_backend
+    from .spec import case_problem
+    for task in pl.tasks:
+        for case in task.cases:
+            if case.case_id not in task.pending or case.nodes_at(case.T) is None:
+                continue
+            cls = backend_class(base_backend(case.backend))
+            opts = cls.resolve_options(json.loads(case.options or "{}"), str(spec.source))
+            try:
+                cls.check_size(case_problem(case), case.nodes_at(case.T), opts)
+            except InputError as exc:
+                raise ConfigError(f"{case.backend} at T = {case.T:g} s: {exc.detail}",
+                                  str(spec.source), "nodes") from None
+
+
 def _prepare(spec, outdir: Path, fresh: bool) -> _Run:
     """Everything that can refuse the run, before anything is written."""
     check_output_path(outdir, key="--out", directory=True)
     claim(outdir, spec)
     existing = [] if fresh else read_cases(outdir / "cases.csv", spec.kind_class.columns)
     pl = plan(spec, existing, None if fresh else outdir)
+    _check_sizes(spec, pl)
     run = _Run(spec, outdir, fresh, existing, pl, rows={**pl.reused, **pl.static},
                known=dict(pl.cached), t0=time.perf_counter(),
                load=os.getloadavg()[0] if hasattr(os, "getloadavg") else None)

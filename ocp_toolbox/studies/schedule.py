@@ -68,7 +68,9 @@ def plan(spec: StudySpec, existing: list[dict], outdir: Path | None = None) -> P
             done[cid] = ok and all(is_done(d) for d in cases[cid].deps)
         return done[cid]
 
-    reused = {cid: old[cid] for cid in cases if is_done(cid)}
+    # a reused row takes its entry's current label (the label is no part of the case id, and
+    # the tables select rows by it: a renamed [[problem]] label left its tables empty)
+    reused = {cid: {**old[cid], "group": cases[cid].group} for cid in cases if is_done(cid)}
     static, pending = {}, []
     for cid, c in cases.items():
         if cid in reused:
