@@ -33,6 +33,9 @@ A study file names problems, backends, sweeps and start strategies::
     qT = [[0.8, 1.0], [1.1, 1.2]]    # optional sweep of q(T)
     nodes = { per_second = 40, min = 60 }       # or an integer, or a list of integers (a sweep)
     # pi_tol = [1e-6, 1e-8]          # instead of nodes: each backend meets the PI tolerance
+    #   (with neither: each backend's nodes of the problem file, else its default nodes; a
+    #   study is a grid of fixed resolutions unless it asks for pi_tol, unlike ocp-toolbox
+    #   solve, which takes the file's pi_tol or pi_tol = 1e-6)
     backend_nodes = { collocation = 100 }       # per-backend nodes, same forms
     overrides = { "robot.viscous_friction" = [0.1, 0.1] }   # dotted keys, as --set
     continuation = { max_step = 0.1 }
