@@ -155,6 +155,10 @@ HOSTILE = {
     "a resolution the size guards refuse": (study(edit=("nodes = 20", "nodes = 3000000")), 2,
                                             "[nodes]: chfe at T = 1 s: backend 'chfe' with "
                                             "nodes = 3000000 would need about"),
+    "warm source under a pi_tol sweep": (
+        study(edit=('starts = ["cold"]', 'starts = ["cold", "warm:collocation"]'),
+              body=TINY.replace("nodes = 20", "pi_tol = [1e-6, 1e-8]")), 2,
+        "[problem[0].pi_tol]: start 'warm:collocation' needs one nodes value"),
     "empty variant tag": (study(edit=('["chfe"]', '["chfe", "chfe@"]')), 2,
                           "[backends[1]]: a backend variant is NAME@TAG"),
     "misspelt kind": (study(edit=('name = "tiny"', 'name = "tiny"\nkind = "sweeps"')), 2,

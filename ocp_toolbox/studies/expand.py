@@ -153,9 +153,11 @@ class _Expansion:
         sb = start[5:]
         srules = nodes_choices(entry, sb)
         if len(srules) != 1:
+            swept = "pi_tol" if srules[0] is not None and srules[0].pi_tol is not None \
+                else "nodes"
             raise ConfigError(f"start {start!r} needs one nodes value or rule for {sb!r}, not a "
                               f"sweep: set backend_nodes.{sb}", str(self.spec.source),
-                              f"problem[{entry.index}].nodes")
+                              f"problem[{entry.index}].{swept}")
         src = cold.get((sb, T, srules[0]))
         if src is None:
             src = self.add(self.make(entry, sb, T, qT, srules[0], "cold", role="warm-source"))
