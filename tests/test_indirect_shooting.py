@@ -391,3 +391,10 @@ def test_compiled_right_hand_sides_integrate_the_same_iteration(two_link, monkey
     # the free motion and CVODES keep CasADi's own evaluation, and say so
     assert "not compiled" in ot.solve(p, backend=BACKEND, integrator="cvodes", steps=50,
                                       globalization="none").info["jit"]
+
+
+def test_the_solutions_nodes_are_the_output_intervals_it_has(two_link):
+    """nodes is rounded up to a multiple of segments: with 4 segments and nodes = 7 the
+    solution has 8 output intervals, and said nodes = 7."""
+    sol = ot.solve(two_link, backend="indirect-shooting", segments=4, nodes=7)
+    assert sol.converged and sol.nodes == 8 == sol.info["output_intervals"] == len(sol.t) - 1

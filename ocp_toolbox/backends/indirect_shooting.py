@@ -654,7 +654,7 @@ class IndirectShooting(Backend):
             info["du0"] = w[n:2 * n].tolist()
         info.update(extra)
         return Solution(backend=self.name, problem=problem, status=status, message=message,
-                        niter=niter, nodes=self.nodes, t=t, q_traj=q_traj, u_traj=u_traj,
+                        niter=niter, nodes=self.intervals, t=t, q_traj=q_traj, u_traj=u_traj,
                         breakpoints=ts, nodal=nodal, history=history,
                         solve_time_s=time.perf_counter() - t0, info=info)
 
