@@ -65,19 +65,6 @@ from .solution import Certificate
 MU_TOL = 1e-8
 #: a torque bound counts as active along a path where |u_i| >= (1 - this) torque_max_i
 BOUND_MARGIN = 1e-6
-#: spaces of at most this many free unknowns (ARPACK needs two) get their smallest eigenvalue
-#: from a dense pencil
-DENSE_MAX = 1
-
-
-def _dense(ab: np.ndarray) -> np.ndarray:
-    """The symmetric matrix of lower band storage ``ab``."""
-    kd, n = ab.shape[0] - 1, ab.shape[1]
-    A = np.zeros((n, n))
-    for k in range(min(kd, n - 1) + 1):
-        i = np.arange(n - k)
-        A[i + k, i] = A[i, i + k] = ab[k, :n - k]
-    return A
 
 
 def _band_matvec(ab: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -91,9 +78,8 @@ def _smallest_generalized(chol: np.ndarray, H: np.ndarray, G: np.ndarray,
     Lanczos iteration in its generalized mode (the factor solves with H − shift G)."""
     import scipy.sparse.linalg as spla
     n = chol.shape[1]
-    if n <= DENSE_MAX:
-        return float(scipy.linalg.eigh(_dense(H), _dense(G), eigvals_only=True,
-                                       subset_by_index=(0, 0))[0])
+    if n == 1:                          # ARPACK needs two unknowns; the pencil is 1 x 1
+        return float(H[0, 0] / G[0, 0])
     K = H - shift * G
 
     def solve(v):

@@ -113,3 +113,40 @@ def test_a_polish_that_leaves_the_descents_basin_is_not_returned(one_link):
     assert any("left its basin" in n and "PI 357.1" in n for n in notes), notes
     assert sol.converged and sol.minimality == "local-minimum"
     assert sol.pi == pytest.approx(4.19248, rel=1e-4)
+
+
+@pytest.mark.parametrize("N, relative", [(7, -1.2e-2), (112, -2.4e-7)])
+def test_the_saddles_negative_mode_is_far_above_the_rounding_threshold(one_link, N, relative):
+    """descent.NEGATIVE_CURVATURE (1e-12 max H_ii) against the held arm's negative eigenvalue
+    at T = 2.5 s relative to max H_ii, which falls like h⁴ (the figures of its comment)."""
+    from ocp_toolbox.backends.descent import NEGATIVE_CURVATURE
+    path = initial_path(held(one_link, T), N)
+    _, _, H = path.effort.derivatives(path.x)
+    lam = scipy.linalg.eig_banded(H, lower=True, eigvals_only=True, select="i",
+                                  select_range=(0, 0))[0]
+    ratio = lam / np.max(np.abs(H[0]))
+    assert ratio == pytest.approx(relative, rel=0.05) and ratio < -1e4 * NEGATIVE_CURVATURE
+
+
+def test_committed_polishes_stay_in_their_descent_paths_basin():
+    """globalization.POLISH_BASIN (1.1) against every converged polish of the committed
+    studies: its PI over the polished descent path's J_h, read from the row's message."""
+    import csv
+    import re
+
+    from conftest import ROOT
+    from ocp_toolbox.backends.globalization import POLISH_BASIN
+    ratios = []
+    for path in sorted((ROOT / "results").glob("*/cases.csv")):
+        with open(path, newline="", encoding="utf-8") as fh:
+            for row in csv.DictReader(fh):
+                m = row.get("message") or ""
+                if row.get("status") != "converged" or "Newton polish of the descent" not in m:
+                    continue
+                J_h = dict(re.findall(r"N = (\d+): [^;]*?J_h = ([0-9.eE+-]+)", m))
+                polished = re.findall(r"Newton polish of the descent path \(N = (\d+)\)[^;]*?: "
+                                      r"converged", m)
+                if polished and polished[-1] in J_h:
+                    ratios.append(float(row["pi"]) / float(J_h[polished[-1]]))
+    assert len(ratios) >= 100
+    assert 0.99 <= min(ratios) and max(ratios) <= 1.0 + 1e-6 < POLISH_BASIN

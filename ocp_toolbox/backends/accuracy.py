@@ -196,7 +196,11 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
     key = resolution_key(cls)
     call_res = nodes if key == "nodes" else options.get(key)
     solver = problem.solver
-    max_nodes_given, pi_tol_given = max_nodes, pi_tol is not None
+    # where pi_tol and max_nodes came from: the call, else the file's [solver.<name>] or [solver]
+    origin = {k: (source, k) if value is not None else
+              (problem.source, f"solver.{name}.{k}" if name in per_backend else f"solver.{k}")
+              for k, value, per_backend in (("pi_tol", pi_tol, solver.backend_pi_tol),
+                                            ("max_nodes", max_nodes, solver.backend_max_nodes))}
     if max_nodes is None:
         max_nodes = solver.max_nodes_for(name)
     else:
@@ -220,20 +224,13 @@ def plan(cls, problem: Problem, name: str, nodes, pi_tol, max_nodes, options: Ma
         elif file_res is None and order is not None:
             pi_tol = DEFAULT_PI_TOL
     if pi_tol is not None and order is None:
-        raise InputError(pi_tol_refusal(cls, problem, opts),
-                         *((source, "pi_tol") if pi_tol_given else
-                           (problem.source, "solver." + (f"{name}." if name in
-                                                         solver.backend_pi_tol else "")
-                            + "pi_tol")))
+        raise InputError(pi_tol_refusal(cls, problem, opts), *origin["pi_tol"])
     if pi_tol is not None and max_nodes is not None:
         first = cls.effective_resolution(first_resolution(cls, problem.T), opts)
         if max_nodes < first:
-            given = max_nodes_given is not None
-            where = "solver" + (f".{name}" if name in solver.backend_max_nodes else "")
             raise InputError(f"expected max_nodes >= {first}, the first level of a pi_tol "
                              f"solve with {cls.name!r} at T = {problem.T:g} s ({key} = {first}), "
-                             f"got {max_nodes}", source if given else problem.source,
-                             "max_nodes" if given else f"{where}.max_nodes")
+                             f"got {max_nodes}", *origin["max_nodes"])
     if key != "nodes" or pi_tol is None:
         nodes = nodes if nodes is not None else (solver.nodes_for(name) or cls.default_nodes)
     return Plan(nodes=nodes, pi_tol=pi_tol, max_nodes=max_nodes)
@@ -370,8 +367,8 @@ def _same(a: float, b: float) -> bool:
 def unresolved(resolution: str) -> str:
     """Why a finer solve that met its tolerance at its start (0 iterations) gives no estimate:
     its PI is the coarser extremal evaluated again, so their difference is not the error
-    (indirect shooting on two_link at T = 1 s, steps = 1000: 1/10 of the true 2.1e-11;
-    direct shooting at N = 160: exactly 0). Not where the coarser solve too stopped at its
+    (indirect shooting on two_link at T = 1 s at its default steps, direct shooting at
+    N = 160: ``tests/test_accuracy.py``). Not where the coarser solve too stopped at its
     start with the same PI: the start is then an extremal at both resolutions (the one-link arm
     held horizontal from the straight start, a constant path every mesh represents exactly)."""
     return (f"not estimated: the solve at {resolution} met its tolerance at its start (0 "

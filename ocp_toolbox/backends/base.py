@@ -373,12 +373,14 @@ def transcription(cls: type[Backend], problem: Problem, nodes: int,
     """The cached transcription of ``problem``'s structure, built on first use (after the size
     guard); keyed by content (the model's key, the resolution, the structural options)."""
     key = cls.structure_key(problem, nodes, options)
-    if cls.size_options:           # per-solve sizes: checked at every call, not at the build
+    per_solve = bool(cls.size_options)  # sizes of per-solve options: checked at every call
+    if per_solve:
         cls.check_size(problem, nodes, options)
 
     def build():
         check_environment()    # a bad OCP_TOOLBOX_* value: refused here, not in the JIT thread
-        cls.check_size(problem, nodes, options)
+        if not per_solve:
+            cls.check_size(problem, nodes, options)
         return cls(problem, nodes, options)
     return _TRANSCRIPTIONS.get(key, build)
 

@@ -72,7 +72,7 @@ RATES = (2.5, 5.0, 10.0, 20.0, 40.0)
 ARMIJO, HALVINGS = 1e-4, 40
 #: an eigenvalue of H below −NEGATIVE_CURVATURE · max H_ii is negative curvature, not rounding
 #: (the negative mode of the held arm at T = 2.5 s: −1.2e-2 max H_ii on 7 elements, −2.4e-7 on
-#: 112; the ratio falls like h⁴)
+#: 112; the ratio falls like h⁴: tests/test_saddle_start.py)
 NEGATIVE_CURVATURE = 1e-12
 #: doublings of a negative-curvature step whose first trial decreased J_h
 EXPANSIONS = 8
@@ -98,11 +98,12 @@ class Level:
     saddle: bool = False
 
     def describe(self) -> str:
-        text = f"N = {self.N}: {self.iterations} steps"
-        if self.curvature_steps:
-            text += f" ({self.curvature_steps} of negative curvature)"
-        text += f", J = {self.J:.6g}"
-        return text + (", ended on a saddle" if self.saddle else "")
+        """The level as the globalization's notes give it (after "N = …: ")."""
+        return (f"{self.iterations} steps"
+                + (f" ({self.curvature_steps} of negative curvature)" if self.curvature_steps
+                   else "")
+                + f", J_h = {self.J:.8g}" + ("" if self.converged else " (not converged)")
+                + (", ended on a saddle" if self.saddle else ""))
 
 
 @dataclass
@@ -117,8 +118,6 @@ class DescentPath:
     def interpolant(self) -> HermiteInterpolant:
         return self.effort.interpolant(self.x)
 
-    def describe(self) -> str:
-        return ", ".join(lv.describe() for lv in self.levels)
 
 
 def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
@@ -134,13 +133,7 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
             if not (math.isfinite(J) and np.all(np.isfinite(G)) and np.all(np.isfinite(H))):
                 break
             dmax = float(np.max(np.abs(H[0]))) or 1.0
-            while True:
-                # in LAPACK's (Fortran) order, factorized in place: no copies by the wrapper
-                shifted = np.array(H, order="F")
-                shifted[0] += mu
-                chol, info = scipy.linalg.lapack.dpbtrf(shifted, lower=1, overwrite_ab=1)
-                if info == 0:
-                    break
+            while (chol := _factor(H, mu)) is None:
                 mu = max(1e-8 * dmax, 4.0 * mu)
             dx, _ = scipy.linalg.lapack.dpbtrs(chol, -G, lower=1)
             dec = float(-G @ dx)
@@ -171,7 +164,8 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
 
 
 def _factor(H: np.ndarray, shift: float):
-    """The banded Cholesky factor of H + shift I, or None where it is not positive definite."""
+    """The banded Cholesky factor of H + shift I, or None where it is not positive definite
+    (in LAPACK's Fortran order, factorized in place: no copies by the wrapper)."""
     shifted = np.array(H, order="F")
     shifted[0] += shift
     chol, info = scipy.linalg.lapack.dpbtrf(shifted, lower=1, overwrite_ab=1)

@@ -105,7 +105,8 @@ DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
 #: the polish starts from the second mesh on
 FIRST_POLISH_LEVEL = 1
 #: a polish whose PI exceeds the descent path's J_h this many times left the path's basin
-#: (in every polished case of the committed studies the ratio is 0.992 ... 1.0000006)
+#: (every converged polish of the committed studies is within 0.99 ... 1 + 1e-6 of its path's
+#: J_h: tests/test_saddle_start.py)
 POLISH_BASIN = 1.1
 
 #: the descent paths of the enclosing :func:`shared_descent`, by (id of the problem, N), and
@@ -248,13 +249,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         lv = path.levels[-1]
         record.note(f"descent on J over quintic Hermite paths, N = {N}: "
                     + ("reused from an earlier level of this solve, " if reused else "")
-                    + f"{lv.iterations} steps"
-                    + (f" ({lv.curvature_steps} of negative curvature)" if lv.curvature_steps
-                       else "")
-                    + f", J_h = {lv.J:.8g}"
-                    + ("" if lv.converged else " (not converged)")
-                    + (", ended on a saddle (no decrease along its negative curvature)"
-                       if lv.saddle else ""))
+                    + lv.describe())
         if k < FIRST_POLISH_LEVEL:
             continue
         seed = path_start(problem, path.interpolant, f"descent (N = {N})")

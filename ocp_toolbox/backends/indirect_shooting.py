@@ -164,6 +164,12 @@ SEGMENT_FACTORS = (4, 16, 64)
 MIN_SEGMENT_STEPS = 8
 
 
+def _per_segment(count: int, K: int) -> int:
+    """``count`` rounded up to a whole, positive number per segment of K (RK4 steps, output
+    intervals)."""
+    return K * max(1, math.ceil(int(count) / K))
+
+
 class IndirectShooting(Backend):
     """Indirect single/multiple shooting on (10) (see the module docstring)."""
 
@@ -239,8 +245,7 @@ class IndirectShooting(Backend):
     def effective_resolution(cls, resolution, options):
         """RK4 steps are rounded up to a whole number per segment: ``steps = 20`` on 64
         segments runs 64 steps (and so does 40: one estimate from both would be 0)."""
-        K = options.get("segments", 1)
-        return K * max(1, math.ceil(int(resolution) / K))
+        return _per_segment(resolution, options.get("segments", 1))
 
     @classmethod
     def estimate(cls, problem, nodes, options):
@@ -260,9 +265,9 @@ class IndirectShooting(Backend):
         self.K = K
         # the samples of a segment are its RK4 steps (CVODES: its output points), ⌈steps / K⌉
         # of them whatever nodes is: nodes sets the output grid only, not the PI (metrics)
-        self.m = m = max(1, math.ceil(self.structure["steps"] / K))   # samples per segment
-        self.samples = K * m
-        self.intervals = K * max(1, math.ceil(self.nodes / K))       # output intervals
+        self.samples = _per_segment(self.structure["steps"], K)
+        self.m = m = self.samples // K                                # samples per segment
+        self.intervals = _per_segment(self.nodes, K)                  # output intervals
         self.substeps = 1                                             # RK4 steps per sample
         self.integrator_name = self.structure["integrator"]
         rk4 = self.integrator_name == "rk4"

@@ -196,13 +196,14 @@ class Rockit(Backend):
     @classmethod
     def estimate(cls, problem, nodes, options):
         """Memory and time of rockit's build, which dominates: its MX graph and exact
-        Hessian grow with the N·M integrator steps or collocation sub-intervals, measured on
-        two_link (n = 2) at about 0.4 MB and 11 ms each for collocation, 2.4 MB and 18 ms
-        for multiple shooting (N·M = 2000: 4.5 GB, 40 s), and scaled here as n²."""
+        Hessian grow with the N·M integrator steps or collocation sub-intervals. Per N·M step
+        on two_link (n = 2) about 0.55 MB and 15 ms for collocation, 2.4 MB and 26 ms for
+        multiple shooting (``python studies/rockit_build_cost.py``,
+        ``results/rockit_build/cost.md``), scaled here as n²."""
         units = nodes * options.get("substeps", 1) * (problem.n / 2.0) ** 2
         shooting = options.get("method", "collocation") == "multiple-shooting"
-        memory = 5e7 + units * (2.4e6 if shooting else 4e5)
-        return memory, units * (0.018 if shooting else 0.011)
+        memory = 5e7 + units * (2.4e6 if shooting else 5.5e5)
+        return memory, units * (0.026 if shooting else 0.015)
 
     @classmethod
     def order_of_pi(cls, options) -> int | None:

@@ -56,20 +56,6 @@ def check_pi_tol_flag(args, backends) -> None:
                          "to meet it), not both", "--pi-tol")
 
 
-def _check_pi_tol_applies(problem, backend) -> None:
-    """--pi-tol refused, naming the flag (the API would name ``pi_tol``), where pi_tol cannot
-    choose the backend's resolution (:func:`ocp_toolbox.backends.accuracy.pi_tol_refusal`)."""
-    from ..backends import backend_class
-    from ..backends.accuracy import pi_tol_refusal
-    from ..errors import InputError
-    name = backend or problem.solver.backend
-    cls = backend_class(name, problem.source, "solver.backend")
-    why = pi_tol_refusal(cls, problem, cls.resolve_options(problem.solver.options_for(name),
-                                                           problem.source))
-    if why is not None:
-        raise InputError(why, "--pi-tol")
-
-
 def add_allow_large(p) -> None:
     p.add_argument("--allow-large", action="store_true",
                    help="run even when a size guard estimates more memory or time than its "
@@ -114,8 +100,6 @@ def _run(args) -> int:
     _check_outputs(args)
     problem = load_from_args(args)
     check_pi_tol_flag(args, [backend or problem.solver.backend])
-    if args.pi_tol is not None:
-        _check_pi_tol_applies(problem, backend)
     if args.save:
         from ..tracking import sample_time_of
         if args.sample is not None:
