@@ -4,7 +4,8 @@ Exit status: 0 when every requested solve converged, 1 when a backend did not co
 status and message are still printed), 2 on bad input (one line on stderr naming the file, the
 key and what was expected; also a bad value of one of the project's environment variables,
 checked before any command runs, and an output file that could not be written), 130 when
-interrupted (Ctrl-C).
+interrupted (Ctrl-C), 143 on SIGTERM. :func:`entry` is the program (console script and
+``python -m ocp_toolbox.cli``); :func:`main` returns the status without ending the process.
 
 Subcommands live in modules that define ``NAME``, ``HELP``, ``add_arguments(parser)`` and
 ``run(args) -> int``; :data:`COMMANDS` lists them.
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import os
 import sys
 
 from .errors import InputError
@@ -149,5 +151,26 @@ def print_json(obj) -> None:
     print(json.dumps(obj, indent=None if isinstance(obj, dict) else 1))
 
 
+#: the statuses of an interrupted command (SIGINT, SIGTERM)
+INTERRUPTED = (130, 143)
+
+
+def entry() -> None:
+    """The program: exit with :func:`main`'s status. After an interrupt the process ends at once,
+    without Python's finalization: the finalization restores the default signal handlers, so a
+    second Ctrl-C during it (one second after the first, in a measured CI run) killed the process
+    by the signal, not with the status and message already printed. Every file is written by
+    then (atomically), and the workers are ended; stdout and stderr are flushed first."""
+    status = main()
+    if status in INTERRUPTED:
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):   # pragma: no cover - a closed pipe
+                pass
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()

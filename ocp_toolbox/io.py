@@ -13,6 +13,21 @@ from pathlib import Path
 from typing import Any
 
 
+#: the temporary files of the writes in progress (removed by :func:`discard_pending`)
+_PENDING: set[str] = set()
+
+
+def discard_pending() -> None:
+    """Remove the temporary files of the writes in progress: for a process about to end with
+    ``os._exit`` (a second Ctrl-C), whose ``finally`` clauses will not run."""
+    for tmp in list(_PENDING):
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+    _PENDING.clear()
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
@@ -29,12 +44,15 @@ def atomic_path(path: Path | str, suffix: str | None = None):
                                    dir=path.parent)
     except OSError as exc:          # named by the file it was for, not the temporary one
         raise OSError(exc.errno, exc.strerror, str(path)) from None
+    _PENDING.add(tmp)
     os.close(fd)
-    os.chmod(tmp, 0o666 & ~_umask())       # mkstemp makes 0600; results are ordinary files
     try:
+        os.chmod(tmp, 0o666 & ~_umask())       # mkstemp makes 0600; results are ordinary files
         yield Path(tmp)
         os.replace(tmp, path)
+        _PENDING.discard(tmp)
     except BaseException as exc:
+        _PENDING.discard(tmp)
         try:
             os.unlink(tmp)
         except FileNotFoundError:

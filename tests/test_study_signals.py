@@ -93,9 +93,9 @@ def _interrupt(tmp_path, send, jobs=2):
     return proc.returncode, stderr, gone, study, out, csv_path
 
 
-def _ctrl_c_twice(proc):
+def _ctrl_c_twice(proc, delay=1.0):
     os.killpg(proc.pid, signal.SIGINT)      # what a terminal's Ctrl-C does
-    time.sleep(1.0)
+    time.sleep(delay)
     try:
         os.killpg(proc.pid, signal.SIGINT)
     except ProcessLookupError:              # already gone: the first one was enough
@@ -119,6 +119,21 @@ def test_ctrl_c_twice_saves_rows_leaves_nothing_and_resumes_to_the_fresh_result(
     key = lambda rows: [tuple(str(r.get(k)) for k in SAME) for r in rows]
     assert key(_rows(csv_path)) == key(_rows(tmp_path / "fresh" / "slow" / "cases.csv"))
     assert [r["status"] for r in res.rows] == [r["status"] for r in fresh.rows]
+
+
+@pytest.mark.parametrize("delay", [0.02, 0.1, 0.3])
+def test_a_second_ctrl_c_at_any_moment_exits_130_with_the_rows_saved(tmp_path, delay):
+    """The second Ctrl-C may come during the cleanup (the process ends at once, workers first)
+    or during Python's finalization, which restores the default handlers: there it killed the
+    process by SIGINT (status -2) after the message (a CI run, second signal 1 s after the
+    first); :func:`ocp_toolbox.cli.entry` now ends the process before the finalization."""
+    code, stderr, gone, _, out, csv_path = _interrupt(tmp_path,
+                                                      lambda p: _ctrl_c_twice(p, delay))
+    assert code == 130, stderr
+    assert "Traceback" not in stderr, stderr
+    assert f"interrupted: {len(_rows(csv_path))} cases saved, rerun to resume" in stderr, stderr
+    assert gone, "a worker or the resource tracker outlived the study"
+    assert not [p for p in (out / "slow").iterdir() if p.name.startswith(".")]
 
 
 def test_sigterm_exits_143_and_ends_every_worker(tmp_path):

@@ -55,7 +55,7 @@ from pathlib import Path
 
 
 from ..errors import InputError
-from ..io import check_output_path, write_json
+from ..io import check_output_path, discard_pending, write_json
 from .executors import Executor, check_jobs, make_executor
 from .kinds.common import study_path
 from .results import FINAL_STATUSES, flag_extremals, read_cases, write_cases
@@ -139,7 +139,8 @@ class Progress:
 class _Signals:
     """SIGINT/SIGTERM handlers for the run (main thread only): the first signal raises
     :class:`StudyInterrupted` where the runner waits; a second one, during the cleanup, ends
-    the worker processes and the process at once."""
+    the worker processes and the process at once, with the same line on stderr as the first
+    would have printed (cases.csv is rewritten after each case, so the rows counted are saved)."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -147,11 +148,16 @@ class _Signals:
         self.old: dict = {}
         self.received: int | None = None
         self.on_second = None          # set by the runner: end the workers at once
+        self.saved = None              # set by the runner: the rows in cases.csv
 
     def _handler(self, signum, frame):
         if self.received is not None:          # a second Ctrl-C: no more waiting
             if self.on_second is not None:
                 self.on_second()
+            discard_pending()
+            if self.saved is not None:
+                line = f"ocp-toolbox: {StudyInterrupted(signum, self.saved())}\n"
+                os.write(2, line.encode())
             os._exit(128 + signum)
         self.received = signum
         raise StudyInterrupted(signum)
@@ -388,7 +394,7 @@ def _run(spec, outdir, jobs, fresh, scheduler, progress, executor) -> StudyResul
     n_pending = sum(len(t.pending) for t in tasks)
     bar = Progress(spec.name, n_pending, progress and n_pending > 0)
     with _Signals() as sig:
-        sig.on_second = getattr(ex, "kill", None)
+        sig.on_second, sig.saved = getattr(ex, "kill", None), run.saved
         try:
             outdir.mkdir(parents=True, exist_ok=True)
             _mark(outdir, spec)
