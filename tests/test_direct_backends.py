@@ -276,7 +276,7 @@ def test_an_acceptable_crawl_is_solved_by_the_restart():
 
 
 def test_a_failed_restart_keeps_the_acceptable_point():
-    from ocp_toolbox.backends._ipopt import _restart, _restart_note
+    from ocp_toolbox.backends._ipopt import _restart, restart_note
     first = {"x": np.array([1.0, 2.0]), "f": 3.0}
 
     class Failing:
@@ -296,7 +296,7 @@ def test_a_failed_restart_keeps_the_acceptable_point():
     for solver, said in ((Failing(), "exception: Error in Function::call for 'nlp_f' after 0"),
                          (Failing("Restoration_Failed"), "Restoration_Failed after 7")):
         res, status, history, record = _restart(solver, first, 30, {})
-        text = _restart_note(record)
+        text = restart_note(record)
         assert res is first and status == "Solved_To_Acceptable_Level"
         assert said in text and text.endswith("the acceptable point kept")
     assert [e["iteration"] for e in history] == list(range(31, 38))

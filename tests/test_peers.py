@@ -187,6 +187,20 @@ def test_rockit_estimates_its_pi_error_and_meets_pi_tol(rockit, two_link):
     assert default.info["pi_tol"]["pi_tol"] == 1e-6
 
 
+def test_rockit_pi_tol_below_what_ipopt_resolves_is_not_met(rockit, two_link):
+    """pi_tol = 1e-11: at N = 512 IPOPT stops at its acceptable level, and again when restarted
+    from that point, short of tol = 1e-10. That level's PI is off by more than pi_tol (about
+    3e-9), yet it agreed with the coarser levels' prediction to under 1e-11, and pi_tol was
+    "met". A level short of its tol now ends the ladder, not met (status 1), saying why."""
+    sol = ot.solve(two_link, backend="rockit", pi_tol=1e-11)
+    assert sol.status == 1 and sol.pi is None
+    assert "stopped at IPOPT's acceptable level, short of its tol" in sol.message
+    restart = sol.info["acceptable_restart"]
+    assert restart["return_status"] == "Solved_To_Acceptable_Level"
+    assert "restarted from that point" in sol.message
+    assert abs(sol.metrics["pi"] / REFS["two_link-T1"].pi - 1) > 1e-11  # the claim was false
+
+
 def test_rockit_torque_bounds_and_failures(rockit, two_link):
     import dataclasses
 

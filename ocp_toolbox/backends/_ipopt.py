@@ -392,7 +392,7 @@ class IpoptBackend(Backend):
                     info["acceptable_restart"] = record
                     history += more
                     niter += record["restart"]
-                    restart = _restart_note(record)
+                    restart = restart_note(record)
             x = np.asarray(res["x"]).ravel()
             multipliers = (np.asarray(res["lam_g"]).ravel(), np.asarray(res["lam_x"]).ravel())
             info["nlp_cost"] = float(res["f"])
@@ -426,30 +426,39 @@ class IpoptBackend(Backend):
 
 def _restart(solver, res: dict, niter: int, args: dict):
     """IPOPT once more from the acceptable point ``res`` (reached after ``niter`` iterations;
-    call under IPOPT_LOCK): the result kept, its return_status, the restart's history records
-    (numbered on from ``niter``) and the record of ``info["acceptable_restart"]`` (both
-    iteration counts, the restart's return_status, the acceptable point's NLP cost, whether
-    it was kept). The restart's result is kept unless it failed (an evaluation error
-    included), else the acceptable point."""
-    record = {"first": niter, "restart": 0, "acceptable_cost": float(res["f"]), "kept": True}
+    call under IPOPT_LOCK): :func:`restart_acceptable` with the NLP solver."""
+    def again():
+        out = solver(x0=res["x"], **args)
+        return out, solver.stats(), bool(np.all(np.isfinite(np.asarray(out["x"]))))
+    return restart_acceptable(again, res, float(res["f"]), niter)
+
+
+def restart_acceptable(again, acceptable, cost: float, niter: int):
+    """The solve once more from an acceptable point (module docstring): ``again()`` runs it and
+    returns (its result, its IPOPT stats, whether its result is finite); ``acceptable`` is the
+    acceptable point's result, of NLP cost ``cost``, reached after ``niter`` iterations. Returns
+    the result kept, its return_status, the restart's history records (numbered on from
+    ``niter``) and the record of ``info["acceptable_restart"]`` (both iteration counts, the
+    restart's return_status, the acceptable point's NLP cost, whether it was kept). The
+    restart's result is kept unless it failed (an evaluation error included), else the
+    acceptable point."""
+    record = {"first": niter, "restart": 0, "acceptable_cost": cost, "kept": True}
     try:
-        again = solver(x0=res["x"], **args)
-        stats = solver.stats()
+        result, stats, finite = again()
         record.update(return_status=str(stats.get("return_status", "unknown")),
                       restart=int(stats.get("iter_count", 0)))
         # its iteration 0 is the acceptable point, the last record of the first run
         history = [dict(e, iteration=niter + e["iteration"], restart=True)
                    for e in ipopt_history(stats)[1:]]
-        record["kept"] = map_status(record["return_status"]) != 0 or \
-            not np.all(np.isfinite(np.asarray(again["x"])))
+        record["kept"] = map_status(record["return_status"]) != 0 or not finite
     except RuntimeError as exc:   # an evaluation error inside CasADi/IPOPT
         record["return_status"], history = f"exception: {exc}".splitlines()[0], []
     if record["kept"]:
-        return res, "Solved_To_Acceptable_Level", history, record
-    return again, record["return_status"], history, record
+        return acceptable, "Solved_To_Acceptable_Level", history, record
+    return result, record["return_status"], history, record
 
 
-def _restart_note(record: dict) -> str:
+def restart_note(record: dict) -> str:
     """What the message says of a restart (:func:`_restart`'s record)."""
     return (f"; Solved_To_Acceptable_Level after {record['first']}, restarted from that point: "
             f"{record['return_status']} after {record['restart']}"

@@ -41,7 +41,9 @@ The estimate of a solution at a fixed resolution (``Solution.pi_error_estimate``
     backends: 1-3 Newton steps; IPOPT: a warm-started NLP twice the size; indirect shooting: a
     second transcription at 2 steps and 1-2 Newton iterations) and the PI of the finer
     solution. If that solve fails, ``pi_error_estimate`` is None and ``error_estimate_method``
-    says why.
+    says why; also where it met its tolerance at its start (0 iterations, :func:`unresolved`)
+    or stopped at IPOPT's acceptable level (:func:`short_of_tol`): its PI then does not resolve
+    the discretization error.
 
 The indicator (``Solution.error_estimate``)
     Per interval e of ``Solution.t`` (element, collocation or shooting interval, or output
@@ -78,7 +80,9 @@ The indicator (``Solution.error_estimate``)
     ``max_nodes`` itself when that is at least
     :data:`LAST_RATIO` times the last level. When the next level would still exceed
     ``max_nodes``, or the size guards (:mod:`ocp_toolbox.guards`) refuse it,
-    the solve ends in status 1 with the estimate reached. ``info["pi_tol"]`` and the message
+    the solve ends in status 1 with the estimate reached; so does a level that met its
+    tolerance at its start or stopped at IPOPT's acceptable level (pi_tol is then below what
+    the solver's tolerance resolves). ``info["pi_tol"]`` and the message
     record the levels; ``solve_time_s`` and ``build_time_s`` are the totals over the levels,
     a level solved twice (its single Newton iteration failed) counting both solves.
 
@@ -376,6 +380,22 @@ def unresolved(resolution: str) -> str:
             "resolves; tighten tol for an estimate")
 
 
+def short_of_tol(sol: Solution) -> bool:
+    """Whether a converged solve stopped at IPOPT's acceptable level, short of its ``tol``, even
+    after the restart from that point (:mod:`~ocp_toolbox.backends._ipopt`): its PI is then
+    resolved to the acceptable tolerances only, and it can agree with the coarser levels' far
+    more closely than it is accurate (rockit on two_link at T = 1 s with pi_tol = 1e-11: the
+    level N = 512 was acceptable, and "met" the tolerance with an estimate about a thousandth
+    of its true error; ``tests/test_peers.py``)."""
+    return sol.info.get("return_status") == "Solved_To_Acceptable_Level"
+
+
+def acceptable_only(resolution: str) -> str:
+    """Why a solve short of its tolerance (:func:`short_of_tol`) gives no estimate."""
+    return (f"not estimated: the solve at {resolution} stopped at IPOPT's acceptable level, "
+            "short of its tol, so its PI is not resolved to the discretization error")
+
+
 def against_finer(sol: Solution, fine: Solution, factor: float, method: str, resolution: str,
                   reference_resolution: str) -> ErrorEstimate:
     """The estimate of ``sol`` from a more accurate solve ``fine`` of the same problem:
@@ -390,6 +410,9 @@ def against_finer(sol: Solution, fine: Solution, factor: float, method: str, res
     if fine.niter == 0 and not (sol.niter == 0 and _same(quadrature_pi(sol), fine_pi)):
         # (both at their start with one PI: the start is an extremal at both resolutions)
         return ErrorEstimate(None, unresolved(reference_resolution), reference=fine, **labels)
+    if short_of_tol(fine):
+        return ErrorEstimate(None, acceptable_only(reference_resolution), reference=fine,
+                             **labels)
     est = abs(quadrature_pi(sol) - fine_pi) * factor / abs(fine_pi)
     return ErrorEstimate(est, method, indicator(sol, fine, factor), reference=fine, **labels)
 
@@ -520,6 +543,10 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 stop = (f"the level {key} = {R} met its tolerance at its start (0 "
                         f"iterations): pi_tol = {pi_tol:g} is below what the solver's "
                         "tolerance resolves; tighten tol")
+                break
+            if short_of_tol(sol):
+                stop = (f"the level {key} = {R} stopped at IPOPT's acceptable level, short of "
+                        f"its tol: pi_tol = {pi_tol:g} is below what the solver resolves there")
                 break
             failures, prev = 0, sol
             good.append(level)

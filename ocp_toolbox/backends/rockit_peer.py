@@ -108,7 +108,7 @@ from ..minimality import certify_path
 from ..problem import Problem
 from ..solution import Lazy, Solution
 from ._ipopt import IPOPT_LOCK, IPOPT_OPTIONS, STARTS, guess_jet, ipopt_history, \
-    ipopt_options, map_status
+    ipopt_options, map_status, restart_acceptable, restart_note
 from .base import Backend, Callback, Option, document_options
 from .starts import check_start
 
@@ -303,13 +303,22 @@ class Rockit(Backend):
             args.append(np.asarray(problem.torque_max, float))
         info = {"start": label, "peer": "rockit", "method": self.structure["method"],
                 "control_order": self.structure["control_order"]}
+        restart = ""
         try:
             with IPOPT_LOCK:               # MUMPS is not re-entrant (see _ipopt)
                 X, U, cost = fun(*args, X0, U0)
                 stats = fun.stats()
-            return_status = str(stats.get("return_status", "unknown"))
-            niter = int(stats.get("iter_count", 0))
-            history = ipopt_history(stats)          # IPOPT's iterations, as collocation's
+                return_status = str(stats.get("return_status", "unknown"))
+                niter = int(stats.get("iter_count", 0))
+                history = ipopt_history(stats)      # IPOPT's iterations, as collocation's
+                if return_status == "Solved_To_Acceptable_Level":
+                    # not stationary (the project's IPOPT rule): once more from that point
+                    (X, U, cost), return_status, more, record = restart_acceptable(
+                        self._again(args, X, U), (X, U, cost), float(cost), niter)
+                    info["acceptable_restart"] = record
+                    history += more
+                    niter += record["restart"]
+                    restart = restart_note(record)
             info["nlp_cost"] = float(cost)
             fields = self._fields(problem.T, np.asarray(X), np.asarray(U))
         except RuntimeError as exc:           # an evaluation error inside CasADi/IPOPT
@@ -323,12 +332,25 @@ class Rockit(Backend):
             for entry in history:
                 callback(dict(entry, backend=self.name))
         message = (f"rockit {self.structure['method']} + IPOPT: {return_status} after {niter} "
-                   f"iterations (tol = {self.structure['tol']:g}; start: {label})")
+                   f"iterations (tol = {self.structure['tol']:g}; start: {label}{restart})")
         sol = Solution(backend=self.name, problem=problem, status=status, message=message,
                        niter=niter, nodes=self.nodes, solve_time_s=time.perf_counter() - t0,
                        info=info, history=history, **fields)
         sol.certificate = Lazy(lambda: certify_path(sol))      # computed on first access
         return sol
+
+    def _again(self, args: list, X, U):
+        """The solve from the integrator-grid result (X, U), restricted to the inputs' grids
+        (states on the control grid, controls on it without its end), for
+        :func:`~ocp_toolbox.backends._ipopt.restart_acceptable`."""
+        M, N = self.structure["substeps"], self.nodes
+        X0, U0 = np.asarray(X)[:, ::M], np.asarray(U)[:, ::M][:, :N]
+
+        def again():
+            out = self.solve_function(*args, X0, U0)
+            finite = all(np.all(np.isfinite(np.asarray(o))) for o in out)
+            return out, self.solve_function.stats(), finite
+        return again
 
     # -- trajectories ---------------------------------------------------------------------------
     def _guess_fields(self, problem: Problem, start) -> dict:
