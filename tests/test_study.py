@@ -600,3 +600,36 @@ def test_files_that_share_a_problem_name_are_not_compared(tmp_path):
                  "1", "-q"]) == 0
     rows = read_csv(out / "pair" / "cases.csv")
     assert len({r["pi"] for r in rows}) == 2 and [r["extremal"] for r in rows] == ["min", "min"]
+
+
+@pytest.mark.parametrize("axis, labels", [
+    ("nodes = [8, 16]", ["N = 8", "N = 16"]),
+    ("nodes = 12\n    qT = [[1.0, 1.0], [0.6, 0.9]]", ["q(T) = (1, 1)", "q(T) = (0.6, 0.9)"]),
+    ("pi_tol = [1e-4, 1e-6]", ["pi_tol = 0.0001", "pi_tol = 1e-06"]),
+])
+def test_every_swept_axis_has_its_own_series_in_the_reports(tmp_path, axis, labels):
+    """A sweep entry with a list of nodes, of q(T) or of pi_tol has one series per value in
+    table.md, summary.json and the figure; the tables took the first row of each T (and
+    summary.json the last), so all but one value of the axis were hidden."""
+    spec = study_file(tmp_path, f"""
+        name = "axes"
+        kind = "sweep"
+        backends = ["chfe"]
+        starts = ["cold"]
+        [[problem]]
+        file = "@PROBLEMS@/two_link.toml"
+        T = [1.0, 1.5]
+        {axis}
+    """)
+    res = run_study(spec, out=tmp_path / "res", jobs=1, progress=False)
+    assert len(res.rows) == 4 and all(r["converged"] for r in res.rows)
+    table = (res.outdir / "table.md").read_text()
+    pis = json.loads((res.outdir / "summary.json").read_text())["analysis"]["two_link"]["pi"]
+    assert sorted(pis) == sorted(f"chfe/cold ({v})" for v in labels)
+    for v in labels:
+        assert f"chfe cold ({v})" in table
+        assert f"| cold ({v}) |" in table                 # its limit row
+    for T in ("1", "1.5"):                               # each value's own PI at each T
+        got = sorted(series[T] for series in pis.values())
+        want = sorted(r["pi"] for r in res.rows if abs(r["T"] - float(T)) < 1e-9)
+        assert got == want and got[0] != got[1]

@@ -41,35 +41,53 @@ def start_marker(start: str, starts: Sequence[str]) -> str:
     return _WARM_MARKERS[i % len(_WARM_MARKERS)]
 
 
-def _series(rows, backends, starts):
-    """(backend, start) -> rows sorted by T, in the study's order."""
+#: markers of the second, third, ... series of one backend and start (a swept q(T), nodes list
+#: or pi_tol: ``split``)
+_VARIANT_MARKERS = ("^", "v", "D", "P", "X", "<", ">")
+
+
+def _series(rows, backends, starts, label=None, split=None):
+    """(backend, start, variant label, variant index) -> rows sorted by T, in the study's
+    order; ``split(label, rows, backend, start)`` -> [(variant label, rows)] separates the
+    series of an entry that sweeps more than T
+    (:func:`~ocp_toolbox.studies.kinds.common.series_of`)."""
     out = {}
     for b in backends:
         for s in starts:
-            sel = sorted((r for r in rows if r["backend"] == b and r["start"] == s),
-                         key=lambda r: r["T"])
-            if sel:
-                out[(b, s)] = sel
+            if split is not None:
+                parts = split(label, rows, b, s)
+            else:
+                parts = [("", sorted((r for r in rows if r["backend"] == b and r["start"] == s),
+                                     key=lambda r: r["T"]))]
+            for j, (v, sel) in enumerate(parts):
+                if sel:
+                    out[(b, s, v, j)] = sel
     return out
 
 
+def _name(b: str, s: str, v: str) -> str:
+    return f"{b}, {s}" + (f", {v}" if v else "")
+
+
 def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, starts,
-            paper_points: dict | None = None, log_y: bool = True) -> None:
+            paper_points: dict | None = None, log_y: bool = True, split=None) -> None:
     """PI against T, one panel per problem (Fig. 4); one legend below the panels, so that it
-    covers no data."""
+    covers no data. ``split``: see :func:`_series`."""
     paper_points = paper_points or {}
     fig, axes = plt.subplots(1, len(panels), figsize=(6.8 * len(panels), 5.6), squeeze=False)
     legend: dict[str, object] = {}
     for ax, (label, rows) in zip(axes[0], panels):
-        series = _series(rows, backends, starts)
+        series = _series(rows, backends, starts, label, split)
         conv = [r["pi"] for r in rows if r["converged"] and r.get("pi")]
         lo = min(conv) if conv else 1.0
         hi = max(conv) if conv else 10.0
         Ts = sorted({r["T"] for r in rows})
         dT = min(np.diff(Ts)) if len(Ts) > 1 else 1.0
         strip = 0            # rows of the "not converged" strip, one per series that needs one
-        for k, ((b, s), sel) in enumerate(series.items()):
+        for k, ((b, s, v, j), sel) in enumerate(series.items()):
             color, marker = backend_color(b, backends), start_marker(s, starts)
+            if j:
+                marker = _VARIANT_MARKERS[(j - 1) % len(_VARIANT_MARKERS)]
             off = (k - (len(series) - 1) / 2) * 0.08 * dT     # keeps coincident markers apart
             ok = [r for r in sel if r["converged"] and r["extremal"] == "min"]
             nonmin = [r for r in sel if r["converged"] and r["extremal"] == "non-min"]
@@ -78,7 +96,7 @@ def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, st
             skipped = [r for r in sel if r["status"] == "skipped"]
             h, = ax.plot([r["T"] + off for r in ok], [r["pi"] for r in ok], marker=marker,
                          color=color, ls="none", ms=6, mfc=color if s == "cold" else "none")
-            legend.setdefault(f"{b}, {s}", h)
+            legend.setdefault(_name(b, s, v), h)
             if nonmin:
                 ax.plot([r["T"] + off for r in nonmin], [r["pi"] for r in nonmin], marker="*",
                         color=color, mec="k", mew=0.6, ls="none", ms=13, zorder=5)
@@ -89,7 +107,7 @@ def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, st
                         ls="none", ms=6, mew=1.5)
                 ax.plot([r["T"] + off for r in skipped], [y] * len(skipped), marker="_",
                         color=color, ls="none", ms=7, mew=1.5)
-                ax.annotate(f"{b}, {s}", (1.0, y), xycoords=("axes fraction", "data"),
+                ax.annotate(_name(b, s, v), (1.0, y), xycoords=("axes fraction", "data"),
                             xytext=(3, 0), textcoords="offset points", fontsize=6,
                             color=color, va="center", annotation_clip=False)
         pts = paper_points.get(label, [])
@@ -124,17 +142,20 @@ def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, st
     plt.close(fig)
 
 
-def outcome_map(panels: list[tuple[str, list[dict]]], path: Path | str, backends, starts) -> None:
-    """Which case converged where: one row per (backend, start), T along x (stiffness study)."""
-    nrow = max(1, max(len(_series(rows, backends, starts)) for _, rows in panels))
+def outcome_map(panels: list[tuple[str, list[dict]]], path: Path | str, backends, starts,
+                split=None) -> None:
+    """Which case converged where: one row per (backend, start) series, T along x (stiffness
+    study). ``split``: see :func:`_series`."""
+    nrow = max(1, max(len(_series(rows, backends, starts, label, split))
+                      for label, rows in panels))
     fig, axes = plt.subplots(len(panels), 1, figsize=(10, 0.45 * nrow + 1.6),
                              squeeze=False)
     for ax, (label, rows) in zip(axes[:, 0], panels):
-        series = _series(rows, backends, starts)
+        series = _series(rows, backends, starts, label, split)
         names = []
-        for k, ((b, s), sel) in enumerate(series.items()):
+        for k, ((b, s, v, _), sel) in enumerate(series.items()):
             color = backend_color(b, backends)
-            names.append(f"{b}, {s}")
+            names.append(_name(b, s, v))
             for r in sel:
                 if r["status"] == "unavailable":
                     ax.plot(r["T"], k, marker=".", color="0.75", ls="none")

@@ -93,6 +93,36 @@ def series_rows(rows, backend, start):
                    r["role"] != "reference"), key=lambda r: r["T"])
 
 
+def series_of(entry, rows, backend, start) -> list[tuple[str, list[dict]]]:
+    """The series of one backend and start in one ``[[problem]]`` entry: (label, its rows sorted
+    by T) for each value of the axes the entry sweeps besides T (its list of q(T), a list of
+    nodes or of pi_tol), the label naming them ("N = 40", "q(T) = (1.1, 1.2), pi_tol = 1e-08");
+    one series labelled "" where the entry sweeps none. Tables and figures that took the first
+    row of a T for the series showed one value of each such axis and hid the others."""
+    from ..expand import nodes_choices
+    sel = series_rows(rows, backend, start)
+    rules = [r for r in nodes_choices(entry, backend) if r is not None]
+    keys = []
+    if len(entry.qT) > 1:
+        keys.append(lambda r: "q(T) = " + ("(" + ", ".join(f"{v:g}" for v in r["qT"]) + ")"
+                                           if r.get("qT") is not None else "the file's"))
+    if len(rules) > 1 and rules[0].pi_tol is not None:
+        keys.append(lambda r: f"pi_tol = {r.get('pi_tol'):g}")
+    elif len(rules) > 1:
+        keys.append(lambda r: f"N = {r['nodes']}")
+    if not keys:
+        return [("", sel)]
+    out: dict[str, list[dict]] = {}
+    for r in sel:
+        out.setdefault(", ".join(k(r) for k in keys), []).append(r)
+    return list(out.items())
+
+
+def series_name(backend: str, start: str, label: str, sep: str = " ") -> str:
+    """"chfe cold" or, for one of several series (:func:`series_of`), "chfe cold (N = 40)"."""
+    return f"{backend}{sep}{start}" + (f" ({label})" if label else "")
+
+
 def limits(sel: list[dict]) -> dict:
     """Longest T on the minimal branch for one (problem, backend, start) series."""
     if not sel or all(r["status"] == "unavailable" for r in sel):
@@ -164,15 +194,15 @@ def limits_section(spec, rows, entry) -> tuple[str, dict]:
     body, summary = [], {}
     for b in spec.backends:
         for s in spec.starts:
-            sel = series_rows(grp, b, s)
-            if not sel:            # e.g. warm:B for backend B itself: no such cases
-                continue
-            lim = limits(sel)
-            summary[f"{b}/{s}"] = lim
-            paper = [p for p in paper_limits(spec.paper, lab) if p.get("backend") == b]
-            ptxt = ", ".join(f"{p['T']:g} s ({p['solver']})" for p in paper) or ""
-            reach, mx, why = limit_text(lim)
-            body.append([b, s, reach, mx, ptxt, why])
+            for label, sel in series_of(entry, grp, b, s):
+                if not sel:        # e.g. warm:B for backend B itself: no such cases
+                    continue
+                lim = limits(sel)
+                summary[series_name(b, s, label, "/")] = lim
+                paper = [p for p in paper_limits(spec.paper, lab) if p.get("backend") == b]
+                ptxt = ", ".join(f"{p['T']:g} s ({p['solver']})" for p in paper) or ""
+                reach, mx, why = limit_text(lim)
+                body.append([b, s + (f" ({label})" if label else ""), reach, mx, ptxt, why])
     text = md_table(["backend", "start", "solved every T up to [s]", "longest T solved [s]",
                      "paper", "what stopped it"], body)
     others = [p for p in paper_limits(spec.paper, lab) if not p.get("backend") or

@@ -11,7 +11,7 @@ from ...validate import as_bool
 from .. import figures
 from .base import StudyKind
 from .common import (cell, cost_table, fmt, header, limits_section, md_table, nodes_text,
-                     paper_limits_table, paper_points, series_rows, write_table)
+                     paper_limits_table, paper_points, series_name, series_of, write_table)
 
 
 class Sweep(StudyKind):
@@ -32,23 +32,26 @@ class Sweep(StudyKind):
 
     @classmethod
     def report(cls, spec, rows, outdir, samples_dir) -> dict:
+        entries = {e.label: e for e in spec.problems}
         panels = [(e.label, [r for r in rows if r["group"] == e.label]) for e in spec.problems]
         figures.pi_vs_T(panels, outdir / "pi_vs_T.png", spec.backends, spec.starts,
-                        spec.paper.get("points"), spec.analysis.get("log_y", True))
+                        spec.paper.get("points"), spec.analysis.get("log_y", True),
+                        split=lambda label, grp, b, s: series_of(entries[label], grp, b, s))
         out = [header(spec, f"{spec.name}: PI against T" + (f" — {spec.description}"
                                                               if spec.description else ""))]
         summary = {}
         for e in spec.problems:
             grp = [r for r in rows if r["group"] == e.label]
-            series = [(b, s) for b in spec.backends for s in spec.starts]
+            series = [(b, s, label, sel) for b in spec.backends for s in spec.starts
+                      for label, sel in series_of(e, grp, b, s)]
             pts = {p["T"]: p["pi"] for p in spec.paper.get("points", {}).get(e.label, [])}
-            head = ["T [s]"] + [f"{b} {s}" for b, s in series] + (["paper"] if pts else [])
+            head = (["T [s]"] + [series_name(b, s, label) for b, s, label, _ in series]
+                    + (["paper"] if pts else []))
             body = []
             for T in e.T:
                 line = [fmt(T, 4)]
-                for b, s in series:
-                    r = next((r for r in grp if r["backend"] == b and r["start"] == s and
-                              abs(r["T"] - T) < 1e-9 and r["role"] != "reference"), None)
+                for *_, sel in series:
+                    r = next((r for r in sel if abs(r["T"] - T) < 1e-9), None)
                     line.append(cell(r))
                 if pts:
                     line.append(fmt(pts.get(T), 4) if T in pts else "")
@@ -65,9 +68,9 @@ class Sweep(StudyKind):
             lim_text, lim = limits_section(spec, rows, e)
             out.append("\nLongest horizon solved on the minimal branch:\n\n" + lim_text + "\n")
             summary[e.label] = {"limits": lim, "pi": {
-                f"{b}/{s}": {fmt(r["T"], 6): r["pi"] for r in series_rows(grp, b, s)
-                             if r["converged"]}
-                for b, s in series}}
+                series_name(b, s, label, "/"): {fmt(r["T"], 6): r["pi"] for r in sel
+                                                if r["converged"]}
+                for b, s, label, sel in series}}
         out.append(cost_table(spec, rows))
         write_table(outdir, "".join(out))
         return summary

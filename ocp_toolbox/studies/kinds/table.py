@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from ...validate import as_float, as_str
 from .base import StudyKind
-from .common import (fmt, fmt_e, header, list_of_tables, md_table, series_rows,
+from .common import (fmt, fmt_e, header, list_of_tables, md_table, series_name, series_of,
                      write_table)
 
 
@@ -38,21 +38,25 @@ class Table(StudyKind):
         body, summary = [], {}
         used = set()
         for e in spec.problems:
+            grp = [r for r in rows if r["group"] == e.label]
             for b in spec.backends:
                 for s in spec.starts:
-                    for r in series_rows([r for r in rows if r["group"] == e.label], b, s):
-                        p = next((p for p in paper_rows if p.get("backend") == b), None)
-                        if p is not None:
-                            used.add(id(p))
-                        rel = (r["pi"] / true_pi - 1) if (r["converged"] and true_pi) else None
-                        body.append([b, s, r["nodes"], r["status"], fmt(r["pi"], 9), fmt_e(rel),
-                                     fmt_e(r["f_m"]), fmt_e(r["f_c"]), r["iterations"] or "",
-                                     p["solver"] if p else "", fmt(p.get("pi")) if p else "",
-                                     fmt_e(p.get("f_m")) if p else "",
-                                     fmt_e(p.get("f_c")) if p else ""])
-                        summary[f"{e.label}/{b}/{s}"] = {k: r[k] for k in
-                                                         ("status", "pi", "f_m", "f_c",
-                                                          "iterations", "nodes", "T")}
+                    for label, sel in series_of(e, grp, b, s):
+                        for r in sel:
+                            p = next((p for p in paper_rows if p.get("backend") == b), None)
+                            if p is not None:
+                                used.add(id(p))
+                            rel = ((r["pi"] / true_pi - 1) if (r["converged"] and true_pi)
+                                   else None)
+                            body.append([b, s + (f" ({label})" if label else ""), r["nodes"],
+                                         r["status"], fmt(r["pi"], 9), fmt_e(rel),
+                                         fmt_e(r["f_m"]), fmt_e(r["f_c"]), r["iterations"] or "",
+                                         p["solver"] if p else "", fmt(p.get("pi")) if p else "",
+                                         fmt_e(p.get("f_m")) if p else "",
+                                         fmt_e(p.get("f_c")) if p else ""])
+                            summary[f"{e.label}/{series_name(b, s, label, '/')}"] = {
+                                k: r[k] for k in ("status", "pi", "f_m", "f_c", "iterations",
+                                                  "nodes", "T")}
         for p in paper_rows:
             if id(p) not in used:
                 body.append(["", "", "", "", "", "", "", "", "", p["solver"], fmt(p.get("pi")),
