@@ -633,3 +633,32 @@ def test_every_swept_axis_has_its_own_series_in_the_reports(tmp_path, axis, labe
         got = sorted(series[T] for series in pis.values())
         want = sorted(r["pi"] for r in res.rows if abs(r["T"] - float(T)) < 1e-9)
         assert got == want and got[0] != got[1]
+
+
+def test_two_entries_that_pose_the_same_problem_each_have_their_rows(tmp_path):
+    """Two [[problem]] entries of one file with different labels (and T sweeps that overlap
+    at T = 1): their common case was one row, with the first label, and the second entry's
+    table lacked it."""
+    body = """
+        name = "twice"
+        kind = "sweep"
+        backends = ["chfe"]
+        starts = ["cold"]
+        [[problem]]
+        file = "@PROBLEMS@/two_link.toml"
+        label = "short"
+        T = [1.0]
+        nodes = 20
+        [[problem]]
+        file = "@PROBLEMS@/two_link.toml"
+        label = "long"
+        T = [1.0, 1.5]
+        nodes = 20
+    """
+    res = run_study(study_file(tmp_path, body, "twice"), out=tmp_path / "res", jobs=1,
+                    progress=False)
+    by_group = {g: sorted(r["T"] for r in res.rows if r["group"] == g) for g in
+                ("short", "long")}
+    assert by_group == {"short": [1.0], "long": [1.0, 1.5]}
+    pis = json.loads((res.outdir / "summary.json").read_text())["analysis"]
+    assert pis["short"]["pi"]["chfe/cold"]["1"] == pis["long"]["pi"]["chfe/cold"]["1"]

@@ -95,6 +95,11 @@ class _Expansion:
     def add(self, case: Case) -> Case:
         if case.case_id in self.cases:
             old = self.cases[case.case_id]
+            if old.group != case.group and "case" == old.role == case.role:
+                # two entries that pose the same problem: each gets its own rows (a row has
+                # one label, and the tables select rows by label)
+                return self.add(replace(case, case_id=case_hash([case.case_id, "group",
+                                                                 case.group])))
             if old.role != "case" and case.role == "case":
                 self.cases[case.case_id] = replace(case, order=old.order)
             return self.cases[case.case_id]
