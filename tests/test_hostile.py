@@ -239,6 +239,12 @@ ROWS = [
     H("--set without value", "solve p.toml --set boundary.T=", "expected a TOML value after"),
     H("--set a bare word", "solve p.toml --set boundary.T=abc",
       "(--set boundary.T) [boundary.T]: expected a number, got str 'abc'"),
+    H("--set a size the guards refuse", "solve p.toml --set solver.chfe.nodes=100000000",
+      "p.toml (--set solver.chfe.nodes) [solver.chfe.nodes]: backend 'chfe' with nodes = "
+      "100000000 would need about"),
+    H("--set a peer's size the guards refuse", "solve p.toml --backend rockit --set "
+      "solver.rockit.substeps=1000000", "(--set solver.rockit.substeps) "
+      "[solver.rockit.substeps]: backend 'rockit' with nodes = 4, substeps = 1000000"),
     H("--set into a number", "solve p.toml --set boundary.T.x=1", "boundary.T is not a table"),
     H("--set wrong length", "solve p.toml --set boundary.q0=[0,0,0]", "length 2"),
     H("--set absurd T", "solve p.toml --set boundary.T=1e300", "T <= 100000 s"),
