@@ -81,15 +81,16 @@ class EffortStructure:
         return self.free.size
 
 
-def effort_structure(model, N: int, degree: int) -> EffortStructure:
-    """The (cached) structure of J_h for ``model`` on N elements of ``degree`` (3 or 5)."""
-    return _STRUCTURES.get((model.key, int(N), int(degree)),
-                           lambda: _build_structure(model, int(N), int(degree)))
+def effort_structure(model, N: int, degree: int, points: int | None = None) -> EffortStructure:
+    """The (cached) structure of J_h for ``model`` on N elements of ``degree`` (3 or 5), with
+    ``points`` Gauss points per element (default nf + 2)."""
+    ng = int(points) if points is not None else hermite.fields(degree) + 2
+    return _STRUCTURES.get((model.key, int(N), int(degree), ng),
+                           lambda: _build_structure(model, int(N), int(degree), ng))
 
 
-def _build_structure(model, N, degree) -> EffortStructure:
+def _build_structure(model, N, degree, ng) -> EffortStructure:
     n, nf = model.dof, hermite.fields(degree)
-    ng = nf + 2
     xg, wg = np.polynomial.legendre.leggauss(ng)
     s = 0.5 * (xg + 1.0)
     d = 2 * nf * n
@@ -179,13 +180,13 @@ class Effort:
         Elements and Hermite degree (3 or 5).
     """
 
-    def __init__(self, problem: Problem, N: int, degree: int = 5):
+    def __init__(self, problem: Problem, N: int, degree: int = 5, points: int | None = None):
         self.problem = problem
-        self.st = st = effort_structure(problem.model, N, degree)
+        self.st = st = effort_structure(problem.model, N, degree, points)
         self.T = T = problem.T
         self.h = h = T / N
         self.basis, self._basis_t, self._pair_weights, self.w, self.xscale = _MESHES.get(
-            (problem.model.key, N, degree, h), lambda: _mesh(st, h))
+            (problem.model.key, N, degree, st.ng, h), lambda: _mesh(st, h))
         self.oc = optimality_conditions(problem.model)
 
     # -- unknowns -----------------------------------------------------------------------------

@@ -17,6 +17,7 @@ python studies/probe_check.py                           # results/probe_check/
 python studies/kkt_scaling.py                           # results/kkt_scaling/
 python studies/peer_accuracy.py                         # results/peer_accuracy/
 python studies/rockit_build_cost.py                     # results/rockit_build/
+python studies/descent_points.py                        # results/descent_points/
 ocp-toolbox regress --update
 ocp-toolbox report
 ocp-toolbox report --readme README.md

@@ -104,13 +104,15 @@ def test_auto_from_the_saddle_ends_on_a_certified_minimum(one_link, backend, kwa
 
 
 def test_a_polish_that_leaves_the_descents_basin_is_not_returned(one_link):
-    """At T = 4 s single shooting polishes the N = 20 descent path (J_h = 4.1924) for 25 steps
-    into another certified minimum, PI 357.12 (85 times): the chain keeps it as a candidate and
-    polishes the next mesh's path, which lands on 4.1925. (The linearized start ends at once
-    on a third certified minimum, 19.79: auto returns the first certified minimum it meets.)"""
-    sol = ot.solve(held(one_link, 4.0), backend="indirect-shooting", steps=80)
+    """At T = 4 s single shooting with 160 RK4 steps polishes the N = 20 descent path
+    (J_h = 4.1924) for 18 steps into another certified minimum, PI 19.79 (4.7 times; the one
+    that chfe's linearized start ends on at once: auto returns the first certified minimum it
+    meets): the chain keeps it as a candidate and polishes the next mesh's path, which lands on
+    4.1924. (With the descent's former 5 Gauss points the same happened at 80 steps, into a
+    minimum of PI 357.12.)"""
+    sol = ot.solve(held(one_link, 4.0), backend="indirect-shooting", steps=160)
     notes = sol.info["globalization"]["steps"]
-    assert any("left its basin" in n and "PI 357.1" in n for n in notes), notes
+    assert any("left its basin" in n and "PI 19.78" in n for n in notes), notes
     assert sol.converged and sol.minimality == "local-minimum"
     assert sol.pi == pytest.approx(4.19248, rel=1e-4)
 

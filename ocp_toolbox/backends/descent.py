@@ -68,6 +68,14 @@ from .starts import boundary_cubic
 
 #: elements per second of the successive meshes (each the bisection of the previous)
 RATES = (2.5, 5.0, 10.0, 20.0, 40.0)
+#: Gauss points per element of the descent's J_h: 4, the fewest that integrate the leading
+#: term ½ q̈ᵀM q̈ (M frozen, degree 6 on a quintic) exactly; the effort's default nf + 2 = 5,
+#: which the second-variation test keeps, costs a fifth more per step. The descent paths differ
+#: (chiefly on the coarse meshes), the minima they lead to do not: with 4 points every case of
+#: the stiffness and pi_vs_T studies has the status, PI, extremal and minimality it had with 5,
+#: and the cold solves of ``python studies/descent_points.py`` (results/descent_points/) end on
+#: the same certified minima, most of them faster
+DESCENT_POINTS = 4
 #: Armijo constant and the largest number of halvings of a step
 ARMIJO, HALVINGS = 1e-4, 40
 #: an eigenvalue of H below −NEGATIVE_CURVATURE · max H_ii is negative curvature, not rounding
@@ -268,7 +276,7 @@ def transfer(E_from: Effort, x: np.ndarray, E_to: Effort) -> np.ndarray:
 def initial_path(problem: Problem, N: int) -> DescentPath:
     """The boundary cubic (q, q̇, q̈ of the one cubic through the four boundary values) on the
     quintic mesh of N elements: the descent's start."""
-    E = Effort(problem, N, 5)
+    E = Effort(problem, N, 5, DESCENT_POINTS)
     t = np.linspace(0.0, problem.T, N + 1)
     cubic = boundary_cubic(problem, t)[:3]                          # (3, n, N + 1)
     return DescentPath(E, E.from_nodal(cubic.transpose(2, 0, 1)))
@@ -282,7 +290,8 @@ def mesh_sizes(T: float, rates=RATES, minimum: int = 4) -> list[int]:
 
 def refine(path: DescentPath, N: int, tol: float, max_iterations: int) -> DescentPath:
     """Transfer the path to N elements and descend there."""
-    E = path.effort if path.effort.st.N == N else Effort(path.effort.problem, N, 5)
+    E = path.effort if path.effort.st.N == N else Effort(path.effort.problem, N, 5,
+                                                          DESCENT_POINTS)
     x = path.x if E is path.effort else transfer(path.effort, path.x, E)
     x, level = newton_descent(E, x, tol=tol, max_iterations=max_iterations)
     return DescentPath(E, x, path.levels + [level])

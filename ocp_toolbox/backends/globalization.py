@@ -362,8 +362,8 @@ class _Record:
         """Whether the certified polish ``done`` = (solution, certificate) ended on a minimum
         of a PI above :data:`POLISH_BASIN` times the descent path's J_h: Newton's iteration
         went from the path to another, poorer extremal (indirect shooting on the held one-link
-        arm at T = 4 s: PI 357 from a path of J_h = 4.19). It is kept as a candidate and the
-        chain goes on."""
+        arm at T = 4 s with 160 RK4 steps: PI 19.79 from a path of J_h = 4.19,
+        ``tests/test_saddle_start.py``). It is kept as a candidate and the chain goes on."""
         pi = done[0].metrics["pi"]
         if not pi > POLISH_BASIN * J_h:
             return False
