@@ -51,16 +51,16 @@ steps and to 8 s with Armijo damping, then diverges; continuation in T follows t
 to a fold at 6.36 s and the minimum at 7 s lies on another branch; the λ-homotopy from the
 linearized system to the full one (natural continuation) stalls at a fold too. The descent from
 the boundary cubic ended at the lowest minimum known at every horizon tried (5 … 100 s, and on
-one_link), and the polish converges once the descent's mesh resolves the motion: 10 elements per
-second up to 60 s, 20 at 100 s, where the free motion of the arm is chaotic and the basin of the
+one_link), and the polish converges once the descent's mesh resolves the motion: on two_link
+(chfe, the stiffness study's cold rows) from the path of 5 elements per second up to 50 s and of
+10 at 60 … 100 s (5 at 70 s), where the free motion of the arm is chaotic and the basin of the
 minimum narrow. ``message`` and ``info["globalization"]`` say what was tried; every Newton step of
 every attempt is in ``history`` with its ``phase``. Within :func:`shared_descent` (the levels of a
 pi_tol solve) the descent of a problem runs once and later solves polish its paths, and a
 Hermite level (``caps_descent``) whose polishes have all failed descends no further than its
 own number of elements: the finer meshes are left to the finer levels, which need them only if
 the coarser paths fail them too. (A level that found an extremal not certified goes on, as a
-single solve does: a finer path can lead its polish to a certified minimum, as on two_link at
-T = 12 s with 80 elements, whose minimum comes from the 240-element path.) On two_link at
+single solve does: a finer path can lead its polish to a certified minimum.) On two_link at
 T = 100 s this spares the failing level 600 the descents on 2000 and 4000 elements, which the
 converging level 2400, polished from the 1000-element path, never uses. Phase 1 too runs once
 per damping in such a solve: an attempt from the backend's own start that did not converge on
