@@ -158,3 +158,16 @@ def test_the_source_revision_names_a_commit_or_says_unknown(monkeypatch, tmp_pat
     assert rev == "unknown" or re.fullmatch(r"[0-9a-f]{7,}( \+ local changes)?", rev), rev
     monkeypatch.setattr(common, "ROOT", tmp_path)          # not a git checkout
     assert common.source_revision() == "unknown"
+
+
+def test_a_warm_solve_that_ran_the_chain_does_not_meet_the_cost_target():
+    """A bench run had the warm-started solve at T = 100 s fail its start and run auto's
+    descent (1.9 s): auto / warm was 1.06, "met". Such a ratio is no measurement."""
+    from ocp_toolbox.bench.targets import globalization_targets
+    row = {"backend": "chfe", "T": 100.0, "N": 4000, "ratio": 1.06, "status": "converged",
+           "median_wall_auto_s": 2.04, "median_wall_warm_s": 1.92, "iterations_auto": 17,
+           "median_wall_warm_none_s": 0.0216, "ratio_to_warm_none": 94.4, "pairs": 3}
+    good, = globalization_targets([row], quick=False)
+    bad, = globalization_targets([dict(row, warm_ran_chain=True)], quick=False)
+    assert good["met"] is True
+    assert bad["met"] is None and "ran auto's chain: no warm solve" in bad["detail"]

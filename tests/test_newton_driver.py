@@ -124,6 +124,35 @@ def test_the_check_after_a_lucky_step_test_shows_the_floor():
     assert test.floor_at_check(entered, 3e-10) is None
 
 
+def test_a_start_at_the_floor_is_recognized_at_the_check():
+    """Started from a solution that stopped at the floor (two_link at T = 100 s, 4000 cubic
+    elements, from auto's solution: one step of 9.4e-12 < tol, then a correction of 2.04e-10 at
+    the check): the iteration could not show a quadratic entry into the band, and the check
+    called it not converged, so a warm start ran auto's whole descent (1.9 s, not 24 ms)."""
+    test = StepTest(1e-10)
+    assert test.floor_at_check([_entry(9.359e-12)], 2.039e-10) == 2.039e-10
+    assert test.floor_at_check([_entry(9.359e-12)], 5e-13) is None      # contracting
+    assert test.floor_at_check([_entry(9.359e-12)], 2e-9) is None       # outside the band
+    assert test.floor_at_check([_entry(2e-9), _entry(9e-10)], 8e-10) is None   # a slow entry
+    damped = [{"step_norm": 9e-11, "alpha": 0.5, "simplified": False}]
+    assert test.floor_at_check(damped, 2e-10) is None
+    # during the iteration the same steps are no floor (they may converge linearly)
+    assert test.at_floor([_entry(5e-10), _entry(4e-10)]) is None
+
+
+@pytest.mark.slow
+def test_a_warm_start_from_a_long_horizon_solution_is_one_step(two_link):
+    """The bench's warm solve (globalization_cost): auto at T = 100 s, then the same call from
+    its solution converges in at most 2 steps, without a descent."""
+    import ocp_toolbox as ot
+    p = two_link.with_horizon(100.0)
+    cold = ot.solve(p, backend="chfe", nodes=4000)
+    warm = ot.solve(p, backend="chfe", nodes=4000, start=cold)
+    assert warm.converged and warm.niter <= 2, warm.message
+    assert not any(n.startswith("descent") for n in warm.info["globalization"]["steps"])
+    assert abs(warm.pi / cold.pi - 1) < 1e-12
+
+
 @pytest.mark.slow
 def test_a_ladder_step_at_the_rounding_floor(two_link):
     """two_link at T = 100 s on 4800 cubic elements from the solution on 2400, a step of the

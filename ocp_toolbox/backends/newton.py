@@ -217,7 +217,7 @@ class StepTest:
     def after_step(self, step: float) -> bool:
         return step < self.tol
 
-    def at_floor(self, history: list[dict]) -> float | None:
+    def at_floor(self, history: list[dict], check: bool = False) -> float | None:
         """The attainable accuracy when the last steps show the rounding floor (module
         docstring): undamped steps inside FLOOR_BAND · tol, entered by an exact step with a
         contraction of at most FLOOR_QUADRATIC over the exact step before it, the last of them
@@ -226,12 +226,14 @@ class StepTest:
         the same size (see :meth:`floor_at_check`)."""
         band = FLOOR_BAND * self.tol
         k = len(history) - 1
-        if k < 2 or history[k]["step_norm"] < FLOOR_STAGNATION * history[k - 1]["step_norm"]:
+        if k < 1 or history[k]["step_norm"] < FLOOR_STAGNATION * history[k - 1]["step_norm"]:
             return None
         j = k
         while j >= 1 and history[j - 1]["step_norm"] < band:
             j -= 1                                 # back to the first step inside the band
-        if j < 1 or j == k:
+        if j == 0:
+            return self._started_at_floor(history, band) if check else None
+        if k < 2 or j == k:
             return None
         inside = history[j:k + 1]
         if any(e["alpha"] != 1.0 for e in history[j - 1:k + 1]) or \
@@ -242,6 +244,23 @@ class StepTest:
             return None
         return max(history[k - 1]["step_norm"], history[k]["step_norm"])
 
+    @staticmethod
+    def _started_at_floor(history: list[dict], band: float) -> float | None:
+        """At the a-posteriori check of an iteration that met the step test with every step,
+        the first (exact, full) one included, inside the band, and whose correction at the
+        returned iterate does not contract: it started at the floor (from a solution that
+        stopped there), where it cannot show the quadratic phase, and met ‖Δx‖ < tol by chance.
+        The attainable accuracy is the larger of the last step and the correction. (Measured:
+        two_link at T = 100 s on 4000 elements, started from auto's solution: a first step
+        below tol, a correction of 2.04e-10 > 2 tol; the solve was "not converged" and the
+        chain ran its whole descent. ``tests/test_newton_driver.py``.) Not during the
+        iteration: there, steps inside the band that never showed a quadratic entry may be a
+        linear convergence."""
+        if history[0]["simplified"] or any(e["alpha"] != 1.0 for e in history) or \
+                any(not e["step_norm"] < band for e in history):
+            return None
+        return max(history[-2]["step_norm"], history[-1]["step_norm"])
+
     def floor_at_check(self, history: list[dict], correction: float) -> float | None:
         """The attainable accuracy that the a-posteriori check of a converged iteration
         reveals: ``correction``, the Newton correction at the returned iterate with the last
@@ -251,7 +270,7 @@ class StepTest:
         if not math.isfinite(correction):
             return None
         return self.at_floor(history + [{"step_norm": correction, "alpha": 1.0,
-                                         "simplified": True}])
+                                         "simplified": True}], check=True)
 
 
 @dataclass(frozen=True)
@@ -269,7 +288,7 @@ class ResidualTest:
     def after_step(self, step: float) -> bool:
         return False
 
-    def at_floor(self, history: list[dict]) -> float | None:
+    def at_floor(self, history: list[dict], check: bool = False) -> float | None:
         return None
 
 

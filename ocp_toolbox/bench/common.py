@@ -67,6 +67,7 @@ class Outcome:
     status: str
     solve_time_s: float | None
     wall_s: float = float("nan")
+    message: str = ""
 
 
 def timed(call: Callable[[], Outcome]) -> Outcome:

@@ -191,10 +191,13 @@ def globalization_targets(rows: list[dict], quick: bool) -> list[dict]:
                       f"globalization = none {r['median_wall_warm_none_s'] * 1e3:.3g} ms "
                       f"(ratio {r['ratio_to_warm_none']:.3g}); {r['pairs']} pairs, "
                       f"status {r['status']}")
+        chain = bool(r.get("warm_ran_chain"))
         out.append(target(f"globalization_cost_{r['backend']}",
                           f"{r['backend'].upper()} auto / warm-started, two_link T = "
                           f"{r['T']:g}, N = {r['N']}", "<= 30", r.get("ratio"), 30.0,
-                          valid=not quick, detail=detail))
+                          valid=not quick and not chain, detail=detail,
+                          why_invalid=("the warm solve did not converge from its start and "
+                                       "ran auto's chain: no warm solve" if chain else QUICK)))
     return out
 
 
