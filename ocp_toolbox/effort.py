@@ -9,8 +9,9 @@ its second variation decides which of them are minima.
 
 This module discretizes J over C¹ piecewise cubic (eq. 12) or C² quintic (eq. 13) Hermite
 paths on N uniform elements, with the scaled nodal unknowns x̃ = (a, h b[, h² c]) of
-:mod:`ocp_toolbox.hermite` and ``nf + 2`` Gauss–Legendre points per element (exact for the
-leading term ½ q̈ᵀM q̈ with M frozen, of degree 2(degree − 2) in s):
+:mod:`ocp_toolbox.hermite` and ``nf + 2`` Gauss–Legendre points per element by default (exact for
+the leading term ½ q̈ᵀM q̈ with M frozen, of degree 2(degree − 2) in s, with a point to spare; the
+descent takes 4 on quintics, :data:`ocp_toolbox.backends.descent.DESCENT_POINTS`):
 
     J_h(x̃) = Σ_e Σ_g w_g h L(q, q̇, q̈)(t_eg),   L = ½ f ᵀ M⁻¹ f,
 
@@ -178,6 +179,8 @@ class Effort:
         The robot and the boundary values (two-point problem).
     N, degree : int
         Elements and Hermite degree (3 or 5).
+    points : int, optional
+        Gauss points per element (default nf + 2).
     """
 
     def __init__(self, problem: Problem, N: int, degree: int = 5, points: int | None = None):
