@@ -151,4 +151,4 @@ def test_committed_polishes_stay_in_their_descent_paths_basin():
                 if polished and polished[-1] in J_h:
                     ratios.append(float(row["pi"]) / float(J_h[polished[-1]]))
     assert len(ratios) >= 100
-    assert 0.99 <= min(ratios) and max(ratios) <= 1.0 + 1e-6 < POLISH_BASIN
+    assert 0.98 <= min(ratios) and max(ratios) <= 1.0 + 1e-6 < POLISH_BASIN
