@@ -106,7 +106,7 @@ DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
 FIRST_POLISH_LEVEL = 1
 #: a polish whose PI exceeds the descent path's J_h this many times left the path's basin
 #: (every converged polish of the committed studies is within 0.98 ... 1 + 1e-6 of its path's
-#: J_h, the lowest a 5-per-second path of two_link at T = 70 s: tests/test_saddle_start.py)
+#: J_h, the lowest from a 5-per-second path of two_link at T = 70 s: tests/test_saddle_start.py)
 POLISH_BASIN = 1.1
 
 #: the descent paths of the enclosing :func:`shared_descent`, by (id of the problem, N), and
