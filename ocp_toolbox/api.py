@@ -91,13 +91,22 @@ def solve(problem: Problem, backend: str | None = None, nodes: int | None = None
 
 
 def _attributed(exc: InputError, problem, nodes, start, options) -> InputError:
-    """``exc`` named by the call when the call's argument, not the problem file, gave the
-    value it refuses (the size guards and the option checks name the problem's file)."""
+    """``exc`` named by what gave the value it refuses when that is not the problem file itself
+    (the size guards and the option checks name the problem's file): the call's argument, or
+    an override of loading (``--set``; a solver key may be set at the top of ``[solver]`` or in
+    the backend's own table)."""
+    if not isinstance(problem, Problem) or exc.source != problem.source or not exc.key:
+        return exc
     given = {f"solver.{k}" for k in options}
     given |= {key for key, arg in (("solver.nodes", nodes), ("start", start)) if arg is not None}
-    if not isinstance(problem, Problem) or exc.source != problem.source or exc.key not in given:
-        return exc
-    return type(exc)(exc.detail, "<python>", exc.key)
+    if exc.key in given:
+        return type(exc)(exc.detail, "<python>", exc.key)
+    leaf = "." + exc.key.rsplit(".", 1)[-1]
+    hit = [k for k in problem.overridden if k == exc.key or (
+        exc.key.startswith("solver.") and k.startswith("solver.") and k.endswith(leaf))]
+    if hit:
+        return type(exc)(exc.detail, f"{exc.source} (--set {hit[-1]})", hit[-1])
+    return exc
 
 
 def _check_arguments(problem, callback) -> None:

@@ -91,17 +91,6 @@ def _named_by_flag(exc: InputError, args) -> InputError:
     flag, dest = _FLAGS.get(exc.key, (None, None))
     if exc.source == "<python>" and flag and getattr(args, dest, None) is not None:
         return type(exc)(exc.detail, flag)
-    # a value checked after loading (the size guards) that a --set gave: named by it
-    given = [o.split("=", 1)[0].replace('"', "").replace("'", "").strip()
-             for o in getattr(args, "overrides", None) or []]
-    if exc.key and "(--set" not in exc.source and exc.source == getattr(args, "problem", None):
-        leaf = exc.key.rsplit(".", 1)[-1]
-        # (a solver key may be set at the top of [solver] or in the backend's own table)
-        hit = [k for k in given if k == exc.key or (exc.key.startswith("solver.") and
-                                                    k.startswith("solver.") and
-                                                    k.endswith("." + leaf))]
-        if hit:
-            return type(exc)(exc.detail, f"{exc.source} (--set {hit[-1]})", hit[-1])
     return exc
 
 

@@ -21,6 +21,7 @@ be UTF-8 text of at most :data:`MAX_INPUT_BYTES`.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import os
 import tomllib
 from collections.abc import Callable, Mapping
@@ -243,7 +244,8 @@ def problem_from_dict(data: Mapping, source: str = "<python>", base_dir: Path | 
                           "name")
     data = apply_overrides(data, overrides, source)
     try:
-        return _build(data, source, base_dir, name)
+        problem = _build(data, source, base_dir, name)
+        return dataclasses.replace(problem, overridden=tuple(overrides)) if overrides else problem
     except InputError as exc:
         if overrides and exc.key in overrides:
             raise type(exc)(exc.detail, f"{exc.source} (--set {exc.key})", exc.key) from None

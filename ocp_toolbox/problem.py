@@ -106,6 +106,9 @@ class Problem:
     tables : dict
         Further validated tables of the file (e.g. ``plant``, ``controller``) for the tools that
         use them.
+    overridden : tuple of str
+        The dotted keys that the ``overrides`` of loading (``--set``) gave: a value refused
+        later (by the size guards) is named by them.
     """
 
     model: RobotModel
@@ -115,6 +118,7 @@ class Problem:
     name: str = "problem"
     source: str = "<python>"
     tables: dict[str, Any] = field(default_factory=dict)
+    overridden: tuple[str, ...] = ()
 
     def __post_init__(self):
         n, src, b = self.model.dof, self.source, self.boundary

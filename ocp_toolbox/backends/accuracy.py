@@ -41,9 +41,9 @@ The estimate of a solution at a fixed resolution (``Solution.pi_error_estimate``
     backends: 1-3 Newton steps; IPOPT: a warm-started NLP twice the size; indirect shooting: a
     second transcription at 2 steps and 1-2 Newton iterations) and the PI of the finer
     solution. If that solve fails, ``pi_error_estimate`` is None and ``error_estimate_method``
-    says why; also where it met its tolerance at its start (0 iterations, :func:`unresolved`)
-    or stopped at IPOPT's acceptable level (:func:`short_of_tol`): its PI then does not resolve
-    the discretization error.
+    says why; also where it met its tolerance at its start (0 iterations) or stopped at IPOPT's
+    acceptable level (:func:`unresolved`): its PI then does not resolve the discretization
+    error.
 
 The indicator (``Solution.error_estimate``)
     Per interval e of ``Solution.t`` (element, collocation or shooting interval, or output
@@ -368,32 +368,29 @@ def _same(a: float, b: float) -> bool:
     return abs(a - b) <= SAME_PI * abs(b)
 
 
-def unresolved(resolution: str) -> str:
-    """Why a finer solve that met its tolerance at its start (0 iterations) gives no estimate:
-    its PI is the coarser extremal evaluated again, so their difference is not the error
-    (indirect shooting on two_link at T = 1 s at its default steps, direct shooting at
-    N = 160: ``tests/test_accuracy.py``). Not where the coarser solve too stopped at its
-    start with the same PI: the start is then an extremal at both resolutions (the one-link arm
-    held horizontal from the straight start, a constant path every mesh represents exactly)."""
-    return (f"not estimated: the solve at {resolution} met its tolerance at its start (0 "
-            "iterations), so the discretization error is below what the solver's tolerance "
-            "resolves; tighten tol for an estimate")
+def unresolved(fine: Solution, fine_pi: float,
+               coarser: list[tuple[Solution, float]]) -> tuple[str, str] | None:
+    """Why the PI of the finer solve ``fine`` does not resolve its difference from the coarser
+    solves ``coarser`` ((solution, PI) pairs): (a phrase after "the solve at R ...", the advice
+    to add), or None; one rule for the estimate at a fixed resolution and for a pi_tol level:
 
-
-def short_of_tol(sol: Solution) -> bool:
-    """Whether a converged solve stopped at IPOPT's acceptable level, short of its ``tol``, even
-    after the restart from that point (:mod:`~ocp_toolbox.backends._ipopt`): its PI is then
-    resolved to the acceptable tolerances only, and it can agree with the coarser levels' far
-    more closely than it is accurate (rockit on two_link at T = 1 s with pi_tol = 1e-11: the
-    level N = 512 was acceptable, and "met" the tolerance with an estimate about a thousandth
-    of its true error; ``tests/test_peers.py``)."""
-    return sol.info.get("return_status") == "Solved_To_Acceptable_Level"
-
-
-def acceptable_only(resolution: str) -> str:
-    """Why a solve short of its tolerance (:func:`short_of_tol`) gives no estimate."""
-    return (f"not estimated: the solve at {resolution} stopped at IPOPT's acceptable level, "
-            "short of its tol, so its PI is not resolved to the discretization error")
+    * it met its tolerance at its start (0 iterations): its PI is the coarser extremal
+      evaluated again (indirect shooting on two_link at T = 1 s at its default steps, direct
+      shooting at N = 160: ``tests/test_accuracy.py``). Not where every coarser solve too
+      stopped at its start with the same PI: the start is then an extremal at every resolution
+      (the one-link arm held horizontal from the straight start, a constant path every mesh
+      represents exactly);
+    * it stopped at IPOPT's acceptable level, short of its ``tol``, even after the restart from
+      that point (:mod:`~ocp_toolbox.backends._ipopt`): its PI is resolved to the acceptable
+      tolerances only, and it can agree with the coarser levels far more closely than it is
+      accurate (rockit on two_link at T = 1 s with pi_tol = 1e-11: the level N = 512 "met" the
+      tolerance with an estimate about a thousandth of its true error;
+      ``tests/test_peers.py``)."""
+    if fine.niter == 0 and not all(c.niter == 0 and _same(pi, fine_pi) for c, pi in coarser):
+        return "met its tolerance at its start (0 iterations)", "; tighten tol"
+    if fine.info.get("return_status") == "Solved_To_Acceptable_Level":
+        return "stopped at IPOPT's acceptable level, short of its tol", ""
+    return None
 
 
 def against_finer(sol: Solution, fine: Solution, factor: float, method: str, resolution: str,
@@ -407,12 +404,12 @@ def against_finer(sol: Solution, fine: Solution, factor: float, method: str, res
     if not fine_pi or not math.isfinite(fine_pi):
         return ErrorEstimate(None, f"not estimated: the solve at {reference_resolution} did "
                                    f"not converge ({fine.message})", reference=fine, **labels)
-    if fine.niter == 0 and not (sol.niter == 0 and _same(quadrature_pi(sol), fine_pi)):
-        # (both at their start with one PI: the start is an extremal at both resolutions)
-        return ErrorEstimate(None, unresolved(reference_resolution), reference=fine, **labels)
-    if short_of_tol(fine):
-        return ErrorEstimate(None, acceptable_only(reference_resolution), reference=fine,
-                             **labels)
+    why = unresolved(fine, fine_pi, [(sol, quadrature_pi(sol))])
+    if why is not None:
+        return ErrorEstimate(None, f"not estimated: the solve at {reference_resolution} "
+                                   f"{why[0]}, so the discretization error is below what the "
+                                   f"solver's tolerance resolves{why[1]}",
+                             reference=fine, **labels)
     est = abs(quadrature_pi(sol) - fine_pi) * factor / abs(fine_pi)
     return ErrorEstimate(est, method, indicator(sol, fine, factor), reference=fine, **labels)
 
@@ -537,16 +534,10 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                     break
                 R = 2 * R
                 continue
-            if good and sol.niter == 0 and not all(_same(lv.pi, level.pi) for lv in good):
-                # the previous level's extremal met this level's tolerance as it was: the
-                # levels no longer differ by their discretization (module docstring)
-                stop = (f"the level {key} = {R} met its tolerance at its start (0 "
-                        f"iterations): pi_tol = {pi_tol:g} is below what the solver's "
-                        "tolerance resolves; tighten tol")
-                break
-            if short_of_tol(sol):
-                stop = (f"the level {key} = {R} stopped at IPOPT's acceptable level, short of "
-                        f"its tol: pi_tol = {pi_tol:g} is below what the solver resolves there")
+            why = unresolved(sol, level.pi, [(lv.sol, lv.pi) for lv in good])
+            if why is not None:         # the levels no longer differ by their discretization
+                stop = (f"the level {key} = {R} {why[0]}: pi_tol = {pi_tol:g} is below what "
+                        f"the solver's tolerance resolves{why[1]}")
                 break
             failures, prev = 0, sol
             good.append(level)

@@ -70,11 +70,11 @@ from .starts import boundary_cubic
 RATES = (2.5, 5.0, 10.0, 20.0, 40.0)
 #: Gauss points per element of the descent's J_h: 4, the fewest that integrate the leading
 #: term ½ q̈ᵀM q̈ (M frozen, degree 6 on a quintic) exactly; the effort's default nf + 2 = 5,
-#: which the second-variation test keeps, costs a fifth more per step. The descent paths differ
-#: (chiefly on the coarse meshes), the minima they lead to do not: with 4 points every case of
-#: the stiffness and pi_vs_T studies has the status, PI, extremal and minimality it had with 5,
-#: and the cold solves of ``python studies/descent_points.py`` (results/descent_points/) end on
-#: the same certified minima, most of them faster
+#: which the second-variation test keeps, evaluates a quarter more points per step. The
+#: descent paths differ (chiefly on the coarse meshes), the minima they lead to do not: the
+#: studies regenerated with 4 points (commit 02dd76c) kept every case's status, PI, extremal
+#: and minimality, and the cold solves of ``python studies/descent_points.py``
+#: (results/descent_points/) end on the same certified minima with 4 as with 5
 DESCENT_POINTS = 4
 #: Armijo constant and the largest number of halvings of a step
 ARMIJO, HALVINGS = 1e-4, 40

@@ -60,12 +60,11 @@ pi_tol solve) the descent of a problem runs once and later solves polish its pat
 Hermite level (``caps_descent``) whose polishes have all failed descends no further than its
 own number of elements: the finer meshes are left to the finer levels, which need them only if
 the coarser paths fail them too. (A level that found an extremal not certified goes on, as a
-single solve does: a finer path can lead its polish to a certified minimum.) On two_link at
-T = 100 s this spares the failing level 600 the descents on 2000 and 4000 elements, which the
-converging level 2400, polished from the 1000-element path, never uses. Phase 1 too runs once
-per damping in such a solve: an attempt from the backend's own start that did not converge on
-a coarser level (or its probe) is not repeated on the finer ones, for the reason above, and the
-message says where it failed.
+single solve does: a finer path can lead its polish to a certified minimum.) This spares a
+failing coarse level the descents on meshes finer than its own, which the converging level may
+not need. Phase 1 too runs once per damping in such a solve: an attempt from the backend's own
+start that did not converge on a coarser level (or its probe) is not repeated on the finer
+ones, for the reason above, and the message says where it failed.
 
 References: E. L. Allgower, K. Böhmer, F. A. Potra, W. C. Rheinboldt, "A mesh-independence
 principle for operator equations and their discretizations," SIAM J. Numer. Anal. 23 (1986),
