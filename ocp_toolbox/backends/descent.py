@@ -17,7 +17,12 @@ with H the exact Hessian (band storage), μ ≥ 0 the smallest shift of the sequ
 4×, … that makes the banded Cholesky succeed (so Δ is a descent direction and negative curvature
 is never followed uphill), and α from Armijo backtracking on J_h. μ shrinks tenfold after a full
 step and grows fourfold otherwise. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
-``tol`` · J_h with H itself positive definite, or after ``max_iterations`` steps.
+``tol`` · J_h with H itself positive definite, or after ``max_iterations`` steps. It can also
+*pause* at a looser decrement, ``pause`` · J_h, where it crawls: where that decrement is no
+smaller than the smallest of the previous :data:`CRAWL` (near a nondegenerate minimum Newton's
+decrements fall at every step, quadratically in the end; one that rises again comes from a
+descent along a curved valley, which can take hundreds of steps), to :func:`resume` later;
+the globalization polishes a paused path first.
 
 A small decrement with μ > 0 is no minimum if H is not positive definite: at a stationary point
 of J_h that is a saddle ∇J_h ≈ 0, so Δ ≈ 0 whatever μ (the boundary cubic of the one-link arm
@@ -54,6 +59,7 @@ References
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -82,6 +88,8 @@ ARMIJO, HALVINGS = 1e-4, 40
 #: (the negative mode of the held arm at T = 2.5 s: −1.2e-2 max H_ii on 7 elements, −2.4e-7 on
 #: 112; the ratio falls like h⁴: tests/test_saddle_start.py)
 NEGATIVE_CURVATURE = 1e-12
+#: a descent crawls where its decrement is no smaller than the smallest of the previous CRAWL
+CRAWL = 4
 #: doublings of a negative-curvature step whose first trial decreased J_h
 EXPANSIONS = 8
 #: the smallest eigenvalue of H is bracketed to this relative width before the inverse
@@ -104,13 +112,20 @@ class Level:
     #: the mesh ended on a stationary point whose Hessian has negative curvature that no step
     #: along it could use (a saddle to rounding)
     saddle: bool = False
+    #: the descent stopped at its ``pause`` decrement (:func:`newton_descent`); :func:`resume`
+    #: goes on
+    paused: bool = False
 
-    def describe(self) -> str:
-        """The level as the globalization's notes give it (after "N = …: ")."""
-        return (f"{self.iterations} steps"
+    def describe(self, in_all: bool = False) -> str:
+        """The level as the globalization's notes give it (after "N = …: "); ``in_all`` for
+        a resumed descent, whose steps include those before its pause."""
+        state = "" if self.converged else (" (paused at a decrement of "
+                                           f"{self.decrement / abs(self.J):.1e} J_h)"
+                                           if self.paused else " (not converged)")
+        return (f"{self.iterations} steps" + (" in all" if in_all else "")
                 + (f" ({self.curvature_steps} of negative curvature)" if self.curvature_steps
                    else "")
-                + f", J_h = {self.J:.8g}" + ("" if self.converged else " (not converged)")
+                + f", J_h = {self.J:.8g}" + state
                 + (", ended on a saddle" if self.saddle else ""))
 
 
@@ -129,12 +144,16 @@ class DescentPath:
 
 
 def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
-                   max_iterations: int = 300) -> tuple[np.ndarray, Level]:
-    """Minimize J_h on the mesh of ``E`` from ``x`` (see the module docstring)."""
+                   max_iterations: int = 300,
+                   pause: float | None = None) -> tuple[np.ndarray, Level]:
+    """Minimize J_h on the mesh of ``E`` from ``x`` (see the module docstring). With ``pause``
+    (> ``tol``), stop at the first point whose decrement is below ``pause`` · J_h, before any
+    test of its curvature: the :class:`Level` is then ``paused`` (not converged), and
+    :func:`resume` goes on from it."""
     import time
     t0 = time.perf_counter()
-    mu, J, dec, it = 0.0, math.nan, math.inf, 0
-    converged, curvature_steps, saddle = False, 0, False
+    mu, J, dec, it, recent = 0.0, math.nan, math.inf, 0, []
+    converged, curvature_steps, saddle, paused = False, 0, False, False
     with np.errstate(all="ignore"):
         for it in range(1, max_iterations + 1):
             J, G, H = E.derivatives(x)
@@ -145,6 +164,12 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
                 mu = max(1e-8 * dmax, 4.0 * mu)
             dx, _ = scipy.linalg.lapack.dpbtrs(chol, -G, lower=1)
             dec = float(-G @ dx)
+            # a pause only where the descent crawls (module docstring)
+            if pause is not None and tol * abs(J) < dec <= pause * abs(J) and recent and \
+                    dec >= min(recent):
+                paused = True
+                break
+            recent = recent[1 - CRAWL:] + [dec]
             if dec <= tol * abs(J):
                 if mu > 0.0:                # stationary, but is H positive definite?
                     step, saddle = _negative_curvature(E, x, J, G, H, mu, chol, dmax,
@@ -168,7 +193,7 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
             if mu < 1e-10 * dmax:
                 mu = 0.0
     return x, Level(E.st.N, J, it, dec, converged, time.perf_counter() - t0, curvature_steps,
-                    saddle)
+                    saddle, paused)
 
 
 def _factor(H: np.ndarray, shift: float):
@@ -288,10 +313,30 @@ def mesh_sizes(T: float, rates=RATES, minimum: int = 4) -> list[int]:
     return [first * 2 ** k for k in range(len(rates))]
 
 
-def refine(path: DescentPath, N: int, tol: float, max_iterations: int) -> DescentPath:
-    """Transfer the path to N elements and descend there."""
+def refine(path: DescentPath, N: int, tol: float, max_iterations: int,
+           pause: float | None = None) -> DescentPath:
+    """Transfer the path to N elements and descend there (to ``pause``, if given:
+    :func:`newton_descent`)."""
     E = path.effort if path.effort.st.N == N else Effort(path.effort.problem, N, 5,
                                                           DESCENT_POINTS)
     x = path.x if E is path.effort else transfer(path.effort, path.x, E)
-    x, level = newton_descent(E, x, tol=tol, max_iterations=max_iterations)
+    x, level = newton_descent(E, x, tol=tol, max_iterations=max_iterations, pause=pause)
     return DescentPath(E, x, path.levels + [level])
+
+
+def resume(path: DescentPath, tol: float, max_iterations: int) -> DescentPath:
+    """Go on with a paused descent on its mesh, to ``tol``, within what is left of its
+    ``max_iterations`` steps; its last level becomes the whole descent on that mesh."""
+    last = path.levels[-1]
+    if not last.paused:
+        raise ValueError("resume: the path's last descent is not paused")
+    # the paused point is evaluated again (its iteration is counted once)
+    left = max_iterations - last.iterations + 1
+    if left <= 1:
+        whole = dataclasses.replace(last, paused=False)
+        return DescentPath(path.effort, path.x, path.levels[:-1] + [whole])
+    x, more = newton_descent(path.effort, path.x, tol=tol, max_iterations=left)
+    whole = Level(last.N, more.J, last.iterations + more.iterations - 1, more.decrement,
+                  more.converged, last.seconds + more.seconds,
+                  last.curvature_steps + more.curvature_steps, more.saddle)
+    return DescentPath(path.effort, x, path.levels[:-1] + [whole])

@@ -30,7 +30,15 @@ certified local minimum:
    curvature, and the note of the mesh counts those steps. From the second mesh on, the
    backend's Newton iteration polishes the path (u from the inverse dynamics along it) at the
    backend's own resolution, capped at :data:`POLISH_STEPS` steps; the first polished solution
-   that the Jacobi test certifies is returned.
+   that the Jacobi test certifies is returned. On those meshes the descent first *pauses* where
+   its Newton decrement falls below :data:`POLISH_PAUSE` · J_h (outside its quadratic phase,
+   where a step or two would finish it), for a polish; only if that polish is not certified
+   does the descent go on to :data:`DESCENT_TOL` on the same mesh, for a second polish. At long
+   horizons the descent crawls along a curved valley of J_h (full Newton steps whose decrease
+   is what the quadratic model predicts, ρ ≈ 0.5-0.65, and decrements that stall) long after
+   its path lies in the polish's basin: two_link, T = 100 s, 1000 quintic elements, the polish
+   (chfe, N = 4000) converges from the path of step 40 of the 195 to DESCENT_TOL (decrement
+   1.4e-5 J_h), to the same PI, and diverges from step 20 (8.3e-5 J_h).
 3. **More shooting segments** (indirect-shooting only): the finest descent path is polished by
    the same Newton iteration on K · 4, K · 16 and K · 64 segments (K the ``segments`` given, each
    segment keeping at least 8 RK4 steps), until one is certified. Single shooting's sensitivity
@@ -85,7 +93,7 @@ from ..errors import InputError
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from .base import Option, transcription
-from .descent import initial_path, mesh_sizes, refine
+from .descent import initial_path, mesh_sizes, refine, resume
 from .starts import path_start
 
 #: the option of every backend that solves the optimality conditions with Newton's method
@@ -103,6 +111,9 @@ EARLY_DIVERGENCE, STALL_ALPHA = 1e4, 1.0 / 64
 DESCENT_TOL, DESCENT_STEPS = 1e-10, 400
 #: the polish starts from the second mesh on
 FIRST_POLISH_LEVEL = 1
+#: on a mesh it polishes, the descent first pauses at a decrement of POLISH_PAUSE J_h for a
+#: polish, and goes on to DESCENT_TOL only if that polish is not certified
+POLISH_PAUSE = 1e-5
 #: a polish whose PI exceeds the descent path's J_h this many times left the path's basin
 #: (every converged polish of the committed studies is within 0.98 ... 1 + 1e-6 of its path's
 #: J_h, the lowest from a 5-per-second path of two_link at T = 70 s: tests/test_saddle_start.py)
@@ -129,15 +140,20 @@ def shared_descent() -> Iterator[None]:
         _SHARED.reset(token)
 
 
-def _descend(problem: Problem, path, N: int):
-    """(the path refined on N elements, whether it was reused from :func:`shared_descent`)."""
+def _descend(problem: Problem, path, N: int, pause: float | None = None, more: bool = False):
+    """(the path refined on N elements, whether it was reused from :func:`shared_descent`):
+    to the decrement ``pause`` if given, or, with ``more``, the paused ``path`` (on N
+    elements) resumed to :data:`DESCENT_TOL`. The shared paths of N are the paused one and the
+    resumed one, so that a later solve polishes the same paths in the same order."""
     shared = _SHARED.get()
-    hit = shared.get((id(problem), N)) if shared is not None else None
+    key = (id(problem), N, "resumed") if more else (id(problem), N)
+    hit = shared.get(key) if shared is not None else None
     if hit is not None and hit[0] is problem:
         return hit[1], True
-    path = refine(path, N, DESCENT_TOL, DESCENT_STEPS)
+    path = resume(path, DESCENT_TOL, DESCENT_STEPS) if more else \
+        refine(path, N, DESCENT_TOL, DESCENT_STEPS, pause)
     if shared is not None:
-        shared[(id(problem), N)] = (problem, path)     # the problem kept: its id stays its own
+        shared[key] = (problem, path)                  # the problem kept: its id stays its own
     return path, False
 
 
@@ -244,20 +260,30 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             record.note(f"no finer descent: every polish failed, and meshes finer than this "
                         f"level's {cap} elements are left to the finer levels")
             break
-        path, reused = _descend(problem, path, N)
-        lv = path.levels[-1]
-        record.note(f"descent on J over quintic Hermite paths, N = {N}: "
-                    + ("reused from an earlier level of this solve, " if reused else "")
-                    + lv.describe())
-        if k < FIRST_POLISH_LEVEL:
-            continue
-        seed = path_start(problem, path.interpolant, f"descent (N = {N})")
-        sol = record.attempt(backend, problem, opts, seed, "none", min(POLISH_STEPS, max_it),
-                             f"Newton polish of the descent path (N = {N})")
-        last = sol
-        done = record.check(backend, sol, candidates)
-        if done is not None and not record.left_the_basin(done, lv.J, candidates):
-            return record.finish(done, t0)
+        polished = k >= FIRST_POLISH_LEVEL
+        path, reused = _descend(problem, path, N, POLISH_PAUSE if polished else None)
+        resumed = False
+        while True:
+            lv = path.levels[-1]
+            record.note(f"descent on J over quintic Hermite paths, N = {N}"
+                        + (", resumed" if resumed else "") + ": "
+                        + ("reused from an earlier level of this solve, " if reused else "")
+                        + lv.describe(in_all=resumed))
+            if not polished:
+                break
+            seed = path_start(problem, path.interpolant, f"descent (N = {N})")
+            sol = record.attempt(backend, problem, opts, seed, "none",
+                                 min(POLISH_STEPS, max_it),
+                                 f"Newton polish of the descent path (N = {N}"
+                                 + (", paused)" if lv.paused else ")"))
+            last = sol
+            done = record.check(backend, sol, candidates)
+            if done is not None and not record.left_the_basin(done, lv.J, candidates):
+                return record.finish(done, t0)
+            if not lv.paused:
+                break
+            path, reused = _descend(problem, path, N, more=True)
+            resumed = True
     escalations = getattr(backend, "escalations", None)      # more shooting segments
     if escalations is not None:
         seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]})")

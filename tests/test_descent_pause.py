@@ -1,0 +1,154 @@
+"""The descent's pause: on a mesh the globalization polishes, the descent stops where it crawls
+at a decrement below POLISH_PAUSE · J_h, the path is polished, and only if that polish is not
+certified does the descent go on to DESCENT_TOL (:mod:`ocp_toolbox.backends.descent`,
+:mod:`ocp_toolbox.backends.globalization`)."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+import ocp_toolbox as ot
+from ocp_toolbox.backends import descent, globalization
+from ocp_toolbox.backends.descent import initial_path, mesh_sizes, newton_descent, refine, \
+    resume
+
+TOL = globalization.DESCENT_TOL
+
+
+@pytest.fixture(scope="module")
+def crawling(two_link):
+    """two_link, T = 50 s, after the descent on its first two meshes (125 and 250 elements):
+    on the third (500 elements) the decrement falls below 1e-5 J_h and rises again before the
+    descent converges (measured: 6.5e-6, 5.6e-6, 5.7e-6 J_h at steps 16-18 of 29)."""
+    p = two_link.with_horizon(50.0)
+    sizes = mesh_sizes(p.T)
+    path = initial_path(p, sizes[0])
+    for N in sizes[:2]:
+        path = refine(path, N, TOL, 400)
+    return path, sizes[2]
+
+
+def test_the_descent_pauses_only_where_it_crawls(crawling):
+    path, N = crawling
+    whole = refine(path, N, TOL, 400)
+    paused = refine(path, N, TOL, 400, pause=globalization.POLISH_PAUSE)
+    lw, lp = whole.levels[-1], paused.levels[-1]
+    assert lw.converged and not lw.paused
+    assert lp.paused and not lp.converged and lp.iterations < lw.iterations
+    assert TOL < lp.decrement / lp.J <= globalization.POLISH_PAUSE
+    assert "(paused at a decrement of" in lp.describe()
+    # a pause of 0 never triggers: the same iterates as without one, to the bit
+    same = refine(path, N, TOL, 400, pause=0.0)
+    assert (same.x == whole.x).all() and same.levels[-1].iterations == lw.iterations
+
+
+def test_a_resumed_descent_ends_on_the_minimum_of_the_whole_one(crawling):
+    """Resumed, the descent converges to the same minimum of J_h: within the decrement test's
+    DESCENT_TOL · J_h (J_h − min ≈ decrement / 2 at the end); its steps count those before the
+    pause once."""
+    path, N = crawling
+    whole = refine(path, N, TOL, 400).levels[-1]
+    paused = refine(path, N, TOL, 400, pause=globalization.POLISH_PAUSE)
+    done = resume(paused, TOL, 400)
+    lv = done.levels[-1]
+    assert lv.converged and not lv.paused and len(done.levels) == len(paused.levels)
+    assert abs(lv.J - whole.J) <= TOL * whole.J
+    assert lv.iterations >= paused.levels[-1].iterations
+    assert "steps in all" in lv.describe(in_all=True)
+
+
+def test_resume_keeps_the_step_budget_and_refuses_a_path_not_paused(crawling):
+    path, N = crawling
+    paused = refine(path, N, TOL, 400, pause=globalization.POLISH_PAUSE)
+    budget = paused.levels[-1].iterations
+    spent = resume(paused, TOL, budget)            # nothing left: the path as it was
+    assert (spent.x == paused.x).all()
+    assert not spent.levels[-1].converged and not spent.levels[-1].paused
+    with pytest.raises(ValueError, match="not paused"):
+        resume(spent, TOL, 400)
+
+
+def test_a_monotone_descent_does_not_pause(crawling):
+    """Where the decrement falls at every step once below POLISH_PAUSE · J_h (the 250-element
+    mesh before: 3.2e-5, 1.9e-5, 1.0e-5, 4.4e-6 … J_h to the end) there is no pause: the
+    same iterates as without one."""
+    path, _ = crawling
+    before = path.levels[-1]
+    p = path.effort.problem
+    again = refine(initial_path(p, mesh_sizes(p.T)[0]), mesh_sizes(p.T)[0], TOL, 400)
+    done = refine(again, before.N, TOL, 400, pause=globalization.POLISH_PAUSE)
+    level = done.levels[-1]
+    assert level.converged and not level.paused and level.iterations == before.iterations
+    assert (done.x == path.x).all()
+
+
+def test_auto_polishes_the_paused_path_first(two_link):
+    """two_link, T = 100 s, chfe at 20 elements per second: the descent on 1000 elements
+    pauses after 55 of its 195 steps, and the polish of that path is certified; the chain
+    without the pause ends on the same certified minimum, to the polish's tolerance."""
+    p = two_link.with_horizon(100.0)
+    sol = ot.solve(p, backend="chfe", nodes=2000)
+    assert sol.converged and sol.minimality == "local-minimum"
+    steps = sol.info["globalization"]["steps"]
+    assert steps[-3].startswith("descent on J over quintic Hermite paths, N = 1000: ")
+    assert "(paused at a decrement of" in steps[-3]
+    assert steps[-2].startswith("Newton polish of the descent path (N = 1000, paused): "
+                                "converged")
+    old = globalization.POLISH_PAUSE
+    try:
+        globalization.POLISH_PAUSE = None
+        ref = ot.solve(p, backend="chfe", nodes=2000)
+    finally:
+        globalization.POLISH_PAUSE = old
+    assert ref.converged and ref.minimality == "local-minimum" and "paused" not in ref.message
+    assert math.isclose(sol.pi, ref.pi, rel_tol=1e-12)
+
+
+def _failing(p, nodes):
+    return ot.solve(p, backend="chfe", nodes=nodes)
+
+
+def test_a_paused_polish_that_fails_resumes_the_descent(two_link, monkeypatch):
+    """With one polish step allowed every polish fails (two_link, T = 50 s): after the
+    paused one on 500 elements the descent goes on on the same mesh (its note says "resumed"
+    and counts its steps in all), and the resumed path is polished before the next mesh."""
+    monkeypatch.setattr(globalization, "POLISH_STEPS", 1)
+    sol = _failing(two_link.with_horizon(50.0), 400)
+    steps = sol.info["globalization"]["steps"]
+    i = next(k for k, s in enumerate(steps) if "(paused at a decrement of" in s)
+    assert steps[i].startswith("descent on J over quintic Hermite paths, N = 500: ")
+    assert steps[i + 1].startswith("Newton polish of the descent path (N = 500, paused): "
+                                   "max_iterations")
+    assert steps[i + 2].startswith("descent on J over quintic Hermite paths, N = 500, "
+                                   "resumed: ") and "steps in all" in steps[i + 2]
+    assert steps[i + 3].startswith("Newton polish of the descent path (N = 500): "
+                                   "max_iterations")
+    assert steps[i + 4].startswith("descent on J over quintic Hermite paths, N = 1000: ")
+    assert not sol.converged and sol.status == 1
+
+
+def test_levels_share_the_paused_and_the_resumed_paths(two_link, monkeypatch):
+    """Inside shared_descent a second solve polishes the first one's paused path, then its
+    resumed one, without descending again, and its notes are those of a solve alone but for
+    saying what it reused."""
+    calls = []
+    real_refine, real_resume = globalization.refine, globalization.resume
+    monkeypatch.setattr(globalization, "refine",
+                        lambda *a, **k: calls.append(("refine", a[1])) or real_refine(*a, **k))
+    monkeypatch.setattr(globalization, "resume",
+                        lambda *a, **k: calls.append(("resume",)) or real_resume(*a, **k))
+    monkeypatch.setattr(globalization, "POLISH_STEPS", 1)
+    p = two_link.with_horizon(50.0)
+    with globalization.shared_descent():          # (a failing level descends to its N)
+        _failing(p, 2000)
+        mark = len(calls)
+        second = _failing(p, 1000)
+    assert ("resume",) in calls[:mark] and calls[mark:] == []       # every path reused
+    with globalization.shared_descent():
+        alone = _failing(p, 1000)
+    reused = "reused from an earlier level of this solve, "
+    got = [s for s in second.info["globalization"]["steps"] if s.startswith("descent")]
+    want = [s for s in alone.info["globalization"]["steps"] if s.startswith("descent")]
+    assert [s.replace(reused, "") for s in got] == want and all(reused in s for s in got)
+    assert any("resumed" in s for s in want) and len(want) == 5
