@@ -31,14 +31,17 @@ certified local minimum:
    backend's Newton iteration polishes the path (u from the inverse dynamics along it) at the
    backend's own resolution, capped at :data:`POLISH_STEPS` steps; the first polished solution
    that the Jacobi test certifies is returned. On those meshes the descent first *pauses* where
-   its Newton decrement falls below :data:`POLISH_PAUSE` · J_h (outside its quadratic phase,
-   where a step or two would finish it), for a polish; only if that polish is not certified
+   its Newton decrement falls below :data:`POLISH_PAUSE` · J_h while it crawls (that decrement
+   no smaller than one of the previous four: :func:`~ocp_toolbox.backends.descent.newton_descent`;
+   a descent in Newton's local phase, whose decrements fall at every step, ends in a few more
+   steps and is not paused), for a polish; only if that polish is not certified
    does the descent go on to :data:`DESCENT_TOL` on the same mesh, for a second polish. At long
    horizons the descent crawls along a curved valley of J_h (full Newton steps whose decrease
    is what the quadratic model predicts, ρ ≈ 0.5-0.65, and decrements that stall) long after
-   its path lies in the polish's basin: two_link, T = 100 s, 1000 quintic elements, the polish
-   (chfe, N = 4000) converges from the path of step 40 of the 195 to DESCENT_TOL (decrement
-   1.4e-5 J_h), to the same PI, and diverges from step 20 (8.3e-5 J_h).
+   its path lies in the polish's basin (``python studies/polish_pause.py``,
+   results/polish_pause/: on two_link at T = 100 s the polish of the 1000-element path
+   converges, to the same PI, from the paths of most of the descent's steps before
+   DESCENT_TOL).
 3. **More shooting segments** (indirect-shooting only): the finest descent path is polished by
    the same Newton iteration on K · 4, K · 16 and K · 64 segments (K the ``segments`` given, each
    segment keeping at least 8 RK4 steps), until one is certified. Single shooting's sensitivity
