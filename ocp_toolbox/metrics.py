@@ -107,61 +107,78 @@ def pi_only(solution) -> float | None:
     return value if math.isfinite(value) else float("nan")
 
 
-_FUNCTIONALS = cache("PI functionals", maxsize=64)
+try:   # SciPy's kernel Y += A X (X, Y C-ordered), into a fixed buffer, without A @ X's dispatch
+    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
+except ImportError:   # pragma: no cover - private module moved: the public product
+    def _csr_matvecs(n_row, n_col, n_vecs, indptr, indices, data, x, y):
+        import scipy.sparse
+        A = scipy.sparse.csr_matrix((data, indices, indptr), shape=(n_row, n_col))
+        y += (A @ x.reshape(n_col, n_vecs)).reshape(-1)
+
+_OPERATORS = cache("PI operators", maxsize=64)
 _THREAD = threading.local()
+
+
+class _PiFunctional:
+    """PI(yq, yu, T) on one uniform mesh: the ν = 0 operator W of the mesh of [0, 1] (CSR),
+    the T^k scaling of the nodal derivatives, and the mapped cost integrand, evaluated
+    through a buffer of the thread's own; ``compiled`` says whether that integrand is the
+    compiled one (no later rebuild)."""
+
+    def __init__(self, cost, compiled: bool, W, w_ref, powers):
+        from .backends.buffers import BufferedCall
+        self.cost, self.compiled, self.W, self.w_ref = cost, compiled, W, w_ref
+        self.powers = powers                              # (R,) derivative order of each row
+        self._call = BufferedCall(cost)
+        # the integrand's inputs (n, P) are C-ordered (P, n) buffers: W y is written there
+        self._zq, self._zu = (a.reshape(-1) for a in self._call.ins)
+        self._gamma = self._call.outs[0].reshape(-1)
+
+    def __call__(self, yq: np.ndarray, yu: np.ndarray, T: float) -> float:
+        W, n = self.W, yq.shape[1]
+        scale = (T ** self.powers)[:, None]
+        for y, z in ((yq, self._zq), (yu, self._zu)):     # z = W (y T^k): q, u on the grid
+            z.fill(0.0)
+            _csr_matvecs(W.shape[0], W.shape[1], n, W.indptr, W.indices, W.data,
+                         np.ascontiguousarray(y * scale).reshape(-1), z)
+        self._call._evaluate()
+        # the weights applied as evaluate applies them (one matrix-vector product)
+        return float(self._gamma @ (T * self.w_ref))
 
 
 def pi_functional(model, degree: int, N: int):
     """PI(yq, yu, T) of Hermite interpolants of ``degree`` on the uniform mesh of N elements
     of [0, T], from their flat nodal values ((N + 1) fields, n), C-ordered: the grid and the
-    integrand of :func:`evaluate`, as one CasADi function (the ν = 0 operator of the mesh of
-    [0, 1], the T^k scaling of the nodal derivatives and the compiled integrand mapped over the
-    grid; the weights applied in NumPy, as :func:`evaluate` applies them), evaluated through a
-    buffer of the calling thread's own. Cached per equations, degree and N; rebuilt once when
-    the compiled integrand becomes available."""
+    integrand of :func:`evaluate` (the ν = 0 operator of the mesh of [0, 1] and the T^k
+    scaling of the nodal derivatives in NumPy, the compiled integrand mapped over the grid,
+    the weights applied as :func:`evaluate` applies them). Cached per thread, equations,
+    degree and N; rebuilt once when the compiled integrand becomes available."""
+    calls = _THREAD.__dict__.setdefault("functionals", {})
+    key = (id(model), degree, N)
+    hit = calls.get(key)
+    if hit is not None and hit[0] is model and hit[1].compiled:
+        return hit[1]                                    # the hot path: nothing to look up
     oc = optimality_conditions(model)
     t_ref, w_ref = _unit_grid(N)
     cost = oc.mapped("cost_integrand", t_ref.size)
-    fun = _FUNCTIONALS.get((oc.key, degree, N, id(cost)),
-                           lambda: (cost, _build_functional(oc.n, cost, degree, N, t_ref,
-                                                             w_ref)))[1]
-    calls = _THREAD.__dict__.setdefault("calls", {})
-    call = calls.get(id(fun))
-    if call is None or call[0] is not fun:
-        if len(calls) > 64:
-            calls.clear()
-        call = calls[id(fun)] = (fun, _functional_call(*fun))
-    return call[1]
+    if hit is not None and hit[0] is model and hit[1].cost is cost:
+        return hit[1]
+    W, powers = _OPERATORS.get((degree, N), lambda: _pi_operator(degree, N, t_ref))
+    fun = _PiFunctional(cost, oc.hot("cost_integrand") is not oc.cost_integrand, W, w_ref,
+                        powers)
+    if len(calls) > 64:
+        calls.clear()
+    calls[key] = (model, fun)                            # the model kept: its id stays its own
+    return fun
 
 
-def _build_functional(n, cost, degree, N, t_ref, w_ref):
-    import casadi as ca
-    nf, R = fields(degree), fields(degree) * (N + 1)
+def _pi_operator(degree: int, N: int, t_ref):
+    nf = fields(degree)
     W = _evaluation_operator(degree, reference_nodes(N), t_ref, 0).tocsr()
-    # W (P, R) in CSR is the CSC storage of Wᵀ (R, P)
-    Wt = ca.DM(ca.Sparsity(R, t_ref.size, W.indptr.tolist(), W.indices.tolist()),
-               W.data.tolist())
-    yq, yu, T = ca.MX.sym("yq", n, R), ca.MX.sym("yu", n, R), ca.MX.sym("T")
-    scale = ca.repmat(T ** ca.DM(np.tile(np.arange(nf, dtype=float), N + 1)).T, n, 1)
-    gamma = cost(ca.mtimes(yq * scale, Wt), ca.mtimes(yu * scale, Wt))
-    return ca.Function("pi_functional", [yq, yu, T], [gamma]), w_ref
-
-
-def _functional_call(fun, w_ref):
-    buf, evaluate = fun.buffer()
-    t_in, gamma = np.zeros(1), np.zeros((1, w_ref.size))
-    buf.set_arg(2, memoryview(t_in))
-    buf.set_res(0, memoryview(gamma))
-
-    def call(yq: np.ndarray, yu: np.ndarray, T: float) -> float:
-        # (R, n) C-ordered is the memory of the column-major (n, R) inputs
-        buf.set_arg(0, memoryview(yq))
-        buf.set_arg(1, memoryview(yu))
-        t_in[0] = T
-        evaluate()
-        # the weights applied as evaluate applies them (one matrix-vector product)
-        return float((gamma @ (T * w_ref))[0])
-    return call
+    powers = np.tile(np.arange(nf, dtype=float), N + 1)
+    for a in (W.data, W.indices, W.indptr, powers):
+        a.setflags(write=False)
+    return W, powers
 
 
 def _jet_on_grid(solution, T: float):
