@@ -30,6 +30,25 @@ POINTS = (4, 5)
 PAIRS = 3
 
 
+def _descent_steps(notes) -> list[str]:
+    """Steps per descent mesh from the chain's notes: "372 steps", or for a paused mesh
+    "55 steps (paused)", and "282 steps (paused at 166)" where the descent resumed."""
+    per_mesh: dict[str, str] = {}
+    for note in notes:
+        if not note.startswith("descent on J"):
+            continue
+        head, rest = note.split(": ", 1)
+        rest = rest.replace("reused from an earlier level of this solve, ", "")
+        N = head.split("N = ", 1)[1].split(",")[0]
+        steps = rest.split(",")[0].replace(" in all", "")
+        if ", resumed" in head and N in per_mesh:
+            paused = per_mesh[N].split(" steps")[0]
+            per_mesh[N] = f"{steps} (paused at {paused})"
+        else:
+            per_mesh[N] = steps + (" (paused)" if "(paused at" in rest else "")
+    return list(per_mesh.values())
+
+
 def _solve(p, backend, N, points):
     descent.DESCENT_POINTS = points
     t0 = time.perf_counter()
@@ -52,9 +71,7 @@ def main() -> None:
             row = {"problem": name, "T": T, "backend": backend, "N": N}
             for k in POINTS:
                 s = sols[k]
-                levels = [x.split(": ", 1)[1].split(",")[0] for x in
-                          s.info.get("globalization", {}).get("steps", [])
-                          if x.startswith("descent")]
+                levels = _descent_steps(s.info.get("globalization", {}).get("steps", []))
                 row.update({f"status_{k}": s.status_name, f"pi_{k}": s.metrics["pi"],
                             f"minimality_{k}": s.minimality,
                             f"descent_steps_{k}": " + ".join(levels) or "none",

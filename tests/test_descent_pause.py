@@ -20,7 +20,7 @@ TOL = globalization.DESCENT_TOL
 def crawling(two_link):
     """two_link, T = 50 s, after the descent on its first two meshes (125 and 250 elements):
     on the third (500 elements) the decrement falls below 1e-5 J_h and rises again before the
-    descent converges (measured: 6.5e-6, 5.6e-6, 5.7e-6 J_h at steps 16-18 of 29)."""
+    descent converges."""
     p = two_link.with_horizon(50.0)
     sizes = mesh_sizes(p.T)
     path = initial_path(p, sizes[0])
@@ -85,8 +85,9 @@ def test_a_monotone_descent_does_not_pause(crawling):
 
 def test_auto_polishes_the_paused_path_first(two_link):
     """two_link, T = 100 s, chfe at 20 elements per second: the descent on 1000 elements
-    pauses after 55 of its 195 steps, and the polish of that path is certified; the chain
-    without the pause ends on the same certified minimum, to the polish's tolerance."""
+    pauses where it crawls, long before its end (results/polish_pause/pause.md), and the
+    polish of that path is certified; the chain without the pause ends on the same certified
+    minimum, to the polish's tolerance."""
     p = two_link.with_horizon(100.0)
     sol = ot.solve(p, backend="chfe", nodes=2000)
     assert sol.converged and sol.minimality == "local-minimum"
@@ -152,3 +153,28 @@ def test_levels_share_the_paused_and_the_resumed_paths(two_link, monkeypatch):
     want = [s for s in alone.info["globalization"]["steps"] if s.startswith("descent")]
     assert [s.replace(reused, "") for s in got] == want and all(reused in s for s in got)
     assert any("resumed" in s for s in want) and len(want) == 5
+
+
+def test_the_globalization_docstring_gives_the_committed_polish_resolutions():
+    """ocp_toolbox.backends.globalization says from which descent mesh the polish converges
+    on two_link (chfe, the stiffness study's cold rows): 5 elements per second up to 50 s,
+    10 at 60 ... 100 s but 5 at 70 s. Read from results/stiffness_limit/cases.csv."""
+    import csv
+    import re
+
+    from conftest import ROOT
+    rates = {}
+    with open(ROOT / "results" / "stiffness_limit" / "cases.csv", newline="",
+              encoding="utf-8") as fh:
+        for row in csv.DictReader(fh):
+            if (row["problem"], row["backend"], row["start"]) != ("two_link", "chfe", "cold"):
+                continue
+            polished = re.findall(r"Newton polish of the descent path \(N = (\d+)[^;]*?: "
+                                  r"converged", row["message"])
+            if polished:
+                T = float(row["T"])
+                rates[T] = round(int(polished[-1]) / T / 2.5) * 2.5  # ceil(2.5 T) 2^k / T
+    assert min(rates) <= 10.0 and max(rates) == 100.0
+    assert rates == {T: (5.0 if T <= 50.0 or T == 70.0 else 10.0) for T in rates}
+    assert "from the path of 5 elements per second up to 50 s and of 10 at 60 … 100 s " \
+           "(5 at 70 s)" in " ".join(globalization.__doc__.split())

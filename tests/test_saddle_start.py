@@ -145,10 +145,17 @@ def test_committed_polishes_stay_in_their_descent_paths_basin():
                 m = row.get("message") or ""
                 if row.get("status") != "converged" or "Newton polish of the descent" not in m:
                     continue
-                J_h = dict(re.findall(r"N = (\d+): [^;]*?J_h = ([0-9.eE+-]+)", m))
-                polished = re.findall(r"Newton polish of the descent path \(N = (\d+)\)[^;]*?: "
-                                      r"converged", m)
-                if polished and polished[-1] in J_h:
-                    ratios.append(float(row["pi"]) / float(J_h[polished[-1]]))
+                # the notes in order: a polish follows the descent note of the path it
+                # polishes (paused, or resumed: "N = 500, resumed: …")
+                J_h, ratio = {}, None
+                for note in re.findall(r"descent on J over quintic Hermite paths, N = (\d+)"
+                                       r"[^;]*?J_h = ([0-9.eE+-]+)|Newton polish of the descent "
+                                       r"path \(N = (\d+)[^;]*?: (converged)", m):
+                    if note[0]:
+                        J_h[note[0]] = float(note[1])
+                    elif note[2] in J_h:
+                        ratio = float(row["pi"]) / J_h[note[2]]
+                if ratio is not None:
+                    ratios.append(ratio)
     assert len(ratios) >= 100
     assert 0.98 <= min(ratios) and max(ratios) <= 1.0 + 1e-6 < POLISH_BASIN
