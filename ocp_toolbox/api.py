@@ -8,6 +8,7 @@ import numpy as np
 from . import interrupts
 from .backends import backend_class, transcription
 from .backends.base import Callback
+from .config import by_override
 from .errors import InputError
 from .problem import Problem
 from .solution import Solution
@@ -101,12 +102,7 @@ def _attributed(exc: InputError, problem, nodes, start, options) -> InputError:
     given |= {key for key, arg in (("solver.nodes", nodes), ("start", start)) if arg is not None}
     if exc.key in given:
         return type(exc)(exc.detail, "<python>", exc.key)
-    leaf = "." + exc.key.rsplit(".", 1)[-1]
-    hit = [k for k in problem.overridden if k == exc.key or (
-        exc.key.startswith("solver.") and k.startswith("solver.") and k.endswith(leaf))]
-    if hit:
-        return type(exc)(exc.detail, f"{exc.source} (--set {hit[-1]})", hit[-1])
-    return exc
+    return by_override(exc, problem.overridden)
 
 
 def _check_arguments(problem, callback) -> None:

@@ -247,9 +247,30 @@ def problem_from_dict(data: Mapping, source: str = "<python>", base_dir: Path | 
         problem = _build(data, source, base_dir, name)
         return dataclasses.replace(problem, overridden=tuple(overrides)) if overrides else problem
     except InputError as exc:
-        if overrides and exc.key in overrides:
-            raise type(exc)(exc.detail, f"{exc.source} (--set {exc.key})", exc.key) from None
+        named = by_override(exc, tuple(overrides or ()))
+        if named is not exc:
+            raise named from None
         raise
+
+
+def by_override(exc: InputError, overridden) -> InputError:
+    """``exc`` named by the override (``--set``) among the dotted keys ``overridden`` that gave
+    the value it refuses, as "p.toml (--set solver.rockit.substeps)", or ``exc`` itself; the
+    checks at loading and the later ones (the size guards: :func:`ocp_toolbox.api.solve`) name
+    theirs alike."""
+    hit = [k for k in overridden if exc.key and _same_setting(k, exc.key)]
+    if not hit:
+        return exc
+    return type(exc)(exc.detail, f"{exc.source} (--set {hit[-1]})", hit[-1])
+
+
+def _same_setting(a: str, b: str) -> bool:
+    """Whether dotted keys ``a`` and ``b`` set one value: equal, or a solver key at the top of
+    ``[solver]`` and in a backend's own table (``solver.tol``, ``solver.chfe.tol``)."""
+    if a == b:
+        return True
+    pa, pb = a.split("."), b.split(".")
+    return pa[0] == pb[0] == "solver" and pa[-1] == pb[-1] and {len(pa), len(pb)} == {2, 3}
 
 
 def _build(data: dict, source: str, base_dir: Path, name: str | None) -> Problem:

@@ -160,12 +160,13 @@ def pi_functional(model, degree: int, N: int):
         return hit[1]                                    # the hot path: nothing to look up
     oc = optimality_conditions(model)
     t_ref, w_ref = _unit_grid(N)
+    # asked before the map: compiled now means the map is of the compiled integrand
+    compiled = oc.hot("cost_integrand") is not oc.cost_integrand
     cost = oc.mapped("cost_integrand", t_ref.size)
     if hit is not None and hit[0] is model and hit[1].cost is cost:
         return hit[1]
     W, powers = _OPERATORS.get((degree, N), lambda: _pi_operator(degree, N, t_ref))
-    fun = _PiFunctional(cost, oc.hot("cost_integrand") is not oc.cost_integrand, W, w_ref,
-                        powers)
+    fun = _PiFunctional(cost, compiled, W, w_ref, powers)
     if len(calls) > 64:
         calls.clear()
     calls[key] = (model, fun)                            # the model kept: its id stays its own

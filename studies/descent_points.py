@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT))
 import ocp_toolbox as ot                                   # noqa: E402
 from ocp_toolbox.backends import descent                   # noqa: E402
 from ocp_toolbox.io import write_csv, write_text           # noqa: E402
+from ocp_toolbox.studies.kinds.common import md_table       # noqa: E402
 
 OUT = ROOT / "results" / "descent_points"
 #: (problem, T, backend, N): N at 40 (chfe) and 20 (qhfe) elements per second, as the
@@ -86,19 +87,22 @@ def main() -> None:
         descent.DESCENT_POINTS = keep
     OUT.mkdir(parents=True, exist_ok=True)
     write_csv(OUT / "points.csv", rows)
-    lines = ["# The descent's Gauss points: 4 against 5 per element", "",
-             "Regenerate: `python studies/descent_points.py`. Cold `ot.solve` (globalization "
-             f"auto), medians of {PAIRS} in alternation; descent steps per mesh.", "",
-             "| problem | T [s] | backend | N | PI (4) | same minimum | descent steps (4) | "
-             "descent steps (5) | time 4 [s] | time 5 [s] | 4 / 5 |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['problem']} | {r['T']:g} | {r['backend']} | {r['N']} | "
-                     f"{r['pi_4']:.10g} | {'yes' if r['same_minimum'] else 'NO'} | "
-                     f"{r['descent_steps_4']} | {r['descent_steps_5']} | "
-                     f"{r['median_s_4']:.3f} | {r['median_s_5']:.3f} | "
-                     f"{r['ratio_4_to_5']:.2f} |")
-    write_text(OUT / "points.md", "\n".join(lines) + "\n")
+    write_report(rows)
+
+
+def write_report(rows: list[dict]) -> None:
+    """results/descent_points/points.md from the rows."""
+    body = [[r["problem"], f"{r['T']:g}", r["backend"], r["N"], f"{r['pi_4']:.10g}",
+             "yes" if r["same_minimum"] else "NO", r["descent_steps_4"], r["descent_steps_5"],
+             f"{r['median_s_4']:.3f}", f"{r['median_s_5']:.3f}", f"{r['ratio_4_to_5']:.2f}"]
+            for r in rows]
+    write_text(OUT / "points.md", "\n".join([
+        "# The descent's Gauss points: 4 against 5 per element", "",
+        "Regenerate: `python studies/descent_points.py`. Cold `ot.solve` (globalization "
+        f"auto), medians of {PAIRS} in alternation; descent steps per mesh.", "",
+        md_table(["problem", "T [s]", "backend", "N", "PI (4)", "same minimum",
+                  "descent steps (4)", "descent steps (5)", "time 4 [s]", "time 5 [s]",
+                  "4 / 5"], body)]))
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ import ocp_toolbox as ot                                   # noqa: E402
 from ocp_toolbox.backends import descent, globalization    # noqa: E402
 from ocp_toolbox.backends.starts import path_start         # noqa: E402
 from ocp_toolbox.io import write_csv, write_text           # noqa: E402
+from ocp_toolbox.studies.kinds.common import md_table       # noqa: E402
 
 OUT = ROOT / "results" / "polish_pause"
 SNAPSHOT_T, SNAPSHOT_BACKEND, SNAPSHOT_NODES = 100.0, "chfe", 4000
@@ -126,29 +127,33 @@ def main() -> None:
     OUT.mkdir(parents=True, exist_ok=True)
     write_csv(OUT / "snapshots.csv", snap)
     write_csv(OUT / "cost.csv", costs)
-    lines = ["# The descent's pause before DESCENT_TOL", "",
-             "Regenerate: `python studies/polish_pause.py`.", "",
-             f"## Where the polish converges from (two_link, T = {SNAPSHOT_T:g} s)", "",
-             f"The descent on {snap[0]['N_descent']} quintic elements, stopped after k steps; "
-             f"the chain's polish ({snap[0]['polish']}) from each path.", "",
-             "| descent steps | J_h | decrement / J_h | polish | polish steps | PI |",
-             "|---|---|---|---|---|---|"]
-    for r in snap:
-        pi = "" if r["polish_pi"] is None else f"{r['polish_pi']:.12g}"
-        lines.append(f"| {r['descent_steps']}{' (converged)' if r['descent_converged'] else ''}"
-                     f" | {r['J_h']:.9g} | {r['decrement_over_J']:.2g} | "
-                     f"{r['polish_status']} | {r['polish_steps']} | {pi} |")
-    lines += ["", "## Cost of the cold auto solve, with the pause and without", "",
-              f"`ot.solve(...)` with no start, medians of {ROUNDS} in alternation; paused: "
-              "how many paused descents the chain polished.", "",
-              "| T [s] | backend | N | PI | same minimum | paused | time with [s] | "
-              "time without [s] | with / without |", "|---|---|---|---|---|---|---|---|---|"]
-    for r in costs:
-        lines.append(f"| {r['T']:g} | {r['backend']} | {r['N']} | {r['pi_pause']:.10g} | "
-                     f"{'yes' if r['same_minimum'] else 'NO'} | {r['paused_pause']} | "
-                     f"{r['median_s_pause']:.3f} | {r['median_s_none']:.3f} | "
-                     f"{r['ratio']:.2f} |")
-    write_text(OUT / "pause.md", "\n".join(lines) + "\n")
+    write_report(snap, costs)
+
+
+def write_report(snap: list[dict], costs: list[dict]) -> None:
+    """results/polish_pause/pause.md from the rows of both parts."""
+    where = [[f"{r['descent_steps']}{' (converged)' if r['descent_converged'] else ''}",
+              f"{r['J_h']:.9g}", f"{r['decrement_over_J']:.2g}", r["polish_status"],
+              r["polish_steps"], "" if r["polish_pi"] is None else f"{r['polish_pi']:.12g}"]
+             for r in snap]
+    spent = [[f"{r['T']:g}", r["backend"], r["N"], f"{r['pi_pause']:.10g}",
+              "yes" if r["same_minimum"] else "NO", r["paused_pause"],
+              f"{r['median_s_pause']:.3f}", f"{r['median_s_none']:.3f}", f"{r['ratio']:.2f}"]
+             for r in costs]
+    text = "\n".join([
+        "# The descent's pause before DESCENT_TOL", "",
+        "Regenerate: `python studies/polish_pause.py`.", "",
+        f"## Where the polish converges from (two_link, T = {SNAPSHOT_T:g} s)", "",
+        f"The descent on {snap[0]['N_descent']} quintic elements, stopped after k steps; the "
+        f"chain's polish ({snap[0]['polish']}) from each path.", "",
+        md_table(["descent steps", "J_h", "decrement / J_h", "polish", "polish steps", "PI"],
+                 where),
+        "## Cost of the cold auto solve, with the pause and without", "",
+        f"`ot.solve(...)` with no start, medians of {ROUNDS} in alternation; paused: how many "
+        "paused descents the chain polished.", "",
+        md_table(["T [s]", "backend", "N", "PI", "same minimum", "paused", "time with [s]",
+                  "time without [s]", "with / without"], spent)])
+    write_text(OUT / "pause.md", text)
 
 
 if __name__ == "__main__":

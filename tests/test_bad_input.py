@@ -352,3 +352,17 @@ def test_a_flags_value_is_named_by_the_flag(tmp_path, capsys):
     code, out, err = run_cli(capsys, "solve", write(tmp_path, GOOD), "--nodes", 10 ** 9)
     assert code == 2 and err.startswith("ocp-toolbox: error: --nodes: backend 'chfe' with "
                                         "nodes = 1000000000 would need about"), err
+
+
+def test_a_refusal_is_named_by_the_override_that_set_its_value_and_no_other():
+    """``--set solver.nodes`` and ``--set solver.chfe.nodes`` both set chfe's nodes; a
+    ``--set`` of another backend's nodes did not give the value and is not named."""
+    from ocp_toolbox.config import by_override
+    from ocp_toolbox.errors import InputError
+    exc = InputError("too large", "p.toml", "solver.chfe.nodes")
+    for key in ("solver.chfe.nodes", "solver.nodes"):
+        named = by_override(exc, ("boundary.T", key))
+        assert (named.source, named.key) == (f"p.toml (--set {key})", key)
+    assert by_override(exc, ("solver.collocation.nodes", "solver.chfe.tol")) is exc
+    top = InputError("too large", "p.toml", "solver.nodes")
+    assert by_override(top, ("solver.chfe.nodes",)).key == "solver.chfe.nodes"

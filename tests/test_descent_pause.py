@@ -71,8 +71,7 @@ def test_resume_keeps_the_step_budget_and_refuses_a_path_not_paused(crawling):
 
 def test_a_monotone_descent_does_not_pause(crawling):
     """Where the decrement falls at every step once below POLISH_PAUSE · J_h (the 250-element
-    mesh before: 3.2e-5, 1.9e-5, 1.0e-5, 4.4e-6 … J_h to the end) there is no pause: the
-    same iterates as without one."""
+    mesh before the crawling one) there is no pause: the same iterates as without one."""
     path, _ = crawling
     before = path.levels[-1]
     p = path.effort.problem
@@ -178,3 +177,16 @@ def test_the_globalization_docstring_gives_the_committed_polish_resolutions():
     assert rates == {T: (5.0 if T <= 50.0 or T == 70.0 else 10.0) for T in rates}
     assert "from the path of 5 elements per second up to 50 s and of 10 at 60 … 100 s " \
            "(5 at 70 s)" in " ".join(globalization.__doc__.split())
+
+
+def test_a_resume_with_no_step_left_is_not_polished_again(two_link, monkeypatch):
+    """A paused descent whose step budget is spent resumes to the same path: the chain notes
+    it and goes on to the next mesh without polishing that path a second time."""
+    monkeypatch.setattr(globalization, "POLISH_STEPS", 1)
+    monkeypatch.setattr(globalization, "resume",
+                        lambda path, tol, steps: resume(path, tol, path.levels[-1].iterations))
+    steps = _failing(two_link.with_horizon(50.0), 400).info["globalization"]["steps"]
+    i = next(k for k, s in enumerate(steps) if "(paused at a decrement of" in s)
+    assert steps[i + 2].startswith("descent on J over quintic Hermite paths, N = 500, "
+                                   "resumed: ") and "(not converged)" in steps[i + 2]
+    assert steps[i + 3].startswith("descent on J over quintic Hermite paths, N = 1000: ")

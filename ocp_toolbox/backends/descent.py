@@ -142,12 +142,12 @@ class DescentPath:
         return self.effort.interpolant(self.x)
 
 
-
 def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
                    max_iterations: int = 300,
                    pause: float | None = None) -> tuple[np.ndarray, Level]:
     """Minimize J_h on the mesh of ``E`` from ``x`` (see the module docstring). With ``pause``
-    (> ``tol``), stop at the first point whose decrement is below ``pause`` · J_h, before any
+    (> ``tol``), stop at the first point where the descent crawls with a decrement below
+    ``pause`` · J_h (no smaller than the smallest of the previous :data:`CRAWL`), before any
     test of its curvature: the :class:`Level` is then ``paused`` (not converged), and
     :func:`resume` goes on from it."""
     import time
@@ -336,7 +336,7 @@ def resume(path: DescentPath, tol: float, max_iterations: int) -> DescentPath:
         whole = dataclasses.replace(last, paused=False)
         return DescentPath(path.effort, path.x, path.levels[:-1] + [whole])
     x, more = newton_descent(path.effort, path.x, tol=tol, max_iterations=left)
-    whole = Level(last.N, more.J, last.iterations + more.iterations - 1, more.decrement,
-                  more.converged, last.seconds + more.seconds,
-                  last.curvature_steps + more.curvature_steps, more.saddle)
+    whole = dataclasses.replace(more, iterations=last.iterations + more.iterations - 1,
+                                seconds=last.seconds + more.seconds,
+                                curvature_steps=last.curvature_steps + more.curvature_steps)
     return DescentPath(path.effort, x, path.levels[:-1] + [whole])

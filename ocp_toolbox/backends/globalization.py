@@ -32,13 +32,13 @@ certified local minimum:
    backend's own resolution, capped at :data:`POLISH_STEPS` steps; the first polished solution
    that the Jacobi test certifies is returned. On those meshes the descent first *pauses* where
    its Newton decrement falls below :data:`POLISH_PAUSE` · J_h while it crawls (that decrement
-   no smaller than one of the previous four: :func:`~ocp_toolbox.backends.descent.newton_descent`;
-   a descent in Newton's local phase, whose decrements fall at every step, ends in a few more
-   steps and is not paused), for a polish; only if that polish is not certified
+   no smaller than the smallest of the previous four:
+   :func:`~ocp_toolbox.backends.descent.newton_descent`; a descent in Newton's local phase,
+   whose decrements fall at every step, ends in a few more steps and is not paused), for a
+   polish; only if that polish is not certified
    does the descent go on to :data:`DESCENT_TOL` on the same mesh, for a second polish. At long
-   horizons the descent crawls along a curved valley of J_h (full Newton steps whose decrease
-   is what the quadratic model predicts, ρ ≈ 0.5-0.65, and decrements that stall) long after
-   its path lies in the polish's basin (``python studies/polish_pause.py``,
+   horizons the descent crawls along a curved valley of J_h (decrements that stall and rise
+   again) long after its path lies in the polish's basin (``python studies/polish_pause.py``,
    results/polish_pause/: on two_link at T = 100 s the polish of the 1000-element path
    converges, to the same PI, from the paths of most of the descent's steps before
    DESCENT_TOL).
@@ -272,8 +272,8 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                         + (", resumed" if resumed else "") + ": "
                         + ("reused from an earlier level of this solve, " if reused else "")
                         + lv.describe(in_all=resumed))
-            if not polished:
-                break
+            if not polished or (resumed and path.x is paused_x):
+                break                      # (resumed with no step left: polished already)
             seed = path_start(problem, path.interpolant, f"descent (N = {N})")
             sol = record.attempt(backend, problem, opts, seed, "none",
                                  min(POLISH_STEPS, max_it),
@@ -285,6 +285,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                 return record.finish(done, t0)
             if not lv.paused:
                 break
+            paused_x = path.x
             path, reused = _descend(problem, path, N, more=True)
             resumed = True
     escalations = getattr(backend, "escalations", None)      # more shooting segments

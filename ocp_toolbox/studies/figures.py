@@ -21,6 +21,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import FuncFormatter, NullFormatter  # noqa: E402
 
 from ..io import save_figure  # noqa: E402
+from .kinds.common import series_name  # noqa: E402
 
 _COLORS = plt.get_cmap("tab10").colors
 _WARM_MARKERS = ("s", "D", "P", "X", "v", "h")
@@ -65,10 +66,6 @@ def _series(rows, backends, starts, label=None, split=None):
     return out
 
 
-def _name(b: str, s: str, v: str) -> str:
-    return f"{b}, {s}" + (f", {v}" if v else "")
-
-
 def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, starts,
             paper_points: dict | None = None, log_y: bool = True, split=None) -> None:
     """PI against T, one panel per problem (Fig. 4); one legend below the panels, so that it
@@ -96,7 +93,7 @@ def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, st
             skipped = [r for r in sel if r["status"] == "skipped"]
             h, = ax.plot([r["T"] + off for r in ok], [r["pi"] for r in ok], marker=marker,
                          color=color, ls="none", ms=6, mfc=color if s == "cold" else "none")
-            legend.setdefault(_name(b, s, v), h)
+            legend.setdefault(series_name(b, s, v, ", "), h)
             if nonmin:
                 ax.plot([r["T"] + off for r in nonmin], [r["pi"] for r in nonmin], marker="*",
                         color=color, mec="k", mew=0.6, ls="none", ms=13, zorder=5)
@@ -107,7 +104,7 @@ def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, st
                         ls="none", ms=6, mew=1.5)
                 ax.plot([r["T"] + off for r in skipped], [y] * len(skipped), marker="_",
                         color=color, ls="none", ms=7, mew=1.5)
-                ax.annotate(_name(b, s, v), (1.0, y), xycoords=("axes fraction", "data"),
+                ax.annotate(series_name(b, s, v, ", "), (1.0, y), xycoords=("axes fraction", "data"),
                             xytext=(3, 0), textcoords="offset points", fontsize=6,
                             color=color, va="center", annotation_clip=False)
         pts = paper_points.get(label, [])
@@ -155,7 +152,7 @@ def outcome_map(panels: list[tuple[str, list[dict]]], path: Path | str, backends
         names = []
         for k, ((b, s, v, _), sel) in enumerate(series.items()):
             color = backend_color(b, backends)
-            names.append(_name(b, s, v))
+            names.append(series_name(b, s, v, ", "))
             for r in sel:
                 if r["status"] == "unavailable":
                     ax.plot(r["T"], k, marker=".", color="0.75", ls="none")

@@ -118,9 +118,22 @@ def series_of(entry, rows, backend, start) -> list[tuple[str, list[dict]]]:
     return list(out.items())
 
 
+def series_split(spec):
+    """``split(label, rows, backend, start)`` for the figures
+    (:func:`~ocp_toolbox.studies.figures.pi_vs_T`): :func:`series_of` in the entry of that
+    label."""
+    entries = {e.label: e for e in spec.problems}
+    return lambda label, rows, backend, start: series_of(entries[label], rows, backend, start)
+
+
+def start_name(start: str, label: str) -> str:
+    """"cold" or, for one of several series (:func:`series_of`), "cold (N = 40)"."""
+    return start + (f" ({label})" if label else "")
+
+
 def series_name(backend: str, start: str, label: str, sep: str = " ") -> str:
     """"chfe cold" or, for one of several series (:func:`series_of`), "chfe cold (N = 40)"."""
-    return f"{backend}{sep}{start}" + (f" ({label})" if label else "")
+    return f"{backend}{sep}{start_name(start, label)}"
 
 
 def limits(sel: list[dict]) -> dict:
@@ -202,7 +215,7 @@ def limits_section(spec, rows, entry) -> tuple[str, dict]:
                 paper = [p for p in paper_limits(spec.paper, lab) if p.get("backend") == b]
                 ptxt = ", ".join(f"{p['T']:g} s ({p['solver']})" for p in paper) or ""
                 reach, mx, why = limit_text(lim)
-                body.append([b, s + (f" ({label})" if label else ""), reach, mx, ptxt, why])
+                body.append([b, start_name(s, label), reach, mx, ptxt, why])
     text = md_table(["backend", "start", "solved every T up to [s]", "longest T solved [s]",
                      "paper", "what stopped it"], body)
     others = [p for p in paper_limits(spec.paper, lab) if not p.get("backend") or

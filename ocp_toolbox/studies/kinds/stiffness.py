@@ -10,7 +10,7 @@ from __future__ import annotations
 from .. import figures
 from .base import StudyKind
 from .common import (cost_table, header, limits_section, nodes_text, paper_limits_table,
-                     series_of, write_table)
+                     series_split, write_table)
 
 
 class Stiffness(StudyKind):
@@ -28,9 +28,8 @@ class Stiffness(StudyKind):
     @classmethod
     def report(cls, spec, rows, outdir, samples_dir) -> dict:
         panels = [(e.label, [r for r in rows if r["group"] == e.label]) for e in spec.problems]
-        entries = {e.label: e for e in spec.problems}
         figures.outcome_map(panels, outdir / "stiffness.png", spec.backends, spec.starts,
-                            split=lambda label, grp, b, s: series_of(entries[label], grp, b, s))
+                            split=series_split(spec))
         out = [header(spec, f"{spec.name}: longest horizon per backend and start")]
         summary = {}
         for e in spec.problems:

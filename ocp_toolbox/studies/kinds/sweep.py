@@ -11,7 +11,8 @@ from ...validate import as_bool
 from .. import figures
 from .base import StudyKind
 from .common import (cell, cost_table, fmt, header, limits_section, md_table, nodes_text,
-                     paper_limits_table, paper_points, series_name, series_of, write_table)
+                     paper_limits_table, paper_points, series_name, series_of, series_split,
+                     write_table)
 
 
 class Sweep(StudyKind):
@@ -32,11 +33,10 @@ class Sweep(StudyKind):
 
     @classmethod
     def report(cls, spec, rows, outdir, samples_dir) -> dict:
-        entries = {e.label: e for e in spec.problems}
         panels = [(e.label, [r for r in rows if r["group"] == e.label]) for e in spec.problems]
         figures.pi_vs_T(panels, outdir / "pi_vs_T.png", spec.backends, spec.starts,
                         spec.paper.get("points"), spec.analysis.get("log_y", True),
-                        split=lambda label, grp, b, s: series_of(entries[label], grp, b, s))
+                        split=series_split(spec))
         out = [header(spec, f"{spec.name}: PI against T" + (f" — {spec.description}"
                                                               if spec.description else ""))]
         summary = {}

@@ -9,7 +9,7 @@ from __future__ import annotations
 from ...validate import as_float, as_str
 from .base import StudyKind
 from .common import (fmt, fmt_e, header, list_of_tables, md_table, series_name, series_of,
-                     write_table)
+                     start_name, write_table)
 
 
 class Table(StudyKind):
@@ -48,7 +48,7 @@ class Table(StudyKind):
                                 used.add(id(p))
                             rel = ((r["pi"] / true_pi - 1) if (r["converged"] and true_pi)
                                    else None)
-                            body.append([b, s + (f" ({label})" if label else ""), r["nodes"],
+                            body.append([b, start_name(s, label), r["nodes"],
                                          r["status"], fmt(r["pi"], 9), fmt_e(rel),
                                          fmt_e(r["f_m"]), fmt_e(r["f_c"]), r["iterations"] or "",
                                          p["solver"] if p else "", fmt(p.get("pi")) if p else "",
