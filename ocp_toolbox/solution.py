@@ -194,6 +194,22 @@ class ErrorEstimate:
     finer_resolution: str = ""
 
 
+def _json_safe(value):
+    """``value`` with NumPy scalars as Python numbers and non-finite floats as None (JSON has
+    no NaN), containers copied."""
+    if isinstance(value, Mapping):
+        return {str(k): _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
 def resolution_check(cert: Certificate, reference: "Solution", here: str,
                      there: str) -> Certificate:
     """The verdict ``cert`` (of a solution at the resolution ``here``) checked against the
@@ -483,7 +499,8 @@ class Solution:
 
     # -- reporting ----------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """The JSON object of ``ocp-toolbox solve --json``."""
+        """The JSON object of ``ocp-toolbox solve --json`` (``globalization``: the auto
+        strategy's record, :mod:`ocp_toolbox.backends.globalization`, or None)."""
         def num(x):
             if x is None:
                 return None
@@ -508,6 +525,7 @@ class Solution:
             "minimality_detail": self.minimality_detail,
             "pi_error_estimate": num(self.pi_error_estimate),
             "message": self.message,
+            "globalization": _json_safe(self.info.get("globalization")),
         }
 
     def summary(self) -> str:

@@ -132,6 +132,21 @@ def test_json_keys(tmp_path, capsys):
     assert d["converged"] is True and d["nodes"] == 20
 
 
+def test_json_has_the_globalization_record(tmp_path, capsys):
+    """``globalization`` in --json: auto's notes and events (JSON types), None for a backend
+    without it."""
+    path = write(tmp_path, GOOD)
+    code, out, _ = run_cli(capsys, "solve", path, "--backend", "chfe", "--json")
+    assert code == 0
+    record = json.loads(out)["globalization"]
+    assert record["strategy"] == "auto" and record["steps"][0].startswith("Newton (none")
+    first = record["events"][0]
+    assert first["event"] == "attempt" and first["status"] == "converged"
+    assert first["jacobi"] == "positive definite" and isinstance(first["seconds"], float)
+    code, out, _ = run_cli(capsys, "solve", path, "--backend", "collocation", "--json")
+    assert code == 0 and json.loads(out)["globalization"] is None
+
+
 def test_plot_is_written(tmp_path, capsys):
     target = tmp_path / "fig.png"
     code, _, _ = run_cli(capsys, "solve", write(tmp_path, GOOD), "--plot", target)

@@ -95,6 +95,7 @@ def test_auto_polishes_the_paused_path_first(two_link):
     assert "(paused at a decrement of" in steps[-3]
     assert steps[-2].startswith("Newton polish of the descent path (N = 1000, paused): "
                                 "converged")
+    _check_events(sol)
     old = globalization.POLISH_PAUSE
     try:
         globalization.POLISH_PAUSE = None
@@ -103,6 +104,34 @@ def test_auto_polishes_the_paused_path_first(two_link):
         globalization.POLISH_PAUSE = old
     assert ref.converged and ref.minimality == "local-minimum" and "paused" not in ref.message
     assert math.isclose(sol.pi, ref.pi, rel_tol=1e-12)
+
+
+def _check_events(sol):
+    """info["globalization"]["events"] against the notes and the solve: one event per note,
+    in order, with the fields of EVENT_KEYS; the attempts' phases are those of ``history``,
+    their steps its steps; the descents' steps and J_h those of their notes; the times add up
+    to no more than the solve's."""
+    record = sol.info["globalization"]
+    events, notes = record["events"], record["steps"]
+    assert [e["note"] for e in events] == notes
+    for e in events:
+        assert set(e) == {"event", "note", *globalization.EVENT_KEYS[e["event"]]}, e
+    attempts = [e for e in events if e["event"] == "attempt"]
+    assert len(attempts) == record["attempts"]
+    for e in attempts:
+        steps = [h for h in sol.history if h["phase"] == e["phase"]]
+        assert len(steps) == e["iterations"] and e["seconds"] > 0.0
+        assert e["resolution"].startswith("nodes = ")
+        assert (e["jacobi"] is not None) == (e["status"] == "converged" and not e["probe"])
+    for e in events:
+        if e["event"] == "descent":
+            assert f"N = {e['N']}" in e["note"] and f"{e['steps']} steps" in e["note"]
+            assert f"J_h = {e['J_h']:.8g}" in e["note"] and e["paused"] == ("paused" in e["note"])
+    spent = sum(e["seconds"] + (e.get("jacobi_seconds") or 0.0) for e in events
+                if "seconds" in e)
+    assert 0.5 * sol.solve_time_s < spent <= sol.solve_time_s
+    certified = [e for e in attempts if e["jacobi"] == "positive definite"]
+    assert certified and certified[-1] is attempts[-1]      # the returned one is the last
 
 
 def _failing(p, nodes):
@@ -126,6 +155,12 @@ def test_a_paused_polish_that_fails_resumes_the_descent(two_link, monkeypatch):
                                    "max_iterations")
     assert steps[i + 4].startswith("descent on J over quintic Hermite paths, N = 1000: ")
     assert not sol.converged and sol.status == 1
+    events = sol.info["globalization"]["events"]
+    assert [e["note"] for e in events] == steps
+    paused, resumed = events[i], events[i + 2]
+    assert paused["paused"] and not paused["resumed"] and paused["N"] == resumed["N"] == 500
+    assert resumed["resumed"] and not resumed["paused"] and resumed["steps"] > paused["steps"]
+    assert all(e["status"] == "max_iterations" for e in events[i + 1:i + 4:2])
 
 
 def test_levels_share_the_paused_and_the_resumed_paths(two_link, monkeypatch):

@@ -65,8 +65,11 @@ the boundary cubic ended at the lowest minimum known at every horizon tried (5 â
 one_link), and the polish converges once the descent's mesh resolves the motion: on two_link
 (chfe, the stiffness study's cold rows) from the path of 5 elements per second up to 50 s and of
 10 at 60 â€¦ 100 s (5 at 70 s), where the free motion of the arm is chaotic and the basin of the
-minimum narrow. ``message`` and ``info["globalization"]`` say what was tried; every Newton step of
-every attempt is in ``history`` with its ``phase``. Within :func:`shared_descent` (the levels of a
+minimum narrow. ``message`` and ``info["globalization"]`` say what was tried: its ``steps``
+are the message's notes, its ``events`` the same as records (:data:`EVENT_KEYS`: each attempt's
+resolution, status, steps, time and Jacobi verdict, each mesh's descent), which ``ocp-toolbox
+solve --json`` prints as ``globalization``; every Newton step of every attempt is in
+``history`` with its ``phase``. Within :func:`shared_descent` (the levels of a
 pi_tol solve) the descent of a problem runs once and later solves polish its paths, and a
 Hermite level (``caps_descent``) whose polishes have all failed descends no further than its
 own number of elements: the finer meshes are left to the finer levels, which need them only if
@@ -229,20 +232,19 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         label = f"Newton ({damping} damping) from {_start_label(start, opts)}"
         earlier = _earlier_failure(problem, damping, label) if own_start else None
         if earlier is not None:
-            record.note(f"{label}: skipped, it did not converge at {earlier} earlier in this "
-                        f"solve")
+            record.skip(label, f"it did not converge at {earlier} earlier in this solve")
             continue
         coarse = _probe(backend, problem, opts) if damping == "armijo" and own_start else None
         if coarse is not None:
             variant, vopts = coarse
             where = f"{_resolution(variant, vopts)}, the probe"
             probe = record.attempt(variant, problem, vopts, start, damping,
-                                   min(FIRST_STEPS, max_it), f"{label} on {where}")
+                                   min(FIRST_STEPS, max_it), f"{label} on {where}", probe=True)
             # a probe that failed before its first step (RK4 unstable at its step, say) says
             # nothing about the finer mesh
             if not probe.converged and probe.niter > 0:
                 _record_failure(problem, damping, label, where, probe)
-                record.note(f"{label}: skipped, as it did not converge on the probe")
+                record.skip(label, "as it did not converge on the probe")
                 continue
         sol = record.attempt(backend, problem, opts, start, damping, min(FIRST_STEPS, max_it),
                              label)
@@ -260,18 +262,15 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         getattr(backend, "caps_descent", False) else None
     for k, N in enumerate(sizes):
         if cap is not None and N > cap and k > FIRST_POLISH_LEVEL and not candidates:
-            record.note(f"no finer descent: every polish failed, and meshes finer than this "
+            record.stop(f"no finer descent: every polish failed, and meshes finer than this "
                         f"level's {cap} elements are left to the finer levels")
             break
         polished = k >= FIRST_POLISH_LEVEL
         path, reused = _descend(problem, path, N, POLISH_PAUSE if polished else None)
-        resumed = False
+        resumed, spent = False, path.levels[-1].seconds
         while True:
             lv = path.levels[-1]
-            record.note(f"descent on J over quintic Hermite paths, N = {N}"
-                        + (", resumed" if resumed else "") + ": "
-                        + ("reused from an earlier level of this solve, " if reused else "")
-                        + lv.describe(in_all=resumed))
+            record.descent(lv, resumed, reused, spent)
             if not polished or (resumed and path.x is paused_x):
                 break                      # (resumed with no step left: polished already)
             seed = path_start(problem, path.interpolant, f"descent (N = {N})")
@@ -285,9 +284,9 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                 return record.finish(done, t0)
             if not lv.paused:
                 break
-            paused_x = path.x
+            paused_x, before = path.x, lv.seconds
             path, reused = _descend(problem, path, N, more=True)
-            resumed = True
+            resumed, spent = True, path.levels[-1].seconds - before
     escalations = getattr(backend, "escalations", None)      # more shooting segments
     if escalations is not None:
         seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]})")
@@ -305,7 +304,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         return record.finish((sol, cert), t0)
     finest = path.levels[-1]
     if escalations is None and finest.converged and not finest.saddle:
-        record.note(f"the descent converged (N = {finest.N} quintic elements, J_h = "
+        record.stop(f"the descent converged (N = {finest.N} quintic elements, J_h = "
                     f"{finest.J:.8g}) and every polish failed: nodes = {backend.nodes} "
                     f"({backend.nodes / problem.T:.3g} per second) may be too coarse for "
                     f"T = {problem.T:g} s; give more nodes, or pi_tol")
@@ -343,19 +342,69 @@ def _start_label(start, opts) -> str:
     return f"the {start or opts['start']} start"
 
 
+#: the fields of the events in ``info["globalization"]["events"]``, by kind of event (every
+#: event also has ``event``, its kind, and ``note``, its line of ``info["globalization"]
+#: ["steps"]``, which the message joins); ``seconds`` are wall times of this solve
+EVENT_KEYS: dict[str, tuple[str, ...]] = {
+    # one Newton attempt: its label in the notes, the ``phase`` of its steps in ``history``,
+    # its damping and resolution ("nodes = 600"), whether it is phase 1's probe, its status
+    # and steps, the Jacobi test of a converged one ("positive definite", the quick test that
+    # accepted it, or the full test's verdict) and its time, and whether its certified PI
+    # left the descent path's basin
+    "attempt": ("label", "phase", "damping", "resolution", "probe", "status", "iterations",
+                "seconds", "jacobi", "jacobi_seconds", "left_basin"),
+    "skipped": ("label", "reason"),        # a phase-1 attempt not run, and why
+    # the descent on one mesh (:class:`~ocp_toolbox.backends.descent.Level`): ``steps`` counts
+    # the whole descent on the mesh (a resumed one's include those before its pause),
+    # ``seconds`` what this solve spent on the event (0 when reused from an earlier level of a
+    # pi_tol solve, the part after the pause when resumed)
+    "descent": ("N", "steps", "J_h", "decrement", "converged", "paused", "resumed", "reused",
+                "curvature_steps", "saddle", "seconds"),
+    "jacobi": ("verdict",),               # the note of the attempt's test
+    "left_basin": ("pi", "J_h"),          # the attempt before it left the path's basin
+    "stop": (),                           # why the chain ended without a minimum
+}
+
+
 class _Record:
-    """The attempts of one auto solve: their summaries, their history, the callback."""
+    """The attempts of one auto solve: their notes (text) and events (the same, structured:
+    :data:`EVENT_KEYS`), their history, the callback."""
 
     def __init__(self, name: str, callback):
         self.name, self.callback = name, callback
         self.notes: list[str] = []
+        self.events: list[dict[str, Any]] = []
+        self._event_of: dict[int, tuple[Solution, dict]] = {}    # the attempts' events
         self.history: list[dict] = []
         self.attempts = 0
 
-    def note(self, text: str) -> None:
+    def note(self, text: str, event: str, **fields) -> dict[str, Any]:
         self.notes.append(text)
+        entry = {"event": event, **fields, "note": text}
+        self.events.append(entry)
+        return entry
 
-    def attempt(self, backend, problem, opts, start, damping, max_it, label) -> Solution:
+    def skip(self, label: str, reason: str) -> None:
+        self.note(f"{label}: skipped, {reason}", "skipped", label=label, reason=reason)
+
+    def stop(self, text: str) -> None:
+        self.note(text, "stop")
+
+    def descent(self, level, resumed: bool, reused: bool, seconds: float) -> None:
+        """The note and event of the descent on one mesh; ``seconds`` is what this solve spent
+        on it (0 when reused, the time after the pause when resumed)."""
+        self.note(f"descent on J over quintic Hermite paths, N = {level.N}"
+                  + (", resumed" if resumed else "") + ": "
+                  + ("reused from an earlier level of this solve, " if reused else "")
+                  + level.describe(in_all=resumed), "descent",
+                  N=level.N, steps=level.iterations, J_h=float(level.J),
+                  decrement=float(level.decrement), converged=level.converged,
+                  paused=level.paused, resumed=resumed, reused=reused,
+                  curvature_steps=level.curvature_steps, saddle=level.saddle,
+                  seconds=0.0 if reused else float(seconds))
+
+    def attempt(self, backend, problem, opts, start, damping, max_it, label,
+                probe: bool = False) -> Solution:
         self.attempts += 1
         phase = f"attempt {self.attempts}"
 
@@ -364,24 +413,37 @@ class _Record:
             self.history.append(entry)
             if self.callback is not None:
                 self.callback(dict(entry, backend=self.name))
+        t0 = time.perf_counter()
         sol = backend.attempt(problem, opts, start, damping=damping, max_iterations=max_it,
                               callback=on_step, divergence_factor=EARLY_DIVERGENCE,
                               stall_alpha=STALL_ALPHA)
         backend.enforce_invariant(sol, opts)
         self.note(f"{label}: {sol.status_name} after {sol.niter} steps"
-                  + ("" if sol.converged else f" ({_short(sol.message)})"))
+                  + ("" if sol.converged else f" ({_short(sol.message)})"), "attempt",
+                  label=label, phase=phase, damping=damping,
+                  resolution=_resolution(backend, opts), probe=probe,
+                  status=sol.status_name, iterations=sol.niter,
+                  seconds=time.perf_counter() - t0, jacobi=None, jacobi_seconds=None,
+                  left_basin=False)
+        self._event_of[id(sol)] = (sol, self.events[-1])
         return sol
 
     def check(self, backend, sol, candidates):
         """(sol, certificate) if ``sol`` is a certified minimum, else None (kept if converged)."""
         if not sol.converged:
             return None
+        t0 = time.perf_counter()
         if backend.is_minimum(sol):
-            self.note("  Jacobi test: positive definite")
+            verdict, cert = "positive definite", None
+        else:
+            cert = backend.certify(sol)
+            verdict = cert.verdict
+        self._event_of[id(sol)][1].update(jacobi=verdict,
+                                          jacobi_seconds=time.perf_counter() - t0)
+        self.note(f"  Jacobi test: {verdict}", "jacobi", verdict=verdict)
+        if cert is None:
             sol.certificate = Lazy(lambda: backend.certify(sol))
             return sol, None
-        cert = backend.certify(sol)
-        self.note(f"  Jacobi test: {cert.verdict}")
         if cert.verdict == "local-minimum":
             return sol, cert
         candidates.append((sol, cert))
@@ -396,8 +458,10 @@ class _Record:
         pi = done[0].metrics["pi"]
         if not pi > POLISH_BASIN * J_h:
             return False
+        self._event_of[id(done[0])][1]["left_basin"] = True
         self.note(f"  PI {pi:.8g} is {pi / J_h:.3g} times the descent path's J_h: the polish "
-                  "left its basin (kept as a candidate)")
+                  "left its basin (kept as a candidate)", "left_basin", pi=float(pi),
+                  J_h=float(J_h))
         candidates.append(done)
         return True
 
@@ -407,7 +471,8 @@ class _Record:
             sol.certificate = Lazy.of(cert)
         sol.history = self.history
         sol.info["globalization"] = {"strategy": "auto", "attempts": self.attempts,
-                                     "steps": list(self.notes)}
+                                     "steps": list(self.notes),
+                                     "events": [dict(e) for e in self.events]}
         outcome = "no attempt converged" if failed else "returned the last converged attempt"
         head = "; ".join(self.notes)
         sol.message = f"{sol.message} [auto: {head}{'; ' + outcome if failed else ''}]"

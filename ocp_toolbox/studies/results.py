@@ -38,7 +38,8 @@ message             the backend's message (why it stopped), or the error
 ==================  ================================================================================
 
 Every other key of :meth:`Solution.to_dict() <ocp_toolbox.solution.Solution.to_dict>` (for
-example ``minimality`` and ``pi_error_estimate``) is recorded too, in a column of its own before
+example ``minimality`` and ``pi_error_estimate``; not ``globalization``, whose notes are in the
+message) is recorded too, in a column of its own before
 ``message``, without code here: a new key of the Solution appears in the table by itself. Such
 columns are typed when read back from their text (empty, true/false, an integer, a number or a
 string).
@@ -76,8 +77,10 @@ COLUMNS: list[tuple[str, str]] = [
 ]
 LAST = [("message", _S)]
 
-#: keys of Solution.to_dict() that are not columns of their own: the status code is ``status``
-_NOT_RECORDED = ("status_code",)
+#: keys of Solution.to_dict() that are not columns of their own: the status code is ``status``,
+#: and the globalization's record is in ``message`` as its notes (its events carry wall times,
+#: which would make every rerun's table differ)
+_NOT_RECORDED = ("status_code", "globalization")
 
 
 def solution_columns(sol) -> dict:
