@@ -225,3 +225,37 @@ def test_a_resume_with_no_step_left_is_not_polished_again(two_link, monkeypatch)
     assert steps[i + 2].startswith("descent on J over quintic Hermite paths, N = 500, "
                                    "resumed: ") and "(not converged)" in steps[i + 2]
     assert steps[i + 3].startswith("descent on J over quintic Hermite paths, N = 1000: ")
+
+
+def test_a_failing_level_leaves_the_resume_to_the_finer_levels(two_link, monkeypatch):
+    """Inside shared_descent (a pi_tol ladder), two_link at T = 100 s: the level of 1200
+    elements fails to polish the paused 1000-element path, and its next mesh (2000) is finer
+    than itself, so it neither resumes that descent nor descends further; the level of 2400
+    polishes the same paused path (reused) and converges on the certified minimum without a
+    resume. A single solve of 1200 elements resumes the descent before it goes on."""
+    resumes = []
+    real_resume = globalization.resume
+    monkeypatch.setattr(globalization, "resume",
+                        lambda *a, **k: resumes.append(a[0].effort.st.N) or real_resume(*a, **k))
+    p = two_link.with_horizon(100.0)
+    with globalization.shared_descent():
+        coarse = ot.solve(p, backend="chfe", nodes=1200)
+        fine = ot.solve(p, backend="chfe", nodes=2400)
+    assert resumes == []
+    notes = coarse.info["globalization"]["steps"]
+    assert not coarse.converged
+    assert notes[-1] == ("no resumed or finer descent: every polish failed, and the paused "
+                         "descent on N = 1000 and meshes finer than this level's 1200 elements "
+                         "are left to the finer levels")
+    assert notes[-2].startswith("Newton polish of the descent path (N = 1000, paused): diverged")
+    assert not any("resumed" in n for n in notes[:-1])
+    assert fine.converged and fine.minimality == "local-minimum"
+    steps = fine.info["globalization"]["steps"]
+    assert steps[-3].startswith("descent on J over quintic Hermite paths, N = 1000: reused from "
+                                "an earlier level of this solve, ")
+    assert "(paused at a decrement of" in steps[-3]
+    assert steps[-2].startswith("Newton polish of the descent path (N = 1000, paused): converged")
+    alone = ot.solve(p, backend="chfe", nodes=1200)
+    assert not alone.converged and resumes[:1] == [1000]
+    assert any(n.startswith("descent on J over quintic Hermite paths, N = 1000, resumed: ")
+               for n in alone.info["globalization"]["steps"])

@@ -76,7 +76,11 @@ own number of elements: the finer meshes are left to the finer levels, which nee
 the coarser paths fail them too. (A level that found an extremal not certified goes on, as a
 single solve does: a finer path can lead its polish to a certified minimum.) This spares a
 failing coarse level the descents on meshes finer than its own, which the converging level may
-not need. Phase 1 too runs once per damping in such a solve: an attempt from the backend's own
+not need. For the same reason such a level does not resume a paused descent whose polish
+failed when its next mesh is finer than its own: a finer level polishes the paused path first
+and resumes it only if that polish fails too (two_link at T = 100 s, pi_tol = 1e-6: level 1200
+used to resume the 1000-element descent for 141 steps, a path no level polished with success;
+level 2400 converges from the paused one). Phase 1 too runs once per damping in such a solve: an attempt from the backend's own
 start that did not converge on a coarser level (or its probe) is not repeated on the finer
 ones, for the reason above, and the message says where it failed.
 
@@ -260,8 +264,17 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     path = initial_path(problem, sizes[0])
     cap = backend.nodes if _SHARED.get() is not None and \
         getattr(backend, "caps_descent", False) else None
+
+    def capped(j: int) -> bool:
+        """Whether this level leaves mesh j (and what follows) to the finer levels."""
+        return cap is not None and j < len(sizes) and sizes[j] > cap and \
+            j > FIRST_POLISH_LEVEL and not candidates
+
+    deferred = False
     for k, N in enumerate(sizes):
-        if cap is not None and N > cap and k > FIRST_POLISH_LEVEL and not candidates:
+        if deferred:
+            break
+        if capped(k):
             record.stop(f"no finer descent: every polish failed, and meshes finer than this "
                         f"level's {cap} elements are left to the finer levels")
             break
@@ -283,6 +296,12 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             if done is not None and not record.left_the_basin(done, lv.J, candidates):
                 return record.finish(done, t0)
             if not lv.paused:
+                break
+            if capped(k + 1):              # the resume, too, is left to the finer levels
+                record.stop(f"no resumed or finer descent: every polish failed, and the "
+                            f"paused descent on N = {N} and meshes finer than this level's "
+                            f"{cap} elements are left to the finer levels")
+                deferred = True
                 break
             paused_x, before = path.x, lv.seconds
             path, reused = _descend(problem, path, N, more=True)
