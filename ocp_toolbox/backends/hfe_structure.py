@@ -18,6 +18,7 @@ The operators, all sparse and built once:
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,9 +44,9 @@ def csr_into(A: scipy.sparse.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.n
 
 
 def _csr(rows, cols, vals, shape) -> scipy.sparse.csr_matrix:
-    A = scipy.sparse.csr_matrix((np.asarray(vals, dtype=float).ravel(),
-                                 (np.asarray(rows).ravel(), np.asarray(cols).ravel())),
-                                shape=shape)
+    """The CSR matrix of the triplets, broadcast to one shape, duplicates summed."""
+    rows, cols, vals = np.broadcast_arrays(rows, cols, np.asarray(vals, dtype=float))
+    A = scipy.sparse.csr_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=shape)
     A.sum_duplicates()
     return A
 
@@ -79,7 +80,6 @@ class HFEStructure:
     kl: int
     ku: int
     ldab: int
-    csc_map: tuple           # (operator, indices, indptr) of the SuperLU assembly
     gram: scipy.sparse.csr_matrix
     #: (points, J_b): the jet at the points next to the boundary as a linear map of the fixed
     #: unknowns, dense (points, 6n, fixed), unscaled (the linearized start's right-hand sides)
@@ -87,6 +87,19 @@ class HFEStructure:
 
     def dof(self, node, field, comp):
         return (node * self.F + field) * self.n + comp
+
+    @functools.cached_property
+    def csc_map(self) -> tuple:
+        """(operator, indices, indptr) of the SuperLU assembly (``linear_solver = "splu"``),
+        built on first use from ``band_op``: a band position (kl + ku + r − c) + c · ldab
+        orders the entries (r, c) by column, then row, which is the CSC order, so the band
+        operator's nonempty rows, in order, are the CSC data."""
+        op = self.band_op
+        b = np.nonzero(np.diff(op.indptr))[0]                  # the matrix's nonzeros
+        c = b // self.ldab
+        r = b % self.ldab - (self.kl + self.ku) + c
+        indptr = np.r_[0, np.cumsum(np.bincount(c, minlength=self.n_free))]
+        return op[b], r.astype(np.int32), indptr.astype(np.int32)
 
 
 def collocation_points(degree: int, N: int, closure: str) -> tuple[np.ndarray, np.ndarray]:
@@ -130,9 +143,10 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
     def dof(node, field, comp):
         return (node * F + field) * n + comp
 
-    # jet operator x̃ -> z̃ (P, 6n); indices [p, qu, ν, side, k, i]
+    # jet operator x̃ -> z̃ (P, 6n); indices [p, qu, ν, side, k, i] (broadcast, not copied)
     p_, qu, nu, side, k, i = np.meshgrid(np.arange(P), np.arange(2 if uf else 1), np.arange(3),
-                                         np.arange(2), np.arange(nf), np.arange(n), indexing="ij")
+                                         np.arange(2), np.arange(nf), np.arange(n), indexing="ij",
+                                         sparse=True)
     jet_op = _csr(p_ * 6 * n + qu * 3 * n + nu * n + i, dof(elem[p_] + side, qu * nf + k, i),
                   bp[p_, nu, side, k], (P * 6 * n, n_dofs))
     jr, jc = (np.asarray(a) for a in jac_sparsity)
@@ -141,20 +155,16 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
     j_qu, j_nu, j_i = jc // (3 * n), (jc // n) % 3, jc % n
     # assembly operator: Jacobian nonzeros (scaled by h^-ν) -> band storage of the matrix
     pp, jj, ss, kk = np.meshgrid(np.arange(P), np.nonzero(keep)[0], np.arange(2), np.arange(nf),
-                                 indexing="ij")
-    rows = pp * m + jr[jj]
+                                 indexing="ij", sparse=True)
     cols = col_to_free[dof(elem[pp] + ss, j_qu[jj] * nf + kk, j_i[jj])]
-    vals = bp[pp, j_nu[jj], ss, kk]
     ok = cols >= 0
-    rows, cols, vals, src = rows[ok], cols[ok], vals[ok], (pp * nnz + jj)[ok]
+    cols = cols[ok]
+    rows = np.broadcast_to(pp * m + jr[jj], ok.shape)[ok]
+    vals = bp[pp, j_nu[jj], ss, kk][ok]
+    src = np.broadcast_to(pp * nnz + jj, ok.shape)[ok]
     kl, ku = int(np.max(rows - cols)), int(np.max(cols - rows))
     ldab = 2 * kl + ku + 1
     band_op = _csr((kl + ku + rows - cols) + cols * ldab, src, vals, (ldab * nfree, P * nnz))
-    # SuperLU assembly: sorted column-major keys are the CSC data order
-    uniq, pos = np.unique(cols.astype(np.int64) * nfree + rows, return_inverse=True)
-    indptr = np.r_[0, np.cumsum(np.bincount(uniq // nfree, minlength=nfree))]
-    csc_map = (_csr(pos, src, vals, (uniq.size, P * nnz)), (uniq % nfree).astype(np.int32),
-               indptr.astype(np.int32))
     # stopping norm: d^ν/ds^ν Δq at 6 Gauss points per element, ν < nf; G = Bᵀ W B is banded
     xq, wq = np.polynomial.legendre.leggauss(6)
     bq = np.stack([hermite.local_basis(degree, 0.5 * (xq + 1), nu) for nu in range(nf)], axis=1)
@@ -177,5 +187,5 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
         n_free=nfree, fixed=fixed, free_idx=free_idx,
         fixed_idx=fixed_idx, field_power=np.r_[np.arange(nf), np.arange(uf)],
         jet_nu=np.tile(np.repeat(np.arange(3), n), 2), j_nu=j_nu, nnz=nnz, jet_op=jet_op,
-        band_op=band_op, kl=kl, ku=ku, ldab=ldab, csc_map=csc_map, gram=gram,
+        band_op=band_op, kl=kl, ku=ku, ldab=ldab, gram=gram,
         boundary_jet=(pts, jz_b))
