@@ -19,6 +19,7 @@ python studies/peer_accuracy.py                         # results/peer_accuracy/
 python studies/rockit_build_cost.py                     # results/rockit_build/
 python studies/descent_points.py                        # results/descent_points/
 python studies/polish_pause.py                          # results/polish_pause/
+python studies/long_horizons.py                         # results/long_horizons/ (wall times)
 ocp-toolbox regress --update
 ocp-toolbox report
 ocp-toolbox report --readme README.md
