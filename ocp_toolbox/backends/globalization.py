@@ -80,9 +80,10 @@ not need. For the same reason such a level does not resume a paused descent whos
 failed when its next mesh is finer than its own: a finer level polishes the paused path first
 and resumes it only if that polish fails too (two_link at T = 100 s, pi_tol = 1e-6: level 1200
 used to resume the 1000-element descent for 141 steps, a path no level polished with success;
-level 2400 converges from the paused one). Phase 1 too runs once per damping in such a solve: an attempt from the backend's own
-start that did not converge on a coarser level (or its probe) is not repeated on the finer
-ones, for the reason above, and the message says where it failed.
+level 2400 converges from the paused one). Phase 1 too runs once per damping in such a solve:
+an attempt from the backend's own start that did not converge on a coarser level (or its
+probe) is not repeated on the finer ones, for the reason above, and the message says where it
+failed.
 
 References: E. L. Allgower, K. Böhmer, F. A. Potra, W. C. Rheinboldt, "A mesh-independence
 principle for operator equations and their discretizations," SIAM J. Numer. Anal. 23 (1986),
