@@ -126,7 +126,9 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
     elem, s = collocation_points(degree, N, closure)
     P = elem.size
     s_unique, g = np.unique(s, return_inverse=True)
-    bp = np.stack([hermite.local_basis(degree, s_unique, nu) for nu in range(3)], axis=1)[g]
+    # the basis at the distinct local points (b_unique) and at every point (bp = b_unique[g])
+    b_unique = np.stack([hermite.local_basis(degree, s_unique, nu) for nu in range(3)], axis=1)
+    bp = b_unique[g]
     n_dofs = (N + 1) * F * n
     fixed = np.zeros((N + 1, F, n), dtype=bool)
     fixed[0, :2] = True
@@ -143,24 +145,30 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
     def dof(node, field, comp):
         return (node * F + field) * n + comp
 
-    # jet operator x̃ -> z̃ (P, 6n); indices [p, qu, ν, side, k, i] (broadcast, not copied)
-    p_, qu, nu, side, k, i = np.meshgrid(np.arange(P), np.arange(2 if uf else 1), np.arange(3),
-                                         np.arange(2), np.arange(nf), np.arange(n), indexing="ij",
-                                         sparse=True)
-    jet_op = _csr(p_ * 6 * n + qu * 3 * n + nu * n + i, dof(elem[p_] + side, qu * nf + k, i),
-                  bp[p_, nu, side, k], (P * 6 * n, n_dofs))
+    # The operators' triplets over (point, local pattern): an index is the point's offset plus
+    # a small pattern (dof(node, field, comp) = node F n + field n + comp), a value the
+    # pattern's values at the point's local coordinate (b_unique[g]): few passes over the
+    # large arrays, no full index grids.
+    # jet operator x̃ -> z̃ (P, 6n); indices [p, qu, ν, side, k, i]
+    qu, nu, side, k, i = np.meshgrid(np.arange(2 if uf else 1), np.arange(3), np.arange(2),
+                                     np.arange(nf), np.arange(n), indexing="ij", sparse=True)
+    p_ = np.arange(P).reshape(-1, 1, 1, 1, 1, 1)
+    jet_op = _csr(p_ * 6 * n + (qu * 3 * n + nu * n + i),
+                  elem[p_] * F * n + ((side * F + qu * nf + k) * n + i),
+                  b_unique[:, nu, side, k][g], (P * 6 * n, n_dofs))
     jr, jc = (np.asarray(a) for a in jac_sparsity)
     keep = jc < 3 * n if is_ivp else np.ones(jr.size, dtype=bool)   # u is not free in an IVP
     nnz = jr.size
     j_qu, j_nu, j_i = jc // (3 * n), (jc // n) % 3, jc % n
     # assembly operator: Jacobian nonzeros (scaled by h^-ν) -> band storage of the matrix
-    pp, jj, ss, kk = np.meshgrid(np.arange(P), np.nonzero(keep)[0], np.arange(2), np.arange(nf),
-                                 indexing="ij", sparse=True)
-    cols = col_to_free[dof(elem[pp] + ss, j_qu[jj] * nf + kk, j_i[jj])]
+    jj, ss, kk = np.meshgrid(np.nonzero(keep)[0], np.arange(2), np.arange(nf), indexing="ij",
+                             sparse=True)
+    pp = np.arange(P).reshape(-1, 1, 1, 1)
+    cols = col_to_free[elem[pp] * F * n + ((ss * F + j_qu[jj] * nf + kk) * n + j_i[jj])]
     ok = cols >= 0
     cols = cols[ok]
     rows = np.broadcast_to(pp * m + jr[jj], ok.shape)[ok]
-    vals = bp[pp, j_nu[jj], ss, kk][ok]
+    vals = b_unique[:, j_nu[jj], ss, kk][g][ok]
     src = np.broadcast_to(pp * nnz + jj, ok.shape)[ok]
     kl, ku = int(np.max(rows - cols)), int(np.max(cols - rows))
     ldab = 2 * kl + ku + 1
@@ -169,7 +177,8 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
     xq, wq = np.polynomial.legendre.leggauss(6)
     bq = np.stack([hermite.local_basis(degree, 0.5 * (xq + 1), nu) for nu in range(nf)], axis=1)
     e_, g_, nu_, s_, k_, i_ = np.meshgrid(np.arange(N), np.arange(6), np.arange(nf),
-                                          np.arange(2), np.arange(nf), np.arange(n), indexing="ij")
+                                          np.arange(2), np.arange(nf), np.arange(n), indexing="ij",
+                                          sparse=True)
     norm_op = _csr(((e_ * 6 + g_) * nf + nu_) * n + i_, dof(e_ + s_, k_, i_), bq[g_, nu_, s_, k_],
                    (N * 6 * nf * n, n_dofs))[:, free_idx]
     norm_w = np.repeat(np.tile(0.5 * wq, N), nf * n)
