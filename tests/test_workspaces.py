@@ -87,3 +87,21 @@ def test_workspace_is_released_and_reused(two_link):
             assert inner is not ws
     np.testing.assert_array_equal(ot.solve(two_link, backend="chfe", nodes=24).nodal["q"],
                                   ot.solve(two_link, backend="chfe", nodes=24).nodal["q"])
+
+
+@pytest.mark.parametrize("backend, nodes", [("chfe", 9), ("qhfe", 5)])
+def test_the_superlu_assembly_is_the_banded_matrix(two_link, backend, nodes):
+    """The CSC map (derived from the band operator on first use) assembles the same Newton
+    matrix as the band storage, entry for entry, for arbitrary Jacobian nonzeros."""
+    tr = transcribe(two_link, backend, nodes)
+    st = tr.st
+    jnz = np.random.default_rng(7).standard_normal(st.P * st.nnz)
+    with tr.workspace(two_link.T) as ws:
+        ab = ws.assemble(jnz).reshape(st.ldab, st.n_free, order="F").copy()
+        csc = ws.csc_matrix(jnz)
+    dense = np.zeros((st.n_free, st.n_free))
+    for c in range(st.n_free):                      # LAPACK: A[r, c] = ab[kl + ku + r - c, c]
+        for r in range(max(0, c - st.ku), min(st.n_free, c + st.kl + 1)):
+            dense[r, c] = ab[st.kl + st.ku + r - c, c]
+    assert csc.has_canonical_format
+    np.testing.assert_array_equal(csc.toarray(), dense)
