@@ -58,6 +58,27 @@ def test_a_resumed_descent_ends_on_the_minimum_of_the_whole_one(crawling):
     assert "steps in all" in lv.describe(in_all=True)
 
 
+def test_a_resume_does_not_evaluate_the_paused_point_again(crawling, monkeypatch):
+    """The paused level keeps J_h and its derivatives at its last point; the resumed descent
+    starts from them (one evaluation fewer than its steps) and ends on the same iterates as
+    one that evaluates them again."""
+    path, N = crawling
+    paused = refine(path, N, TOL, 400, pause=globalization.POLISH_PAUSE)
+    lp = paused.levels[-1]
+    J, G, H = lp.point
+    J2, G2, H2 = paused.effort.derivatives(paused.x)
+    assert J == J2 and (G == G2).all() and (H == H2).all()
+    calls = []
+    real = type(paused.effort).derivatives
+    monkeypatch.setattr(type(paused.effort), "derivatives",
+                        lambda self, x: calls.append(1) or real(self, x))
+    done = resume(paused, TOL, 400)
+    steps = done.levels[-1].iterations - lp.iterations + 1      # the paused one counted once
+    assert len(calls) == steps - 1 and done.levels[-1].point is None
+    again, _ = newton_descent(paused.effort, paused.x, tol=TOL, max_iterations=400)
+    assert (again == done.x).all()
+
+
 def test_resume_keeps_the_step_budget_and_refuses_a_path_not_paused(crawling):
     path, N = crawling
     paused = refine(path, N, TOL, 400, pause=globalization.POLISH_PAUSE)

@@ -115,6 +115,8 @@ class Level:
     #: the descent stopped at its ``pause`` decrement (:func:`newton_descent`); :func:`resume`
     #: goes on
     paused: bool = False
+    #: (J_h, gradient, Hessian) at the paused point, for :func:`resume` (None unless paused)
+    point: tuple | None = field(default=None, repr=False, compare=False)
 
     def describe(self, in_all: bool = False) -> str:
         """The level as the globalization's notes give it (after "N = …: "); ``in_all`` for
@@ -144,19 +146,22 @@ class DescentPath:
 
 def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
                    max_iterations: int = 300,
-                   pause: float | None = None) -> tuple[np.ndarray, Level]:
+                   pause: float | None = None,
+                   first: tuple | None = None) -> tuple[np.ndarray, Level]:
     """Minimize J_h on the mesh of ``E`` from ``x`` (see the module docstring). With ``pause``
     (> ``tol``), stop at the first point where the descent crawls with a decrement below
     ``pause`` · J_h (no smaller than the smallest of the previous :data:`CRAWL`), before any
-    test of its curvature: the :class:`Level` is then ``paused`` (not converged), and
-    :func:`resume` goes on from it."""
+    test of its curvature: the :class:`Level` is then ``paused`` (not converged), holds the
+    derivatives there (``point``), and :func:`resume` goes on from it. ``first``: (J_h,
+    gradient, Hessian) at ``x``, already evaluated (read, not written)."""
     import time
     t0 = time.perf_counter()
     mu, J, dec, it, recent = 0.0, math.nan, math.inf, 0, []
     converged, curvature_steps, saddle, paused = False, 0, False, False
     with np.errstate(all="ignore"):
         for it in range(1, max_iterations + 1):
-            J, G, H = E.derivatives(x)
+            J, G, H = E.derivatives(x) if first is None else first
+            first = None
             if not (math.isfinite(J) and np.all(np.isfinite(G)) and np.all(np.isfinite(H))):
                 break
             dmax = float(np.max(np.abs(H[0]))) or 1.0
@@ -193,7 +198,7 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
             if mu < 1e-10 * dmax:
                 mu = 0.0
     return x, Level(E.st.N, J, it, dec, converged, time.perf_counter() - t0, curvature_steps,
-                    saddle, paused)
+                    saddle, paused, (J, G, H) if paused else None)
 
 
 def _factor(H: np.ndarray, shift: float):
@@ -330,12 +335,13 @@ def resume(path: DescentPath, tol: float, max_iterations: int) -> DescentPath:
     last = path.levels[-1]
     if not last.paused:
         raise ValueError("resume: the path's last descent is not paused")
-    # the paused point is evaluated again (its iteration is counted once)
+    # the paused point's iteration goes on from its derivatives (and is counted once)
     left = max_iterations - last.iterations + 1
     if left <= 1:
-        whole = dataclasses.replace(last, paused=False)
+        whole = dataclasses.replace(last, paused=False, point=None)
         return DescentPath(path.effort, path.x, path.levels[:-1] + [whole])
-    x, more = newton_descent(path.effort, path.x, tol=tol, max_iterations=left)
+    x, more = newton_descent(path.effort, path.x, tol=tol, max_iterations=left,
+                             first=last.point)
     whole = dataclasses.replace(more, iterations=last.iterations + more.iterations - 1,
                                 seconds=last.seconds + more.seconds,
                                 curvature_steps=last.curvature_steps + more.curvature_steps)
