@@ -54,6 +54,18 @@ def track(*args):
                         *[str(a).replace("@TMP@", str(tmp)) for a in args]]
 
 
+def _problem_file_sizes_too_large(tmp):
+    """The case's own resolution is small, but its problem file's [solver.<backend>] options
+    (which the case's solve uses) make it too large for the size guards."""
+    text = (PROBLEMS / "two_link.toml").read_text().replace(
+        "[controller]", "[solver.indirect-shooting]\nsteps = 90000000\n\n[controller]", 1)
+    assert "steps = 90000000" in text
+    (tmp / "big.toml").write_text(text)
+    path = _write(tmp / "tiny.toml", TINY.replace('["chfe"]', '["indirect-shooting"]')
+                  .replace("@PROBLEMS@/two_link.toml", "big.toml"))
+    return ["study", path, "--out", tmp / "out", "-q"]
+
+
 def _other_study_owns_out(tmp):
     """A shipped-like results directory written by another file with the same stem."""
     first = _write(tmp / "a" / "tiny.toml", TINY.replace("T = [1.0]", "T = [1.0, 1.5]"))
@@ -155,6 +167,9 @@ HOSTILE = {
     "a resolution the size guards refuse": (study(edit=("nodes = 20", "nodes = 3000000")), 2,
                                             "[nodes]: chfe at T = 1 s: backend 'chfe' with "
                                             "nodes = 3000000 would need about"),
+    "a problem file's options the size guards refuse": (
+        _problem_file_sizes_too_large, 2, "indirect-shooting at T = 1 s: backend "
+        "'indirect-shooting' with nodes = 20, steps = 90000000 would need about"),
     "warm source under a pi_tol sweep": (
         study(edit=('starts = ["cold"]', 'starts = ["cold", "warm:collocation"]'),
               body=TINY.replace("nodes = 20", "pi_tol = [1e-6, 1e-8]")), 2,

@@ -261,8 +261,10 @@ def _mark(outdir: Path, spec: StudySpec) -> None:
 def _check_sizes(spec, pl) -> None:
     """The size guards (:mod:`ocp_toolbox.guards`) for every case to run, before anything is
     written: a resolution refused there is bad input of the study file, not a result (saved as
-    "unsupported", it became permanent, whatever limits a later run had)."""
-    from ..backends import backend_class
+    "unsupported", it became permanent, whatever limits a later run had). The options are
+    those the case's solve will use (:func:`ocp_toolbox.api.resolve`: the problem file's
+    ``[solver.<backend>]`` table under the case's own)."""
+    from ..api import resolve
     from ..errors import ConfigError, InputError
     from .fields import base_backend
     from .spec import case_problem
@@ -270,10 +272,12 @@ def _check_sizes(spec, pl) -> None:
         for case in task.cases:
             if case.case_id not in task.pending or case.nodes_at(case.T) is None:
                 continue
-            cls = backend_class(base_backend(case.backend))
-            opts = cls.resolve_options(json.loads(case.options or "{}"), str(spec.source))
+            problem = case_problem(case)
             try:
-                cls.check_size(case_problem(case), case.nodes_at(case.T), opts)
+                cls, nodes, opts = resolve(problem, base_backend(case.backend),
+                                           case.nodes_at(case.T),
+                                           **json.loads(case.options or "{}"))
+                cls.check_size(problem, nodes, opts)
             except InputError as exc:
                 raise ConfigError(f"{case.backend} at T = {case.T:g} s: {exc.detail}",
                                   str(spec.source), "nodes") from None
