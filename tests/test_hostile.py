@@ -213,7 +213,7 @@ ROWS = [
     H("unknown solver option", "solve p.toml", "[solver.tolerance]: unknown option",
       edit=[("nodes = 10", "nodes = 10\ntolerance = 1e-8")]),
     H("globalization misspelt", "solve p.toml", "[solver.globalization]: expected one of 'auto', "
-      "'none', got 'atuo'", edit=[("nodes = 10", 'nodes = 10\nglobalization = "atuo"')]),
+      "'lowest', 'none', got 'atuo'", edit=[("nodes = 10", 'nodes = 10\nglobalization = "atuo"')]),
     H("another backend's option at the top of [solver]", "solve p.toml --backend "
       "indirect-shooting --set solver.segments=4", "[solver.segments]: unknown option for "
       "backend 'chfe'; expected one of: control_form, damping, globalization, jit, last_step, "

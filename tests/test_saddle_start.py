@@ -159,3 +159,38 @@ def test_committed_polishes_stay_in_their_descent_paths_basin():
                     ratios.append(ratio)
     assert len(ratios) >= 100
     assert 0.98 <= min(ratios) and max(ratios) <= 1.0 + 1e-6 < POLISH_BASIN
+
+
+@pytest.mark.parametrize("backend, nodes", [("chfe", 50), ("qhfe", 30)])
+@pytest.mark.parametrize("T, start_pi, descent_pi", [(4.0, 19.7859, 4.19245),
+                                                     (6.0, 126.553, 0.344342)])
+def test_lowest_returns_the_lower_of_the_two_certified_minima(one_link, backend, nodes, T,
+                                                              start_pi, descent_pi):
+    """The held arm beyond its conjugate points: Newton from the linearized start converges to
+    a certified local minimum that swings awkwardly (PI 19.79 at T = 4 s, 126.55 at 6 s), which
+    ``auto`` returns; the descent from the boundary cubic (the hold, a saddle) ends on a far
+    lower certified minimum (4.1924, 0.34434), which ``lowest`` returns, with a note and an
+    event saying so."""
+    p = held(one_link, T)
+    first = ot.solve(p, backend=backend, nodes=nodes)
+    low = ot.solve(p, backend=backend, nodes=nodes, globalization="lowest")
+    assert first.converged and first.minimality == "local-minimum"
+    assert low.converged and low.minimality == "local-minimum"
+    assert first.pi == pytest.approx(start_pi, rel=1e-4)
+    assert low.pi == pytest.approx(descent_pi, rel=1e-4)
+    record = low.info["globalization"]
+    assert record["strategy"] == "lowest"
+    event = [e for e in record["events"] if e["event"] == "lowest"][-1]
+    assert event["returned"] == "descent" and event["pi_start"] == pytest.approx(first.pi)
+    assert event["pi_descent"] == low.pi and "returned the descent's" in low.message
+
+
+def test_lowest_keeps_the_start_minimum_when_the_descent_finds_the_same(one_link):
+    """Before the first conjugate point (T = 3 s) both ends of the chain find the same minimum:
+    ``lowest`` returns the one from the start, bit for bit the solution of ``auto``."""
+    p = held(one_link, 3.0)
+    first = ot.solve(p, backend="chfe", nodes=50)
+    low = ot.solve(p, backend="chfe", nodes=50, globalization="lowest")
+    assert low.pi == first.pi and (low.nodal["q"] == first.nodal["q"]).all()
+    event = [e for e in low.info["globalization"]["events"] if e["event"] == "lowest"][-1]
+    assert event["returned"] == "start"

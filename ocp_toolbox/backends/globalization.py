@@ -56,6 +56,15 @@ certified local minimum:
    converged extremal that is not certified is returned as such (its ``minimality`` says so) when
    nothing better was found.
 
+``"lowest"`` runs the same chain, but a minimum certified in step 1 does not end it: the descent
+of step 2 runs too, its first certified polish is compared with that minimum, and the one of
+lower PI is returned (the one from step 1 when they agree to 1e-9; it too if no polish is
+certified); the message and an event ``lowest`` say which. "auto" returns the first certified
+local minimum, which need not be the lowest: on the one-link arm held horizontal (q0 = qT = π/2
+at rest) beyond its conjugate points Newton from the linearized start converges to a certified
+minimum of PI 19.79 at T = 4 s (126.55 at 6 s), the descent to one of 4.1924 (0.34434)
+(``tests/test_saddle_start.py``). The price is the descent on every solve.
+
 Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per second):
 Newton from the linearized start converges to the lowest minimum known up to T = 5 s with full
 steps and to 8 s with Armijo damping, then diverges; continuation in T follows the minimal branch
@@ -110,8 +119,12 @@ from .starts import path_start
 #: the option of every backend that solves the optimality conditions with Newton's method
 OPTION = Option("globalization", "auto", "'auto': Newton from the start, then a descent on the "
                 "effort polished by Newton, until the Jacobi test certifies a local minimum "
-                "(ocp_toolbox.backends.globalization); 'none': the single Newton iteration (the "
-                "paper's method)", str, choices=("auto", "none"))
+                "(ocp_toolbox.backends.globalization); 'lowest': as 'auto', but a minimum "
+                "certified from the start is compared with the descent's, and the lower "
+                "returned (the descent runs on every solve); 'none': the single Newton "
+                "iteration (the paper's method)", str, choices=("auto", "lowest", "none"))
+#: the values of OPTION that run :func:`auto`
+AUTO = ("auto", "lowest")
 
 #: Newton steps allowed to each attempt of phase 1, and to each polish of phase 2
 FIRST_STEPS, POLISH_STEPS = 20, 25
@@ -220,20 +233,24 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     and optionally ``escalations`` (indirect shooting's segment counts) and ``caps_descent``
     (the Hermite backends: a failing pi_tol level descends no finer than its mesh)."""
     t0 = time.perf_counter()
-    record = _Record(backend.name, callback)
+    record = _Record(backend.name, callback, opts["globalization"])
     max_it = opts["max_iterations"]
     candidates: list[tuple[Solution, Certificate]] = []
     last = None
     # the backend's own start is the same on every mesh; a given solution, projected on a
     # coarser mesh, is a worse start there than on the finer one
     own_start = not isinstance(start, Solution)
+    lowest = opts["globalization"] == "lowest"
+    best = None                    # with "lowest": the minimum certified in phase 1
     found = _in_the_start_formulation(backend, problem, opts, start, record, max_it)
     if found is not None:
         variant, last = found
         done = record.check(variant, last, candidates)
         if done is not None:
-            return record.finish(done, t0)
-    for damping in ("none", "armijo"):
+            if not lowest:
+                return record.finish(done, t0)
+            best = done
+    for damping in ("none", "armijo") if best is None else ():
         label = f"Newton ({damping} damping) from {_start_label(start, opts)}"
         earlier = _earlier_failure(problem, damping, label) if own_start else None
         if earlier is not None:
@@ -258,7 +275,10 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             _record_failure(problem, damping, label, _resolution(backend, opts), sol)
         done = record.check(backend, sol, candidates)
         if done is not None:
-            return record.finish(done, t0)
+            if not lowest:
+                return record.finish(done, t0)
+            best = done
+            break                              # compared with the descent's minimum
         if sol.converged:
             break                              # an extremal that is no minimum: descend
     sizes = mesh_sizes(problem.T)
@@ -295,7 +315,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             last = sol
             done = record.check(backend, sol, candidates)
             if done is not None and not record.left_the_basin(done, lv.J, candidates):
-                return record.finish(done, t0)
+                return record.finish(record.lower(best, done), t0)
             if not lv.paused:
                 break
             if capped(k + 1):              # the resume, too, is left to the finer levels
@@ -318,7 +338,11 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             done = record.check(variant, sol, candidates)
             if done is not None and not record.left_the_basin(done, path.levels[-1].J,
                                                               candidates):
-                return record.finish(done, t0)
+                return record.finish(record.lower(best, done), t0)
+    if best is not None:                        # the descent certified nothing
+        record.stop(f"the minimum certified from the start (PI {best[0].metrics['pi']:.8g}) "
+                    "is returned: no polish of the descent was certified")
+        return record.finish(best, t0)
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
         return record.finish((sol, cert), t0)
@@ -382,6 +406,8 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
                 "curvature_steps", "saddle", "seconds"),
     "jacobi": ("verdict",),               # the note of the attempt's test
     "left_basin": ("pi", "J_h"),          # the attempt before it left the path's basin
+    # globalization = "lowest": the two certified minima compared, and which was returned
+    "lowest": ("pi_start", "pi_descent", "returned"),
     "stop": (),                           # why the chain ended without a minimum
 }
 
@@ -390,8 +416,8 @@ class _Record:
     """The attempts of one auto solve: their notes (text) and events (the same, structured:
     :data:`EVENT_KEYS`), their history, the callback."""
 
-    def __init__(self, name: str, callback):
-        self.name, self.callback = name, callback
+    def __init__(self, name: str, callback, strategy: str = "auto"):
+        self.name, self.callback, self.strategy = name, callback, strategy
         self.notes: list[str] = []
         self.events: list[dict[str, Any]] = []
         self._event_of: dict[int, tuple[Solution, dict]] = {}    # the attempts' events
@@ -469,6 +495,21 @@ class _Record:
         candidates.append((sol, cert))
         return None
 
+    def lower(self, best, done):
+        """With ``globalization = "lowest"``: of the minimum certified in phase 1 (``best``, or
+        None) and the descent's certified polish ``done``, the one of lower PI (the first one
+        when they are equal to 1e-9, the same minimum), with a note; else ``done``."""
+        if best is None:
+            return done
+        a, b = best[0].metrics["pi"], done[0].metrics["pi"]
+        chosen = done if b < a * (1.0 - 1e-9) else best
+        self.note(f"lowest: the minimum certified from the start has PI {a:.8g}, the "
+                  f"descent's {b:.8g}: returned the "
+                  + ("descent's" if chosen is done else "one from the start"), "lowest",
+                  pi_start=float(a), pi_descent=float(b),
+                  returned="descent" if chosen is done else "start")
+        return chosen
+
     def left_the_basin(self, done, J_h: float, candidates) -> bool:
         """Whether the certified polish ``done`` = (solution, certificate) ended on a minimum
         of a PI above :data:`POLISH_BASIN` times the descent path's J_h: Newton's iteration
@@ -490,7 +531,7 @@ class _Record:
         if cert is not None:
             sol.certificate = Lazy.of(cert)
         sol.history = self.history
-        sol.info["globalization"] = {"strategy": "auto", "attempts": self.attempts,
+        sol.info["globalization"] = {"strategy": self.strategy, "attempts": self.attempts,
                                      "steps": list(self.notes),
                                      "events": [dict(e) for e in self.events]}
         outcome = "no attempt converged" if failed else "returned the last converged attempt"

@@ -203,7 +203,7 @@ class HermiteFE(Backend):
 
     # -- solve --------------------------------------------------------------------------------
     def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
-        if opts["globalization"] == "auto" and not self.is_ivp:
+        if opts["globalization"] in globalization.AUTO and not self.is_ivp:
             return globalization.auto(self, problem, opts, start, callback)
         sol = self.attempt(problem, opts, start, callback=callback)
         if sol.converged and not self.is_ivp:   # a free motion has no cost to minimize

@@ -521,7 +521,7 @@ class IndirectShooting(Backend):
 
     # -- Newton -------------------------------------------------------------------------------
     def run(self, problem: Problem, opts, start, callback: Callback | None) -> Solution:
-        if opts["globalization"] == "auto" and not self.is_ivp:
+        if opts["globalization"] in globalization.AUTO and not self.is_ivp:
             return globalization.auto(self, problem, opts, start, callback)
         sol = self.attempt(problem, opts, start, callback=callback)
         if sol.converged and not self.is_ivp:
