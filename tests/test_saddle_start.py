@@ -181,6 +181,8 @@ def test_lowest_returns_the_lower_of_the_two_certified_minima(one_link, backend,
     record = low.info["globalization"]
     assert record["strategy"] == "lowest"
     event = [e for e in record["events"] if e["event"] == "lowest"][-1]
+    from ocp_toolbox.backends.globalization import EVENT_KEYS
+    assert set(event) == {"event", "note", *EVENT_KEYS["lowest"]}
     assert event["returned"] == "descent" and event["pi_start"] == pytest.approx(first.pi)
     assert event["pi_descent"] == low.pi and "returned the descent's" in low.message
 
