@@ -23,6 +23,7 @@ import threading
 
 import numpy as np
 
+from .backends.buffers import BufferedCall, csr_into
 from .cache import cache, digest
 from .equations import optimality_conditions
 from .hermite import _evaluation_operator, fields, gauss_points, reference_nodes
@@ -107,14 +108,6 @@ def pi_only(solution) -> float | None:
     return value if math.isfinite(value) else float("nan")
 
 
-try:   # SciPy's kernel Y += A X (X, Y C-ordered), into a fixed buffer, without A @ X's dispatch
-    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
-except ImportError:   # pragma: no cover - private module moved: the public product
-    def _csr_matvecs(n_row, n_col, n_vecs, indptr, indices, data, x, y):
-        import scipy.sparse
-        A = scipy.sparse.csr_matrix((data, indices, indptr), shape=(n_row, n_col))
-        y += (A @ x.reshape(n_col, n_vecs)).reshape(-1)
-
 _OPERATORS = cache("PI operators", maxsize=64)
 _THREAD = threading.local()
 
@@ -126,7 +119,6 @@ class _PiFunctional:
     compiled one (no later rebuild)."""
 
     def __init__(self, cost, compiled: bool, W, w_ref, powers):
-        from .backends.buffers import BufferedCall
         self.cost, self.compiled, self.W, self.w_ref = cost, compiled, W, w_ref
         self.powers = powers                              # (R,) derivative order of each row
         self._call = BufferedCall(cost)
@@ -135,12 +127,9 @@ class _PiFunctional:
         self._gamma = self._call.outs[0].reshape(-1)
 
     def __call__(self, yq: np.ndarray, yu: np.ndarray, T: float) -> float:
-        W, n = self.W, yq.shape[1]
         scale = (T ** self.powers)[:, None]
         for y, z in ((yq, self._zq), (yu, self._zu)):     # z = W (y T^k): q, u on the grid
-            z.fill(0.0)
-            _csr_matvecs(W.shape[0], W.shape[1], n, W.indptr, W.indices, W.data,
-                         np.ascontiguousarray(y * scale).reshape(-1), z)
+            csr_into(self.W, y * scale, z)
         self._call._evaluate()
         # the weights applied as evaluate applies them (one matrix-vector product)
         return float(self._gamma @ (T * self.w_ref))

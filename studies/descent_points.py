@@ -31,22 +31,19 @@ POINTS = (4, 5)
 PAIRS = 3
 
 
-def _descent_steps(notes) -> list[str]:
-    """Steps per descent mesh from the chain's notes: "372 steps", or for a paused mesh
+def _descent_steps(events) -> list[str]:
+    """Steps per descent mesh from the chain's events: "372 steps", or for a paused mesh
     "55 steps (paused)", and "282 steps (paused at 166)" where the descent resumed."""
-    per_mesh: dict[str, str] = {}
-    for note in notes:
-        if not note.startswith("descent on J"):
+    per_mesh: dict[int, str] = {}
+    for e in events:
+        if e["event"] != "descent":
             continue
-        head, rest = note.split(": ", 1)
-        rest = rest.replace("reused from an earlier level of this solve, ", "")
-        N = head.split("N = ", 1)[1].split(",")[0]
-        steps = rest.split(",")[0].replace(" in all", "")
-        if ", resumed" in head and N in per_mesh:
-            paused = per_mesh[N].split(" steps")[0]
-            per_mesh[N] = f"{steps} (paused at {paused})"
+        steps = f"{e['steps']} steps" + (f" ({e['curvature_steps']} of negative curvature)"
+                                         if e["curvature_steps"] else "")
+        if e["resumed"] and e["N"] in per_mesh:
+            per_mesh[e["N"]] = f"{steps} (paused at {per_mesh[e['N']].split(' steps')[0]})"
         else:
-            per_mesh[N] = steps + (" (paused)" if "(paused at" in rest else "")
+            per_mesh[e["N"]] = steps + (" (paused)" if e["paused"] else "")
     return list(per_mesh.values())
 
 
@@ -72,7 +69,7 @@ def main() -> None:
             row = {"problem": name, "T": T, "backend": backend, "N": N}
             for k in POINTS:
                 s = sols[k]
-                levels = _descent_steps(s.info.get("globalization", {}).get("steps", []))
+                levels = _descent_steps(s.info.get("globalization", {}).get("events", []))
                 row.update({f"status_{k}": s.status_name, f"pi_{k}": s.metrics["pi"],
                             f"minimality_{k}": s.minimality,
                             f"descent_steps_{k}": " + ".join(levels) or "none",

@@ -104,12 +104,13 @@ def cost() -> list[dict]:
                 row = {"problem": "two_link", "T": T, "backend": backend, "N": N}
                 for k in variants:
                     s = sols[k]
-                    steps = s.info.get("globalization", {}).get("steps", [])
+                    events = s.info.get("globalization", {}).get("events", [])
                     row.update({f"status_{k}": s.status_name, f"pi_{k}": s.metrics["pi"],
                                 f"minimality_{k}": s.minimality,
                                 f"attempts_{k}": s.info.get("globalization", {}).get(
                                     "attempts"),
-                                f"paused_{k}": sum("(paused at" in x for x in steps),
+                                f"paused_{k}": sum(e["event"] == "descent" and e["paused"]
+                                                   for e in events),
                                 f"median_s_{k}": statistics.median(times[k])})
                 row["ratio"] = row["median_s_pause"] / row["median_s_none"]
                 row["same_minimum"] = (row["status_pause"] == row["status_none"] == "converged"

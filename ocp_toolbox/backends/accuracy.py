@@ -562,7 +562,8 @@ def _continuation_options(cls, opts: Mapping, start: Solution) -> Mapping:
     previous level's, :func:`ocp_toolbox.solution.resolution_check`). A level that fails this
     way is solved again with ``opts``. The backend keeps what the start's formulation needs
     (:meth:`~ocp_toolbox.backends.base.Backend.continuation_options`)."""
-    if opts.get("globalization") in ("auto", "lowest"):
+    from .globalization import AUTO
+    if opts.get("globalization") in AUTO:
         return cls.continuation_options({**opts, "globalization": "none"}, start)
     return opts
 

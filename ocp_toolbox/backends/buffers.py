@@ -13,6 +13,29 @@ from __future__ import annotations
 
 import numpy as np
 
+try:   # SciPy's kernels Y += A X into a fixed buffer, without A @ X's dispatch and allocation
+    from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
+    from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
+except ImportError:   # pragma: no cover - private module moved; the public product is used
+    _csr_matvec = _csr_matvecs = None
+
+
+def csr_into(A, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out = A x for a CSR matrix ``A`` with summed duplicates, written into the buffer ``out``
+    (C-ordered, A.shape[0] · k values): ``x`` a vector, or an (A.shape[1], k) matrix of k
+    columns."""
+    x = np.ascontiguousarray(x, dtype=float)
+    if _csr_matvec is None:   # pragma: no cover
+        out[...] = (A @ x).reshape(out.shape)
+        return out
+    out.fill(0.0)
+    if x.ndim == 1:
+        _csr_matvec(A.shape[0], A.shape[1], A.indptr, A.indices, A.data, x, out.reshape(-1))
+    else:
+        _csr_matvecs(A.shape[0], A.shape[1], x.shape[1], A.indptr, A.indices, A.data,
+                     x.reshape(-1), out.reshape(-1))
+    return out
+
 
 class BufferedCall:
     """``fun`` evaluated into its own buffers; every input and output must be dense."""

@@ -87,9 +87,9 @@ single solve does: a finer path can lead its polish to a certified minimum.) Thi
 failing coarse level the descents on meshes finer than its own, which the converging level may
 not need. For the same reason such a level does not resume a paused descent whose polish
 failed when its next mesh is finer than its own: a finer level polishes the paused path first
-and resumes it only if that polish fails too (two_link at T = 100 s, pi_tol = 1e-6: level 1200
-used to resume the 1000-element descent for 141 steps, a path no level polished with success;
-level 2400 converges from the paused one). Phase 1 too runs once per damping in such a solve:
+and resumes it only if that polish fails too (two_link at T = 100 s: level 1200 fails to polish
+the paused 1000-element path and leaves it, level 2400 converges from it without a resume;
+``tests/test_descent_pause.py``). Phase 1 too runs once per damping in such a solve:
 an attempt from the backend's own start that did not converge on a coarser level (or its
 probe) is not repeated on the finer ones, for the reason above, and the message says where it
 failed.
@@ -293,8 +293,6 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
 
     deferred = False
     for k, N in enumerate(sizes):
-        if deferred:
-            break
         if capped(k):
             record.stop(f"no finer descent: every polish failed, and meshes finer than this "
                         f"level's {cap} elements are left to the finer levels")
@@ -327,6 +325,8 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             paused_x, before = path.x, lv.seconds
             path, reused = _descend(problem, path, N, more=True)
             resumed, spent = True, path.levels[-1].seconds - before
+        if deferred:
+            break
     escalations = getattr(backend, "escalations", None)      # more shooting segments
     if escalations is not None:
         seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]})")
@@ -413,19 +413,17 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
 
 
 class _Record:
-    """The attempts of one auto solve: their notes (text) and events (the same, structured:
-    :data:`EVENT_KEYS`), their history, the callback."""
+    """The attempts of one auto solve: their events (:data:`EVENT_KEYS`, each with its note,
+    the text the message joins), their history, the callback."""
 
     def __init__(self, name: str, callback, strategy: str = "auto"):
         self.name, self.callback, self.strategy = name, callback, strategy
-        self.notes: list[str] = []
         self.events: list[dict[str, Any]] = []
         self._event_of: dict[int, tuple[Solution, dict]] = {}    # the attempts' events
         self.history: list[dict] = []
         self.attempts = 0
 
     def note(self, text: str, event: str, **fields) -> dict[str, Any]:
-        self.notes.append(text)
         entry = {"event": event, **fields, "note": text}
         self.events.append(entry)
         return entry
@@ -531,11 +529,11 @@ class _Record:
         if cert is not None:
             sol.certificate = Lazy.of(cert)
         sol.history = self.history
+        notes = [e["note"] for e in self.events]
         sol.info["globalization"] = {"strategy": self.strategy, "attempts": self.attempts,
-                                     "steps": list(self.notes),
-                                     "events": [dict(e) for e in self.events]}
+                                     "steps": notes, "events": [dict(e) for e in self.events]}
         outcome = "no attempt converged" if failed else "returned the last converged attempt"
-        head = "; ".join(self.notes)
+        head = "; ".join(notes)
         sol.message = f"{sol.message} [auto: {head}{'; ' + outcome if failed else ''}]"
         sol.solve_time_s = time.perf_counter() - t0
         return sol

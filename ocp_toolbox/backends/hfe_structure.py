@@ -25,23 +25,7 @@ import numpy as np
 import scipy.sparse
 
 from .. import hermite
-
-try:   # SciPy's kernel y += A x, into a fixed buffer, without A @ x's dispatch and allocation
-    from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
-except ImportError:   # pragma: no cover - private module moved; the public product is used
-    _csr_matvec = None
-
-
-def csr_into(A: scipy.sparse.csr_matrix, x: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """out = A x for a CSR matrix with summed duplicates, written into the buffer ``out``."""
-    if _csr_matvec is None:   # pragma: no cover
-        out[...] = (A @ x).reshape(out.shape)
-        return out
-    out.fill(0.0)
-    _csr_matvec(A.shape[0], A.shape[1], A.indptr, A.indices, A.data,
-                np.ascontiguousarray(x, dtype=float), out.reshape(-1))
-    return out
-
+from .buffers import csr_into  # noqa: F401  (the workspace's products, from here as before)
 
 def _csr(rows, cols, vals, shape) -> scipy.sparse.csr_matrix:
     """The CSR matrix of the triplets, broadcast to one shape, duplicates summed."""
@@ -126,9 +110,8 @@ def build_structure(n: int, N: int, degree: int, is_ivp: bool, jac_sparsity,
     elem, s = collocation_points(degree, N, closure)
     P = elem.size
     s_unique, g = np.unique(s, return_inverse=True)
-    # the basis at the distinct local points (b_unique) and at every point (bp = b_unique[g])
+    # the basis at the distinct local points; point p's is b_unique[g[p]]
     b_unique = np.stack([hermite.local_basis(degree, s_unique, nu) for nu in range(3)], axis=1)
-    bp = b_unique[g]
     n_dofs = (N + 1) * F * n
     fixed = np.zeros((N + 1, F, n), dtype=bool)
     fixed[0, :2] = True

@@ -67,7 +67,8 @@ class Outcome:
     status: str
     solve_time_s: float | None
     wall_s: float = float("nan")
-    message: str = ""
+    #: the call ran the globalization's descent (its events say so)
+    descended: bool = False
 
 
 def timed(call: Callable[[], Outcome]) -> Outcome:

@@ -22,8 +22,9 @@ def _call(p, backend: str, nodes: int, **kw):
 
     def call():
         sol = solve(p, backend=backend, nodes=nodes, **kw)
+        events = sol.info.get("globalization", {}).get("events", [])
         return Outcome(sol.converged, sol.pi, sol.niter, sol.status_name, sol.solve_time_s,
-                       message=sol.message)
+                       descended=any(e["event"] == "descent" for e in events))
     return call
 
 
@@ -59,8 +60,7 @@ def globalization_cost(quick: bool, repeats: int | None = None) -> list[dict]:
                      "iterations_auto": outs["auto"][-1].iterations,
                      "iterations_warm": outs["warm"][-1].iterations,
                      # a warm solve that ran auto's descent is no warm solve (target invalid)
-                     "warm_ran_chain": any("descent on J" in (o.message or "")
-                                           for o in outs["warm"]),
+                     "warm_ran_chain": any(o.descended for o in outs["warm"]),
                      "pi_auto": outs["auto"][-1].pi, "pi_warm": outs["warm"][-1].pi,
                      "median_wall_auto_s": med["auto"], "median_wall_warm_s": med["warm"],
                      "median_wall_warm_none_s": med["warm none"],
