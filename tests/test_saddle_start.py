@@ -183,8 +183,10 @@ def test_lowest_returns_the_lower_of_the_two_certified_minima(one_link, backend,
     event = [e for e in record["events"] if e["event"] == "lowest"][-1]
     from ocp_toolbox.backends.globalization import EVENT_KEYS
     assert set(event) == {"event", "note", *EVENT_KEYS["lowest"]}
-    assert event["returned"] == "descent" and event["pi_start"] == pytest.approx(first.pi)
-    assert event["pi_descent"] == low.pi and "returned the descent's" in low.message
+    assert event["returned"] == "descent" and event["compared"]["start"] == pytest.approx(first.pi)
+    assert event["compared"]["descent"] == low.pi and "returned the descent's" in low.message
+    # the nonmonotone descent, the third search, ends on the same minimum here
+    assert event["compared"]["nonmonotone descent"] == pytest.approx(low.pi, rel=1e-8)
 
 
 def test_lowest_keeps_the_start_minimum_when_the_descent_finds_the_same(one_link):

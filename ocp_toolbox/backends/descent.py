@@ -16,7 +16,14 @@ One step, on a given mesh (Newton with a Levenberg shift, as in trust-region New
 with H the exact Hessian (band storage), μ ≥ 0 the smallest shift of the sequence 0, 10⁻⁸ max H_ii,
 4×, … that makes the banded Cholesky succeed (so Δ is a descent direction and negative curvature
 is never followed uphill), and α from Armijo backtracking on J_h. μ shrinks tenfold after a full
-step and grows fourfold otherwise. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
+step and grows fourfold otherwise. With ``window`` = M > 1 the Armijo test is *nonmonotone*
+(Grippo, Lampariello & Lucidi 1986): J_h(x + α Δ) ≤ max(J_h of the last M iterates) − c α
+(−∇J_hᵀΔ), which lets full Newton steps cross a curved valley that the monotone test zigzags
+along (two_link at T = 100 s, 500 elements: 372 steps monotone, 207 with M = 10). It is no
+longer a descent step by step, so it may end in another basin than the monotone descent, lower
+or higher (measured: ``window`` of 15 or 20 ended in poorer minima on two_link at 8, 40 and
+80 s): the globalization uses it only as a second search (``globalization = "lowest"``) whose
+minimum is compared with the monotone one's. M = 1 is the monotone test. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
 ``tol`` · J_h with H itself positive definite, or after ``max_iterations`` steps. It can also
 *pause* at a looser decrement, ``pause`` · J_h, where it crawls: where that decrement is no
 smaller than the smallest of the previous :data:`CRAWL` (near a nondegenerate minimum Newton's
@@ -54,6 +61,8 @@ References
     (Armijo).
     J. J. Moré, D. C. Sorensen, "On the use of directions of negative curvature in a modified
     Newton method," Mathematical Programming 16, 1979 (the curvilinear Armijo condition).
+    L. Grippo, F. Lampariello, S. Lucidi, "A nonmonotone line search technique for Newton's
+    method," SIAM J. Numer. Anal. 23 (1986), pp. 707–716.
     S. G. Nash, "A multigrid approach to discretized optimization problems," Optimization Methods
     and Software 14, 2000 (coarse-to-fine optimization).
 """
@@ -117,6 +126,8 @@ class Level:
     paused: bool = False
     #: (J_h, gradient, Hessian) at the paused point, for :func:`resume` (None unless paused)
     point: tuple | None = field(default=None, repr=False, compare=False)
+    #: the Armijo test's window (1: monotone; :func:`newton_descent`)
+    window: int = 1
 
     def describe(self, in_all: bool = False) -> str:
         """The level as the globalization's notes give it (after "N = …: "); ``in_all`` for
@@ -147,16 +158,19 @@ class DescentPath:
 def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
                    max_iterations: int = 300,
                    pause: float | None = None,
-                   first: tuple | None = None) -> tuple[np.ndarray, Level]:
+                   first: tuple | None = None, window: int = 1) -> tuple[np.ndarray, Level]:
     """Minimize J_h on the mesh of ``E`` from ``x`` (see the module docstring). With ``pause``
     (> ``tol``), stop at the first point where the descent crawls with a decrement below
     ``pause`` · J_h (no smaller than the smallest of the previous :data:`CRAWL`), before any
     test of its curvature: the :class:`Level` is then ``paused`` (not converged), holds the
     derivatives there (``point``), and :func:`resume` goes on from it. ``first``: (J_h,
-    gradient, Hessian) at ``x``, already evaluated (read, not written)."""
+    gradient, Hessian) at ``x``, already evaluated (read, not written). ``window``: the
+    Armijo test against the largest J_h of the last ``window`` iterates (module docstring; 1,
+    the monotone test, compares with the current J_h)."""
     import time
     t0 = time.perf_counter()
     mu, J, dec, it, recent = 0.0, math.nan, math.inf, 0, []
+    lately: list[float] = []                 # J_h of the last ``window`` iterates
     converged, curvature_steps, saddle, paused = False, 0, False, False
     with np.errstate(all="ignore"):
         for it in range(1, max_iterations + 1):
@@ -175,6 +189,8 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
                 paused = True
                 break
             recent = recent[1 - CRAWL:] + [dec]
+            lately = (lately + [J])[-window:]
+            ref = J if window == 1 else max(lately)
             if dec <= tol * abs(J):
                 if mu > 0.0:                # stationary, but is H positive definite?
                     step, saddle = _negative_curvature(E, x, J, G, H, mu, chol, dmax,
@@ -188,7 +204,7 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
             for _ in range(HALVINGS):
                 trial = E.retract(x, dx, alpha)
                 Jt = E.value(trial)
-                if Jt <= J - ARMIJO * alpha * dec:
+                if Jt <= ref - ARMIJO * alpha * dec:
                     break
                 alpha *= 0.5
             else:
@@ -198,7 +214,7 @@ def newton_descent(E: Effort, x: np.ndarray, tol: float = 1e-10,
             if mu < 1e-10 * dmax:
                 mu = 0.0
     return x, Level(E.st.N, J, it, dec, converged, time.perf_counter() - t0, curvature_steps,
-                    saddle, paused, (J, G, H) if paused else None)
+                    saddle, paused, (J, G, H) if paused else None, window)
 
 
 def _factor(H: np.ndarray, shift: float):
@@ -319,19 +335,21 @@ def mesh_sizes(T: float, rates=RATES, minimum: int = 4) -> list[int]:
 
 
 def refine(path: DescentPath, N: int, tol: float, max_iterations: int,
-           pause: float | None = None) -> DescentPath:
-    """Transfer the path to N elements and descend there (to ``pause``, if given:
-    :func:`newton_descent`)."""
+           pause: float | None = None, window: int = 1) -> DescentPath:
+    """Transfer the path to N elements and descend there (to ``pause``, if given, with the
+    Armijo test's ``window``: :func:`newton_descent`)."""
     E = path.effort if path.effort.st.N == N else Effort(path.effort.problem, N, 5,
                                                           DESCENT_POINTS)
     x = path.x if E is path.effort else transfer(path.effort, path.x, E)
-    x, level = newton_descent(E, x, tol=tol, max_iterations=max_iterations, pause=pause)
+    x, level = newton_descent(E, x, tol=tol, max_iterations=max_iterations, pause=pause,
+                              window=window)
     return DescentPath(E, x, path.levels + [level])
 
 
 def resume(path: DescentPath, tol: float, max_iterations: int) -> DescentPath:
     """Go on with a paused descent on its mesh, to ``tol``, within what is left of its
-    ``max_iterations`` steps; its last level becomes the whole descent on that mesh."""
+    ``max_iterations`` steps, with the same Armijo window (which starts afresh from the
+    paused point); its last level becomes the whole descent on that mesh."""
     last = path.levels[-1]
     if not last.paused:
         raise ValueError("resume: the path's last descent is not paused")
@@ -341,7 +359,7 @@ def resume(path: DescentPath, tol: float, max_iterations: int) -> DescentPath:
         whole = dataclasses.replace(last, paused=False, point=None)
         return DescentPath(path.effort, path.x, path.levels[:-1] + [whole])
     x, more = newton_descent(path.effort, path.x, tol=tol, max_iterations=left,
-                             first=last.point)
+                             first=last.point, window=last.window)
     whole = dataclasses.replace(more, iterations=last.iterations + more.iterations - 1,
                                 seconds=last.seconds + more.seconds,
                                 curvature_steps=last.curvature_steps + more.curvature_steps)

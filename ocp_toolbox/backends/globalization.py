@@ -138,6 +138,12 @@ FIRST_POLISH_LEVEL = 1
 #: on a mesh it polishes, the descent first pauses at a decrement of POLISH_PAUSE J_h for a
 #: polish, and goes on to DESCENT_TOL only if that polish is not certified
 POLISH_PAUSE = 1e-5
+#: globalization = "lowest": the Armijo window of its second descent (nonmonotone, after the
+#: monotone one; :func:`~ocp_toolbox.backends.descent.newton_descent`). 10, measured on the
+#: committed horizons of one_link, two_link and ur5_arm3 (chfe at 40 and qhfe at 20 elements per
+#: second): windows of 5, 8 and 10 ended on the monotone descent's minima there, or on lower
+#: ones (ur5_arm3 at 10-12 s: PI 29.25 against 68.20), 15 and 20 on poorer ones at some horizons
+LOWEST_WINDOW = 10
 #: a polish whose PI exceeds the descent path's J_h this many times left the path's basin
 #: (every converged polish of the committed studies is within 0.98 ... 1 + 1e-6 of its path's
 #: J_h, the lowest from a 5-per-second path of two_link at T = 70 s: tests/test_saddle_start.py)
@@ -164,18 +170,20 @@ def shared_descent() -> Iterator[None]:
         _SHARED.reset(token)
 
 
-def _descend(problem: Problem, path, N: int, pause: float | None = None, more: bool = False):
+def _descend(problem: Problem, path, N: int, pause: float | None = None, more: bool = False,
+             window: int = 1):
     """(the path refined on N elements, whether it was reused from :func:`shared_descent`):
     to the decrement ``pause`` if given, or, with ``more``, the paused ``path`` (on N
-    elements) resumed to :data:`DESCENT_TOL`. The shared paths of N are the paused one and the
-    resumed one, so that a later solve polishes the same paths in the same order."""
+    elements) resumed to :data:`DESCENT_TOL`; ``window``: the descent's Armijo window. The
+    shared paths of N are the paused one and the resumed one, so that a later solve polishes
+    the same paths in the same order."""
     shared = _SHARED.get()
-    key = (id(problem), N, "resumed") if more else (id(problem), N)
+    key = (id(problem), N, window) + (("resumed",) if more else ())
     hit = shared.get(key) if shared is not None else None
     if hit is not None and hit[0] is problem:
         return hit[1], True
     path = resume(path, DESCENT_TOL, DESCENT_STEPS) if more else \
-        refine(path, N, DESCENT_TOL, DESCENT_STEPS, pause)
+        refine(path, N, DESCENT_TOL, DESCENT_STEPS, pause, window)
     if shared is not None:
         shared[key] = (problem, path)                  # the problem kept: its id stays its own
     return path, False
@@ -282,7 +290,6 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         if sol.converged:
             break                              # an extremal that is no minimum: descend
     sizes = mesh_sizes(problem.T)
-    path = initial_path(problem, sizes[0])
     cap = backend.nodes if _SHARED.get() is not None and \
         getattr(backend, "caps_descent", False) else None
 
@@ -291,63 +298,84 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         return cap is not None and j < len(sizes) and sizes[j] > cap and \
             j > FIRST_POLISH_LEVEL and not candidates
 
-    deferred = False
-    for k, N in enumerate(sizes):
-        if capped(k):
-            record.stop(f"no finer descent: every polish failed, and meshes finer than this "
-                        f"level's {cap} elements are left to the finer levels")
-            break
-        polished = k >= FIRST_POLISH_LEVEL
-        path, reused = _descend(problem, path, N, POLISH_PAUSE if polished else None)
-        resumed, spent = False, path.levels[-1].seconds
-        while True:
-            lv = path.levels[-1]
-            record.descent(lv, resumed, reused, spent)
-            if not polished or (resumed and path.x is paused_x):
-                break                      # (resumed with no step left: polished already)
-            seed = path_start(problem, path.interpolant, f"descent (N = {N})")
-            sol = record.attempt(backend, problem, opts, seed, "none",
-                                 min(POLISH_STEPS, max_it),
-                                 f"Newton polish of the descent path (N = {N}"
-                                 + (", paused)" if lv.paused else ")"))
-            last = sol
-            done = record.check(backend, sol, candidates)
-            if done is not None and not record.left_the_basin(done, lv.J, candidates):
-                return record.finish(record.lower(best, done), t0)
-            if not lv.paused:
+    def search(window: int):
+        """Phase 2 (and 3) with the descent's Armijo ``window``: (its first certified polish
+        or None, the descent path, the last attempt)."""
+        nonlocal last
+        path = initial_path(problem, sizes[0])
+        tag = "" if window == 1 else f" (nonmonotone, window {window})"
+        deferred = False
+        for k, N in enumerate(sizes):
+            if capped(k):
+                record.stop(f"no finer descent: every polish failed, and meshes finer than "
+                            f"this level's {cap} elements are left to the finer levels")
                 break
-            if capped(k + 1):              # the resume, too, is left to the finer levels
-                record.stop(f"no resumed or finer descent: every polish failed, and the "
-                            f"paused descent on N = {N} and meshes finer than this level's "
-                            f"{cap} elements are left to the finer levels")
-                deferred = True
+            polished = k >= FIRST_POLISH_LEVEL
+            path, reused = _descend(problem, path, N, POLISH_PAUSE if polished else None,
+                                    window=window)
+            resumed, spent = False, path.levels[-1].seconds
+            while True:
+                lv = path.levels[-1]
+                record.descent(lv, resumed, reused, spent)
+                if not polished or (resumed and path.x is paused_x):
+                    break                  # (resumed with no step left: polished already)
+                seed = path_start(problem, path.interpolant, f"descent (N = {N}){tag}")
+                sol = record.attempt(backend, problem, opts, seed, "none",
+                                     min(POLISH_STEPS, max_it),
+                                     f"Newton polish of the descent path (N = {N}"
+                                     + (", paused" if lv.paused else "") + f"){tag}")
+                last = sol
+                done = record.check(backend, sol, candidates)
+                if done is not None and not record.left_the_basin(done, lv.J, candidates):
+                    return done, path
+                if not lv.paused:
+                    break
+                if capped(k + 1):          # the resume, too, is left to the finer levels
+                    record.stop(f"no resumed or finer descent: every polish failed, and the "
+                                f"paused descent on N = {N} and meshes finer than this "
+                                f"level's {cap} elements are left to the finer levels")
+                    deferred = True
+                    break
+                paused_x, before = path.x, lv.seconds
+                path, reused = _descend(problem, path, N, more=True, window=window)
+                resumed, spent = True, path.levels[-1].seconds - before
+            if deferred:
                 break
-            paused_x, before = path.x, lv.seconds
-            path, reused = _descend(problem, path, N, more=True)
-            resumed, spent = True, path.levels[-1].seconds - before
-        if deferred:
-            break
-    escalations = getattr(backend, "escalations", None)      # more shooting segments
-    if escalations is not None:
-        seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]})")
-        for variant, vopts, K in escalations(problem, opts):
-            sol = record.attempt(variant, problem, vopts, seed, "none",
-                                 min(POLISH_STEPS, max_it), f"Newton polish of the descent "
-                                 f"path (N = {sizes[-1]}) with {K} segments")
-            last = sol
-            done = record.check(variant, sol, candidates)
-            if done is not None and not record.left_the_basin(done, path.levels[-1].J,
-                                                              candidates):
-                return record.finish(record.lower(best, done), t0)
-    if best is not None:                        # the descent certified nothing
-        record.stop(f"the minimum certified from the start (PI {best[0].metrics['pi']:.8g}) "
-                    "is returned: no polish of the descent was certified")
-        return record.finish(best, t0)
+        escalations = getattr(backend, "escalations", None)      # more shooting segments
+        if escalations is not None:
+            seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]}){tag}")
+            for variant, vopts, K in escalations(problem, opts):
+                sol = record.attempt(variant, problem, vopts, seed, "none",
+                                     min(POLISH_STEPS, max_it), f"Newton polish of the "
+                                     f"descent path (N = {sizes[-1]}){tag} with {K} segments")
+                last = sol
+                done = record.check(variant, sol, candidates)
+                if done is not None and not record.left_the_basin(done, path.levels[-1].J,
+                                                                  candidates):
+                    return done, path
+        return None, path
+
+    found = {} if best is None else {"start": best}
+    path = None
+    for window in (1, LOWEST_WINDOW) if lowest else (1,):
+        done, searched = search(window)
+        path = path or searched                # the monotone search's, for the notes below
+        if done is not None:
+            if not lowest:
+                return record.finish(done, t0)
+            found["descent" if window == 1 else "nonmonotone descent"] = done
+    if found:
+        if "start" in found and len(found) == 1:
+            record.stop(f"the minimum certified from the start (PI "
+                        f"{best[0].metrics['pi']:.8g}) is returned: no polish of the descent "
+                        "was certified")
+        return record.finish(record.lowest_of(found), t0)
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
         return record.finish((sol, cert), t0)
     finest = path.levels[-1]
-    if escalations is None and finest.converged and not finest.saddle:
+    if getattr(backend, "escalations", None) is None and finest.converged and \
+            not finest.saddle:
         record.stop(f"the descent converged (N = {finest.N} quintic elements, J_h = "
                     f"{finest.J:.8g}) and every polish failed: nodes = {backend.nodes} "
                     f"({backend.nodes / problem.T:.3g} per second) may be too coarse for "
@@ -403,11 +431,12 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
     # ``seconds`` what this solve spent on the event (0 when reused from an earlier level of a
     # pi_tol solve, the part after the pause when resumed)
     "descent": ("N", "steps", "J_h", "decrement", "converged", "paused", "resumed", "reused",
-                "curvature_steps", "saddle", "seconds"),
+                "curvature_steps", "saddle", "seconds", "window"),
     "jacobi": ("verdict",),               # the note of the attempt's test
     "left_basin": ("pi", "J_h"),          # the attempt before it left the path's basin
-    # globalization = "lowest": the two certified minima compared, and which was returned
-    "lowest": ("pi_start", "pi_descent", "returned"),
+    # globalization = "lowest": the PIs of the certified minima compared, by source ("start",
+    # "descent", "nonmonotone descent"), and the source of the one returned
+    "lowest": ("compared", "returned"),
     "stop": (),                           # why the chain ended without a minimum
 }
 
@@ -438,6 +467,7 @@ class _Record:
         """The note and event of the descent on one mesh; ``seconds`` is what this solve spent
         on it (0 when reused, the time after the pause when resumed)."""
         self.note(f"descent on J over quintic Hermite paths, N = {level.N}"
+                  + ("" if level.window == 1 else f" (nonmonotone, window {level.window})")
                   + (", resumed" if resumed else "") + ": "
                   + ("reused from an earlier level of this solve, " if reused else "")
                   + level.describe(in_all=resumed), "descent",
@@ -445,7 +475,7 @@ class _Record:
                   decrement=float(level.decrement), converged=level.converged,
                   paused=level.paused, resumed=resumed, reused=reused,
                   curvature_steps=level.curvature_steps, saddle=level.saddle,
-                  seconds=0.0 if reused else float(seconds))
+                  seconds=0.0 if reused else float(seconds), window=level.window)
 
     def attempt(self, backend, problem, opts, start, damping, max_it, label,
                 probe: bool = False) -> Solution:
@@ -493,20 +523,22 @@ class _Record:
         candidates.append((sol, cert))
         return None
 
-    def lower(self, best, done):
-        """With ``globalization = "lowest"``: of the minimum certified in phase 1 (``best``, or
-        None) and the descent's certified polish ``done``, the one of lower PI (the first one
-        when they are equal to 1e-9, the same minimum), with a note; else ``done``."""
-        if best is None:
-            return done
-        a, b = best[0].metrics["pi"], done[0].metrics["pi"]
-        chosen = done if b < a * (1.0 - 1e-9) else best
-        self.note(f"lowest: the minimum certified from the start has PI {a:.8g}, the "
-                  f"descent's {b:.8g}: returned the "
-                  + ("descent's" if chosen is done else "one from the start"), "lowest",
-                  pi_start=float(a), pi_descent=float(b),
-                  returned="descent" if chosen is done else "start")
-        return chosen
+    def lowest_of(self, found: dict):
+        """With ``globalization = "lowest"``: of the certified minima ``found`` (by source, in
+        the order found: "start" from phase 1, "descent", "nonmonotone descent"), the one of
+        lowest PI (an earlier one where they are equal to 1e-9, the same minimum), with a note
+        and an event when there were several; the only one otherwise."""
+        if len(found) == 1:
+            return next(iter(found.values()))
+        pis = {k: float(v[0].metrics["pi"]) for k, v in found.items()}
+        chosen = None
+        for k in pis:
+            if chosen is None or pis[k] < pis[chosen] * (1.0 - 1e-9):
+                chosen = k
+        self.note("lowest: " + ", ".join(f"the {k}'s certified minimum has PI {v:.8g}"
+                                          for k, v in pis.items())
+                  + f": returned the {chosen}'s", "lowest", compared=pis, returned=chosen)
+        return found[chosen]
 
     def left_the_basin(self, done, J_h: float, candidates) -> bool:
         """Whether the certified polish ``done`` = (solution, certificate) ended on a minimum
