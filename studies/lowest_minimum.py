@@ -9,9 +9,17 @@ For each horizon and Hermite backend (chfe 12.5, qhfe 7.5 elements per second, a
 10): both modes' PI, verdict and which minimum ``lowest`` returned, the relative gap, and the
 wall time of ``ot.solve(...).pi`` (median of 3 in alternation, after an untimed solve of each).
 The same for two_link's stiffness-study boundary values at short horizons, where both modes
-find the same minimum and the price is the descent alone.
+find the same minimum and the price is the descent alone; for the first three joints of the UR5
+(ur5_arm3) and for two_link between other boundary values at long horizons, where ``lowest``'s
+second, nonmonotone descent can end on a lower minimum than the monotone one.
 
-    python studies/lowest_minimum.py     # -> results/lowest_minimum/{lowest.csv,lowest.md}
+The branch: the lower minimum of ur5_arm3 found by ``lowest`` at T = 12 s (qhfe, 20 elements
+per second) followed by natural continuation in T (steps of 0.1 s, each solve started from the
+previous solution, ``globalization = "none"``) down to 5 s and up to 20 s, with its PI and
+verdict at every whole second beside ``auto``'s cold solve there (the minimum every cold solve
+of the stiffness study returns).
+
+    python studies/lowest_minimum.py     # -> results/lowest_minimum/{lowest,branch}.{csv,md}
 """
 from __future__ import annotations
 
@@ -33,7 +41,12 @@ PROBLEMS = ROOT / "studies" / "problems"
 #: (label, problem file, boundary changes, horizons)
 CASES = [("held one_link", "one_link.toml", {"q0": [math.pi / 2], "qT": [math.pi / 2]},
           (2.0, 3.0, 4.0, 5.0, 6.0, 8.0)),
-         ("two_link", "two_link.toml", {}, (1.0, 3.0, 5.0))]
+         ("two_link", "two_link.toml", {}, (1.0, 3.0, 5.0)),
+         ("ur5_arm3", "ur5_arm3.toml", {}, (5.0, 10.0, 12.0, 16.0, 20.0)),
+         ("two_link, q0 = (0.42, 0.14), qT = (1.03, 0.17)", "two_link.toml",
+          {"q0": [0.42, 0.14], "qT": [1.03, 0.17]}, (20.0, 40.0))]
+#: the branch: (problem file, backend, elements per second, where it is found, step, ends)
+BRANCH = ("ur5_arm3.toml", "qhfe", 20, 12.0, 0.1, (5.0, 20.0))
 RATES = {"chfe": (12.5, 20), "qhfe": (7.5, 10)}
 ROUNDS = 3
 
@@ -97,11 +110,69 @@ def write_report(rows: list[dict]) -> None:
     write_text(OUT / "lowest.md", text)
 
 
+def branch() -> list[dict]:
+    """The lower minimum of :data:`BRANCH` followed in T (module docstring), one row per whole
+    second: the branch's PI and verdict, and auto's cold solve at the same N."""
+    file, backend, rate, T0, step, (lo, hi) = BRANCH
+    base = ot.load_problem(PROBLEMS / file)
+
+    def at(T):
+        return base.with_boundary(T=T), max(10, math.ceil(rate * T - 1e-9))
+    p, N = at(T0)
+    first = ot.solve(p, backend=backend, nodes=N, globalization="lowest")
+    found = {T0: first}
+    for end in (lo, hi):
+        sol, k = first, 0
+        while True:
+            k += 1
+            T = round(T0 + math.copysign(step * k, end - T0), 6)
+            if (T - end) * (end - T0) > 0:
+                break
+            p, N = at(T)
+            sol = ot.solve(p, backend=backend, nodes=N, start=sol, globalization="none")
+            if not sol.converged:
+                break
+            if abs(T - round(T)) < 1e-9:
+                found[T] = sol
+    rows = []
+    for T in sorted(found):
+        p, N = at(T)
+        cold = ot.solve(p, backend=backend, nodes=N)
+        b = found[T]
+        rows.append({"problem": file.removesuffix(".toml"), "T": T, "backend": backend, "N": N,
+                     "pi_branch": b.metrics["pi"], "minimality_branch": b.minimality,
+                     "pi_auto": cold.metrics["pi"] if cold.converged else None,
+                     "minimality_auto": cold.minimality if cold.converged else "",
+                     "ratio": (cold.metrics["pi"] / b.metrics["pi"]
+                               if cold.converged else None)})
+        print(rows[-1], flush=True)
+    return rows
+
+
+def write_branch(rows: list[dict]) -> None:
+    file, backend, rate, T0, step, (lo, hi) = BRANCH
+    body = [[f"{r['T']:g}", r["N"], f"{r['pi_branch']:.8g} ({r['minimality_branch']})",
+             "" if r["pi_auto"] is None else f"{r['pi_auto']:.8g} ({r['minimality_auto']})",
+             "" if r["ratio"] is None else f"{r['ratio']:.3f}"] for r in rows]
+    text = "\n".join([
+        f"# The lower minimum of {file.removesuffix('.toml')}, followed in T", "",
+        "Regenerate: `python studies/lowest_minimum.py`. Found by `globalization = \"lowest\"` "
+        f"at T = {T0:g} s ({backend}, {rate} elements per second), followed by natural "
+        f"continuation in steps of {step:g} s to {lo:g} and {hi:g} s (`globalization = "
+        "\"none\"`, each solve from the previous one); auto: the cold solve at the same N.",
+        "", md_table(["T [s]", "N", "branch: PI (verdict)", "auto, cold: PI (verdict)",
+                      "auto / branch"], body)])
+    write_text(OUT / "branch.md", text)
+
+
 def main() -> None:
     rows = cases()
     OUT.mkdir(parents=True, exist_ok=True)
     write_csv(OUT / "lowest.csv", rows)
     write_report(rows)
+    rows = branch()
+    write_csv(OUT / "branch.csv", rows)
+    write_branch(rows)
 
 
 if __name__ == "__main__":
