@@ -8,11 +8,14 @@ backend=..., pi_tol=1e-6)`` runs once in this process (the transcriptions of oth
 cached, as in a user's session; compiled code comes from the disk cache). The table gives its
 wall time, status, the levels of the pi_tol ladder, the PI, its estimated error, the minimality
 verdict, and the relative difference to the reference PI at that T from the committed stiffness
-study (``results/stiffness_limit/cases.csv``): among its certified local minima on the lowest
-extremal found (``extremal = min``, :mod:`ocp_toolbox.extremals`), the case with the smallest PI
-error estimate (a cold start first between two solves of one discretization). (The lowest PI
-itself can be a coarse discretization's, below the minimum: collocation at 10 intervals per
-second, 4e-6 below at T = 100 s.) Writes ``pi_tol.csv`` and ``pi_tol.md`` (atomically).
+study (``results/stiffness_limit/cases.csv``): among its certified local minima on the same
+extremal as the call's (PI within :data:`SAME_EXTREMAL`), the case with the smallest PI error
+estimate (a cold start first between two solves of one discretization). (The lowest PI itself
+can be a coarse discretization's, below the minimum: collocation at 10 intervals per second,
+4e-6 below at T = 100 s.) Beside it, whether that extremal is the lowest the study found there
+(``extremal = min``, :mod:`ocp_toolbox.extremals`): on ur5_arm3 at 10 s the ``lowest`` rows end
+on a minimum 2.33 times lower than the one the auto calls find. Writes ``pi_tol.csv`` and
+``pi_tol.md`` (atomically).
 
 ``--quick`` runs the cases with T <= 20 s only.
 """
@@ -36,25 +39,41 @@ CASES = [(prob, backend, T)
          for backend in ("chfe", "qhfe", "indirect-shooting")
          for T in horizons]
 PI_TOL = 1e-6
+#: two PIs this close (relative) are one extremal (the stiffness study's extremal_rtol)
+SAME_EXTREMAL = 1e-3
 FIELDS = ["problem", "backend", "T", "status", "wall_s", "levels", "pi", "pi_error_estimate",
-          "minimality", "reference_pi", "reference", "rel_to_reference", "message"]
+          "minimality", "reference_pi", "reference", "rel_to_reference", "lowest_pi",
+          "on_lowest", "message"]
 
 
 def references() -> dict:
-    """(problem, T) -> (PI, "backend N = ..., estimate ...") of the reference case of the
-    committed stiffness study (module docstring)."""
-    best: dict = {}
+    """(problem, T) -> the certified local minima of the committed stiffness study that have an
+    error estimate, as ((estimate, warm, PI), "backend N = ... (start), estimate ...",
+    lowest found) sorted by :func:`_before` (module docstring)."""
+    import functools
+    found: dict = {}
     with open(ROOT.parent / "results" / "stiffness_limit" / "cases.csv", newline="") as f:
         for r in csv.DictReader(f):
-            if r["extremal"] != "min" or r["minimality"] != "local-minimum" or \
-                    not r["pi_error_estimate"]:
+            if r["minimality"] != "local-minimum" or not r["pi_error_estimate"]:
                 continue
             key, est = (r["problem"], float(r["T"])), float(r["pi_error_estimate"])
             rank = (est, r["start"] != "cold", float(r["pi"]))
-            if key not in best or _before(rank, best[key][0]):
-                best[key] = (rank, f"{r['backend']} N = {r['nodes']} ({r['start']}), "
-                                   f"estimate {est:.1e}")
-    return {key: (rank[2], which) for key, (rank, which) in best.items()}
+            found.setdefault(key, []).append(
+                (rank, f"{r['backend']} N = {r['nodes']} ({r['start']}), estimate {est:.1e}",
+                 r["extremal"] == "min"))
+    order = functools.cmp_to_key(lambda a, b: -1 if _before(a[0], b[0]) else
+                                 1 if _before(b[0], a[0]) else 0)
+    return {key: sorted(v, key=order) for key, v in found.items()}
+
+
+def reference(candidates: list, pi: float | None = None) -> tuple[float | None, str]:
+    """(PI, which) of the best-ranked candidate on the extremal of ``pi`` (within
+    :data:`SAME_EXTREMAL`), or on the lowest extremal found if ``pi`` is None; (None, "")
+    if there is none."""
+    for rank, which, lowest in candidates:
+        if (lowest if pi is None else abs(rank[2] / pi - 1.0) <= SAME_EXTREMAL):
+            return rank[2], which
+    return None, ""
 
 
 def _before(a: tuple, b: tuple) -> bool:
@@ -77,12 +96,16 @@ def run_case(prob: str, backend: str, T: float, best: dict) -> dict:
     levels = " ".join(str(lv["resolution"]) + ("" if lv["status"] == "converged" else
                                                f"({lv['status']})")
                       for lv in sol.info.get("pi_tol", {}).get("levels", []))
-    ref, which = best.get((prob, T), (None, ""))
+    candidates = best.get((prob, T), [])
+    ref, which = reference(candidates, pi) if pi is not None else (None, "")
     rel = None if pi is None or ref is None else pi / ref - 1.0
+    lowest, _ = reference(candidates)
     return {"problem": prob, "backend": backend, "T": T, "status": sol.status_name,
             "wall_s": wall, "levels": levels, "pi": pi, "pi_error_estimate": est,
             "minimality": verdict, "reference_pi": ref, "reference": which,
-            "rel_to_reference": rel,
+            "rel_to_reference": rel, "lowest_pi": lowest,
+            "on_lowest": (None if pi is None or lowest is None else
+                          abs(pi / lowest - 1.0) <= SAME_EXTREMAL),
             "message": sol.message if not sol.converged else ""}
 
 
@@ -94,14 +117,20 @@ def markdown(rows: list[dict]) -> str:
     out = ["Long horizons at the default accuracy: `ot.solve(problem, backend=..., "
            f"pi_tol={PI_TOL:g})`, cold, no resolution given (`python studies/long_horizons.py`). "
            "reference: the certified local minimum of results/stiffness_limit/cases.csv on the "
-           "lowest extremal at that T with the smallest PI error estimate.", "",
+           f"call's extremal (PI within {SAME_EXTREMAL:g}) at that T with the smallest PI error "
+           "estimate; lowest: the best-resolved certified minimum on the lowest extremal the "
+           "study found there.", "",
            "| problem | backend | T [s] | status | wall [s] | levels | PI | estimate | minimality "
-           "| PI / reference − 1 | reference |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| PI / reference − 1 | reference | lowest PI | on the lowest |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(f"| {r['problem']} | {r['backend']} | {r['T']:g} | {r['status']} | "
                    f"{r['wall_s']:.2f} | {r['levels']} | {_fmt(r['pi'], '.10g')} | "
                    f"{_fmt(r['pi_error_estimate'], '.1e')} | {r['minimality']} | "
-                   f"{_fmt(r['rel_to_reference'], '.1e')} | {r['reference'] or '—'} |")
+                   f"{_fmt(r['rel_to_reference'], '.1e')} | {r['reference'] or '—'} | "
+                   f"{_fmt(r['lowest_pi'], '.10g')} | "
+                   + ("—" if r["on_lowest"] is None else "yes" if r["on_lowest"] else "**no**")
+                   + " |")
     failed = [r for r in rows if r["message"]]
     if failed:
         out += ["", "Not converged:"] + [f"- {r['problem']} {r['backend']} T = {r['T']:g}: "

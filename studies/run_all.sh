@@ -21,6 +21,7 @@ python studies/descent_points.py                        # results/descent_points
 python studies/polish_pause.py                          # results/polish_pause/
 python studies/long_horizons.py                         # results/long_horizons/ (wall times)
 python studies/lowest_minimum.py                        # results/lowest_minimum/
+python studies/descent_window.py                        # results/descent_window/
 ocp-toolbox regress --update
 ocp-toolbox report
 ocp-toolbox report --readme README.md

@@ -514,8 +514,14 @@ def test_the_long_horizon_reference_is_the_best_resolved_minimum():
     lies 4e-6 below the minimum, discretization error."""
     study = study_script("long_horizons")
     refs = study.references()
-    pi, which = refs[("two_link", 100.0)]
+    pi, which = study.reference(refs[("two_link", 100.0)], 0.2867715)
     assert which.startswith("qhfe") and abs(pi / 0.2867714583 - 1) < 1e-9, which
+    assert study.reference(refs[("two_link", 100.0)]) == (pi, which)     # the lowest too
+    # ur5_arm3 at 10 s: the call's extremal (PI 68.2) has its own reference, below the
+    # lowest found (PI 29.25, the lowest rows')
+    mine, _ = study.reference(refs[("ur5_arm3", 10.0)], 68.2)
+    low, _ = study.reference(refs[("ur5_arm3", 10.0)])
+    assert abs(mine / 68.199 - 1) < 1e-4 and abs(low / 29.248 - 1) < 1e-4
     # two solves of one discretization (PIs equal to 1e-12): the cold one, whatever the last
     # bits of their estimates; different discretizations: the smaller estimate
     assert "(cold)" in which, which

@@ -19,11 +19,12 @@ is never followed uphill), and α from Armijo backtracking on J_h. μ shrinks te
 step and grows fourfold otherwise. With ``window`` = M > 1 the Armijo test is *nonmonotone*
 (Grippo, Lampariello & Lucidi 1986): J_h(x + α Δ) ≤ max(J_h of the last M iterates) − c α
 (−∇J_hᵀΔ), which lets full Newton steps cross a curved valley that the monotone test zigzags
-along (two_link at T = 100 s, 500 elements: 372 steps monotone, 207 with M = 10). It is no
-longer a descent step by step, so it may end in another basin than the monotone descent, lower
-or higher (measured: ``window`` of 15 or 20 ended in poorer minima on two_link at 8, 40 and
-80 s): the globalization uses it only as a second search (``globalization = "lowest"``) whose
-minimum is compared with the monotone one's. M = 1 is the monotone test. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
+along (``tests/test_nonmonotone.py``; in the globalization's chain, over the stiffness study's
+horizons, M = 10 halves the descent's work: ``python studies/descent_window.py``). It is no longer a descent step by
+step, so it may end in another basin than the monotone descent, lower or higher (windows of 5,
+8, 15 and 20 ended in poorer minima at some horizons there): the globalization uses it only as
+a second search (``globalization = "lowest"``) whose minimum is compared with the monotone
+one's. M = 1 is the monotone test. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
 ``tol`` · J_h with H itself positive definite, or after ``max_iterations`` steps. It can also
 *pause* at a looser decrement, ``pause`` · J_h, where it crawls: where that decrement is no
 smaller than the smallest of the previous :data:`CRAWL` (near a nondegenerate minimum Newton's

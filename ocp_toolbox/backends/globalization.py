@@ -57,13 +57,20 @@ certified local minimum:
    nothing better was found.
 
 ``"lowest"`` runs the same chain, but a minimum certified in step 1 does not end it: the descent
-of step 2 runs too, its first certified polish is compared with that minimum, and the one of
-lower PI is returned (the one from step 1 when they agree to 1e-9; it too if no polish is
-certified); the message and an event ``lowest`` say which. "auto" returns the first certified
-local minimum, which need not be the lowest: on the one-link arm held horizontal (q0 = qT = π/2
-at rest) beyond its conjugate points Newton from the linearized start converges to a certified
-minimum of PI 19.79 at T = 4 s (126.55 at 6 s), the descent to one of 4.1924 (0.34434)
-(``tests/test_saddle_start.py``). The price is the descent on every solve.
+of step 2 runs too, then steps 2 and 3 again with a *nonmonotone* descent (the Armijo test
+against the largest J_h of the last :data:`LOWEST_WINDOW` iterates:
+:func:`~ocp_toolbox.backends.descent.newton_descent`), and of the certified minima found (from
+the start, the descent, the nonmonotone descent) the one of lowest PI is returned (an earlier
+one where they agree to 1e-9); the message and an event ``lowest`` say which. "auto" returns the
+first certified local minimum, which need not be the lowest: on the one-link arm held horizontal
+(q0 = qT = π/2 at rest) beyond its conjugate points Newton from the linearized start converges
+to a certified minimum of PI 19.79 at T = 4 s (126.55 at 6 s), the descent to one of 4.1924
+(0.34434) (``tests/test_saddle_start.py``); on ur5_arm3 at T = 10 s the monotone descent ends on
+a certified minimum of PI 68.199 and the nonmonotone one on one of 29.248
+(``tests/test_nonmonotone.py``). The price is both descents on every solve. The nonmonotone
+descent is not auto's own: it crosses curved valleys in fewer steps, but which basin it ends in
+is no more predictable than the monotone one's, and with other windows it ended in poorer ones
+(:data:`LOWEST_WINDOW`), so it is only compared.
 
 Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per second):
 Newton from the linearized start converges to the lowest minimum known up to T = 5 s with full
@@ -139,11 +146,14 @@ FIRST_POLISH_LEVEL = 1
 #: polish, and goes on to DESCENT_TOL only if that polish is not certified
 POLISH_PAUSE = 1e-5
 #: globalization = "lowest": the Armijo window of its second descent (nonmonotone, after the
-#: monotone one; :func:`~ocp_toolbox.backends.descent.newton_descent`). 10, measured on the
-#: committed horizons of one_link, two_link and ur5_arm3 (chfe at 40 and qhfe at 20 elements per
-#: second): windows of 5, 8 and 10 ended on the monotone descent's minima there, or on lower
-#: ones (ur5_arm3 at 10-12 s: PI 29.25 against 68.20), 15 and 20 on poorer ones at some horizons
+#: monotone one; :func:`~ocp_toolbox.backends.descent.newton_descent`). 10, by ``python
+#: studies/descent_window.py`` (results/descent_window/window.md): in auto's chain it ended on
+#: the monotone descent's minimum or a lower one in all 137 solves (ur5_arm3 at 10-12 s: PI
+#: 29.25 against 68.20), where windows of 5, 8, 15 and 20 ended on poorer ones at some
 LOWEST_WINDOW = 10
+#: the Armijo window of auto's own descent: 1, the monotone test (``python
+#: studies/descent_window.py`` runs the chain with others: results/descent_window/)
+AUTO_WINDOW = 1
 #: a polish whose PI exceeds the descent path's J_h this many times left the path's basin
 #: (every converged polish of the committed studies is within 0.98 ... 1 + 1e-6 of its path's
 #: J_h, the lowest from a 5-per-second path of two_link at T = 70 s: tests/test_saddle_start.py)
@@ -357,9 +367,9 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
 
     found = {} if best is None else {"start": best}
     path = None
-    for window in (1, LOWEST_WINDOW) if lowest else (1,):
+    for window in (AUTO_WINDOW, LOWEST_WINDOW) if lowest else (AUTO_WINDOW,):
         done, searched = search(window)
-        path = path or searched                # the monotone search's, for the notes below
+        path = path or searched                # the first search's, for the notes below
         if done is not None:
             if not lowest:
                 return record.finish(done, t0)
