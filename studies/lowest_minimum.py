@@ -4,7 +4,7 @@ what price.
 On the one-link arm held horizontal (q0 = qT = π/2 at rest) the hold is an extremal, a local
 minimum below the first conjugate point and a saddle beyond it; Newton from the linearized start
 (chfe, qhfe) then converges to a certified local minimum that need not be the lowest, and
-``auto`` returns it, while ``lowest`` also runs the descent and returns the lower of the two.
+``auto`` returns it, while ``lowest`` also runs the descents and returns the lowest.
 For each horizon and Hermite backend (chfe 12.5, qhfe 7.5 elements per second, at least 20 and
 10): both modes' PI, verdict and which minimum ``lowest`` returned, the relative gap, and the
 wall time of ``ot.solve(...).pi`` (median of 3 in alternation, after an untimed solve of each).

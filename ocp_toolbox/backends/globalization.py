@@ -126,10 +126,11 @@ from .starts import path_start
 #: the option of every backend that solves the optimality conditions with Newton's method
 OPTION = Option("globalization", "auto", "'auto': Newton from the start, then a descent on the "
                 "effort polished by Newton, until the Jacobi test certifies a local minimum "
-                "(ocp_toolbox.backends.globalization); 'lowest': as 'auto', but a minimum "
-                "certified from the start is compared with the descent's, and the lower "
-                "returned (the descent runs on every solve); 'none': the single Newton "
-                "iteration (the paper's method)", str, choices=("auto", "lowest", "none"))
+                "(ocp_toolbox.backends.globalization); 'lowest': as 'auto', but the descent "
+                "runs on every solve, then a second, nonmonotone descent, and the lowest of "
+                "the certified minima found (from the start, the descent, the nonmonotone "
+                "descent) is returned; 'none': the single Newton iteration (the paper's "
+                "method)", str, choices=("auto", "lowest", "none"))
 #: the values of OPTION that run :func:`auto`
 AUTO = ("auto", "lowest")
 
