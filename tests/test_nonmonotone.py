@@ -91,7 +91,10 @@ def test_lowest_finds_the_lower_minimum_of_the_ur5_arm(ur5_arm3):
     event = [e for e in low.info["globalization"]["events"] if e["event"] == "lowest"][-1]
     assert set(event) == {"event", "note", *EVENT_KEYS["lowest"]}
     assert event["returned"] == "nonmonotone descent"
-    assert event["compared"] == {"descent": auto.pi, "nonmonotone descent": low.pi}
+    # phase 1 (Newton from the straight start) certified no minimum: None
+    assert event["compared"] == {"start": None, "descent": auto.pi,
+                                 "nonmonotone descent": low.pi}
+    assert "the start certified none" in low.message
     windows = {e["window"] for e in low.info["globalization"]["events"]
                if e["event"] == "descent"}
     assert windows == {1, LOWEST_WINDOW}

@@ -366,7 +366,8 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                     return done, path
         return None, path
 
-    found = {} if best is None else {"start": best}
+    # with "lowest", every search has an entry: its certified minimum, or None
+    found = {"start": best} if lowest else {}
     path = None
     for window in (AUTO_WINDOW, LOWEST_WINDOW) if lowest else (AUTO_WINDOW,):
         done, searched = search(window)
@@ -374,12 +375,9 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         if done is not None:
             if not lowest:
                 return record.finish(done, t0)
+        if lowest:
             found["descent" if window == 1 else "nonmonotone descent"] = done
-    if found:
-        if "start" in found and len(found) == 1:
-            record.stop(f"the minimum certified from the start (PI "
-                        f"{best[0].metrics['pi']:.8g}) is returned: no polish of the descent "
-                        "was certified")
+    if any(v is not None for v in found.values()):
         return record.finish(record.lowest_of(found), t0)
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
@@ -445,8 +443,9 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
                 "curvature_steps", "saddle", "seconds", "window"),
     "jacobi": ("verdict",),               # the note of the attempt's test
     "left_basin": ("pi", "J_h"),          # the attempt before it left the path's basin
-    # globalization = "lowest": the PIs of the certified minima compared, by source ("start",
-    # "descent", "nonmonotone descent"), and the source of the one returned
+    # globalization = "lowest": the PI of every search's certified minimum, by source ("start",
+    # "descent", "nonmonotone descent"; None where it certified none), and the source of the
+    # one returned
     "lowest": ("compared", "returned"),
     "stop": (),                           # why the chain ended without a minimum
 }
@@ -536,19 +535,19 @@ class _Record:
 
     def lowest_of(self, found: dict):
         """With ``globalization = "lowest"``: of the certified minima ``found`` (by source, in
-        the order found: "start" from phase 1, "descent", "nonmonotone descent"), the one of
-        lowest PI (an earlier one where they are equal to 1e-9, the same minimum), with a note
-        and an event when there were several; the only one otherwise."""
-        if len(found) == 1:
-            return next(iter(found.values()))
-        pis = {k: float(v[0].metrics["pi"]) for k, v in found.items()}
+        the order searched: "start" from phase 1, "descent", "nonmonotone descent"; None
+        where a search certified none), the one of lowest PI (an earlier one where they are
+        equal to 1e-9, the same minimum), with a note and an event ``lowest`` that list every
+        search."""
+        pis = {k: None if v is None else float(v[0].metrics["pi"]) for k, v in found.items()}
         chosen = None
-        for k in pis:
-            if chosen is None or pis[k] < pis[chosen] * (1.0 - 1e-9):
+        for k, pi in pis.items():
+            if pi is not None and (chosen is None or pi < pis[chosen] * (1.0 - 1e-9)):
                 chosen = k
-        self.note("lowest: " + ", ".join(f"the {k}'s certified minimum has PI {v:.8g}"
-                                          for k, v in pis.items())
-                  + f": returned the {chosen}'s", "lowest", compared=pis, returned=chosen)
+        self.note("lowest: " + ", ".join(
+            f"the {k}'s certified minimum has PI {v:.8g}" if v is not None else
+            f"the {k} certified none" for k, v in pis.items())
+            + f": returned the {chosen}'s", "lowest", compared=pis, returned=chosen)
         return found[chosen]
 
     def left_the_basin(self, done, J_h: float, candidates) -> bool:
