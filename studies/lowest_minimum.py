@@ -15,7 +15,7 @@ second, nonmonotone descent can end on a lower minimum than the monotone one.
 
 The branch: the lower minimum of ur5_arm3 found by ``lowest`` at T = 12 s (qhfe, 20 elements
 per second) followed by natural continuation in T (steps of 0.1 s, each solve started from the
-previous solution, ``globalization = "none"``) down to 5 s and up to 20 s, with its PI and
+previous solution, ``globalization = "none"``) down to 2 s and up to 20 s, with its PI and
 verdict at every whole second beside ``auto``'s cold solve there (the minimum every cold solve
 of the stiffness study returns).
 
@@ -46,7 +46,7 @@ CASES = [("held one_link", "one_link.toml", {"q0": [math.pi / 2], "qT": [math.pi
          ("two_link, q0 = (0.42, 0.14), qT = (1.03, 0.17)", "two_link.toml",
           {"q0": [0.42, 0.14], "qT": [1.03, 0.17]}, (20.0, 40.0))]
 #: the branch: (problem file, backend, elements per second, where it is found, step, ends)
-BRANCH = ("ur5_arm3.toml", "qhfe", 20, 12.0, 0.1, (5.0, 20.0))
+BRANCH = ("ur5_arm3.toml", "qhfe", 20, 12.0, 0.1, (2.0, 20.0))
 RATES = {"chfe": (12.5, 20), "qhfe": (7.5, 10)}
 ROUNDS = 3
 

@@ -5,7 +5,7 @@ Long horizons have many certified minima, and which one a descent ends on depend
 on the first three joints of the UR5 every cold solve of the stiffness study, of every backend,
 ends on a minimum of PI 68.20 at T = 10-12 s, and a minimum of PI 29.25 exists there (joint 3
 swings through its lower half instead of being lifted; ``python studies/lowest_minimum.py``
-follows it from 5 to 20 s)."""
+follows it from 2 to 20 s)."""
 from __future__ import annotations
 
 import numpy as np
