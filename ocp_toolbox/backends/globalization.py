@@ -78,7 +78,8 @@ steps and to 8 s with Armijo damping, then diverges; continuation in T follows t
 to a fold at 6.36 s and the minimum at 7 s lies on another branch; the λ-homotopy from the
 linearized system to the full one (natural continuation) stalls at a fold too. The descent from
 the boundary cubic ended at the lowest minimum known at every horizon tried (5 … 100 s, and on
-one_link), and the polish converges once the descent's mesh resolves the motion: on two_link
+one_link; not on ur5_arm3, whose lower minimum from 2 s on, ``results/lowest_minimum/branch.md``,
+it misses), and the polish converges once the descent's mesh resolves the motion: on two_link
 (chfe, the stiffness study's cold rows) from the path of 5 elements per second up to 50 s and of
 10 at 60 … 100 s (5 at 70 s), where the free motion of the arm is chaotic and the basin of the
 minimum narrow. ``message`` and ``info["globalization"]`` say what was tried: its ``steps``
