@@ -19,7 +19,11 @@ previous solution, ``globalization = "none"``) down to 2 s and up to 20 s, with 
 verdict at every whole second beside ``auto``'s cold solve there (the minimum every cold solve
 of the stiffness study returns).
 
-    python studies/lowest_minimum.py     # -> results/lowest_minimum/{lowest,branch}.{csv,md}
+With ``pi_tol`` instead of N (ur5_arm3 at 10 s): what both modes return at the default
+accuracy.
+
+    python studies/lowest_minimum.py     # -> results/lowest_minimum/{lowest,branch}.{csv,md},
+                                         #    pi_tol.csv
 """
 from __future__ import annotations
 
@@ -90,8 +94,8 @@ def cases() -> list[dict]:
     return rows
 
 
-def write_report(rows: list[dict]) -> None:
-    """results/lowest_minimum/lowest.md from the rows."""
+def write_report(rows: list[dict], tol_rows: list[dict]) -> None:
+    """results/lowest_minimum/lowest.md from the rows (fixed N, then pi_tol)."""
     def pi(r, m):
         return (f"{r[f'pi_{m}']:.8g} ({r[f'minimality_{m}']})" if r[f"pi_{m}"] is not None
                 else r[f"status_{m}"])
@@ -106,7 +110,14 @@ def write_report(rows: list[dict]) -> None:
         f"{ROUNDS} in alternation (wall time of the call and its PI).", "",
         md_table(["problem", "T [s]", "backend", "N", "auto: PI (verdict)",
                   "lowest: PI (verdict)", "lowest returned", "gap", "auto [ms]",
-                  "lowest [ms]", "lowest / auto"], body)])
+                  "lowest [ms]", "lowest / auto"], body), "",
+        f"With `pi_tol = {PI_TOL:g}` and no N (the default accuracy), the searches of "
+        "`lowest` are compared at the ladder's first level (chfe 6, qhfe 3 elements per "
+        "second), and the finer levels follow the extremal chosen there:", "",
+        md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "PI (verdict)"],
+                 [[r["problem"], f"{r['T']:g}", r["backend"], r["mode"], r["status"],
+                   r["levels"], "" if r["pi"] is None else
+                   f"{r['pi']:.8g} ({r['minimality']})"] for r in tol_rows])])
     write_text(OUT / "lowest.md", text)
 
 
@@ -165,11 +176,38 @@ def write_branch(rows: list[dict]) -> None:
     write_text(OUT / "branch.md", text)
 
 
+#: the pi_tol solves: (problem file, T, backends)
+PI_TOL_CASES = (("ur5_arm3.toml", 10.0, ("chfe", "qhfe")),)
+PI_TOL = 1e-6
+
+
+def pi_tol_rows() -> list[dict]:
+    """``ot.solve(problem, backend, pi_tol=1e-6, globalization=...)`` without nodes, for both
+    modes: the ladder compares lowest's searches at its first level's resolution (chfe 6, qhfe 3
+    elements per second) and the finer levels follow the extremal chosen there."""
+    rows = []
+    for file, T, backends in PI_TOL_CASES:
+        p = ot.load_problem(PROBLEMS / file).with_boundary(T=T)
+        for backend in backends:
+            for mode in ("auto", "lowest"):
+                sol = ot.solve(p, backend=backend, pi_tol=PI_TOL, globalization=mode)
+                levels = sol.info.get("pi_tol", {}).get("levels", [])
+                rows.append({"problem": file.removesuffix(".toml"), "T": T, "backend": backend,
+                             "mode": mode, "status": sol.status_name,
+                             "levels": " ".join(str(lv["resolution"]) for lv in levels),
+                             "pi": sol.metrics["pi"] if sol.converged else None,
+                             "minimality": sol.minimality if sol.converged else ""})
+                print(rows[-1], flush=True)
+    return rows
+
+
 def main() -> None:
     rows = cases()
     OUT.mkdir(parents=True, exist_ok=True)
     write_csv(OUT / "lowest.csv", rows)
-    write_report(rows)
+    tol_rows = pi_tol_rows()
+    write_csv(OUT / "pi_tol.csv", tol_rows)
+    write_report(rows, tol_rows)
     rows = branch()
     write_csv(OUT / "branch.csv", rows)
     write_branch(rows)
