@@ -111,12 +111,14 @@ def write_report(rows: list[dict], tol_rows: list[dict]) -> None:
         md_table(["problem", "T [s]", "backend", "N", "auto: PI (verdict)",
                   "lowest: PI (verdict)", "lowest returned", "gap", "auto [ms]",
                   "lowest [ms]", "lowest / auto"], body), "",
-        f"With `pi_tol = {PI_TOL:g}` and no N (the default accuracy), the searches of "
-        "`lowest` are compared at the ladder's first level (chfe 6, qhfe 3 elements per "
-        "second), and the finer levels follow the extremal chosen there:", "",
-        md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "PI (verdict)"],
+        f"With `pi_tol = {PI_TOL:g}` and no N (the default accuracy): each level follows the "
+        "previous level's extremal; with `lowest` it also runs the searches at its own "
+        "resolution, and the ladder starts again where one certifies a lower minimum "
+        "(restarted at):", "",
+        md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "restarted at",
+                  "PI (verdict)"],
                  [[r["problem"], f"{r['T']:g}", r["backend"], r["mode"], r["status"],
-                   r["levels"], "" if r["pi"] is None else
+                   r["levels"], r["restarted"], "" if r["pi"] is None else
                    f"{r['pi']:.8g} ({r['minimality']})"] for r in tol_rows])])
     write_text(OUT / "lowest.md", text)
 
@@ -183,8 +185,8 @@ PI_TOL = 1e-6
 
 def pi_tol_rows() -> list[dict]:
     """``ot.solve(problem, backend, pi_tol=1e-6, globalization=...)`` without nodes, for both
-    modes: the ladder compares lowest's searches at its first level's resolution (chfe 6, qhfe 3
-    elements per second) and the finer levels follow the extremal chosen there."""
+    modes: each level follows the previous one's extremal, and with lowest also runs the
+    searches at its own resolution, restarting the ladder on a lower certified minimum."""
     rows = []
     for file, T, backends in PI_TOL_CASES:
         p = ot.load_problem(PROBLEMS / file).with_boundary(T=T)
@@ -195,6 +197,9 @@ def pi_tol_rows() -> list[dict]:
                 rows.append({"problem": file.removesuffix(".toml"), "T": T, "backend": backend,
                              "mode": mode, "status": sol.status_name,
                              "levels": " ".join(str(lv["resolution"]) for lv in levels),
+                             "restarted": " ".join(
+                                 r.split(":")[0] for r in sol.info.get("pi_tol", {})
+                                 .get("restarts", [])),
                              "pi": sol.metrics["pi"] if sol.converged else None,
                              "minimality": sol.minimality if sol.converged else ""})
                 print(rows[-1], flush=True)

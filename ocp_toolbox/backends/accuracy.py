@@ -61,7 +61,10 @@ The indicator (``Solution.error_estimate``)
     level's converged solution of the same backend (the first from ``start``; from the second
     level on, the globalizing backends run a single Newton iteration from it, see
     :func:`_continuation_options`, and the returned level's ``minimality`` is its Jacobi test,
-    computed on first access and checked against the previous level's). With the
+    computed on first access and checked against the previous level's; with ``globalization =
+    "lowest"`` each such level also runs the chain's searches at its own resolution, and where
+    they certify a minimum lower by more than :data:`RIVAL_MARGIN` the ladder starts again on
+    it: :func:`_lowest_at_level`). With the
     level ratio r_k = R_k / R_k-1 and Δ_k = J_k - J_k-1, level k ≥ 2 has the estimate
 
         est_k = max(|Δ_k|, ρ_k |Δ_k-1|) / (r_k^q - 1) / |J_k|,
@@ -506,6 +509,7 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     levels: list[_Level] = []
     good: list[_Level] = []
     R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
+    restarts: list[str] = []            # globalization = "lowest": where the ladder restarted
     with shared_descent():
         while True:
             R = cls.effective_resolution(R, opts)      # > the last level's: R grew from it
@@ -518,6 +522,12 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
             try:
                 sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
                        solve_at(cls, problem, nodes, opts, R, prev, callback))
+                if good and opts.get("globalization") == "lowest" and sol.converged:
+                    sol, switched = _lowest_at_level(cls, problem, nodes, opts, R, sol, start,
+                                                     callback)
+                    if switched:            # another extremal: the ladder starts again on it
+                        good = []
+                        restarts.append(sol.info["lowest_level"])
             except InputError as exc:      # the size guards
                 if not levels:
                     raise
@@ -545,11 +555,39 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 level.estimate, factor = level_estimate(good, p)
                 if level.estimate <= pi_tol:
                     return _finish(levels, good, p, pi_tol, limit, key, factor, "",
-                                   _finer(cls, problem, nodes, opts, R, level.sol))
+                                   _finer(cls, problem, nodes, opts, R, level.sol), restarts)
             elif len(good) == 2:
                 level.estimate = two_level_estimate(good, p)
             R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
-    return _finish(levels, good, p, pi_tol, limit, key, None, stop)
+    return _finish(levels, good, p, pi_tol, limit, key, None, stop, restarts=restarts)
+
+
+#: ``globalization = "lowest"`` in a ladder: a level's own search replaces the extremal followed
+#: from the previous level when its certified minimum is lower by more than this (relative)
+RIVAL_MARGIN = 1e-3
+
+
+def _lowest_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
+                     followed: Solution, start, callback) -> tuple[Solution, bool]:
+    """``globalization = "lowest"`` at a level after the first: the searches of the chain run
+    again at this level's resolution (their descents are shared with the earlier levels, so
+    only the polishes and the tests are new), from the solve's own ``start``. A certified
+    minimum lower than the level ``followed`` from the previous level by more than
+    :data:`RIVAL_MARGIN` is one the coarser levels could not resolve; it is returned with
+    True (the ladder starts again on it), otherwise ``followed`` with False."""
+    rival = solve_at(cls, problem, nodes, opts, R, start, callback)
+    if not (rival.converged and followed.converged):
+        return followed, False
+    a, b = quadrature_pi(followed), quadrature_pi(rival)
+    if not (b < a * (1.0 - RIVAL_MARGIN)) or rival.minimality != "local-minimum":
+        return followed, False
+    rival.info["lowest_level"] = (f"{resolution_key(cls)} = {R}: this level's search found a "
+                                  f"certified minimum of PI {b:.8g} below the one followed "
+                                  f"from the coarser levels ({a:.8g}); the ladder starts "
+                                  "again on it")
+    rival.solve_time_s += followed.solve_time_s
+    rival.build_time_s += followed.build_time_s
+    return rival, True
 
 
 def _continuation_options(cls, opts: Mapping, start: Solution) -> Mapping:
@@ -583,8 +621,11 @@ def _finer(cls, problem: Problem, nodes: int, opts: Mapping, R: int, sol: Soluti
     return Lazy(solve)
 
 
-def _finish(levels, good, p, pi_tol, limit, key, factor, stop, finer=None) -> Solution:
-    """The last level's Solution with the record of all levels (module docstring)."""
+def _finish(levels, good, p, pi_tol, limit, key, factor, stop, finer=None,
+            restarts=()) -> Solution:
+    """The last level's Solution with the record of all levels (module docstring); with
+    ``restarts`` (``globalization = "lowest"``: where a level's own search found a lower
+    certified minimum and the ladder started again on it), their notes too."""
     last = levels[-1]
     sol = last.sol
     tried = ", ".join(str(lv.resolution) + ("" if lv.sol.converged else " (failed)")
@@ -617,5 +658,8 @@ def _finish(levels, good, p, pi_tol, limit, key, factor, stop, finer=None) -> So
         sol.message = (f"pi_tol = {pi_tol:g} not met: {why}; {reached} (levels {key} = "
                        f"{tried}); last level: {sol.message}")
     record["estimate"] = est
+    if restarts:
+        record["restarts"] = list(restarts)
+        sol.message += "; lowest: " + "; ".join(restarts)
     sol.info["pi_tol"] = record
     return sol

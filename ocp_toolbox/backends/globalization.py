@@ -70,10 +70,11 @@ a certified minimum of PI 68.199 and the nonmonotone one on one of 29.248
 (``tests/test_nonmonotone.py``). The price is both descents on every solve. The nonmonotone
 descent is not auto's own: it crosses curved valleys in fewer steps, but which basin it ends in
 is no more predictable than the monotone one's, and with other windows it ended in poorer ones
-(:data:`LOWEST_WINDOW`), so it is only compared. In a pi_tol solve the comparison is made at the
-first level's resolution and the finer levels follow its extremal
-(:func:`~ocp_toolbox.backends.accuracy._continuation_options`): a minimum that only a finer mesh
-certifies is not seen (ur5_arm3 at 10 s: ``results/lowest_minimum/lowest.md``).
+(:data:`LOWEST_WINDOW`), so it is only compared. In a pi_tol solve the levels after the first
+follow the previous level's extremal, and with ``"lowest"`` each also runs the searches again at
+its resolution (the descents shared, the polishes new); a certified minimum lower than the one
+followed restarts the ladder on it (:func:`~ocp_toolbox.backends.accuracy._lowest_at_level`:
+ur5_arm3 at 10 s, whose lower minimum the first levels are too coarse to certify).
 
 Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per second):
 Newton from the linearized start converges to the lowest minimum known up to T = 5 s with full
