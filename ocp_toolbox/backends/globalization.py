@@ -316,7 +316,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
 
     def search(window: int):
         """Phase 2 (and 3) with the descent's Armijo ``window``: (its first certified polish
-        or None, the descent path, the last attempt)."""
+        or None, the descent path); ``last`` becomes its last attempt."""
         nonlocal last
         path = initial_path(problem, sizes[0])
         tag = "" if window == 1 else f" (nonmonotone, window {window})"
@@ -377,9 +377,8 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     for window in (AUTO_WINDOW, LOWEST_WINDOW) if lowest else (AUTO_WINDOW,):
         done, searched = search(window)
         path = path or searched                # the first search's, for the notes below
-        if done is not None:
-            if not lowest:
-                return record.finish(done, t0)
+        if not lowest and done is not None:
+            return record.finish(done, t0)
         if lowest:
             found["descent" if window == 1 else "nonmonotone descent"] = done
     if any(v is not None for v in found.values()):
