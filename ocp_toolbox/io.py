@@ -6,11 +6,15 @@ import csv
 import errno
 import io
 import json
+import math
 import os
 import tempfile
+from collections.abc import Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 #: the temporary files of the writes in progress (removed by :func:`discard_pending`)
@@ -65,6 +69,22 @@ def atomic_path(path: Path | str, suffix: str | None = None):
 def write_text(path: Path | str, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def json_safe(value):
+    """``value`` as JSON takes it: NumPy scalars as Python numbers, non-finite floats as None
+    (JSON has no NaN), containers copied (a Solution's ``--json``, a tracking result's)."""
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
 
 
 def write_json(path: Path | str, data: Any) -> None:

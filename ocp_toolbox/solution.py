@@ -15,7 +15,6 @@ Status codes (shared by all backends; a backend's own return code is kept in
 """
 from __future__ import annotations
 
-import math
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -23,6 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from .io import json_safe
 from .problem import Problem
 
 STATUS_NAMES = {
@@ -192,22 +192,6 @@ class ErrorEstimate:
     reference_resolution: str = ""
     finer: "Lazy | None" = field(default=None, repr=False)
     finer_resolution: str = ""
-
-
-def _json_safe(value):
-    """``value`` with NumPy scalars as Python numbers and non-finite floats as None (JSON has
-    no NaN), containers copied."""
-    if isinstance(value, Mapping):
-        return {str(k): _json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def resolution_check(cert: Certificate, reference: "Solution", here: str,
@@ -501,11 +485,7 @@ class Solution:
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``ocp-toolbox solve --json`` (``globalization``: the auto
         strategy's record, :mod:`ocp_toolbox.backends.globalization`, or None)."""
-        def num(x):
-            if x is None:
-                return None
-            x = float(x)
-            return x if math.isfinite(x) else None
+        num = json_safe
         return {
             "problem": self.problem.name,
             "backend": self.backend,
@@ -525,7 +505,7 @@ class Solution:
             "minimality_detail": self.minimality_detail,
             "pi_error_estimate": num(self.pi_error_estimate),
             "message": self.message,
-            "globalization": _json_safe(self.info.get("globalization")),
+            "globalization": json_safe(self.info.get("globalization")),
         }
 
     def summary(self) -> str:

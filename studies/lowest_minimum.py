@@ -14,10 +14,11 @@ find the same minimum and the price is the descent alone; for the first three jo
 second, nonmonotone descent can end on a lower minimum than the monotone one.
 
 The branch: the lower minimum of ur5_arm3 found by ``lowest`` at T = 12 s (qhfe, 20 elements
-per second) followed by natural continuation in T (steps of 0.1 s, each solve started from the
-previous solution, ``globalization = "none"``) down to 2 s and up to 20 s, with its PI and
-verdict at every whole second beside ``auto``'s cold solve there (the minimum every cold solve
-of the stiffness study returns).
+per second) followed by natural continuation in T
+(:func:`ocp_toolbox.continuation.continue_in_T`: steps of 0.1 s without halving, each solve
+started from the previous solution, ``globalization = "none"``) down to 2 s and up to 20 s,
+with its PI and verdict at every whole second beside ``auto``'s cold solve there (the minimum
+every cold solve of the stiffness study returns).
 
 With ``pi_tol`` instead of N (ur5_arm3 at 10 s): what both modes return at the default
 accuracy.
@@ -36,7 +37,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np                                         # noqa: E402
+
 import ocp_toolbox as ot                                   # noqa: E402
+from ocp_toolbox.continuation import continue_in_T         # noqa: E402
 from ocp_toolbox.io import write_csv, write_text           # noqa: E402
 from ocp_toolbox.studies.kinds.common import md_table       # noqa: E402
 
@@ -131,22 +135,19 @@ def branch() -> list[dict]:
 
     def at(T):
         return base.with_boundary(T=T), max(10, math.ceil(rate * T - 1e-9))
+    def solve_at(T, previous):
+        p, N = at(T)
+        return ot.solve(p, backend=backend, nodes=N, start=previous, globalization="none")
     p, N = at(T0)
     first = ot.solve(p, backend=backend, nodes=N, globalization="lowest")
     found = {T0: first}
-    for end in (lo, hi):
-        sol, k = first, 0
-        while True:
-            k += 1
-            T = round(T0 + math.copysign(step * k, end - T0), 6)
-            if (T - end) * (end - T0) > 0:
+    for targets in (np.arange(T0 - 1, lo - 0.5, -1), np.arange(T0 + 1, hi + 0.5)):
+        sol = first
+        for T in targets:                  # the whole seconds, away from T0
+            carried = continue_in_T(solve_at, sol, float(T), max_step=step)
+            if not carried.converged:
                 break
-            p, N = at(T)
-            sol = ot.solve(p, backend=backend, nodes=N, start=sol, globalization="none")
-            if not sol.converged:
-                break
-            if abs(T - round(T)) < 1e-9:
-                found[T] = sol
+            sol = found[float(T)] = carried.solution
     rows = []
     for T in sorted(found):
         p, N = at(T)
@@ -193,13 +194,13 @@ def pi_tol_rows() -> list[dict]:
         for backend in backends:
             for mode in ("auto", "lowest"):
                 sol = ot.solve(p, backend=backend, pi_tol=PI_TOL, globalization=mode)
-                levels = sol.info.get("pi_tol", {}).get("levels", [])
+                ladder = sol.info.get("pi_tol", {})
+                levels = ladder.get("levels", [])
                 rows.append({"problem": file.removesuffix(".toml"), "T": T, "backend": backend,
                              "mode": mode, "status": sol.status_name,
                              "levels": " ".join(str(lv["resolution"]) for lv in levels),
-                             "restarted": " ".join(
-                                 r.split(":")[0] for r in sol.info.get("pi_tol", {})
-                                 .get("restarts", [])),
+                             "restarted": " ".join(f"{ladder['resolution']} = {R}"
+                                                   for R in ladder.get("restarted_at", [])),
                              "pi": sol.metrics["pi"] if sol.converged else None,
                              "minimality": sol.minimality if sol.converged else ""})
                 print(rows[-1], flush=True)

@@ -523,11 +523,11 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
                        solve_at(cls, problem, nodes, opts, R, prev, callback))
                 if good and opts.get("globalization") == "lowest" and sol.converged:
-                    sol, switched = _lowest_at_level(cls, problem, nodes, opts, R, sol, start,
-                                                     callback)
-                    if switched:            # another extremal: the ladder starts again on it
+                    sol, note = _lowest_at_level(cls, problem, nodes, opts, R, sol, start,
+                                                 callback)
+                    if note is not None:    # another extremal: the ladder starts again on it
                         good = []
-                        restarts.append(sol.info["lowest_level"])
+                        restarts.append((R, note))
             except InputError as exc:      # the size guards
                 if not levels:
                     raise
@@ -568,26 +568,26 @@ RIVAL_MARGIN = 1e-3
 
 
 def _lowest_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
-                     followed: Solution, start, callback) -> tuple[Solution, bool]:
+                     followed: Solution, start, callback) -> tuple[Solution, str | None]:
     """``globalization = "lowest"`` at a level after the first: the searches of the chain run
     again at this level's resolution (their descents are shared with the earlier levels, so
     only the polishes and the tests are new), from the solve's own ``start``. A certified
     minimum lower than the level ``followed`` from the previous level by more than
-    :data:`RIVAL_MARGIN` is one the coarser levels could not resolve; it is returned with
-    True (the ladder starts again on it), otherwise ``followed`` with False."""
+    :data:`RIVAL_MARGIN` is one the coarser levels could not resolve; it is returned with the
+    note of the restart (the ladder starts again on it), otherwise ``followed`` with None. The
+    returned level's times include both solves."""
     rival = solve_at(cls, problem, nodes, opts, R, start, callback)
-    if not (rival.converged and followed.converged):
-        return followed, False
-    a, b = quadrature_pi(followed), quadrature_pi(rival)
-    if not (b < a * (1.0 - RIVAL_MARGIN)) or rival.minimality != "local-minimum":
-        return followed, False
-    rival.info["lowest_level"] = (f"{resolution_key(cls)} = {R}: this level's search found a "
-                                  f"certified minimum of PI {b:.8g} below the one followed "
-                                  f"from the coarser levels ({a:.8g}); the ladder starts "
-                                  "again on it")
-    rival.solve_time_s += followed.solve_time_s
-    rival.build_time_s += followed.build_time_s
-    return rival, True
+    a = quadrature_pi(followed)
+    b = quadrature_pi(rival) if rival.converged else math.nan
+    chosen, other = (rival, followed) if b < a * (1.0 - RIVAL_MARGIN) and \
+        rival.minimality == "local-minimum" else (followed, rival)
+    chosen.solve_time_s += other.solve_time_s
+    chosen.build_time_s += other.build_time_s
+    if chosen is followed:
+        return followed, None
+    return rival, (f"{resolution_key(cls)} = {R}: this level's search found a certified "
+                   f"minimum of PI {b:.8g} below the one followed from the coarser levels "
+                   f"({a:.8g}); the ladder starts again on it")
 
 
 def _continuation_options(cls, opts: Mapping, start: Solution) -> Mapping:
@@ -624,8 +624,8 @@ def _finer(cls, problem: Problem, nodes: int, opts: Mapping, R: int, sol: Soluti
 def _finish(levels, good, p, pi_tol, limit, key, factor, stop, finer=None,
             restarts=()) -> Solution:
     """The last level's Solution with the record of all levels (module docstring); with
-    ``restarts`` (``globalization = "lowest"``: where a level's own search found a lower
-    certified minimum and the ladder started again on it), their notes too."""
+    ``restarts``, (resolution, note) where a level's own search found a lower certified
+    minimum and the ladder started again on it (``globalization = "lowest"``), those too."""
     last = levels[-1]
     sol = last.sol
     tried = ", ".join(str(lv.resolution) + ("" if lv.sol.converged else " (failed)")
@@ -659,7 +659,8 @@ def _finish(levels, good, p, pi_tol, limit, key, factor, stop, finer=None,
                        f"{tried}); last level: {sol.message}")
     record["estimate"] = est
     if restarts:
-        record["restarts"] = list(restarts)
-        sol.message += "; lowest: " + "; ".join(restarts)
+        record["restarts"] = [note for _, note in restarts]
+        record["restarted_at"] = [R for R, _ in restarts]
+        sol.message += "; lowest: " + "; ".join(record["restarts"])
     sol.info["pi_tol"] = record
     return sol

@@ -16,15 +16,7 @@ One step, on a given mesh (Newton with a Levenberg shift, as in trust-region New
 with H the exact Hessian (band storage), μ ≥ 0 the smallest shift of the sequence 0, 10⁻⁸ max H_ii,
 4×, … that makes the banded Cholesky succeed (so Δ is a descent direction and negative curvature
 is never followed uphill), and α from Armijo backtracking on J_h. μ shrinks tenfold after a full
-step and grows fourfold otherwise. With ``window`` = M > 1 the Armijo test is *nonmonotone*
-(Grippo, Lampariello & Lucidi 1986): J_h(x + α Δ) ≤ max(J_h of the last M iterates) − c α
-(−∇J_hᵀΔ), which lets full Newton steps cross a curved valley that the monotone test zigzags
-along (``tests/test_nonmonotone.py``; in the globalization's chain, over the stiffness study's
-horizons, M = 10 halves the descent's work: ``python studies/descent_window.py``). It is no longer a descent step by
-step, so it may end in another basin than the monotone descent, lower or higher (windows of 5,
-8, 15 and 20 ended in poorer minima at some horizons there): the globalization uses it only as
-a second search (``globalization = "lowest"``) whose minimum is compared with the monotone
-one's. M = 1 is the monotone test. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
+step and grows fourfold otherwise. A mesh is done when the Newton decrement −∇J_hᵀΔ falls below
 ``tol`` · J_h with H itself positive definite, or after ``max_iterations`` steps. It can also
 *pause* at a looser decrement, ``pause`` · J_h, where it crawls: where that decrement is no
 smaller than the smallest of the previous :data:`CRAWL` (near a nondegenerate minimum Newton's
@@ -49,6 +41,16 @@ J_h, the mesh ends as converged and its :class:`Level` is marked ``saddle``. The
 Cholesky factor of H unshifted; if that fails, the eigenpair and the line searches) is done
 only where the decrement test passes with μ > 0, and the iterates are those without this step
 wherever it is not taken.
+
+With ``window`` = M > 1 the Armijo test is *nonmonotone* (Grippo, Lampariello & Lucidi 1986):
+J_h(x + α Δ) ≤ max(J_h of the last M iterates) − c α (−∇J_hᵀΔ), which lets full Newton steps
+cross a curved valley that the monotone test zigzags along (``tests/test_nonmonotone.py``; in
+the globalization's chain, over the stiffness study's horizons, M = 10 halves the descent's
+work: ``python studies/descent_window.py``). It is no longer a descent step by step, so it may
+end in another basin than the monotone descent, lower or higher (windows of 5, 8, 15 and 20
+ended in poorer minima at some horizons there): the globalization uses it only as a second
+search (``globalization = "lowest"``) whose minimum is compared with the monotone one's. M = 1
+is the monotone test.
 
 Meshes: ``rates`` elements per second (default :data:`RATES`), each the bisection of the previous
 one, so that the transfer of a path to the next mesh is exact (a quintic piece restricted to half

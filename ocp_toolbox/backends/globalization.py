@@ -155,7 +155,7 @@ POLISH_PAUSE = 1e-5
 #: monotone one; :func:`~ocp_toolbox.backends.descent.newton_descent`). 10, by ``python
 #: studies/descent_window.py`` (results/descent_window/window.md): in auto's chain it ended on
 #: the monotone descent's minimum or a lower one in all 137 solves (ur5_arm3 at 10-12 s: PI
-#: 29.25 against 68.20), where windows of 5, 8, 15 and 20 ended on poorer ones at some
+#: 29.25 against 68.20), where windows of 5, 8, 15 and 20 ended on poorer ones at some horizons
 LOWEST_WINDOW = 10
 #: the Armijo window of auto's own descent: 1, the monotone test (``python
 #: studies/descent_window.py`` runs the chain with others: results/descent_window/)
@@ -203,6 +203,11 @@ def _descend(problem: Problem, path, N: int, pause: float | None = None, more: b
     if shared is not None:
         shared[key] = (problem, path)                  # the problem kept: its id stays its own
     return path, False
+
+
+def _window_tag(window: int) -> str:
+    """What the notes add for a descent with an Armijo ``window`` (nothing for the monotone)."""
+    return "" if window == 1 else f" (nonmonotone, window {window})"
 
 
 def _phase1_key(problem: Problem, damping: str, label: str) -> tuple:
@@ -319,7 +324,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         or None, the descent path); ``last`` becomes its last attempt."""
         nonlocal last
         path = initial_path(problem, sizes[0])
-        tag = "" if window == 1 else f" (nonmonotone, window {window})"
+        tag = _window_tag(window)
         deferred = False
         for k, N in enumerate(sizes):
             if capped(k):
@@ -481,7 +486,7 @@ class _Record:
         """The note and event of the descent on one mesh; ``seconds`` is what this solve spent
         on it (0 when reused, the time after the pause when resumed)."""
         self.note(f"descent on J over quintic Hermite paths, N = {level.N}"
-                  + ("" if level.window == 1 else f" (nonmonotone, window {level.window})")
+                  + _window_tag(level.window)
                   + (", resumed" if resumed else "") + ": "
                   + ("reused from an earlier level of this solve, " if reused else "")
                   + level.describe(in_all=resumed), "descent",

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse
 
 from .. import hermite
-from .buffers import csr_into  # noqa: F401  (the workspace's products, from here as before)
+
 
 def _csr(rows, cols, vals, shape) -> scipy.sparse.csr_matrix:
     """The CSR matrix of the triplets, broadcast to one shape, duplicates summed."""

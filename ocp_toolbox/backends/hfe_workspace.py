@@ -22,7 +22,7 @@ import scipy.sparse.linalg
 
 from ..problem import Problem
 from ..solution import Solution
-from .hfe_structure import csr_into
+from .buffers import csr_into
 from .newton import NewtonFailure, Point
 from .starts import straight_line
 

@@ -104,7 +104,8 @@ def pi_vs_T(panels: list[tuple[str, list[dict]]], path: Path | str, backends, st
                         ls="none", ms=6, mew=1.5)
                 ax.plot([r["T"] + off for r in skipped], [y] * len(skipped), marker="_",
                         color=color, ls="none", ms=7, mew=1.5)
-                ax.annotate(series_name(b, s, v, ", "), (1.0, y), xycoords=("axes fraction", "data"),
+                ax.annotate(series_name(b, s, v, ", "), (1.0, y),
+                            xycoords=("axes fraction", "data"),
                             xytext=(3, 0), textcoords="offset points", fontsize=6,
                             color=color, va="center", annotation_clip=False)
         pts = paper_points.get(label, [])

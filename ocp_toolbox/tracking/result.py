@@ -25,11 +25,11 @@ which sample; the measures then describe the part simulated and ``pi_*`` are Non
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..io import json_safe
 from .plan import Plan
 
 
@@ -117,12 +117,7 @@ class TrackingResult:
         return out
 
     def to_dict(self) -> dict:
-        def num(v):
-            if v is None:
-                return None
-            v = float(v)
-            return v if math.isfinite(v) else None
-        d = {k: num(v) for k, v in self.metrics.items()}
+        d = {k: json_safe(v) for k, v in self.metrics.items()}
         d.update({"T": self.T, "t_hold": self.t_hold, "sample_time": self.sample_time,
                   "samples": int(self.t.size - 1), "status_code": self.status,
                   "simulated": self.ok, "message": self.message,
