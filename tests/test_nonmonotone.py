@@ -91,9 +91,11 @@ def test_lowest_finds_the_lower_minimum_of_the_ur5_arm(ur5_arm3):
     event = [e for e in low.info["globalization"]["events"] if e["event"] == "lowest"][-1]
     assert set(event) == {"event", "note", *EVENT_KEYS["lowest"]}
     assert event["returned"] == "nonmonotone descent"
-    # phase 1 (Newton from the straight start) certified no minimum: None
+    # phase 1 (Newton from the straight start) certified no minimum: None; the excursion
+    # search ran (its screen's lowest J_h, 21.7, is below the cubic's 68.2) and its polishes,
+    # at 20 elements per second, certified none (tests/test_excursions.py: at 80 they do)
     assert event["compared"] == {"start": None, "descent": auto.pi,
-                                 "nonmonotone descent": low.pi}
+                                 "nonmonotone descent": low.pi, "excursion descent": None}
     assert "the start certified none" in low.message
     windows = {e["window"] for e in low.info["globalization"]["events"]
                if e["event"] == "descent"}

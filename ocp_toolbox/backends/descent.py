@@ -52,6 +52,13 @@ ended in poorer minima at some horizons there): the globalization uses it only a
 search (``globalization = "lowest"``) whose minimum is compared with the monotone one's. M = 1
 is the monotone test.
 
+Excursion starts (:func:`excursion_path`, :func:`excursion_screen`): every other descent starts
+from the boundary cubic and ends in a basin next to it; on an arm under gravity at long horizons
+the lower minima can swing a joint through a full turn (ur5_arm3, ``python
+studies/excursion_starts.py``), which no descent from the cubic reaches. ``globalization =
+"lowest"`` screens such starts, the cubic with one joint once round and back, by a descent on
+the first mesh each, and goes on from the lowest.
+
 Meshes: ``rates`` elements per second (default :data:`RATES`), each the bisection of the previous
 one, so that the transfer of a path to the next mesh is exact (a quintic piece restricted to half
 an element is a quintic Hermite piece). Measured on the 2-link arm, the path of the coarse meshes
@@ -329,6 +336,66 @@ def initial_path(problem: Problem, N: int) -> DescentPath:
     t = np.linspace(0.0, problem.T, N + 1)
     cubic = boundary_cubic(problem, t)[:3]                          # (3, n, N + 1)
     return DescentPath(E, E.from_nodal(cubic.transpose(2, 0, 1)))
+
+
+def revolute_joints(problem: Problem) -> list[int]:
+    """The indices of the joints that turn (every joint but a URDF model's prismatic ones)."""
+    tree = getattr(problem.model, "tree", None)
+    if tree is None:
+        return list(range(problem.n))
+    return sorted(j["v"] for j in tree if j["kind"] != "prismatic")
+
+
+def excursion_path(problem: Problem, N: int, joint: int, amplitude: float,
+                   window: tuple[float, float]) -> DescentPath:
+    """The boundary cubic on the quintic mesh of N elements with joint ``joint`` taken on an
+    excursion of ``amplitude`` (rad) and back over ``window`` (fractions of T):
+    q_j += a (1 − cos 2π s) / 2, s = (t − t0) / (t1 − t0) clipped to [0, 1]; q and q̇ keep
+    their boundary values (a start of the excursion search, :func:`excursion_screen`)."""
+    E = Effort(problem, N, 5, DESCENT_POINTS)
+    t = np.linspace(0.0, problem.T, N + 1)
+    c = boundary_cubic(problem, t)[:3].copy()                       # (3, n, N + 1)
+    t0, t1 = window[0] * problem.T, window[1] * problem.T
+    s = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
+    inside = (s > 0.0) & (s < 1.0)
+    phase, w = 2.0 * math.pi * s, t1 - t0
+    c[0, joint] += amplitude * (1.0 - np.cos(phase)) / 2.0
+    c[1, joint] += amplitude * math.pi / w * np.sin(phase)
+    c[2, joint] += amplitude * 2.0 * math.pi ** 2 / w ** 2 * np.cos(phase) * inside
+    return DescentPath(E, E.from_nodal(c.transpose(2, 0, 1)))
+
+
+#: the excursion search's starts (:func:`excursion_screen`): each turning joint once round
+#: (either sign) and back, over the first or the last EXCURSION_SHARE of the horizon or the
+#: whole of it
+EXCURSION_AMPLITUDES = (-2.0 * math.pi, 2.0 * math.pi)
+EXCURSION_SHARE = 0.3
+EXCURSION_WINDOWS = ((0.0, EXCURSION_SHARE), (1.0 - EXCURSION_SHARE, 1.0), (0.0, 1.0))
+
+
+def excursion_screen(problem: Problem, N: int, tol: float,
+                     max_iterations: int) -> tuple[DescentPath | None, list[tuple[str, float]]]:
+    """The excursion search's screen: the descent on N elements (to ``tol``, at most
+    ``max_iterations`` steps) from every :func:`excursion_path` of :data:`EXCURSION_AMPLITUDES`
+    and :data:`EXCURSION_WINDOWS` of every turning joint; (the descended path of lowest J_h,
+    its level the only one, or None where no descent ended finite; every start's (label,
+    J_h)). A descent on a coarse mesh is cheap, and where its J_h is far below the boundary
+    cubic's the finer meshes keep the order (ur5_arm3 at T = 10 s: the shoulder's excursion
+    over the first 30 % descends to J_h = 21.7 on 25 elements, the cubic to 68.2; the chain
+    from the former ends on a minimum of PI 12.73: ``python studies/excursion_starts.py``)."""
+    best, seen = None, []
+    for j in revolute_joints(problem):
+        for a in EXCURSION_AMPLITUDES:
+            for w in EXCURSION_WINDOWS:
+                start = excursion_path(problem, N, j, a, w)
+                x, level = newton_descent(start.effort, start.x, tol=tol,
+                                          max_iterations=max_iterations)
+                label = (f"joint {j + 1} {'+' if a > 0 else '-'}{abs(a) / math.pi:g}π over "
+                         f"{w[0]:g}-{w[1]:g} T")
+                seen.append((label, float(level.J)))
+                if math.isfinite(level.J) and (best is None or level.J < best.levels[0].J):
+                    best = DescentPath(start.effort, x, [level])
+    return best, seen
 
 
 def mesh_sizes(T: float, rates=RATES, minimum: int = 4) -> list[int]:

@@ -59,15 +59,25 @@ certified local minimum:
 ``"lowest"`` runs the same chain, but a minimum certified in step 1 does not end it: the descent
 of step 2 runs too, then steps 2 and 3 again with a *nonmonotone* descent (the Armijo test
 against the largest J_h of the last :data:`LOWEST_WINDOW` iterates:
-:func:`~ocp_toolbox.backends.descent.newton_descent`), and of the certified minima found (from
-the start, the descent, the nonmonotone descent) the one of lowest PI is returned (an earlier
-one where they agree to 1e-9); the message and an event ``lowest`` say which. "auto" returns the
+:func:`~ocp_toolbox.backends.descent.newton_descent`), then the *excursion search*: the descent
+on the first mesh from the boundary cubic with one turning joint taken once round (±2π) and
+back over the first or last 30 % of the horizon or the whole of it
+(:func:`~ocp_toolbox.backends.descent.excursion_screen`, 6 starts per joint), and, where the
+lowest of those ends more than :data:`EXCURSION_MARGIN` below the cubic's descent there, steps 2
+and 3 again from it, with one mesh more (80 elements per second: its swings are fast). Of the
+certified minima found (from the start, the descent, the nonmonotone descent, the excursion
+descent) the one of lowest PI is returned (an earlier one where they agree to 1e-9); the message
+and the events ``screen`` and ``lowest`` say which. "auto" returns the
 first certified local minimum, which need not be the lowest: on the one-link arm held horizontal
 (q0 = qT = π/2 at rest) beyond its conjugate points Newton from the linearized start converges
 to a certified minimum of PI 19.79 at T = 4 s (126.55 at 6 s), the descent to one of 4.1924
 (0.34434) (``tests/test_saddle_start.py``); on ur5_arm3 at T = 10 s the monotone descent ends on
 a certified minimum of PI 68.199 and the nonmonotone one on one of 29.248
-(``tests/test_nonmonotone.py``). The price is both descents on every solve. The nonmonotone
+(``tests/test_nonmonotone.py``); there the excursion search ends on one of 12.7346 at qhfe
+N = 800 (``tests/test_excursions.py``; at N = 200 its polishes certify none), the lowest of the
+nine certified minima that ``python studies/excursion_starts.py`` finds from 37 starts
+(results/lowest_minimum/excursions.md). The price is every search on every solve (the screen:
+6 coarse descents per joint). The nonmonotone
 descent is not auto's own: it crosses curved valleys in fewer steps, but which basin it ends in
 is no more predictable than the monotone one's, and with other windows it ended in poorer ones
 (:data:`LOWEST_WINDOW`), so it is only compared. In a pi_tol solve the levels after the first
@@ -125,17 +135,18 @@ from ..errors import InputError
 from ..problem import Problem
 from ..solution import Certificate, Lazy, Solution
 from .base import Option, transcription
-from .descent import initial_path, mesh_sizes, refine, resume
+from .descent import excursion_screen, initial_path, mesh_sizes, refine, resume
 from .starts import path_start
 
 #: the option of every backend that solves the optimality conditions with Newton's method
 OPTION = Option("globalization", "auto", "'auto': Newton from the start, then a descent on the "
                 "effort polished by Newton, until the Jacobi test certifies a local minimum "
                 "(ocp_toolbox.backends.globalization); 'lowest': as 'auto', but the descent "
-                "runs on every solve, then a second, nonmonotone descent, and the lowest of "
-                "the certified minima found (from the start, the descent, the nonmonotone "
-                "descent) is returned; 'none': the single Newton iteration (the paper's "
-                "method)", str, choices=("auto", "lowest", "none"))
+                "runs on every solve, then a second, nonmonotone descent, then one from the "
+                "lowest of the excursion starts (a joint once round and back) where it "
+                "screens below the cubic, and the lowest of the certified minima found is "
+                "returned; 'none': the single Newton iteration (the paper's method)", str,
+                choices=("auto", "lowest", "none"))
 #: the values of OPTION that run :func:`auto`
 AUTO = ("auto", "lowest")
 
@@ -157,6 +168,9 @@ POLISH_PAUSE = 1e-5
 #: the monotone descent's minimum or a lower one in all 137 solves (ur5_arm3 at 10-12 s: PI
 #: 29.25 against 68.20), where windows of 5, 8, 15 and 20 ended on poorer ones at some horizons
 LOWEST_WINDOW = 10
+#: globalization = "lowest": the excursion search runs where the screen's lowest J_h on the
+#: first mesh is below the boundary cubic's descent there by more than this, relative
+EXCURSION_MARGIN = 1e-3
 #: the Armijo window of auto's own descent: 1, the monotone test (``python
 #: studies/descent_window.py`` runs the chain with others: results/descent_window/)
 AUTO_WINDOW = 1
@@ -187,14 +201,15 @@ def shared_descent() -> Iterator[None]:
 
 
 def _descend(problem: Problem, path, N: int, pause: float | None = None, more: bool = False,
-             window: int = 1):
+             window: int = 1, origin: str = "cubic"):
     """(the path refined on N elements, whether it was reused from :func:`shared_descent`):
     to the decrement ``pause`` if given, or, with ``more``, the paused ``path`` (on N
-    elements) resumed to :data:`DESCENT_TOL`; ``window``: the descent's Armijo window. The
-    shared paths of N are the paused one and the resumed one, so that a later solve polishes
-    the same paths in the same order."""
+    elements) resumed to :data:`DESCENT_TOL`; ``window``: the descent's Armijo window;
+    ``origin``: the start the descent came from (the boundary cubic, or the excursion search's
+    label). The shared paths of N are the paused one and the resumed one, so that a later
+    solve polishes the same paths in the same order."""
     shared = _SHARED.get()
-    key = (id(problem), N, window) + (("resumed",) if more else ())
+    key = (id(problem), N, window, origin) + (("resumed",) if more else ())
     hit = shared.get(key) if shared is not None else None
     if hit is not None and hit[0] is problem:
         return hit[1], True
@@ -203,6 +218,23 @@ def _descend(problem: Problem, path, N: int, pause: float | None = None, more: b
     if shared is not None:
         shared[key] = (problem, path)                  # the problem kept: its id stays its own
     return path, False
+
+
+def _screen(problem: Problem, N: int):
+    """:func:`~ocp_toolbox.backends.descent.excursion_screen` on N elements, shared within the
+    enclosing :func:`shared_descent` (it depends on the problem alone); (its result, whether it
+    was reused)."""
+    shared = _SHARED.get()
+    key = ("excursion screen", id(problem), N)
+    hit = shared.get(key) if shared is not None else None
+    if hit is not None and hit[0] is problem:
+        return hit[1], True
+    t0 = time.perf_counter()
+    best, seen = excursion_screen(problem, N, DESCENT_TOL, DESCENT_STEPS)
+    result = (best, seen, time.perf_counter() - t0)
+    if shared is not None:
+        shared[key] = (problem, result)
+    return result, False
 
 
 def _window_tag(window: int) -> str:
@@ -314,26 +346,30 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     cap = backend.nodes if _SHARED.get() is not None and \
         getattr(backend, "caps_descent", False) else None
 
-    def capped(j: int) -> bool:
+    def capped(j: int, meshes=sizes) -> bool:
         """Whether this level leaves mesh j (and what follows) to the finer levels."""
-        return cap is not None and j < len(sizes) and sizes[j] > cap and \
+        return cap is not None and j < len(meshes) and meshes[j] > cap and \
             j > FIRST_POLISH_LEVEL and not candidates
 
-    def search(window: int):
-        """Phase 2 (and 3) with the descent's Armijo ``window``: (its first certified polish
-        or None, the descent path); ``last`` becomes its last attempt."""
+    def search(window: int, origin=None, origin_label: str = "cubic"):
+        """Phase 2 (and 3) with the descent's Armijo ``window``, from the boundary cubic or
+        from ``origin`` (the excursion screen's path, already descended on the first mesh,
+        labelled ``origin_label``): (its first certified polish or None, the descent path);
+        ``last`` becomes its last attempt."""
         nonlocal last
-        path = initial_path(problem, sizes[0])
-        tag = _window_tag(window)
+        path = initial_path(problem, sizes[0]) if origin is None else origin
+        meshes = sizes if origin is None else sizes + [2 * sizes[-1]]
+        tag = _window_tag(window) + ("" if origin is None else
+                                     f" (from the excursion {origin_label})")
         deferred = False
-        for k, N in enumerate(sizes):
-            if capped(k):
+        for k, N in enumerate(meshes):
+            if capped(k, meshes):
                 record.stop(f"no finer descent: every polish failed, and meshes finer than "
                             f"this level's {cap} elements are left to the finer levels")
                 break
             polished = k >= FIRST_POLISH_LEVEL
             path, reused = _descend(problem, path, N, POLISH_PAUSE if polished else None,
-                                    window=window)
+                                    window=window, origin=origin_label)
             resumed, spent = False, path.levels[-1].seconds
             while True:
                 lv = path.levels[-1]
@@ -351,24 +387,25 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
                     return done, path
                 if not lv.paused:
                     break
-                if capped(k + 1):          # the resume, too, is left to the finer levels
+                if capped(k + 1, meshes):  # the resume, too, is left to the finer levels
                     record.stop(f"no resumed or finer descent: every polish failed, and the "
                                 f"paused descent on N = {N} and meshes finer than this "
                                 f"level's {cap} elements are left to the finer levels")
                     deferred = True
                     break
                 paused_x, before = path.x, lv.seconds
-                path, reused = _descend(problem, path, N, more=True, window=window)
+                path, reused = _descend(problem, path, N, more=True, window=window,
+                                        origin=origin_label)
                 resumed, spent = True, path.levels[-1].seconds - before
             if deferred:
                 break
         escalations = getattr(backend, "escalations", None)      # more shooting segments
         if escalations is not None:
-            seed = path_start(problem, path.interpolant, f"descent (N = {sizes[-1]}){tag}")
+            seed = path_start(problem, path.interpolant, f"descent (N = {meshes[-1]}){tag}")
             for variant, vopts, K in escalations(problem, opts):
                 sol = record.attempt(variant, problem, vopts, seed, "none",
                                      min(POLISH_STEPS, max_it), f"Newton polish of the "
-                                     f"descent path (N = {sizes[-1]}){tag} with {K} segments")
+                                     f"descent path (N = {meshes[-1]}){tag} with {K} segments")
                 last = sol
                 done = record.check(variant, sol, candidates)
                 if done is not None and not record.left_the_basin(done, path.levels[-1].J,
@@ -386,6 +423,24 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             return record.finish(done, t0)
         if lowest:
             found["descent" if window == 1 else "nonmonotone descent"] = done
+    if lowest:
+        (origin, seen, spent), reused = _screen(problem, sizes[0])
+        cubic = path.levels[0].J
+        run = origin is not None and origin.levels[0].J < (1.0 - EXCURSION_MARGIN) * cubic
+        label = min(seen, key=lambda s: s[1])[0] if origin is not None else None
+        record.note(f"excursion screen on N = {sizes[0]}: "
+                    + ("reused from an earlier level of this solve, " if reused else "")
+                    + f"{len(seen)} starts descended"
+                    + (f", the lowest J_h = {origin.levels[0].J:.8g} ({label})"
+                       if origin is not None else ", none finite")
+                    + f" against the cubic's {cubic:.8g}: "
+                    + ("searched from it" if run else "not searched"), "screen",
+                    N=sizes[0], starts=len(seen), best=label,
+                    J_h=None if origin is None else float(origin.levels[0].J),
+                    cubic_J_h=float(cubic), searched=run,
+                    seconds=0.0 if reused else float(spent))
+        if run:
+            found["excursion descent"] = search(AUTO_WINDOW, origin, label)[0]
     if any(v is not None for v in found.values()):
         return record.finish(record.lowest_of(found), t0)
     if candidates:                              # converged, but not certified a minimum
@@ -453,9 +508,13 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
     "jacobi": ("verdict",),               # the note of the attempt's test
     "left_basin": ("pi", "J_h"),          # the attempt before it left the path's basin
     # globalization = "lowest": the PI of every search's certified minimum, by source ("start",
-    # "descent", "nonmonotone descent"; None where it certified none), and the source of the
-    # one returned
+    # "descent", "nonmonotone descent", and "excursion descent" where the excursion screen
+    # started that search; None where it certified none), and the source of the one returned
     "lowest": ("compared", "returned"),
+    # globalization = "lowest": the excursion screen on the first mesh (its number of starts,
+    # the label and J_h of the lowest, the boundary cubic's J_h there, whether the search ran
+    # from it, the seconds this solve spent on it: 0 when reused)
+    "screen": ("N", "starts", "best", "J_h", "cubic_J_h", "searched", "seconds"),
     "stop": (),                           # why the chain ended without a minimum
 }
 
@@ -544,8 +603,8 @@ class _Record:
 
     def lowest_of(self, found: dict):
         """With ``globalization = "lowest"``: of the certified minima ``found`` (by source, in
-        the order searched: "start" from phase 1, "descent", "nonmonotone descent"; None
-        where a search certified none), the one of lowest PI (an earlier one where they are
+        the order searched: "start" from phase 1, "descent", "nonmonotone descent",
+        "excursion descent" where it ran; None where a search certified none), the one of lowest PI (an earlier one where they are
         equal to 1e-9, the same minimum), with a note and an event ``lowest`` that list every
         search."""
         pis = {k: None if v is None else float(v[0].metrics["pi"]) for k, v in found.items()}

@@ -1,0 +1,116 @@
+"""The excursion search of ``globalization = "lowest"``: descents from the boundary cubic with one
+joint taken once round and back.
+
+Every other search starts from the boundary cubic and ends in a basin next to it. On the first
+three joints of the UR5 the lower minima swing a joint through a full turn (``python
+studies/excursion_starts.py``: nine certified minima at T = 10 s, PI 12.73 to 68.20); a descent
+on the coarsest mesh from each excursion start screens them at little cost, and the chain
+continues from the lowest."""
+from __future__ import annotations
+
+import math
+import types
+
+import numpy as np
+import pytest
+
+import ocp_toolbox as ot
+from ocp_toolbox.backends.descent import (EXCURSION_AMPLITUDES, EXCURSION_WINDOWS,
+                                          excursion_path, revolute_joints)
+from ocp_toolbox.backends.globalization import EVENT_KEYS
+from ocp_toolbox.backends.starts import boundary_cubic
+from ocp_toolbox.models.urdf import UrdfModel
+
+
+@pytest.fixture(scope="module")
+def ur5_arm3():
+    from pathlib import Path
+    return ot.load_problem(Path(__file__).resolve().parents[1] / "studies" / "problems"
+                           / "ur5_arm3.toml")
+
+
+def test_an_excursion_keeps_the_boundary_values_and_turns_one_joint(two_link):
+    """q and q̇ at 0 and T are the boundary values; inside its window joint j is the cubic plus
+    a (1 − cos 2πs)/2 (a full turn at the window's middle), the other joint is the cubic."""
+    p = two_link.with_boundary(T=2.0)
+    path = excursion_path(p, 20, 0, 2 * math.pi, (0.0, 0.3))
+    f = path.interpolant
+    b = p.boundary
+    for t, q, v in ((0.0, b.q0, b.v0), (2.0, b.qT, b.vT)):
+        assert np.allclose(f(np.array([t]), 0)[:, 0], q, atol=1e-12)
+        assert np.allclose(f(np.array([t]), 1)[:, 0], v, atol=1e-12)
+    t = np.array([0.3, 1.2])                  # the window's middle (a node), and outside it
+    cubic = boundary_cubic(p, t)[0]
+    q = f(t, 0)
+    assert q[0, 0] - cubic[0, 0] == pytest.approx(2 * math.pi, rel=1e-12)
+    assert np.allclose(q[1], cubic[1], atol=1e-12) and q[0, 1] == pytest.approx(cubic[0, 1])
+
+
+def test_only_turning_joints_go_on_excursions(tmp_path):
+    """A URDF model's prismatic joints get no excursion; a model without a joint tree (the
+    built-in planar arms) turns every joint."""
+    from test_urdf import mixed_urdf
+    model = UrdfModel(str(mixed_urdf(tmp_path)))
+    kinds = {j["v"]: j["kind"] for j in model.tree}
+    turning = revolute_joints(types.SimpleNamespace(model=model, n=model.dof))
+    assert turning == sorted(v for v, k in kinds.items() if k != "prismatic")
+    assert len(turning) == model.dof - 2                       # j3, j4 are prismatic
+    planar = types.SimpleNamespace(model=object(), n=3)
+    assert revolute_joints(planar) == [0, 1, 2]
+
+
+def test_lowest_returns_the_excursion_search_minimum_on_the_ur5_arm(ur5_arm3):
+    """T = 5 s, qhfe N = 400: auto and lowest's other searches end on the certified minimum of
+    PI 68.199; the screen's lowest start (joint 3 once round over the first 30 %) descends to
+    J_h = 31.9 on 13 elements against the cubic's 68.2, and the search from it ends on a
+    certified minimum of PI 29.251, which lowest returns."""
+    p = ur5_arm3.with_horizon(5.0)
+    auto = ot.solve(p, backend="qhfe", nodes=400)
+    low = ot.solve(p, backend="qhfe", nodes=400, globalization="lowest")
+    assert auto.minimality == "local-minimum" and auto.pi == pytest.approx(68.19925, rel=1e-6)
+    assert low.minimality == "local-minimum" and low.pi == pytest.approx(29.25129, rel=1e-6)
+    events = low.info["globalization"]["events"]
+    screen = [e for e in events if e["event"] == "screen"]
+    assert len(screen) == 1 and set(screen[0]) == {"event", "note", *EVENT_KEYS["screen"]}
+    assert screen[0]["searched"] and screen[0]["starts"] == 3 * len(EXCURSION_AMPLITUDES) * \
+        len(EXCURSION_WINDOWS)
+    assert screen[0]["J_h"] < 0.5 * screen[0]["cubic_J_h"]
+    lowest = [e for e in events if e["event"] == "lowest"][-1]
+    assert lowest["returned"] == "excursion descent"
+    assert lowest["compared"]["excursion descent"] == low.pi
+    assert lowest["compared"]["descent"] == pytest.approx(auto.pi, rel=1e-9)
+    assert f"(from the excursion {screen[0]['best']})" in low.message
+    assert any("(from the excursion" in e["label"] for e in events if e["event"] == "attempt")
+    # auto has no screen
+    assert not any(e["event"] == "screen" for e in auto.info["globalization"]["events"])
+
+
+@pytest.mark.slow
+def test_the_excursion_search_reaches_the_lowest_minimum_known_at_10_s(ur5_arm3):
+    """T = 10 s, qhfe N = 800: the screen's lowest start is the shoulder once round over the
+    first 30 % (J_h = 21.7 on 25 elements, the cubic 68.2); the search from it needs its extra
+    mesh (800 quintic elements, 80 per second: the polish of the 400-element path does not
+    converge) and ends on the certified minimum of PI 12.7346, the lowest of
+    results/lowest_minimum/excursions.md, 5.4 times below auto's."""
+    p = ur5_arm3.with_horizon(10.0)
+    low = ot.solve(p, backend="qhfe", nodes=800, globalization="lowest")
+    assert low.minimality == "local-minimum" and low.pi == pytest.approx(12.7346, rel=1e-5)
+    events = low.info["globalization"]["events"]
+    screen = [e for e in events if e["event"] == "screen"][0]
+    assert screen["best"] == "joint 2 -2π over 0-0.3 T" and screen["searched"]
+    assert [e for e in events if e["event"] == "lowest"][-1]["returned"] == "excursion descent"
+    assert max(e["N"] for e in events if e["event"] == "descent") == 800
+
+
+def test_no_excursion_search_where_the_screen_finds_nothing_lower(two_link):
+    """two_link at T = 5 s: no excursion start descends below the cubic's J_h on the first mesh,
+    so the search does not run and the comparison has no entry for it."""
+    p = two_link.with_boundary(T=5.0)
+    low = ot.solve(p, backend="qhfe", nodes=100, globalization="lowest")
+    events = low.info["globalization"]["events"]
+    screen = [e for e in events if e["event"] == "screen"][0]
+    assert not screen["searched"] and screen["starts"] == 2 * 2 * 3
+    assert screen["J_h"] >= (1 - 1e-3) * screen["cubic_J_h"]
+    lowest = [e for e in events if e["event"] == "lowest"][-1]
+    assert "excursion descent" not in lowest["compared"]
+    assert "not searched" in low.message
