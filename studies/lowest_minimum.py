@@ -116,7 +116,8 @@ def write_report(rows: list[dict], tol_rows: list[dict]) -> None:
                   "lowest: PI (verdict)", "lowest returned", "gap", "auto [ms]",
                   "lowest [ms]", "lowest / auto"], body), "",
         f"With `pi_tol = {PI_TOL:g}` and no N (the default accuracy): each level follows the "
-        "previous level's extremal; with `lowest` it also runs the searches at its own "
+        "previous level's extremal; with `lowest` it also runs the searches (all but the "
+        "excursion search) at its own "
         "resolution, and the ladder starts again where one certifies a lower minimum "
         "(restarted at):", "",
         md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "restarted at",

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Regenerate every committed result from scratch (about 30 minutes on a 2-core machine; the
-# stiffness study is half of it). Run from the repository root after `pip install -e '.[test]'`.
+# Regenerate every committed result from scratch (about 70 minutes on a 2-core machine; the
+# stiffness study and studies/excursion_starts.py are most of it). Run from the repository
+# root after `pip install -e '.[test]'`.
 # The benchmark is separate and wants a quiet machine: ocp-toolbox bench --out results/bench,
 # then ocp-toolbox report --readme README.md; so is python studies/ipopt_tuning.py (the direct
 # backends' NLP settings timed, results/ipopt_tuning/).
@@ -22,6 +23,7 @@ python studies/polish_pause.py                          # results/polish_pause/
 python studies/long_horizons.py                         # results/long_horizons/ (wall times)
 python studies/lowest_minimum.py                        # results/lowest_minimum/
 python studies/descent_window.py                        # results/descent_window/
+python studies/excursion_starts.py                      # results/lowest_minimum/excursions.md (35 min)
 ocp-toolbox regress --update
 ocp-toolbox report
 ocp-toolbox report --readme README.md

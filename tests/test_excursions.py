@@ -85,6 +85,22 @@ def test_lowest_returns_the_excursion_search_minimum_on_the_ur5_arm(ur5_arm3):
     assert not any(e["event"] == "screen" for e in auto.info["globalization"]["events"])
 
 
+def test_a_ladder_level_runs_lowest_without_the_excursion_search(ur5_arm3):
+    """Within ``without_excursions`` (the levels of a pi_tol ladder after the first, whose
+    resolutions certify an excursion's minimum too late: globalization.without_excursions),
+    lowest has no screen and returns what its other searches find: at T = 5 s, N = 400, the
+    68.199 minimum instead of the excursion search's 29.251."""
+    from ocp_toolbox.backends.globalization import without_excursions
+    p = ur5_arm3.with_horizon(5.0)
+    with without_excursions():
+        low = ot.solve(p, backend="qhfe", nodes=400, globalization="lowest")
+    assert low.minimality == "local-minimum" and low.pi == pytest.approx(68.19925, rel=1e-6)
+    events = low.info["globalization"]["events"]
+    assert not any(e["event"] == "screen" for e in events)
+    assert "excursion descent" not in [e for e in events if e["event"] == "lowest"][-1][
+        "compared"]
+
+
 @pytest.mark.slow
 def test_the_excursion_search_reaches_the_lowest_minimum_known_at_10_s(ur5_arm3):
     """T = 10 s, qhfe N = 800: the screen's lowest start is the shoulder once round over the

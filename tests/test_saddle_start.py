@@ -132,7 +132,9 @@ def test_the_saddles_negative_mode_is_far_above_the_rounding_threshold(one_link,
 
 def test_committed_polishes_stay_in_their_descent_paths_basin():
     """globalization.POLISH_BASIN (1.1) against every converged polish of the committed
-    studies: its PI over the polished descent path's J_h, read from the row's message."""
+    studies: its PI over the polished descent path's J_h, read from the row's message. A
+    ``lowest`` row returns the lowest of several searches, so only its first (monotone)
+    search is read, with that search's PI from the ``lowest`` note."""
     import csv
     import re
 
@@ -145,6 +147,13 @@ def test_committed_polishes_stay_in_their_descent_paths_basin():
                 m = row.get("message") or ""
                 if row.get("status") != "converged" or "Newton polish of the descent" not in m:
                     continue
+                pi = float(row["pi"])
+                if "lowest: " in m:
+                    found = re.search(r"the descent's certified minimum has PI ([0-9.eE+-]+)", m)
+                    if found is None:
+                        continue
+                    pi = float(found.group(1))
+                    m = m.split("(nonmonotone", 1)[0]       # the notes of the first search
                 # the notes in order: a polish follows the descent note of the path it
                 # polishes (paused, or resumed: "N = 500, resumed: …")
                 J_h, ratio = {}, None
@@ -154,7 +163,7 @@ def test_committed_polishes_stay_in_their_descent_paths_basin():
                     if note[0]:
                         J_h[note[0]] = float(note[1])
                     elif note[2] in J_h:
-                        ratio = float(row["pi"]) / J_h[note[2]]
+                        ratio = pi / J_h[note[2]]
                 if ratio is not None:
                     ratios.append(ratio)
     assert len(ratios) >= 100

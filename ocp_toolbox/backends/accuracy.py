@@ -571,12 +571,15 @@ def _lowest_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
                      followed: Solution, start, callback) -> tuple[Solution, str | None]:
     """``globalization = "lowest"`` at a level after the first: the searches of the chain run
     again at this level's resolution (their descents are shared with the earlier levels, so
-    only the polishes and the tests are new), from the solve's own ``start``. A certified
+    only the polishes and the tests are new), from the solve's own ``start``, all but the
+    excursion search (:func:`~ocp_toolbox.backends.globalization.without_excursions`). A certified
     minimum lower than the level ``followed`` from the previous level by more than
     :data:`RIVAL_MARGIN` is one the coarser levels could not resolve; it is returned with the
     note of the restart (the ladder starts again on it), otherwise ``followed`` with None. The
     returned level's times include both solves."""
-    rival = solve_at(cls, problem, nodes, opts, R, start, callback)
+    from .globalization import without_excursions
+    with without_excursions():             # (why: its docstring)
+        rival = solve_at(cls, problem, nodes, opts, R, start, callback)
     a = quadrature_pi(followed)
     b = quadrature_pi(rival) if rival.converged else math.nan
     chosen, other = (rival, followed) if b < a * (1.0 - RIVAL_MARGIN) and \

@@ -64,7 +64,8 @@ on the first mesh from the boundary cubic with one turning joint taken once roun
 back over the first or last 30 % of the horizon or the whole of it
 (:func:`~ocp_toolbox.backends.descent.excursion_screen`, 6 starts per joint), and, where the
 lowest of those ends more than :data:`EXCURSION_MARGIN` below the cubic's descent there, steps 2
-and 3 again from it, with one mesh more (80 elements per second: its swings are fast). Of the
+and 3 again from it, with one mesh more (80 elements per second: its swings are fast) where
+the Hermite backend has more elements than the finest mesh. Of the
 certified minima found (from the start, the descent, the nonmonotone descent, the excursion
 descent) the one of lowest PI is returned (an earlier one where they agree to 1e-9); the message
 and the events ``screen`` and ``lowest`` say which. "auto" returns the
@@ -82,9 +83,10 @@ descent is not auto's own: it crosses curved valleys in fewer steps, but which b
 is no more predictable than the monotone one's, and with other windows it ended in poorer ones
 (:data:`LOWEST_WINDOW`), so it is only compared. In a pi_tol solve the levels after the first
 follow the previous level's extremal, and with ``"lowest"`` each also runs the searches again at
-its resolution (the descents shared, the polishes new); a certified minimum lower than the one
-followed restarts the ladder on it (:func:`~ocp_toolbox.backends.accuracy._lowest_at_level`:
-ur5_arm3 at 10 s, whose lower minimum the first levels are too coarse to certify).
+its resolution (the descents shared, the polishes new), all but the excursion search
+(:func:`without_excursions` says why); a certified minimum lower than the one followed restarts
+the ladder on it (:func:`~ocp_toolbox.backends.accuracy._lowest_at_level`: ur5_arm3 at 10 s,
+whose lower minimum the first levels are too coarse to certify).
 
 Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per second):
 Newton from the linearized start converges to the lowest minimum known up to T = 5 s with full
@@ -92,8 +94,8 @@ steps and to 8 s with Armijo damping, then diverges; continuation in T follows t
 to a fold at 6.36 s and the minimum at 7 s lies on another branch; the λ-homotopy from the
 linearized system to the full one (natural continuation) stalls at a fold too. The descent from
 the boundary cubic ended at the lowest minimum known at every horizon tried (5 … 100 s, and on
-one_link; not on ur5_arm3, whose lower minimum from 2 s on, ``results/lowest_minimum/branch.md``,
-it misses), and the polish converges once the descent's mesh resolves the motion: on two_link
+one_link; not on ur5_arm3, whose lower minima from 2 s on, ``results/lowest_minimum/branch.md``
+and ``excursions.md``, it misses), and the polish converges once the descent's mesh resolves the motion: on two_link
 (chfe, the stiffness study's cold rows) from the path of 5 elements per second up to 50 s and of
 10 at 60 … 100 s (5 at 70 s), where the free motion of the arm is chaotic and the basin of the
 minimum narrow. ``message`` and ``info["globalization"]`` say what was tried: its ``steps``
@@ -183,6 +185,27 @@ POLISH_BASIN = 1.1
 #: where its phase-1 attempts failed, by ("phase 1", id of the problem, damping, label)
 _SHARED: contextvars.ContextVar[dict | None] = contextvars.ContextVar("ocp_toolbox_descent",
                                                                       default=None)
+
+
+#: whether globalization = "lowest" runs its excursion search (:func:`without_excursions`)
+_EXCURSIONS: contextvars.ContextVar[bool] = contextvars.ContextVar("ocp_toolbox_excursions",
+                                                                  default=True)
+
+
+@contextmanager
+def without_excursions() -> Iterator[None]:
+    """Within this context (in this thread), ``globalization = "lowest"`` leaves out its
+    excursion search. The levels of a pi_tol ladder after the first use it
+    (:func:`~ocp_toolbox.backends.accuracy._lowest_at_level`): an excursion's fast swings are
+    resolved only far beyond the levels' own resolutions (ur5_arm3 at 10 s: chfe certifies the
+    12.73 minimum at 3840 elements, not at 960), so a restart on one comes too late to finish
+    within max_nodes, and a coarse level can certify a minimum that the next does not keep
+    (PI 13.87 at 120 elements, gone at 240)."""
+    token = _EXCURSIONS.set(False)
+    try:
+        yield
+    finally:
+        _EXCURSIONS.reset(token)
 
 
 @contextmanager
@@ -358,7 +381,11 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         ``last`` becomes its last attempt."""
         nonlocal last
         path = initial_path(problem, sizes[0]) if origin is None else origin
-        meshes = sizes if origin is None else sizes + [2 * sizes[-1]]
+        # an excursion's swings are fast: one mesh more where the backend resolves finer
+        # than the finest (its polish needs the path about as fine as its own mesh)
+        finer = origin is not None and getattr(backend, "caps_descent", False) and \
+            backend.nodes > sizes[-1]
+        meshes = sizes + [2 * sizes[-1]] if finer else sizes
         tag = _window_tag(window) + ("" if origin is None else
                                      f" (from the excursion {origin_label})")
         deferred = False
@@ -423,7 +450,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             return record.finish(done, t0)
         if lowest:
             found["descent" if window == 1 else "nonmonotone descent"] = done
-    if lowest:
+    if lowest and _EXCURSIONS.get():
         (origin, seen, spent), reused = _screen(problem, sizes[0])
         cubic = path.levels[0].J
         run = origin is not None and origin.levels[0].J < (1.0 - EXCURSION_MARGIN) * cubic
