@@ -122,6 +122,24 @@ def test_non_convergence_exit_status_1(tmp_path, capsys):
     assert d["converged"] is False and d["status"] == "max_iterations" and d["pi"] is None
 
 
+def test_a_solver_option_of_the_files_backend_with_another_backend_is_refused(tmp_path,
+                                                                             capsys):
+    """``[solver]`` options belong to the file's backend (chfe here): with ``--backend qhfe``,
+    ``--set solver.globalization=...`` would not reach the solve. It is refused (exit 2, the
+    key named, the right spelling given); the backend's own table, or the file's backend,
+    works."""
+    path = write(tmp_path, GOOD)
+    code, out, err = run_cli(capsys, "solve", path, "--backend", "qhfe", "--json",
+                             "--set", "solver.globalization='none'")
+    assert code == 2 and out == ""
+    assert "solver.globalization" in err and "--set solver.qhfe.globalization=" in err
+    for ok in (["--backend", "qhfe", "--set", "solver.qhfe.globalization='none'"],
+               ["--backend", "chfe", "--set", "solver.globalization='none'"],
+               ["--backend", "qhfe", "--set", "solver.nodes=10"]):
+        code, out, _ = run_cli(capsys, "solve", path, "--json", *ok)
+        assert code == 0 and json.loads(out)["converged"], ok
+
+
 def test_json_keys(tmp_path, capsys):
     code, out, _ = run_cli(capsys, "solve", write(tmp_path, GOOD), "--json")
     assert code == 0

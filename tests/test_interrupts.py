@@ -18,6 +18,19 @@ from conftest import PROBLEMS
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX signals")
 
 
+@pytest.fixture(autouse=True)
+def python_sigint_handler():
+    """Python's own SIGINT handler for each test: a process started in the background by a
+    non-interactive shell (a CI script's ``cmd &``) inherits SIGINT ignored, and Python then
+    installs no handler, so no KeyboardInterrupt could arise (the guard rightly leaves an
+    ignored SIGINT alone)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def _swallowing():
     """What CasADi does with the exception of a signal handler."""
     try:
