@@ -101,6 +101,25 @@ def test_a_ladder_level_runs_lowest_without_the_excursion_search(ur5_arm3):
         "compared"]
 
 
+def test_the_six_joint_ur5_lowest_with_fixed_n_and_with_pi_tol():
+    """The 6-joint UR5 (ur5.toml, T = 2 s): qhfe N = 40 with lowest returns the excursion
+    search's certified minimum of PI 37.104 (37.1040060 at N = 80 and 160), half auto's 77.223.
+    With pi_tol = 1e-6 and no N, lowest returns auto's minimum: the screen runs on the ladder's
+    first level (3 elements per second), too coarse for it, and the later levels leave the
+    excursion search out (globalization.without_excursions)."""
+    from pathlib import Path
+    p = ot.load_problem(Path(__file__).resolve().parents[1] / "studies" / "problems"
+                        / "ur5.toml")
+    auto = ot.solve(p, backend="qhfe", nodes=40)
+    low = ot.solve(p, backend="qhfe", nodes=40, globalization="lowest")
+    assert auto.minimality == "local-minimum" and auto.pi == pytest.approx(77.2234, rel=1e-4)
+    assert low.minimality == "local-minimum" and low.pi == pytest.approx(37.1040, rel=1e-4)
+    lowest = [e for e in low.info["globalization"]["events"] if e["event"] == "lowest"][-1]
+    assert lowest["returned"] == "excursion descent"
+    ladder = ot.solve(p, backend="qhfe", pi_tol=1e-6, globalization="lowest")
+    assert ladder.converged and ladder.pi == pytest.approx(77.2234, rel=1e-4)
+
+
 @pytest.mark.slow
 def test_the_excursion_search_reaches_the_lowest_minimum_known_at_10_s(ur5_arm3):
     """T = 10 s, qhfe N = 800: the screen's lowest start is the shoulder once round over the

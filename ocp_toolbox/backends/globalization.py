@@ -197,10 +197,11 @@ def without_excursions() -> Iterator[None]:
     """Within this context (in this thread), ``globalization = "lowest"`` leaves out its
     excursion search. The levels of a pi_tol ladder after the first use it
     (:func:`~ocp_toolbox.backends.accuracy._lowest_at_level`): an excursion's fast swings are
-    resolved only far beyond the levels' own resolutions (ur5_arm3 at 10 s: chfe certifies the
-    12.73 minimum at 3840 elements, not at 960), so a restart on one comes too late to finish
-    within max_nodes, and a coarse level can certify a minimum that the next does not keep
-    (PI 13.87 at 120 elements, gone at 240)."""
+    certified only far beyond the levels' own resolutions, so a restart on one came too late
+    to finish within max_nodes, and a coarse level certified a minimum that the next did not
+    keep (chfe on ur5_arm3 at 10 s, when the levels ran it). The price: with pi_tol, lowest can
+    miss an excursion's minimum that a fixed N finds (the 6-joint UR5 at 2 s:
+    ``tests/test_excursions.py``)."""
     token = _EXCURSIONS.set(False)
     try:
         yield
