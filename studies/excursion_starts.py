@@ -72,8 +72,6 @@ AMPLITUDES = descent.EXCURSION_AMPLITUDES + (-math.pi, math.pi)
 WINDOWS = descent.EXCURSION_WINDOWS
 #: two certified minima are one where their PIs agree to this, relative
 SAME = 1e-6
-#: the URDF's position limits of shoulder_pan, shoulder_lift, elbow (rad)
-LIMITS = (2 * math.pi, 2 * math.pi, math.pi)
 
 
 def starts():
@@ -85,9 +83,16 @@ def starts():
 
 
 def label(joint, amplitude, window) -> str:
-    if joint is None:
-        return "boundary cubic"
-    return f"joint {joint + 1} {amplitude / math.pi:+.0f}π over {window[0]:g}-{window[1]:g} T"
+    return "boundary cubic" if joint is None else descent.excursion_label(joint, amplitude,
+                                                                           window)
+
+
+def limits(p) -> list[tuple[float, float]]:
+    """The URDF's position limits (lower, upper) of each joint of ``p``, in q's order."""
+    pm = p.model.pin_model
+    by_v = {j["v"]: j["idx_q"] for j in p.model.tree}
+    return [(float(pm.lowerPositionLimit[by_v[k]]), float(pm.upperPositionLimit[by_v[k]]))
+            for k in range(p.n)]
 
 
 def one(args, keep: bool = False):
@@ -129,7 +134,8 @@ def describe(p, sol) -> dict:
     q, cubic = sol.q(tt), boundary_cubic(p, tt)[0]
     row = {f"excursion_{k + 1}": float(np.max(np.abs(q[k] - cubic[k]))) for k in range(3)}
     row.update({f"range_{k + 1}": f"{q[k].min():.2f} … {q[k].max():.2f}" for k in range(3)})
-    row["within_limits"] = bool(all(np.max(np.abs(q[k])) <= LIMITS[k] for k in range(3)))
+    row["within_limits"] = bool(all(lo <= q[k].min() and q[k].max() <= hi
+                                    for k, (lo, hi) in enumerate(limits(p))))
     return row
 
 

@@ -3,7 +3,7 @@ joint taken once round and back.
 
 Every other search starts from the boundary cubic and ends in a basin next to it. On the first
 three joints of the UR5 the lower minima swing a joint through a full turn (``python
-studies/excursion_starts.py``: nine certified minima at T = 10 s, PI 12.73 to 68.20); a descent
+studies/excursion_starts.py``: nine certified minima at T = 10 s, PI 12.73 to 92.05); a descent
 on the coarsest mesh from each excursion start screens them at little cost, and the chain
 continues from the lowest."""
 from __future__ import annotations
@@ -103,7 +103,7 @@ def test_a_ladder_level_runs_lowest_without_the_excursion_search(ur5_arm3):
 
 def test_the_six_joint_ur5_lowest_with_fixed_n_and_with_pi_tol():
     """The 6-joint UR5 (ur5.toml, T = 2 s): qhfe N = 40 with lowest returns the excursion
-    search's certified minimum of PI 37.104 (37.1040060 at N = 80 and 160), half auto's 77.223.
+    search's certified minimum of PI 37.104, half auto's 77.223.
     With pi_tol = 1e-6 and no N, lowest returns auto's minimum: the screen runs on the ladder's
     first level (3 elements per second), too coarse for it, and the later levels leave the
     excursion search out (globalization.without_excursions)."""

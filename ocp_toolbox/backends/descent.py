@@ -329,12 +329,18 @@ def transfer(E_from: Effort, x: np.ndarray, E_to: Effort) -> np.ndarray:
     return E_to.from_nodal(values.transpose(2, 0, 1))
 
 
+def _cubic_mesh(problem: Problem, N: int):
+    """(the Effort of the quintic mesh of N elements, its nodes, the boundary cubic's q, q̇, q̈
+    there, shape (3, n, N + 1))."""
+    E = Effort(problem, N, 5, DESCENT_POINTS)
+    t = np.linspace(0.0, problem.T, N + 1)
+    return E, t, boundary_cubic(problem, t)[:3]
+
+
 def initial_path(problem: Problem, N: int) -> DescentPath:
     """The boundary cubic (q, q̇, q̈ of the one cubic through the four boundary values) on the
     quintic mesh of N elements: the descent's start."""
-    E = Effort(problem, N, 5, DESCENT_POINTS)
-    t = np.linspace(0.0, problem.T, N + 1)
-    cubic = boundary_cubic(problem, t)[:3]                          # (3, n, N + 1)
+    E, _, cubic = _cubic_mesh(problem, N)
     return DescentPath(E, E.from_nodal(cubic.transpose(2, 0, 1)))
 
 
@@ -347,14 +353,14 @@ def revolute_joints(problem: Problem) -> list[int]:
 
 
 def excursion_path(problem: Problem, N: int, joint: int, amplitude: float,
-                   window: tuple[float, float]) -> DescentPath:
+                   window: tuple[float, float], mesh=None) -> DescentPath:
     """The boundary cubic on the quintic mesh of N elements with joint ``joint`` taken on an
     excursion of ``amplitude`` (rad) and back over ``window`` (fractions of T):
     q_j += a (1 − cos 2π s) / 2, s = (t − t0) / (t1 − t0) clipped to [0, 1]; q and q̇ keep
-    their boundary values (a start of the excursion search, :func:`excursion_screen`)."""
-    E = Effort(problem, N, 5, DESCENT_POINTS)
-    t = np.linspace(0.0, problem.T, N + 1)
-    c = boundary_cubic(problem, t)[:3].copy()                       # (3, n, N + 1)
+    their boundary values (a start of the excursion search, :func:`excursion_screen`).
+    ``mesh``: :func:`_cubic_mesh` of (problem, N), where the caller has it already."""
+    E, t, cubic = mesh or _cubic_mesh(problem, N)
+    c = cubic.copy()
     t0, t1 = window[0] * problem.T, window[1] * problem.T
     s = np.clip((t - t0) / (t1 - t0), 0.0, 1.0)
     inside = (s > 0.0) & (s < 1.0)
@@ -365,6 +371,12 @@ def excursion_path(problem: Problem, N: int, joint: int, amplitude: float,
     return DescentPath(E, E.from_nodal(c.transpose(2, 0, 1)))
 
 
+def excursion_label(joint: int, amplitude: float, window: tuple[float, float]) -> str:
+    """How the notes name an excursion start: "joint 2 -2π over 0-0.3 T"."""
+    return (f"joint {joint + 1} {'+' if amplitude > 0 else '-'}{abs(amplitude) / math.pi:g}π "
+            f"over {window[0]:g}-{window[1]:g} T")
+
+
 #: the excursion search's starts (:func:`excursion_screen`): each turning joint once round
 #: (either sign) and back, over the first or the last EXCURSION_SHARE of the horizon or the
 #: whole of it
@@ -373,29 +385,31 @@ EXCURSION_SHARE = 0.3
 EXCURSION_WINDOWS = ((0.0, EXCURSION_SHARE), (1.0 - EXCURSION_SHARE, 1.0), (0.0, 1.0))
 
 
-def excursion_screen(problem: Problem, N: int, tol: float,
-                     max_iterations: int) -> tuple[DescentPath | None, list[tuple[str, float]]]:
+def excursion_screen(problem: Problem, N: int, tol: float, max_iterations: int
+                     ) -> tuple[DescentPath | None, str | None, list[tuple[str, float]]]:
     """The excursion search's screen: the descent on N elements (to ``tol``, at most
     ``max_iterations`` steps) from every :func:`excursion_path` of :data:`EXCURSION_AMPLITUDES`
     and :data:`EXCURSION_WINDOWS` of every turning joint; (the descended path of lowest J_h,
-    its level the only one, or None where no descent ended finite; every start's (label,
-    J_h)). A descent on a coarse mesh is cheap, and where its J_h is far below the boundary
-    cubic's the finer meshes keep the order (ur5_arm3 at T = 10 s: the shoulder's excursion
-    over the first 30 % descends to J_h = 21.7 on 25 elements, the cubic to 68.2; the chain
-    from the former ends on a minimum of PI 12.73: ``python studies/excursion_starts.py``)."""
-    best, seen = None, []
+    its level the only one, and its :func:`excursion_label`, or None, None where no descent
+    ended finite; every start's (label, J_h)). A descent on a coarse mesh is cheap, and where
+    its J_h is far below the boundary cubic's the finer meshes can keep the order (ur5_arm3 at
+    T = 10 s: the shoulder's excursion over the first 30 % descends to J_h = 21.68 on 25
+    elements, the cubic to 68.20, in the messages of results/stiffness_limit/cases.csv; the
+    chain from it ends on a minimum of PI 12.73 at qhfe N = 800:
+    results/lowest_minimum/excursions.md)."""
+    mesh = _cubic_mesh(problem, N)
+    best, best_label, seen = None, None, []
     for j in revolute_joints(problem):
         for a in EXCURSION_AMPLITUDES:
             for w in EXCURSION_WINDOWS:
-                start = excursion_path(problem, N, j, a, w)
+                start = excursion_path(problem, N, j, a, w, mesh)
                 x, level = newton_descent(start.effort, start.x, tol=tol,
                                           max_iterations=max_iterations)
-                label = (f"joint {j + 1} {'+' if a > 0 else '-'}{abs(a) / math.pi:g}π over "
-                         f"{w[0]:g}-{w[1]:g} T")
+                label = excursion_label(j, a, w)
                 seen.append((label, float(level.J)))
                 if math.isfinite(level.J) and (best is None or level.J < best.levels[0].J):
-                    best = DescentPath(start.effort, x, [level])
-    return best, seen
+                    best, best_label = DescentPath(start.effort, x, [level]), label
+    return best, best_label, seen
 
 
 def mesh_sizes(T: float, rates=RATES, minimum: int = 4) -> list[int]:

@@ -76,8 +76,8 @@ to a certified minimum of PI 19.79 at T = 4 s (126.55 at 6 s), the descent to on
 a certified minimum of PI 68.199 and the nonmonotone one on one of 29.248
 (``tests/test_nonmonotone.py``); there the excursion search ends on one of 12.7346 at qhfe
 N = 800 (``tests/test_excursions.py``; at N = 200 its polishes certify none), the lowest of the
-nine certified minima that ``python studies/excursion_starts.py`` finds from 37 starts
-(results/lowest_minimum/excursions.md). The price is every search on every solve (the screen:
+nine distinct certified minima that ``python studies/excursion_starts.py`` finds from its 37
+starts and the cold solves (results/lowest_minimum/excursions.md). The price is every search on every solve (the screen:
 6 coarse descents per joint). The nonmonotone
 descent is not auto's own: it crosses curved valleys in fewer steps, but which basin it ends in
 is no more predictable than the monotone one's, and with other windows it ended in poorer ones
@@ -232,33 +232,32 @@ def _descend(problem: Problem, path, N: int, pause: float | None = None, more: b
     ``origin``: the start the descent came from (the boundary cubic, or the excursion search's
     label). The shared paths of N are the paused one and the resumed one, so that a later
     solve polishes the same paths in the same order."""
-    shared = _SHARED.get()
-    key = (id(problem), N, window, origin) + (("resumed",) if more else ())
-    hit = shared.get(key) if shared is not None else None
-    if hit is not None and hit[0] is problem:
-        return hit[1], True
-    path = resume(path, DESCENT_TOL, DESCENT_STEPS) if more else \
-        refine(path, N, DESCENT_TOL, DESCENT_STEPS, pause, window)
-    if shared is not None:
-        shared[key] = (problem, path)                  # the problem kept: its id stays its own
-    return path, False
+    return _shared((id(problem), N, window, origin) + (("resumed",) if more else ()), problem,
+                   lambda: resume(path, DESCENT_TOL, DESCENT_STEPS) if more else
+                   refine(path, N, DESCENT_TOL, DESCENT_STEPS, pause, window))
 
 
 def _screen(problem: Problem, N: int):
-    """:func:`~ocp_toolbox.backends.descent.excursion_screen` on N elements, shared within the
-    enclosing :func:`shared_descent` (it depends on the problem alone); (its result, whether it
-    was reused)."""
+    """(:func:`~ocp_toolbox.backends.descent.excursion_screen` on N elements and its seconds,
+    whether it was reused from :func:`shared_descent`: it depends on the problem alone)."""
+    def screen():
+        t0 = time.perf_counter()
+        return excursion_screen(problem, N, DESCENT_TOL, DESCENT_STEPS), \
+            time.perf_counter() - t0
+    return _shared(("excursion screen", id(problem), N), problem, screen)
+
+
+def _shared(key: tuple, problem: Problem, compute: Callable[[], Any]) -> tuple[Any, bool]:
+    """(``compute()``, False), kept under ``key`` in the enclosing :func:`shared_descent`; or
+    (the value kept, True) where an earlier solve of the same ``problem`` computed it."""
     shared = _SHARED.get()
-    key = ("excursion screen", id(problem), N)
     hit = shared.get(key) if shared is not None else None
     if hit is not None and hit[0] is problem:
         return hit[1], True
-    t0 = time.perf_counter()
-    best, seen = excursion_screen(problem, N, DESCENT_TOL, DESCENT_STEPS)
-    result = (best, seen, time.perf_counter() - t0)
+    value = compute()
     if shared is not None:
-        shared[key] = (problem, result)
-    return result, False
+        shared[key] = (problem, value)                 # the problem kept: its id stays its own
+    return value, False
 
 
 def _window_tag(window: int) -> str:
@@ -452,21 +451,11 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         if lowest:
             found["descent" if window == 1 else "nonmonotone descent"] = done
     if lowest and _EXCURSIONS.get():
-        (origin, seen, spent), reused = _screen(problem, sizes[0])
+        ((origin, label, seen), spent), reused = _screen(problem, sizes[0])
         cubic = path.levels[0].J
         run = origin is not None and origin.levels[0].J < (1.0 - EXCURSION_MARGIN) * cubic
-        label = min(seen, key=lambda s: s[1])[0] if origin is not None else None
-        record.note(f"excursion screen on N = {sizes[0]}: "
-                    + ("reused from an earlier level of this solve, " if reused else "")
-                    + f"{len(seen)} starts descended"
-                    + (f", the lowest J_h = {origin.levels[0].J:.8g} ({label})"
-                       if origin is not None else ", none finite")
-                    + f" against the cubic's {cubic:.8g}: "
-                    + ("searched from it" if run else "not searched"), "screen",
-                    N=sizes[0], starts=len(seen), best=label,
-                    J_h=None if origin is None else float(origin.levels[0].J),
-                    cubic_J_h=float(cubic), searched=run,
-                    seconds=0.0 if reused else float(spent))
+        record.screen(sizes[0], origin, label, len(seen), cubic, run,
+                      0.0 if reused else spent, reused)
         if run:
             found["excursion descent"] = search(AUTO_WINDOW, origin, label)[0]
     if any(v is not None for v in found.values()):
@@ -583,6 +572,22 @@ class _Record:
                   curvature_steps=level.curvature_steps, saddle=level.saddle,
                   seconds=0.0 if reused else float(seconds), window=level.window)
 
+    def screen(self, N: int, origin, label, starts: int, cubic: float, run: bool,
+               seconds: float, reused: bool) -> None:
+        """The note and event of the excursion screen on N elements: its lowest path
+        ``origin`` (labelled ``label``; None where no descent ended finite) against the cubic's
+        J_h there, whether the search runs from it."""
+        J = None if origin is None else float(origin.levels[0].J)
+        self.note(f"excursion screen on N = {N}: "
+                  + ("reused from an earlier level of this solve, " if reused else "")
+                  + f"{starts} starts descended"
+                  + (f", the lowest J_h = {J:.8g} ({label})" if J is not None else
+                     ", none finite")
+                  + f" against the cubic's {cubic:.8g}: "
+                  + ("searched from it" if run else "not searched"), "screen",
+                  N=N, starts=starts, best=label, J_h=J, cubic_J_h=float(cubic), searched=run,
+                  seconds=float(seconds))
+
     def attempt(self, backend, problem, opts, start, damping, max_it, label,
                 probe: bool = False) -> Solution:
         self.attempts += 1
@@ -632,9 +637,9 @@ class _Record:
     def lowest_of(self, found: dict):
         """With ``globalization = "lowest"``: of the certified minima ``found`` (by source, in
         the order searched: "start" from phase 1, "descent", "nonmonotone descent",
-        "excursion descent" where it ran; None where a search certified none), the one of lowest PI (an earlier one where they are
-        equal to 1e-9, the same minimum), with a note and an event ``lowest`` that list every
-        search."""
+        "excursion descent" where it ran; None where a search certified none), the one of
+        lowest PI (an earlier one where they are equal to 1e-9, the same minimum), with a note
+        and an event ``lowest`` that list every search."""
         pis = {k: None if v is None else float(v[0].metrics["pi"]) for k, v in found.items()}
         chosen = None
         for k, pi in pis.items():
