@@ -20,11 +20,13 @@ started from the previous solution, ``globalization = "none"``) down to 2 s and 
 with its PI and verdict at every whole second beside ``auto``'s cold solve there (the minimum
 every cold solve of the stiffness study returns).
 
-With ``pi_tol`` instead of N (ur5_arm3 at 10 s): what both modes return at the default
-accuracy.
+With ``pi_tol`` instead of N (ur5_arm3 at 10 s, the 6-joint UR5 at 2 s): what both modes
+return at the default accuracy.
 
     python studies/lowest_minimum.py     # -> results/lowest_minimum/{lowest,branch}.{csv,md},
                                          #    pi_tol.csv
+    python studies/lowest_minimum.py --pi-tol    # the pi_tol rows and lowest.md only; the
+                                                 # fixed-N rows read from lowest.csv
 """
 from __future__ import annotations
 
@@ -117,14 +119,16 @@ def write_report(rows: list[dict], tol_rows: list[dict]) -> None:
                   "lowest [ms]", "lowest / auto"], body), "",
         f"With `pi_tol = {PI_TOL:g}` and no N (the default accuracy): each level follows the "
         "previous level's extremal; with `lowest` it also runs the searches (all but the "
-        "excursion search) at its own "
-        "resolution, and the ladder starts again where one certifies a lower minimum "
-        "(restarted at):", "",
+        "excursion search) at its own resolution, and the excursion search alone at the level "
+        "that meets pi_tol; the ladder starts again where one certifies a lower minimum "
+        "(restarted at; a level appears twice where the ladder restarted on it after meeting "
+        "pi_tol there). Wall time of the call, once:", "",
         md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "restarted at",
-                  "PI (verdict)"],
+                  "PI (verdict)", "time [s]"],
                  [[r["problem"], f"{r['T']:g}", r["backend"], r["mode"], r["status"],
                    r["levels"], r["restarted"], "" if r["pi"] is None else
-                   f"{r['pi']:.8g} ({r['minimality']})"] for r in tol_rows])])
+                   f"{r['pi']:.8g} ({r['minimality']})", f"{r['wall_s']:.2f}"]
+                  for r in tol_rows])])
     write_text(OUT / "lowest.md", text)
 
 
@@ -181,7 +185,7 @@ def write_branch(rows: list[dict]) -> None:
 
 
 #: the pi_tol solves: (problem file, T, backends)
-PI_TOL_CASES = (("ur5_arm3.toml", 10.0, ("chfe", "qhfe")),)
+PI_TOL_CASES = (("ur5_arm3.toml", 10.0, ("chfe", "qhfe")), ("ur5.toml", 2.0, ("chfe", "qhfe")))
 PI_TOL = 1e-6
 
 
@@ -194,31 +198,59 @@ def pi_tol_rows() -> list[dict]:
         p = ot.load_problem(PROBLEMS / file).with_boundary(T=T)
         for backend in backends:
             for mode in ("auto", "lowest"):
+                t0 = time.perf_counter()
                 sol = ot.solve(p, backend=backend, pi_tol=PI_TOL, globalization=mode)
+                pi = sol.metrics["pi"] if sol.converged else None
+                wall = time.perf_counter() - t0
                 ladder = sol.info.get("pi_tol", {})
                 levels = ladder.get("levels", [])
                 rows.append({"problem": file.removesuffix(".toml"), "T": T, "backend": backend,
                              "mode": mode, "status": sol.status_name,
                              "levels": " ".join(str(lv["resolution"]) for lv in levels),
-                             "restarted": " ".join(f"{ladder['resolution']} = {R}"
+                             "restarted": ", ".join(f"{ladder['resolution']} = {R}"
                                                    for R in ladder.get("restarted_at", [])),
-                             "pi": sol.metrics["pi"] if sol.converged else None,
-                             "minimality": sol.minimality if sol.converged else ""})
+                             "pi": pi, "minimality": sol.minimality if sol.converged else "",
+                             "wall_s": wall})
                 print(rows[-1], flush=True)
     return rows
 
 
-def main() -> None:
-    rows = cases()
+def read_rows(path: Path) -> list[dict]:
+    """The rows of a committed lowest.csv, numbers as numbers (empty cells None)."""
+    import csv
+
+    def value(text: str):
+        if text == "":
+            return None
+        for kind in (int, float):
+            try:
+                return kind(text)
+            except ValueError:
+                pass
+        return text
+    with open(path, newline="") as fh:
+        return [{k: (v if k in ("problem", "backend") else value(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
+def main(pi_tol_only: bool = False) -> None:
+    """Every table; ``pi_tol_only``: the pi_tol rows and lowest.md, with the fixed-N rows of the
+    committed lowest.csv (those solves run no ladder, so nothing in them depends on it)."""
     OUT.mkdir(parents=True, exist_ok=True)
-    write_csv(OUT / "lowest.csv", rows)
+    if pi_tol_only:
+        rows = read_rows(OUT / "lowest.csv")
+    else:
+        rows = cases()
+        write_csv(OUT / "lowest.csv", rows)
     tol_rows = pi_tol_rows()
     write_csv(OUT / "pi_tol.csv", tol_rows)
     write_report(rows, tol_rows)
+    if pi_tol_only:
+        return
     rows = branch()
     write_csv(OUT / "branch.csv", rows)
     write_branch(rows)
 
 
 if __name__ == "__main__":
-    main()
+    main(pi_tol_only="--pi-tol" in sys.argv[1:])

@@ -104,9 +104,11 @@ def test_a_ladder_level_runs_lowest_without_the_excursion_search(ur5_arm3):
 def test_the_six_joint_ur5_lowest_with_fixed_n_and_with_pi_tol():
     """The 6-joint UR5 (ur5.toml, T = 2 s): qhfe N = 40 with lowest returns the excursion
     search's certified minimum of PI 37.104, half auto's 77.223.
-    With pi_tol = 1e-6 and no N, lowest returns auto's minimum: the screen runs on the ladder's
-    first level (3 elements per second), too coarse for it, and the later levels leave the
-    excursion search out (globalization.without_excursions)."""
+    With pi_tol = 1e-6 and no N, the ladder's first level (6 elements) is too coarse to certify
+    it and the later levels leave the excursion search out, so the ladder meets pi_tol on
+    auto's minimum at 30 elements; the excursion search alone at that level
+    (globalization.only_excursions) certifies 37.104 there, and the ladder starts again on it,
+    to the same minimum as the fixed N."""
     from pathlib import Path
     p = ot.load_problem(Path(__file__).resolve().parents[1] / "studies" / "problems"
                         / "ur5.toml")
@@ -117,7 +119,31 @@ def test_the_six_joint_ur5_lowest_with_fixed_n_and_with_pi_tol():
     lowest = [e for e in low.info["globalization"]["events"] if e["event"] == "lowest"][-1]
     assert lowest["returned"] == "excursion descent"
     ladder = ot.solve(p, backend="qhfe", pi_tol=1e-6, globalization="lowest")
+    assert ladder.converged and ladder.minimality == "local-minimum"
+    record = ladder.info["pi_tol"]
+    assert record["met"] and record["restarted_at"] == [30]
+    assert "the excursion search at the level that met pi_tol" in record["restarts"][0]
+    # the same minimum: N = 40 is 4.5e-6 above the ladder's (met at 90 elements, estimate
+    # 2e-9), the error of order 6 at 40 elements
+    assert 0.0 < (low.pi - ladder.pi) / ladder.pi < 1e-5 and record["estimate"] < 1e-6
+    assert ladder.pi == pytest.approx(37.104006, rel=1e-6)
+
+
+def test_the_final_excursion_search_keeps_the_met_ladder_where_its_rival_fails(monkeypatch):
+    """Where the ladder restarted on the final excursion search's minimum does not meet pi_tol
+    (here: max_nodes leaves it one level), the ladder that met pi_tol is returned, converged,
+    with the rival's PI and the reason in its message and info."""
+    from pathlib import Path
+    p = ot.load_problem(Path(__file__).resolve().parents[1] / "studies" / "problems"
+                        / "ur5.toml")
+    ladder = ot.solve(p, backend="qhfe", pi_tol=1e-6, globalization="lowest", max_nodes=40)
     assert ladder.converged and ladder.pi == pytest.approx(77.2234, rel=1e-4)
+    record = ladder.info["pi_tol"]
+    assert record["met"] and "restarted_at" not in record
+    rival = record["unmet_rival"]
+    assert rival["resolution"] == 30 and rival["pi"] == pytest.approx(37.104, rel=1e-4)
+    assert "exceeds max_nodes = 40" in rival["stop"]
+    assert "whose ladder did not meet pi_tol" in ladder.message
 
 
 @pytest.mark.slow

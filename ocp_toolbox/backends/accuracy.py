@@ -64,7 +64,10 @@ The indicator (``Solution.error_estimate``)
     computed on first access and checked against the previous level's; with ``globalization =
     "lowest"`` each such level also runs the chain's searches at its own resolution, and where
     they certify a minimum lower by more than :data:`RIVAL_MARGIN` the ladder starts again on
-    it: :func:`_lowest_at_level`). With the
+    it, :func:`_rival_at_level`; these leave out the excursion search, which runs once more,
+    alone, at the first level that meets pi_tol, where the screen found a start below the
+    cubic: a lower certified minimum restarts the ladder there, and if that ladder does not
+    meet pi_tol the one that did is returned, with a note). With the
     level ratio r_k = R_k / R_k-1 and Δ_k = J_k - J_k-1, level k ≥ 2 has the estimate
 
         est_k = max(|Δ_k|, ρ_k |Δ_k-1|) / (r_k^q - 1) / |J_k|,
@@ -510,6 +513,8 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     good: list[_Level] = []
     R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
     restarts: list[str] = []            # globalization = "lowest": where the ladder restarted
+    final_searched = False              # lowest: the excursion search at the level meeting pi_tol
+    met = None                          # lowest: the ladder met before that search's restart
     with shared_descent():
         while True:
             R = cls.effective_resolution(R, opts)      # > the last level's: R grew from it
@@ -523,8 +528,8 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
                        solve_at(cls, problem, nodes, opts, R, prev, callback))
                 if good and opts.get("globalization") == "lowest" and sol.converged:
-                    sol, note = _lowest_at_level(cls, problem, nodes, opts, R, sol, start,
-                                                 callback)
+                    sol, note = _rival_at_level(cls, problem, nodes, opts, R, sol, start,
+                                                callback)
                     if note is not None:    # another extremal: the ladder starts again on it
                         good = []
                         restarts.append((R, note))
@@ -554,11 +559,37 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
             if len(good) >= 3:
                 level.estimate, factor = level_estimate(good, p)
                 if level.estimate <= pi_tol:
+                    if not final_searched and _final_search_due(problem, opts):
+                        final_searched = True
+                        rival, note = _rival_at_level(cls, problem, nodes, opts, R, sol,
+                                                      start, callback, final=True)
+                        if note is not None:    # the ladder starts again on the rival
+                            met = (list(levels), list(good), factor, R, list(restarts))
+                            restarts.append((R, note))
+                            level = _Level(R, rival)
+                            level.pi = quadrature_pi(rival)
+                            levels.append(level)
+                            good, prev = [level], rival
+                            R = 2 * R
+                            continue
                     return _finish(levels, good, p, pi_tol, limit, key, factor, "",
                                    _finer(cls, problem, nodes, opts, R, level.sol), restarts)
             elif len(good) == 2:
                 level.estimate = two_level_estimate(good, p)
             R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
+    if met is not None:        # the rival's ladder did not meet pi_tol: the one that met
+        tried = ", ".join(str(lv.resolution) for lv in levels[len(met[0]):])
+        m_levels, m_good, factor, R, m_restarts = met
+        rival = levels[len(m_levels)].sol
+        sol = _finish(m_levels, m_good, p, pi_tol, limit, key, factor, "",
+                      _finer(cls, problem, nodes, opts, R, m_levels[-1].sol), m_restarts)
+        sol.message += (f"; lowest: the excursion search at {key} = {R} found a certified "
+                        f"minimum of PI {quadrature_pi(rival):.8g}, whose ladder did not meet "
+                        f"pi_tol ({stop}; levels {key} = {tried}): returned the one that did")
+        sol.info["pi_tol"]["unmet_rival"] = {
+            "resolution": R, "pi": quadrature_pi(rival), "stop": stop,
+            "levels": [lv.record() for lv in levels[len(m_levels):]]}
+        return sol
     return _finish(levels, good, p, pi_tol, limit, key, None, stop, restarts=restarts)
 
 
@@ -567,18 +598,21 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
 RIVAL_MARGIN = 1e-3
 
 
-def _lowest_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
-                     followed: Solution, start, callback) -> tuple[Solution, str | None]:
+def _rival_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
+                    followed: Solution, start, callback,
+                    final: bool = False) -> tuple[Solution, str | None]:
     """``globalization = "lowest"`` at a level after the first: the searches of the chain run
     again at this level's resolution (their descents are shared with the earlier levels, so
     only the polishes and the tests are new), from the solve's own ``start``, all but the
-    excursion search (:func:`~ocp_toolbox.backends.globalization.without_excursions`). A certified
-    minimum lower than the level ``followed`` from the previous level by more than
-    :data:`RIVAL_MARGIN` is one the coarser levels could not resolve; it is returned with the
-    note of the restart (the ladder starts again on it), otherwise ``followed`` with None. The
-    returned level's times include both solves."""
-    from .globalization import without_excursions
-    with without_excursions():             # (why: its docstring)
+    excursion search (:func:`~ocp_toolbox.backends.globalization.without_excursions`); with
+    ``final`` (the level that met pi_tol), the excursion search alone
+    (:func:`~ocp_toolbox.backends.globalization.only_excursions`). A certified minimum lower
+    than the level ``followed`` from the previous level by more than :data:`RIVAL_MARGIN` is
+    one the coarser levels could not resolve; it is returned with the note of the restart
+    (the ladder starts again on it), otherwise ``followed`` with None. The returned level's
+    times include both solves."""
+    from .globalization import only_excursions, without_excursions
+    with only_excursions() if final else without_excursions():      # (why: their docstrings)
         rival = solve_at(cls, problem, nodes, opts, R, start, callback)
     a = quadrature_pi(followed)
     b = quadrature_pi(rival) if rival.converged else math.nan
@@ -588,9 +622,19 @@ def _lowest_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
     chosen.build_time_s += other.build_time_s
     if chosen is followed:
         return followed, None
-    return rival, (f"{resolution_key(cls)} = {R}: this level's search found a certified "
+    search = "the excursion search at the level that met pi_tol" if final else \
+        "this level's search"
+    return rival, (f"{resolution_key(cls)} = {R}: {search} found a certified "
                    f"minimum of PI {b:.8g} below the one followed from the coarser levels "
                    f"({a:.8g}); the ladder starts again on it")
+
+
+def _final_search_due(problem: Problem, opts: Mapping) -> bool:
+    """Whether the ladder, where it meets pi_tol, runs lowest's excursion search at that level
+    (:func:`_rival_at_level` with ``final``)."""
+    from .globalization import excursion_search_due, excursions_enabled
+    return opts.get("globalization") == "lowest" and excursions_enabled() and \
+        excursion_search_due(problem)
 
 
 def _continuation_options(cls, opts: Mapping, start: Solution) -> Mapping:

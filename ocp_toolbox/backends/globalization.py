@@ -85,8 +85,10 @@ is no more predictable than the monotone one's, and with other windows it ended 
 follow the previous level's extremal, and with ``"lowest"`` each also runs the searches again at
 its resolution (the descents shared, the polishes new), all but the excursion search
 (:func:`without_excursions` says why); a certified minimum lower than the one followed restarts
-the ladder on it (:func:`~ocp_toolbox.backends.accuracy._lowest_at_level`: ur5_arm3 at 10 s,
-whose lower minimum the first levels are too coarse to certify).
+the ladder on it (:func:`~ocp_toolbox.backends.accuracy._rival_at_level`: ur5_arm3 at 10 s,
+whose lower minimum the first levels are too coarse to certify). The excursion search runs
+once more, alone (:func:`only_excursions`), at the level that meets pi_tol, and a lower
+certified minimum restarts the ladder there too.
 
 Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per second):
 Newton from the linearized start converges to the lowest minimum known up to T = 5 s with full
@@ -187,26 +189,73 @@ _SHARED: contextvars.ContextVar[dict | None] = contextvars.ContextVar("ocp_toolb
                                                                       default=None)
 
 
-#: whether globalization = "lowest" runs its excursion search (:func:`without_excursions`)
-_EXCURSIONS: contextvars.ContextVar[bool] = contextvars.ContextVar("ocp_toolbox_excursions",
-                                                                  default=True)
+#: how globalization = "lowest" treats its excursion search: "with" (the default), "without"
+#: (:func:`without_excursions`) or "only" (:func:`only_excursions`)
+_EXCURSIONS: contextvars.ContextVar[str] = contextvars.ContextVar("ocp_toolbox_excursions",
+                                                                 default="with")
 
 
 @contextmanager
 def without_excursions() -> Iterator[None]:
     """Within this context (in this thread), ``globalization = "lowest"`` leaves out its
     excursion search. The levels of a pi_tol ladder after the first use it
-    (:func:`~ocp_toolbox.backends.accuracy._lowest_at_level`): an excursion's fast swings are
+    (:func:`~ocp_toolbox.backends.accuracy._rival_at_level`): an excursion's fast swings are
     certified only far beyond the levels' own resolutions, so a restart on one came too late
     to finish within max_nodes, and a coarse level certified a minimum that the next did not
-    keep (chfe on ur5_arm3 at 10 s, when the levels ran it). The price: with pi_tol, lowest can
-    miss an excursion's minimum that a fixed N finds (the 6-joint UR5 at 2 s:
-    ``tests/test_excursions.py``)."""
-    token = _EXCURSIONS.set(False)
+    keep (chfe on ur5_arm3 at 10 s, when the levels ran it). The ladder runs the excursion
+    search once more where it meets pi_tol instead (:func:`only_excursions`)."""
+    token = _EXCURSIONS.set("without")
     try:
         yield
     finally:
         _EXCURSIONS.reset(token)
+
+
+@contextmanager
+def only_excursions() -> Iterator[None]:
+    """Within this context (in this thread), ``globalization = "lowest"`` runs its excursion
+    search alone: no phase 1, no descent from the boundary cubic (whose J_h on the first mesh
+    the screen is compared with comes from the enclosing :func:`shared_descent`, or is
+    computed), and no cap on its meshes from the resolution, as the search is the last of its
+    pi_tol ladder. Only where :func:`excursion_search_due` holds. The level where a pi_tol
+    ladder meets its tolerance uses it (:func:`~ocp_toolbox.backends.accuracy.
+    solve_to_tolerance`): the ladder's first level screens the excursion starts on a mesh that
+    is as fine as the first descent mesh, but polishes their paths only up to its own
+    resolution, too coarse for an excursion's swings (the 6-joint UR5 at 2 s: qhfe 6 elements,
+    where 20 certify the excursion's minimum)."""
+    token = _EXCURSIONS.set("only")
+    try:
+        yield
+    finally:
+        _EXCURSIONS.reset(token)
+
+
+def excursions_enabled() -> bool:
+    """Whether ``globalization = "lowest"`` runs its excursion search in this context."""
+    return _EXCURSIONS.get() != "without"
+
+
+def _cubic_descent(problem: Problem, N: int):
+    """The boundary cubic's descent on the first mesh of N elements, as auto's monotone search
+    does it (shared within :func:`shared_descent`)."""
+    return _descend(problem, initial_path(problem, N), N, None, window=AUTO_WINDOW,
+                    origin="cubic")[0]
+
+
+def _excursion_due(origin, cubic_J: float) -> bool:
+    """Whether the screen's lowest path (``origin``, or None) is below the cubic's J_h on the
+    first mesh by more than :data:`EXCURSION_MARGIN`: the excursion search runs from it."""
+    return origin is not None and origin.levels[0].J < (1.0 - EXCURSION_MARGIN) * cubic_J
+
+
+def excursion_search_due(problem: Problem) -> bool:
+    """Whether ``globalization = "lowest"`` on ``problem`` runs its excursion search: the
+    screen (:func:`~ocp_toolbox.backends.descent.excursion_screen`) found a start whose
+    descent on the first mesh ends below the boundary cubic's. Both descents are those of the
+    enclosing :func:`shared_descent` where a solve there computed them."""
+    N = mesh_sizes(problem.T)[0]
+    ((origin, _, _), _), _ = _screen(problem, N)
+    return _excursion_due(origin, _cubic_descent(problem, N).levels[0].J)
 
 
 @contextmanager
@@ -325,8 +374,10 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     # coarser mesh, is a worse start there than on the finer one
     own_start = not isinstance(start, Solution)
     lowest = opts["globalization"] == "lowest"
+    only = lowest and _EXCURSIONS.get() == "only"      # the excursion search alone
     best = None                    # with "lowest": the minimum certified in phase 1
-    found = _in_the_start_formulation(backend, problem, opts, start, record, max_it)
+    found = None if only else _in_the_start_formulation(backend, problem, opts, start, record,
+                                                        max_it)
     if found is not None:
         variant, last = found
         done = record.check(variant, last, candidates)
@@ -334,7 +385,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
             if not lowest:
                 return record.finish(done, t0)
             best = done
-    for damping in ("none", "armijo") if best is None else ():
+    for damping in ("none", "armijo") if best is None and not only else ():
         label = f"Newton ({damping} damping) from {_start_label(start, opts)}"
         earlier = _earlier_failure(problem, damping, label) if own_start else None
         if earlier is not None:
@@ -366,7 +417,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         if sol.converged:
             break                              # an extremal that is no minimum: descend
     sizes = mesh_sizes(problem.T)
-    cap = backend.nodes if _SHARED.get() is not None and \
+    cap = backend.nodes if _SHARED.get() is not None and not only and \
         getattr(backend, "caps_descent", False) else None
 
     def capped(j: int, meshes=sizes) -> bool:
@@ -441,19 +492,21 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         return None, path
 
     # with "lowest", every search has an entry: its certified minimum, or None
-    found = {"start": best} if lowest else {}
+    found = {} if only else {"start": best} if lowest else {}
     path = None
-    for window in (AUTO_WINDOW, LOWEST_WINDOW) if lowest else (AUTO_WINDOW,):
+    for window in () if only else (AUTO_WINDOW, LOWEST_WINDOW) if lowest else (AUTO_WINDOW,):
         done, searched = search(window)
         path = path or searched                # the first search's, for the notes below
         if not lowest and done is not None:
             return record.finish(done, t0)
         if lowest:
             found["descent" if window == 1 else "nonmonotone descent"] = done
-    if lowest and _EXCURSIONS.get():
+    if lowest and excursions_enabled():
         ((origin, label, seen), spent), reused = _screen(problem, sizes[0])
-        cubic = path.levels[0].J
-        run = origin is not None and origin.levels[0].J < (1.0 - EXCURSION_MARGIN) * cubic
+        cubic = (path or _cubic_descent(problem, sizes[0])).levels[0].J
+        run = _excursion_due(origin, cubic)
+        if only and not run:
+            raise RuntimeError("only_excursions() where excursion_search_due() is False")
         record.screen(sizes[0], origin, label, len(seen), cubic, run,
                       0.0 if reused else spent, reused)
         if run:
@@ -463,6 +516,8 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     if candidates:                              # converged, but not certified a minimum
         sol, cert = min(candidates, key=lambda c: c[0].metrics["pi"])
         return record.finish((sol, cert), t0)
+    if only:                                    # the excursion search certified nothing
+        return record.finish((last, None), t0, failed=True)
     finest = path.levels[-1]
     if getattr(backend, "escalations", None) is None and finest.converged and \
             not finest.saddle:
