@@ -120,7 +120,8 @@ def write_report(rows: list[dict], tol_rows: list[dict]) -> None:
         f"With `pi_tol = {PI_TOL:g}` and no N (the default accuracy): each level follows the "
         "previous level's extremal; with `lowest` it also runs the searches (all but the "
         "excursion search) at its own resolution, and the excursion search alone at the level "
-        "that meets pi_tol; the ladder starts again where one certifies a lower minimum "
+        "that meets pi_tol (where it certifies nothing there, again at twice the elements, up "
+        "to 80 per second); the ladder starts again where one certifies a lower minimum "
         "(restarted at; a level appears twice where the ladder restarted on it after meeting "
         "pi_tol there). Wall time of the call, once:", "",
         md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "restarted at",

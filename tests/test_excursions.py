@@ -122,7 +122,7 @@ def test_the_six_joint_ur5_lowest_with_fixed_n_and_with_pi_tol():
     assert ladder.converged and ladder.minimality == "local-minimum"
     record = ladder.info["pi_tol"]
     assert record["met"] and record["restarted_at"] == [30]
-    assert "the excursion search at the level that met pi_tol" in record["restarts"][0]
+    assert "the excursion search after the ladder met pi_tol" in record["restarts"][0]
     # the same minimum: N = 40 is 4.5e-6 above the ladder's (met at 90 elements, estimate
     # 2e-9), the error of order 6 at 40 elements
     assert 0.0 < (low.pi - ladder.pi) / ladder.pi < 1e-5 and record["estimate"] < 1e-6

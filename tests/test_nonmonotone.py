@@ -108,15 +108,22 @@ def test_lowest_with_pi_tol_restarts_the_ladder_on_a_lower_minimum(ur5_arm3):
     """The same arm with pi_tol = 1e-6 and no N: the ladder's first levels (3, 6, 9.2 qhfe
     elements per second) are too coarse for the nonmonotone search's polish, and converge on
     the 68.199 minimum; at 13.8 per second the level's own search certifies the 29.248 one, and
-    the ladder starts again on it (its note in the message and in info["pi_tol"]). auto's
-    ladder ends on 68.199."""
+    the ladder starts again on it (its note in the message and in info["pi_tol"]). That ladder
+    meets pi_tol at 414 elements, where the excursion search alone certifies nothing (the
+    excursion's minimum is no certified minimum of the coarser discretizations), and at twice
+    that certifies the 12.7346 one: the ladder starts again there. auto's ladder ends on
+    68.199."""
     p = ur5_arm3.with_horizon(10.0)
     auto = ot.solve(p, backend="qhfe", pi_tol=1e-6)
     low = ot.solve(p, backend="qhfe", pi_tol=1e-6, globalization="lowest")
     assert auto.converged and auto.pi == pytest.approx(68.1991, rel=1e-5)
     assert "restarts" not in auto.info["pi_tol"]
     assert low.converged and low.minimality == "local-minimum"
-    assert low.pi == pytest.approx(29.2484, rel=1e-5) and low.pi_error_estimate <= 1e-6
-    restarts = low.info["pi_tol"]["restarts"]
-    assert len(restarts) == 1 and "the ladder starts again on it" in restarts[0]
+    assert low.pi == pytest.approx(12.7346, rel=1e-5) and low.pi_error_estimate <= 1e-6
+    record = low.info["pi_tol"]
+    assert record["restarted_at"] == [138, 828]
+    first, final = record["restarts"]
+    assert "this level's search" in first and "29.248" in first
+    assert "the excursion search after the ladder met pi_tol" in final
+    assert all("the ladder starts again on it" in r for r in record["restarts"])
     assert "lowest: nodes = " in low.message

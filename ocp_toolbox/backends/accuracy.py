@@ -65,9 +65,11 @@ The indicator (``Solution.error_estimate``)
     "lowest"`` each such level also runs the chain's searches at its own resolution, and where
     they certify a minimum lower by more than :data:`RIVAL_MARGIN` the ladder starts again on
     it, :func:`_rival_at_level`; these leave out the excursion search, which runs once more,
-    alone, at the first level that meets pi_tol, where the screen found a start below the
-    cubic: a lower certified minimum restarts the ladder there, and if that ladder does not
-    meet pi_tol the one that did is returned, with a note). With the
+    alone, where the ladder first meets pi_tol and the screen found a start below the cubic,
+    at that level's resolution (a Hermite backend's, where it certifies nothing, doubled up
+    to the search's finest mesh: :func:`_final_search`): a lower certified minimum restarts
+    the ladder at the resolution that found it, and if that ladder does not meet pi_tol the
+    one that did is returned, with a note). With the
     level ratio r_k = R_k / R_k-1 and Δ_k = J_k - J_k-1, level k ≥ 2 has the estimate
 
         est_k = max(|Δ_k|, ρ_k |Δ_k-1|) / (r_k^q - 1) / |J_k|,
@@ -528,8 +530,8 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
                        solve_at(cls, problem, nodes, opts, R, prev, callback))
                 if good and opts.get("globalization") == "lowest" and sol.converged:
-                    sol, note = _rival_at_level(cls, problem, nodes, opts, R, sol, start,
-                                                callback)
+                    sol, note, _ = _rival_at_level(cls, problem, nodes, opts, R, sol, start,
+                                                   callback)
                     if note is not None:    # another extremal: the ladder starts again on it
                         good = []
                         restarts.append((R, note))
@@ -561,11 +563,12 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 if level.estimate <= pi_tol:
                     if not final_searched and _final_search_due(problem, opts):
                         final_searched = True
-                        rival, note = _rival_at_level(cls, problem, nodes, opts, R, sol,
-                                                      start, callback, final=True)
+                        rival, note, at = _final_search(cls, problem, nodes, opts, R, sol,
+                                                        limit, start, callback)
                         if note is not None:    # the ladder starts again on the rival
                             met = (list(levels), list(good), factor, R, list(restarts))
-                            restarts.append((R, note))
+                            restarts.append((at, note))
+                            R = at
                             level = _Level(R, rival)
                             level.pi = quadrature_pi(rival)
                             levels.append(level)
@@ -580,14 +583,14 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     if met is not None:        # the rival's ladder did not meet pi_tol: the one that met
         tried = ", ".join(str(lv.resolution) for lv in levels[len(met[0]):])
         m_levels, m_good, factor, R, m_restarts = met
-        rival = levels[len(m_levels)].sol
+        first = levels[len(m_levels)]               # the rival's level
         sol = _finish(m_levels, m_good, p, pi_tol, limit, key, factor, "",
                       _finer(cls, problem, nodes, opts, R, m_levels[-1].sol), m_restarts)
-        sol.message += (f"; lowest: the excursion search at {key} = {R} found a certified "
-                        f"minimum of PI {quadrature_pi(rival):.8g}, whose ladder did not meet "
+        sol.message += (f"; lowest: the excursion search at {key} = {first.resolution} found "
+                        f"a certified minimum of PI {first.pi:.8g}, whose ladder did not meet "
                         f"pi_tol ({stop}; levels {key} = {tried}): returned the one that did")
         sol.info["pi_tol"]["unmet_rival"] = {
-            "resolution": R, "pi": quadrature_pi(rival), "stop": stop,
+            "resolution": first.resolution, "pi": first.pi, "stop": stop,
             "levels": [lv.record() for lv in levels[len(m_levels):]]}
         return sol
     return _finish(levels, good, p, pi_tol, limit, key, None, stop, restarts=restarts)
@@ -600,16 +603,16 @@ RIVAL_MARGIN = 1e-3
 
 def _rival_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
                     followed: Solution, start, callback,
-                    final: bool = False) -> tuple[Solution, str | None]:
+                    final: bool = False) -> tuple[Solution, str | None, Solution]:
     """``globalization = "lowest"`` at a level after the first: the searches of the chain run
-    again at this level's resolution (their descents are shared with the earlier levels, so
+    again at this level's resolution R (their descents are shared with the earlier levels, so
     only the polishes and the tests are new), from the solve's own ``start``, all but the
     excursion search (:func:`~ocp_toolbox.backends.globalization.without_excursions`); with
-    ``final`` (the level that met pi_tol), the excursion search alone
+    ``final`` (the ladder met pi_tol on ``followed``), the excursion search alone
     (:func:`~ocp_toolbox.backends.globalization.only_excursions`). A certified minimum lower
-    than the level ``followed`` from the previous level by more than :data:`RIVAL_MARGIN` is
-    one the coarser levels could not resolve; it is returned with the note of the restart
-    (the ladder starts again on it), otherwise ``followed`` with None. The returned level's
+    than ``followed`` by more than :data:`RIVAL_MARGIN` is one the coarser levels could not
+    resolve; it is returned with the note of the restart (the ladder starts again on it),
+    otherwise ``followed`` with None; then the search's own solution. The returned level's
     times include both solves."""
     from .globalization import only_excursions, without_excursions
     with only_excursions() if final else without_excursions():      # (why: their docstrings)
@@ -621,12 +624,34 @@ def _rival_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
     chosen.solve_time_s += other.solve_time_s
     chosen.build_time_s += other.build_time_s
     if chosen is followed:
-        return followed, None
-    search = "the excursion search at the level that met pi_tol" if final else \
+        return followed, None, rival
+    search = "the excursion search after the ladder met pi_tol" if final else \
         "this level's search"
     return rival, (f"{resolution_key(cls)} = {R}: {search} found a certified "
                    f"minimum of PI {b:.8g} below the one followed from the coarser levels "
-                   f"({a:.8g}); the ladder starts again on it")
+                   f"({a:.8g}); the ladder starts again on it"), rival
+
+
+def _final_search(cls, problem: Problem, nodes: int, opts: Mapping, R: int, met: Solution,
+                  limit: int, start, callback) -> tuple[Solution, str | None, int]:
+    """The excursion search after the ladder met pi_tol on ``met`` at level R
+    (:func:`_rival_at_level` with ``final``): at R, and on a Hermite backend whose search there
+    certified nothing, again at twice the resolution, up to the elements of the search's finest
+    mesh (:func:`~ocp_toolbox.backends.globalization.excursion_mesh`) and max_nodes: an
+    excursion's minimum can be a saddle of the coarser discretizations (ur5_arm3 at 10 s:
+    chfe at 400 elements, qhfe at 200, where 800 certify it). (chosen, note, its resolution):
+    the rival and the note of the restart, or ``met`` and None."""
+    from .globalization import excursion_mesh
+    fine = excursion_mesh(problem) if getattr(cls, "caps_descent", False) else R
+    while True:
+        chosen, note, rival = _rival_at_level(cls, problem, nodes, opts, R, met, start,
+                                              callback, final=True)
+        if note is not None or rival.minimality == "local-minimum":
+            return chosen, note, R
+        finer = cls.effective_resolution(2 * R, opts)
+        if R >= fine or finer > limit:
+            return met, None, R
+        R = finer
 
 
 def _final_search_due(problem: Problem, opts: Mapping) -> bool:

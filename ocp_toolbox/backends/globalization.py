@@ -248,6 +248,13 @@ def _excursion_due(origin, cubic_J: float) -> bool:
     return origin is not None and origin.levels[0].J < (1.0 - EXCURSION_MARGIN) * cubic_J
 
 
+def excursion_mesh(problem: Problem) -> int:
+    """Elements of the excursion search's finest mesh (the extra one, twice the finest of
+    :func:`~ocp_toolbox.backends.descent.mesh_sizes`: 80 per second), where a Hermite backend
+    with more elements descends to it."""
+    return 2 * mesh_sizes(problem.T)[-1]
+
+
 def excursion_search_due(problem: Problem) -> bool:
     """Whether ``globalization = "lowest"`` on ``problem`` runs its excursion search: the
     screen (:func:`~ocp_toolbox.backends.descent.excursion_screen`) found a start whose
@@ -436,7 +443,7 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         # than the finest (its polish needs the path about as fine as its own mesh)
         finer = origin is not None and getattr(backend, "caps_descent", False) and \
             backend.nodes > sizes[-1]
-        meshes = sizes + [2 * sizes[-1]] if finer else sizes
+        meshes = sizes + [excursion_mesh(problem)] if finer else sizes
         tag = _window_tag(window) + ("" if origin is None else
                                      f" (from the excursion {origin_label})")
         deferred = False
