@@ -131,6 +131,8 @@ def report(m: dict) -> tuple[list[dict], str]:
         rows.append({"part": key, "what": what, "calls_per_solve": m["timers"].calls[key] / R,
                      "us_per_solve": s * 1e6, "share": s / mean})
     parts = sum(r["us_per_solve"] for r in rows) * 1e-6
+    newton = sum(r["us_per_solve"] for r in rows
+                 if r["part"] in ("dgbtrf", "dgbtrs", "casadi", "sparse")) * 1e-6
     rows.append({"part": "python", "what": "the rest: the Python around them",
                  "calls_per_solve": None, "us_per_solve": (mean - parts) * 1e6,
                  "share": (mean - parts) / mean})
@@ -146,6 +148,8 @@ def report(m: dict) -> tuple[list[dict], str]:
         f"- CHFE call, median: {m['plain'] * 1e3:.3f} ms plain, {m['timed'] * 1e3:.3f} ms with "
         f"the timers (mean {mean * 1e3:.3f} ms); collocation: {m['collocation'] * 1e3:.2f} ms "
         f"(ratio {m['plain'] / m['collocation']:.3f}).",
+        f"- The Newton iteration's LAPACK, CasADi and sparse-map calls: {newton * 1e3:.3f} ms, "
+        f"{newton / m['collocation']:.3f} of collocation's call.",
         f"- Compiled floor (LAPACK, CasADi, sparse maps, Jacobi test, PI): "
         f"{parts * 1e3:.3f} ms, {parts / m['collocation']:.3f} of collocation's call; the "
         f"head-to-head goal of 0.1 is {goal * 1e3:.3f} ms."])
