@@ -104,6 +104,25 @@ def write_csv(path: Path | str, rows: list[dict], fields=None) -> None:
     write_text(path, buf.getvalue())
 
 
+def number_or_text(text: str):
+    """A cell of a CSV file as an int, else a float, else the text itself."""
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_csv(path: Path | str, text: tuple[str, ...] = ()) -> list[dict]:
+    """The rows of a CSV file that :func:`write_csv` wrote: empty cells None, the columns
+    ``text`` as they are, every other cell a number where it reads as one
+    (:func:`number_or_text`)."""
+    with open(path, newline="", encoding="utf-8") as fh:
+        return [{k: v if k in text else None if v == "" else number_or_text(v)
+                 for k, v in r.items()} for r in csv.DictReader(fh)]
+
+
 def save_figure(fig, path: Path | str, **kwargs) -> None:
     """``fig.savefig`` through a temporary file (the format follows ``path``'s suffix)."""
     path = Path(path)

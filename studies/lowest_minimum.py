@@ -43,7 +43,7 @@ import numpy as np                                         # noqa: E402
 
 import ocp_toolbox as ot                                   # noqa: E402
 from ocp_toolbox.continuation import continue_in_T         # noqa: E402
-from ocp_toolbox.io import write_csv, write_text           # noqa: E402
+from ocp_toolbox.io import read_csv, write_csv, write_text  # noqa: E402
 from ocp_toolbox.studies.kinds.common import md_table       # noqa: E402
 
 OUT = ROOT / "results" / "lowest_minimum"
@@ -216,30 +216,12 @@ def pi_tol_rows() -> list[dict]:
     return rows
 
 
-def read_rows(path: Path) -> list[dict]:
-    """The rows of a committed lowest.csv, numbers as numbers (empty cells None)."""
-    import csv
-
-    def value(text: str):
-        if text == "":
-            return None
-        for kind in (int, float):
-            try:
-                return kind(text)
-            except ValueError:
-                pass
-        return text
-    with open(path, newline="") as fh:
-        return [{k: (v if k in ("problem", "backend") else value(v)) for k, v in r.items()}
-                for r in csv.DictReader(fh)]
-
-
 def main(pi_tol_only: bool = False) -> None:
     """Every table; ``pi_tol_only``: the pi_tol rows and lowest.md, with the fixed-N rows of the
     committed lowest.csv (those solves run no ladder, so nothing in them depends on it)."""
     OUT.mkdir(parents=True, exist_ok=True)
     if pi_tol_only:
-        rows = read_rows(OUT / "lowest.csv")
+        rows = read_csv(OUT / "lowest.csv", text=("problem", "backend"))
     else:
         rows = cases()
         write_csv(OUT / "lowest.csv", rows)

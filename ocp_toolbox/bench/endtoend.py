@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..io import number_or_text
 from .common import Outcome, alternate, options_text, problem, quartiles, reference_pi, \
     rel_error
 from .methods import BY_LABEL
@@ -110,17 +111,8 @@ def _rung_of(row: dict) -> dict:
     rung = {"nodes": row["nodes"]}
     for part in (row.get("options") or "").split():
         key, value = part.split("=", 1)
-        rung[key] = _number(value)
+        rung[key] = number_or_text(value)
     return rung
-
-
-def _number(text: str):
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
 
 
 def median_of(rows: list[dict], label: str) -> float | None:

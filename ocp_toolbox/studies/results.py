@@ -59,7 +59,7 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..extremals import flag
-from ..io import write_text
+from ..io import number_or_text, write_text
 
 #: status values that are a final outcome (a rerun would give the same)
 SOLVER_STATUSES = ("converged", "max_iterations", "singular", "diverged", "infeasible", "failed")
@@ -139,11 +139,7 @@ def _parse(text: str, typ: str) -> Any:
     if typ == _AUTO:
         if text in ("true", "false"):
             return text == "true"
-        for kind in (int, float):
-            try:
-                return kind(text)
-            except ValueError:
-                pass
+        return number_or_text(text)
     return text
 
 
