@@ -123,13 +123,15 @@ def write_report(rows: list[dict], tol_rows: list[dict]) -> None:
         "that meets pi_tol (where it certifies nothing there, again at twice the elements, up "
         "to 80 per second); the ladder starts again where one certifies a lower minimum "
         "(restarted at; a level appears twice where the ladder restarted on it after meeting "
-        "pi_tol there). Wall time of the call, once:", "",
-        md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "restarted at",
-                  "PI (verdict)", "time [s]"],
-                 [[r["problem"], f"{r['T']:g}", r["backend"], r["mode"], r["status"],
-                   r["levels"], r["restarted"], "" if r["pi"] is None else
-                   f"{r['pi']:.8g} ({r['minimality']})", f"{r['wall_s']:.2f}"]
-                  for r in tol_rows])])
+        "pi_tol there; not followed: a lower certified minimum whose restarted ladder did not "
+        "meet pi_tol, so that the ladder that did was returned). Wall time of the call, once:",
+        "", md_table(["problem", "T [s]", "backend", "mode", "status", "levels", "restarted at",
+                      "PI (verdict)", "not followed", "time [s]"],
+                     [[r["problem"], f"{r['T']:g}", r["backend"], r["mode"], r["status"],
+                       r["levels"], r["restarted"], "" if r["pi"] is None else
+                       f"{r['pi']:.8g} ({r['minimality']})",
+                       "" if r.get("unmet_rival_pi") is None else f"{r['unmet_rival_pi']:.8g}",
+                       f"{r['wall_s']:.2f}"] for r in tol_rows])])
     write_text(OUT / "lowest.md", text)
 
 
@@ -186,7 +188,8 @@ def write_branch(rows: list[dict]) -> None:
 
 
 #: the pi_tol solves: (problem file, T, backends)
-PI_TOL_CASES = (("ur5_arm3.toml", 10.0, ("chfe", "qhfe")), ("ur5.toml", 2.0, ("chfe", "qhfe")))
+PI_TOL_CASES = (("ur5_arm3.toml", 10.0, ("chfe", "qhfe")), ("ur5_arm3.toml", 20.0, ("qhfe",)),
+                ("ur5.toml", 2.0, ("chfe", "qhfe")))
 PI_TOL = 1e-6
 
 
@@ -211,6 +214,7 @@ def pi_tol_rows() -> list[dict]:
                              "restarted": ", ".join(f"{ladder['resolution']} = {R}"
                                                    for R in ladder.get("restarted_at", [])),
                              "pi": pi, "minimality": sol.minimality if sol.converged else "",
+                             "unmet_rival_pi": ladder.get("unmet_rival", {}).get("pi"),
                              "wall_s": wall})
                 print(rows[-1], flush=True)
     return rows

@@ -146,6 +146,50 @@ def test_the_final_excursion_search_keeps_the_met_ladder_where_its_rival_fails(m
     assert "whose ladder did not meet pi_tol" in ladder.message
 
 
+def test_a_rival_ladder_on_another_extremal_returns_the_ladder_that_met(monkeypatch):
+    """The 6-joint UR5 at 2 s, qhfe, pi_tol = 1e-6, with the level after the restart on the
+    excursion search's minimum (37.104 at 30 elements) made to land on auto's 77.223 extremal:
+    the PI jump ends the rival's ladder, and the ladder that met pi_tol is returned with why."""
+    from pathlib import Path
+
+    from ocp_toolbox.backends import accuracy
+    p = ot.load_problem(Path(__file__).resolve().parents[1] / "studies" / "problems"
+                        / "ur5.toml")
+    following = accuracy.solve_following
+
+    def astray(cls, problem, nodes, opts, R, start, callback=None):
+        if start.metrics["pi"] < 50.0:          # from the rival: solve cold, with auto
+            return accuracy.solve_at(cls, problem, nodes, {**opts, "globalization": "auto"},
+                                     R, None, callback)
+        return following(cls, problem, nodes, opts, R, start, callback)
+    monkeypatch.setattr(accuracy, "solve_following", astray)
+    ladder = ot.solve(p, backend="qhfe", pi_tol=1e-6, globalization="lowest")
+    assert ladder.converged and ladder.pi == pytest.approx(77.2234, rel=1e-4)
+    rival = ladder.info["pi_tol"]["unmet_rival"]
+    assert rival["resolution"] == 30 and rival["pi"] == pytest.approx(37.104, rel=1e-4)
+    assert rival["stop"].startswith("the level nodes = 60 is on another extremal, of PI 77.22")
+
+
+@pytest.mark.slow
+def test_a_rival_ladder_that_loses_its_minimum_returns_the_ladder_that_met(ur5_arm3):
+    """ur5_arm3 at 20 s, qhfe, pi_tol = 1e-6: the ladder meets pi_tol on the 68.199 minimum at
+    278 elements, where the excursion search certifies one of PI 29.5995; on the restarted
+    ladder the single Newton iteration from it does not reach 556 elements, nor does the
+    excursion search there or at 1112 certify a minimum, so the ladder that met is returned,
+    converged, with the lower minimum's PI and why in its message and info; its PI is not the
+    rival's (a level on another extremal would end the rival's ladder too)."""
+    p = ur5_arm3.with_horizon(20.0)
+    ladder = ot.solve(p, backend="qhfe", pi_tol=1e-6, globalization="lowest")
+    assert ladder.converged and ladder.minimality == "local-minimum"
+    assert ladder.pi == pytest.approx(68.19913, rel=1e-6)
+    record = ladder.info["pi_tol"]
+    assert record["met"] and [lv["resolution"] for lv in record["levels"]] == [60, 120, 185, 278]
+    rival = record["unmet_rival"]
+    assert rival["resolution"] == 278 and rival["pi"] == pytest.approx(29.5995, rel=1e-5)
+    assert [lv["resolution"] for lv in rival["levels"]] == [278, 556, 1112]
+    assert "whose ladder did not meet pi_tol" in ladder.message
+
+
 @pytest.mark.slow
 def test_the_excursion_search_reaches_the_lowest_minimum_known_at_10_s(ur5_arm3):
     """T = 10 s, qhfe N = 800: the screen's lowest start is the shoulder once round over the

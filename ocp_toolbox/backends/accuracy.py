@@ -107,6 +107,7 @@ import dataclasses
 import math
 import weakref
 from collections.abc import Mapping
+from contextlib import nullcontext
 from typing import Any
 
 import numpy as np
@@ -114,7 +115,7 @@ import numpy as np
 from ..errors import InputError
 from ..problem import Problem
 from ..solution import ErrorEstimate, Lazy, Solution
-from .globalization import shared_descent
+from .globalization import only_excursions, shared_descent
 
 #: the tolerance when neither the call nor the problem file gives ``nodes`` or ``pi_tol``
 DEFAULT_PI_TOL = 1e-6
@@ -527,8 +528,13 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 stop = f"the next level, {key} = {R}, exceeds max_nodes = {limit}"
                 break
             try:
-                sol = (solve_following(cls, problem, nodes, opts, R, prev, callback) if good else
-                       solve_at(cls, problem, nodes, opts, R, prev, callback))
+                if good:
+                    # on the excursion search's rival, a level the single Newton iteration
+                    # cannot reach is solved again by that search alone, not by the chain
+                    with only_excursions() if met is not None else nullcontext():
+                        sol = solve_following(cls, problem, nodes, opts, R, prev, callback)
+                else:
+                    sol = solve_at(cls, problem, nodes, opts, R, prev, callback)
                 if good and opts.get("globalization") == "lowest" and sol.converged:
                     sol, note, _ = _rival_at_level(cls, problem, nodes, opts, R, sol, start,
                                                    callback)
@@ -551,6 +557,13 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                     break
                 R = 2 * R
                 continue
+            if met is not None and good and \
+                    abs(level.pi - good[-1].pi) > RIVAL_MARGIN * abs(good[-1].pi):
+                # the single Newton iteration from the rival failed and the chain, solved
+                # again, ended on another extremal: the rival's ladder ends there
+                stop = (f"the level {key} = {R} is on another extremal, of PI {level.pi:.8g} "
+                        f"against {good[-1].pi:.8g}")
+                break
             why = unresolved(sol, level.pi, [(lv.sol, lv.pi) for lv in good])
             if why is not None:         # the levels no longer differ by their discretization
                 stop = (f"the level {key} = {R} {why[0]}: pi_tol = {pi_tol:g} is below what "
