@@ -61,25 +61,30 @@ def test_only_turning_joints_go_on_excursions(tmp_path):
 
 def test_lowest_returns_the_excursion_search_minimum_on_the_ur5_arm(ur5_arm3):
     """T = 5 s, qhfe N = 400: auto and lowest's other searches end on the certified minimum of
-    PI 68.199; the screen's lowest start (joint 3 once round over the first 30 %) descends to
+    PI 68.199. The screen's lowest start (joint 3 once round over the first 30 %) descends to
     J_h = 31.9 on 13 elements against the cubic's 68.2, and the search from it ends on a
-    certified minimum of PI 29.251, which lowest returns."""
+    certified minimum of PI 29.251; the shoulder's lowest start (joint 2 once round over the
+    whole horizon) descends to 55.7 only, but the search from it ends on one of 13.1216, the
+    lowest that results/lowest_minimum/excursions.md knows at 5 s, which lowest returns."""
     p = ur5_arm3.with_horizon(5.0)
     auto = ot.solve(p, backend="qhfe", nodes=400)
     low = ot.solve(p, backend="qhfe", nodes=400, globalization="lowest")
     assert auto.minimality == "local-minimum" and auto.pi == pytest.approx(68.19925, rel=1e-6)
-    assert low.minimality == "local-minimum" and low.pi == pytest.approx(29.25129, rel=1e-6)
+    assert low.minimality == "local-minimum" and low.pi == pytest.approx(13.12158, rel=1e-6)
     events = low.info["globalization"]["events"]
     screen = [e for e in events if e["event"] == "screen"]
     assert len(screen) == 1 and set(screen[0]) == {"event", "note", *EVENT_KEYS["screen"]}
     assert screen[0]["searched"] and screen[0]["starts"] == 3 * len(EXCURSION_AMPLITUDES) * \
         len(EXCURSION_WINDOWS)
     assert screen[0]["J_h"] < 0.5 * screen[0]["cubic_J_h"]
+    shoulder = "joint 2 -2π over 0-1 T"
+    assert screen[0]["followed"] == [screen[0]["best"], shoulder]
     lowest = [e for e in events if e["event"] == "lowest"][-1]
-    assert lowest["returned"] == "excursion descent"
-    assert lowest["compared"]["excursion descent"] == low.pi
+    assert lowest["returned"] == f"excursion descent ({shoulder})"
+    assert lowest["compared"][f"excursion descent ({shoulder})"] == low.pi
+    assert lowest["compared"]["excursion descent"] == pytest.approx(29.25129, rel=1e-6)
     assert lowest["compared"]["descent"] == pytest.approx(auto.pi, rel=1e-9)
-    assert f"(from the excursion {screen[0]['best']})" in low.message
+    assert f"(from the excursion {shoulder})" in low.message
     assert any("(from the excursion" in e["label"] for e in events if e["event"] == "attempt")
     # auto has no screen
     assert not any(e["event"] == "screen" for e in auto.info["globalization"]["events"])

@@ -92,10 +92,13 @@ def test_lowest_finds_the_lower_minimum_of_the_ur5_arm(ur5_arm3):
     assert set(event) == {"event", "note", *EVENT_KEYS["lowest"]}
     assert event["returned"] == "nonmonotone descent"
     # phase 1 (Newton from the straight start) certified no minimum: None; the excursion
-    # search ran (its screen's lowest J_h, 21.7, is below the cubic's 68.2) and its polishes,
-    # at 20 elements per second, certified none (tests/test_excursions.py: at 80 they do)
+    # search ran from the shoulder's lead (its screen J_h, 21.7, is below the cubic's 68.2)
+    # and its polishes, at 20 elements per second, certified none (tests/test_excursions.py:
+    # at 80 they do); from the elbow's lead it ends on the nonmonotone descent's minimum
+    elbow = "excursion descent (joint 3 -2π over 0-0.3 T)"
     assert event["compared"] == {"start": None, "descent": auto.pi,
-                                 "nonmonotone descent": low.pi, "excursion descent": None}
+                                 "nonmonotone descent": low.pi, "excursion descent": None,
+                                 elbow: pytest.approx(low.pi, rel=1e-12)}
     assert "the start certified none" in low.message
     windows = {e["window"] for e in low.info["globalization"]["events"]
                if e["event"] == "descent"}

@@ -648,23 +648,32 @@ def _rival_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
 def _final_search(cls, problem: Problem, nodes: int, opts: Mapping, R: int, met: Solution,
                   limit: int, start, callback) -> tuple[Solution, str | None, int]:
     """The excursion search after the ladder met pi_tol on ``met`` at level R
-    (:func:`_rival_at_level` with ``final``): at R, and on a Hermite backend whose search there
-    certified nothing, again at twice the resolution, up to the elements of the search's finest
-    mesh (:func:`~ocp_toolbox.backends.globalization.excursion_mesh`) and max_nodes: an
-    excursion's minimum can be a saddle of the coarser discretizations (ur5_arm3 at 10 s:
-    chfe at 400 elements, qhfe at 200, where 800 certify it). (chosen, note, its resolution):
-    the rival and the note of the restart, or ``met`` and None."""
+    (:func:`_rival_at_level` with ``final``): at R, and on a Hermite backend where it finds
+    nothing lower and the search from one of the joints' leads certified nothing, again at
+    twice the resolution, up to the elements of the search's finest mesh
+    (:func:`~ocp_toolbox.backends.globalization.excursion_mesh`) and max_nodes: an excursion's
+    minimum can be a saddle of the coarser discretizations (ur5_arm3 at 10 s: chfe at 400
+    elements, qhfe at 200, where 800 certify it). (chosen, note, its resolution): the rival and
+    the note of the restart, or ``met`` and None."""
     from .globalization import excursion_mesh
     fine = excursion_mesh(problem) if getattr(cls, "caps_descent", False) else R
     while True:
         chosen, note, rival = _rival_at_level(cls, problem, nodes, opts, R, met, start,
                                               callback, final=True)
-        if note is not None or rival.minimality == "local-minimum":
+        if note is not None or not _lead_unresolved(rival):
             return chosen, note, R
         finer = cls.effective_resolution(2 * R, opts)
         if R >= fine or finer > limit:
             return met, None, R
         R = finer
+
+
+def _lead_unresolved(sol: Solution) -> bool:
+    """Whether the excursion search of ``sol`` (a solve within ``only_excursions``) certified
+    nothing from one of the joints' leads (or nothing at all)."""
+    events = (sol.info.get("globalization") or {}).get("events", [])
+    compared = next((e["compared"] for e in reversed(events) if e["event"] == "lowest"), None)
+    return compared is None or any(v is None for v in compared.values())
 
 
 def _final_search_due(problem: Problem, opts: Mapping) -> bool:

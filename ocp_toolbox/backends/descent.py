@@ -57,7 +57,7 @@ from the boundary cubic and ends in a basin next to it; on an arm under gravity 
 the lower minima can swing a joint through a full turn (ur5_arm3, ``python
 studies/excursion_starts.py``), which no descent from the cubic reaches. ``globalization =
 "lowest"`` screens such starts, the cubic with one joint once round and back, by a descent on
-the first mesh each, and goes on from the lowest.
+the first mesh each, and goes on from each joint's lowest (:class:`Screen`).
 
 Meshes: ``rates`` elements per second (default :data:`RATES`), each the bisection of the previous
 one, so that the transfer of a path to the next mesh is exact (a quintic piece restricted to half
@@ -385,21 +385,37 @@ EXCURSION_SHARE = 0.3
 EXCURSION_WINDOWS = ((0.0, EXCURSION_SHARE), (1.0 - EXCURSION_SHARE, 1.0), (0.0, 1.0))
 
 
-def excursion_screen(problem: Problem, N: int, tol: float, max_iterations: int
-                     ) -> tuple[DescentPath | None, str | None, list[tuple[str, float]]]:
+@dataclass
+class Screen:
+    """The outcome of :func:`excursion_screen`: every start's (label, J_h) (``seen``), and per
+    turning joint the descended path of its lowest start with its label (``leads``, lowest J_h
+    first; joints whose descents all ended non-finite have none)."""
+
+    seen: list[tuple[str, float]]
+    leads: list[tuple[DescentPath, str]]
+
+    @property
+    def best(self) -> tuple[DescentPath | None, str | None]:
+        """The lowest start's (path, label), or (None, None)."""
+        return self.leads[0] if self.leads else (None, None)
+
+
+def excursion_screen(problem: Problem, N: int, tol: float, max_iterations: int) -> Screen:
     """The excursion search's screen: the descent on N elements (to ``tol``, at most
     ``max_iterations`` steps) from every :func:`excursion_path` of :data:`EXCURSION_AMPLITUDES`
-    and :data:`EXCURSION_WINDOWS` of every turning joint; (the descended path of lowest J_h,
-    its level the only one, and its :func:`excursion_label`, or None, None where no descent
-    ended finite; every start's (label, J_h)). A descent on a coarse mesh is cheap, and where
-    its J_h is far below the boundary cubic's the finer meshes can keep the order (ur5_arm3 at
-    T = 10 s: the shoulder's excursion over the first 30 % descends to J_h = 21.68 on 25
-    elements, the cubic to 68.20, in the messages of results/stiffness_limit/cases.csv; the
-    chain from it ends on a minimum of PI 12.73 at qhfe N = 800:
-    results/lowest_minimum/excursions.md)."""
+    and :data:`EXCURSION_WINDOWS` of every turning joint (:class:`Screen`: every start's J_h,
+    and each joint's lowest path, its level the only one). A descent on a coarse mesh is
+    cheap, and where its J_h is far below the boundary cubic's the finer meshes can keep the
+    order (ur5_arm3 at T = 10 s: the shoulder's excursion over the first 30 % descends to
+    J_h = 21.68 on 25 elements, the cubic to 68.20, in the messages of
+    results/stiffness_limit/cases.csv; the chain from it ends on a minimum of PI 12.73 at qhfe
+    N = 800: results/lowest_minimum/excursions.md). The order of the joints' leads is not
+    that of their minima (ur5_arm3 at 5 s: the elbow's lead, J_h 31.87 on 13 elements, ends
+    on PI 29.25, the shoulder's, 55.67, on 13.12), so the search follows each joint's."""
     mesh = _cubic_mesh(problem, N)
-    best, best_label, seen = None, None, []
+    seen, leads = [], []
     for j in revolute_joints(problem):
+        lead = None
         for a in EXCURSION_AMPLITUDES:
             for w in EXCURSION_WINDOWS:
                 start = excursion_path(problem, N, j, a, w, mesh)
@@ -407,9 +423,12 @@ def excursion_screen(problem: Problem, N: int, tol: float, max_iterations: int
                                           max_iterations=max_iterations)
                 label = excursion_label(j, a, w)
                 seen.append((label, float(level.J)))
-                if math.isfinite(level.J) and (best is None or level.J < best.levels[0].J):
-                    best, best_label = DescentPath(start.effort, x, [level]), label
-    return best, best_label, seen
+                if math.isfinite(level.J) and (lead is None or level.J < lead[0].levels[0].J):
+                    lead = (DescentPath(start.effort, x, [level]), label)
+        if lead is not None:
+            leads.append(lead)
+    leads.sort(key=lambda lead: lead[0].levels[0].J)
+    return Screen(seen, leads)
 
 
 def mesh_sizes(T: float, rates=RATES, minimum: int = 4) -> list[int]:

@@ -62,9 +62,10 @@ against the largest J_h of the last :data:`LOWEST_WINDOW` iterates:
 :func:`~ocp_toolbox.backends.descent.newton_descent`), then the *excursion search*: the descent
 on the first mesh from the boundary cubic with one turning joint taken once round (±2π) and
 back over the first or last 30 % of the horizon or the whole of it
-(:func:`~ocp_toolbox.backends.descent.excursion_screen`, 6 starts per joint), and, where the
-lowest of those ends more than :data:`EXCURSION_MARGIN` below the cubic's descent there, steps 2
-and 3 again from it, with one mesh more (80 elements per second: its swings are fast) where
+(:func:`~ocp_toolbox.backends.descent.excursion_screen`, 6 starts per joint), and, from each
+joint's lowest start that ends more than :data:`EXCURSION_MARGIN` below the cubic's descent
+there (lowest first: the order of the joints' leads is not that of the minima they lead to),
+steps 2 and 3 again, with one mesh more (80 elements per second: its swings are fast) where
 the Hermite backend has more elements than the finest mesh. Of the
 certified minima found (from the start, the descent, the nonmonotone descent, the excursion
 descent) the one of lowest PI is returned (an earlier one where they agree to 1e-9); the message
@@ -172,8 +173,9 @@ POLISH_PAUSE = 1e-5
 #: the monotone descent's minimum or a lower one in all 137 solves (ur5_arm3 at 10-12 s: PI
 #: 29.25 against 68.20), where windows of 5, 8, 15 and 20 ended on poorer ones at some horizons
 LOWEST_WINDOW = 10
-#: globalization = "lowest": the excursion search runs where the screen's lowest J_h on the
-#: first mesh is below the boundary cubic's descent there by more than this, relative
+#: globalization = "lowest": the excursion search runs from each joint's lowest start whose
+#: J_h on the first mesh is below the boundary cubic's descent there by more than this,
+#: relative
 EXCURSION_MARGIN = 1e-3
 #: the Armijo window of auto's own descent: 1, the monotone test (``python
 #: studies/descent_window.py`` runs the chain with others: results/descent_window/)
@@ -261,8 +263,8 @@ def excursion_search_due(problem: Problem) -> bool:
     descent on the first mesh ends below the boundary cubic's. Both descents are those of the
     enclosing :func:`shared_descent` where a solve there computed them."""
     N = mesh_sizes(problem.T)[0]
-    ((origin, _, _), _), _ = _screen(problem, N)
-    return _excursion_due(origin, _cubic_descent(problem, N).levels[0].J)
+    (screen, _), _ = _screen(problem, N)
+    return _excursion_due(screen.best[0], _cubic_descent(problem, N).levels[0].J)
 
 
 @contextmanager
@@ -509,15 +511,16 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
         if lowest:
             found["descent" if window == 1 else "nonmonotone descent"] = done
     if lowest and excursions_enabled():
-        ((origin, label, seen), spent), reused = _screen(problem, sizes[0])
+        (screen, spent), reused = _screen(problem, sizes[0])
         cubic = (path or _cubic_descent(problem, sizes[0])).levels[0].J
-        run = _excursion_due(origin, cubic)
-        if only and not run:
+        leads = [(o, lb) for o, lb in screen.leads if _excursion_due(o, cubic)]
+        if only and not leads:
             raise RuntimeError("only_excursions() where excursion_search_due() is False")
-        record.screen(sizes[0], origin, label, len(seen), cubic, run,
+        record.screen(sizes[0], screen, cubic, [lb for _, lb in leads],
                       0.0 if reused else spent, reused)
-        if run:
-            found["excursion descent"] = search(AUTO_WINDOW, origin, label)[0]
+        for k, (origin, label) in enumerate(leads):     # each joint's lead, lowest first
+            key = "excursion descent" + ("" if k == 0 else f" ({label})")
+            found[key] = search(AUTO_WINDOW, origin, label)[0]
     if any(v is not None for v in found.values()):
         return record.finish(record.lowest_of(found), t0)
     if candidates:                              # converged, but not certified a minimum
@@ -588,12 +591,14 @@ EVENT_KEYS: dict[str, tuple[str, ...]] = {
     "left_basin": ("pi", "J_h"),          # the attempt before it left the path's basin
     # globalization = "lowest": the PI of every search's certified minimum, by source ("start",
     # "descent", "nonmonotone descent", and "excursion descent" where the excursion screen
-    # started that search; None where it certified none), and the source of the one returned
+    # started that search from its lowest start, "excursion descent (<label>)" from another
+    # joint's lead; None where it certified none), and the source of the one returned
     "lowest": ("compared", "returned"),
     # globalization = "lowest": the excursion screen on the first mesh (its number of starts,
-    # the label and J_h of the lowest, the boundary cubic's J_h there, whether the search ran
-    # from it, the seconds this solve spent on it: 0 when reused)
-    "screen": ("N", "starts", "best", "J_h", "cubic_J_h", "searched", "seconds"),
+    # the label and J_h of the lowest, the boundary cubic's J_h there, whether the search ran,
+    # the labels of the joints' leads it followed, lowest first, the seconds this solve spent
+    # on it: 0 when reused)
+    "screen": ("N", "starts", "best", "J_h", "cubic_J_h", "searched", "followed", "seconds"),
     "stop": (),                           # why the chain ended without a minimum
 }
 
@@ -634,21 +639,25 @@ class _Record:
                   curvature_steps=level.curvature_steps, saddle=level.saddle,
                   seconds=0.0 if reused else float(seconds), window=level.window)
 
-    def screen(self, N: int, origin, label, starts: int, cubic: float, run: bool,
-               seconds: float, reused: bool) -> None:
-        """The note and event of the excursion screen on N elements: its lowest path
-        ``origin`` (labelled ``label``; None where no descent ended finite) against the cubic's
-        J_h there, whether the search runs from it."""
+    def screen(self, N: int, screen, cubic: float, followed: list[str], seconds: float,
+               reused: bool) -> None:
+        """The note and event of the excursion screen on N elements (a
+        :class:`~ocp_toolbox.backends.descent.Screen`): its lowest path against the cubic's
+        J_h there, and the joints' leads the search follows (those below the cubic's by
+        :data:`EXCURSION_MARGIN`)."""
+        origin, label = screen.best
         J = None if origin is None else float(origin.levels[0].J)
+        leads = ", ".join(f"{lb} (J_h = {o.levels[0].J:.8g})" for o, lb in screen.leads
+                          if lb in followed)
         self.note(f"excursion screen on N = {N}: "
                   + ("reused from an earlier level of this solve, " if reused else "")
-                  + f"{starts} starts descended"
+                  + f"{len(screen.seen)} starts descended"
                   + (f", the lowest J_h = {J:.8g} ({label})" if J is not None else
                      ", none finite")
                   + f" against the cubic's {cubic:.8g}: "
-                  + ("searched from it" if run else "not searched"), "screen",
-                  N=N, starts=starts, best=label, J_h=J, cubic_J_h=float(cubic), searched=run,
-                  seconds=float(seconds))
+                  + (f"searched from {leads}" if followed else "not searched"), "screen",
+                  N=N, starts=len(screen.seen), best=label, J_h=J, cubic_J_h=float(cubic),
+                  searched=bool(followed), followed=list(followed), seconds=float(seconds))
 
     def attempt(self, backend, problem, opts, start, damping, max_it, label,
                 probe: bool = False) -> Solution:
