@@ -149,6 +149,9 @@ def test_the_final_excursion_search_keeps_the_met_ladder_where_its_rival_fails(m
     assert rival["resolution"] == 30 and rival["pi"] == pytest.approx(37.104, rel=1e-4)
     assert "exceeds max_nodes = 40" in rival["stop"]
     assert "whose ladder did not meet pi_tol" in ladder.message
+    # the call's time counts the rival's levels too, each solve once
+    spent = [lv["solve_time_s"] for lv in record["levels"] + rival["levels"]]
+    assert ladder.solve_time_s == pytest.approx(sum(spent), rel=1e-12)
 
 
 def test_a_rival_ladder_on_another_extremal_returns_the_ladder_that_met(monkeypatch):

@@ -559,8 +559,8 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 continue
             if met is not None and good and \
                     abs(level.pi - good[-1].pi) > RIVAL_MARGIN * abs(good[-1].pi):
-                # the single Newton iteration from the rival failed and the chain, solved
-                # again, ended on another extremal: the rival's ladder ends there
+                # the single Newton iteration from the rival failed and the excursion search,
+                # solved again, ended on another extremal: the rival's ladder ends there
                 stop = (f"the level {key} = {R} is on another extremal, of PI {level.pi:.8g} "
                         f"against {good[-1].pi:.8g}")
                 break
@@ -599,12 +599,15 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
         first = levels[len(m_levels)]               # the rival's level
         sol = _finish(m_levels, m_good, p, pi_tol, limit, key, factor, "",
                       _finer(cls, problem, nodes, opts, R, m_levels[-1].sol), m_restarts)
+        rival_levels = levels[len(m_levels):]       # the caller waited for them too
+        sol.solve_time_s += sum(lv.sol.solve_time_s for lv in rival_levels)
+        sol.build_time_s += sum(lv.sol.build_time_s for lv in rival_levels)
         sol.message += (f"; lowest: the excursion search at {key} = {first.resolution} found "
                         f"a certified minimum of PI {first.pi:.8g}, whose ladder did not meet "
                         f"pi_tol ({stop}; levels {key} = {tried}): returned the one that did")
         sol.info["pi_tol"]["unmet_rival"] = {
             "resolution": first.resolution, "pi": first.pi, "stop": stop,
-            "levels": [lv.record() for lv in levels[len(m_levels):]]}
+            "levels": [lv.record() for lv in rival_levels]}
         return sol
     return _finish(levels, good, p, pi_tol, limit, key, None, stop, restarts=restarts)
 
@@ -626,7 +629,8 @@ def _rival_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
     than ``followed`` by more than :data:`RIVAL_MARGIN` is one the coarser levels could not
     resolve; it is returned with the note of the restart (the ladder starts again on it),
     otherwise ``followed`` with None; then the search's own solution. The returned level's
-    times include both solves."""
+    times include both solves, but for a ``final`` rival, which becomes a level of its own
+    beside ``followed``'s."""
     from .globalization import only_excursions, without_excursions
     with only_excursions() if final else without_excursions():      # (why: their docstrings)
         rival = solve_at(cls, problem, nodes, opts, R, start, callback)
@@ -634,8 +638,9 @@ def _rival_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
     b = quadrature_pi(rival) if rival.converged else math.nan
     chosen, other = (rival, followed) if b < a * (1.0 - RIVAL_MARGIN) and \
         rival.minimality == "local-minimum" else (followed, rival)
-    chosen.solve_time_s += other.solve_time_s
-    chosen.build_time_s += other.build_time_s
+    if not (final and chosen is rival):
+        chosen.solve_time_s += other.solve_time_s
+        chosen.build_time_s += other.build_time_s
     if chosen is followed:
         return followed, None, rival
     search = "the excursion search after the ladder met pi_tol" if final else \
