@@ -56,6 +56,9 @@ MAX_INPUT_BYTES = 16 * 1024 ** 2
 MAX_KEY_DEPTH = 64
 
 _TOP_KEYS = ("name", "description", "robot", "boundary", "solver", "constraints")
+#: the keys of [solver] that set the solve, not an option of the file's backend (:func:`_solver`;
+#: pi_tol and max_nodes: :func:`_accuracy_keys`)
+SOLVER_SETTINGS = ("backend", "nodes", "pi_tol", "max_nodes")
 #: what a value set from Python or --set may be (what TOML can write, plus NumPy numbers/arrays)
 _VALUE_TYPES = (bool, int, float, str, list, tuple, dict, np.ndarray, np.generic)
 

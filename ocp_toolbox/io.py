@@ -115,11 +115,11 @@ def number_or_text(text: str):
 
 
 def read_csv(path: Path | str, text: tuple[str, ...] = ()) -> list[dict]:
-    """The rows of a CSV file that :func:`write_csv` wrote: empty cells None, the columns
-    ``text`` as they are, every other cell a number where it reads as one
+    """The rows of a CSV file that :func:`write_csv` wrote: empty cells None (as it writes
+    None), the columns ``text`` as they are, every other cell a number where it reads as one
     (:func:`number_or_text`)."""
     with open(path, newline="", encoding="utf-8") as fh:
-        return [{k: v if k in text else None if v == "" else number_or_text(v)
+        return [{k: None if v == "" else v if k in text else number_or_text(v)
                  for k, v in r.items()} for r in csv.DictReader(fh)]
 
 

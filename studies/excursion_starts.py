@@ -57,7 +57,7 @@ import ocp_toolbox as ot                                   # noqa: E402
 from ocp_toolbox.backends import descent                   # noqa: E402
 from ocp_toolbox.backends.globalization import DESCENT_STEPS, DESCENT_TOL  # noqa: E402
 from ocp_toolbox.backends.starts import boundary_cubic, path_start  # noqa: E402
-from ocp_toolbox.io import write_csv, write_text           # noqa: E402
+from ocp_toolbox.io import read_csv, write_csv, write_text  # noqa: E402
 from ocp_toolbox.studies.kinds.common import md_table       # noqa: E402
 
 OUT = ROOT / "results" / "lowest_minimum"
@@ -148,21 +148,13 @@ COLD = ("auto (cold)", "lowest (cold)")
 
 def _read_starts() -> list[dict]:
     """The starts' rows of excursions.csv, typed as :func:`one` returns them."""
-    import csv
-    rows = []
-    with open(OUT / "excursions.csv", newline="") as fh:
-        for r in csv.DictReader(fh):
-            if r["start"] in COLD or r["start"].startswith("collocation"):
-                continue
-            r = {k: v for k, v in r.items() if v != ""}
-            for k in ("T", "J_h", "pi", "seconds", "excursion_1", "excursion_2",
-                      "excursion_3"):
-                if k in r:
-                    r[k] = float(r[k])
-            r["N"] = int(r["N"])
-            if "within_limits" in r:
-                r["within_limits"] = r["within_limits"] == "True"
-            rows.append(r)
+    rows = read_csv(OUT / "excursions.csv", text=("start", "via", "status", "minimality",
+                                                  "range_1", "range_2", "range_3"))
+    rows = [r for r in rows if r["start"] not in COLD and
+            not r["start"].startswith("collocation")]
+    for r in rows:
+        if r["within_limits"] is not None:
+            r["within_limits"] = r["within_limits"] == "True"
     return rows
 
 

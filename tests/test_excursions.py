@@ -213,6 +213,16 @@ def test_the_excursion_search_reaches_the_lowest_minimum_known_at_10_s(ur5_arm3)
     assert screen["best"] == "joint 2 -2π over 0-0.3 T" and screen["searched"]
     assert [e for e in events if e["event"] == "lowest"][-1]["returned"] == "excursion descent"
     assert max(e["N"] for e in events if e["event"] == "descent") == 800
+    # the same extremal on the coarser meshes of the reach target (chfe 40, qhfe 20 elements
+    # per second) is no certified minimum: a saddle of those discretizations (why a pi_tol
+    # ladder's final excursion search doubles its resolution: accuracy._final_search)
+    verdicts = {}
+    for backend, N in (("chfe", 400), ("qhfe", 200), ("chfe", 800)):
+        near = ot.solve(p, backend=backend, nodes=N, start=low, globalization="none")
+        assert near.converged and near.pi == pytest.approx(12.7346, rel=1e-3)
+        verdicts[backend, N] = near.minimality
+    assert verdicts == {("chfe", 400): "not-a-minimum", ("qhfe", 200): "not-a-minimum",
+                        ("chfe", 800): "local-minimum"}
 
 
 def test_no_excursion_search_where_the_screen_finds_nothing_lower(two_link):

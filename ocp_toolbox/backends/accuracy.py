@@ -517,7 +517,9 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
     R, prev, failures, stop = first_resolution(cls, problem.T), start, 0, ""
     restarts: list[str] = []            # globalization = "lowest": where the ladder restarted
     final_searched = False              # lowest: the excursion search at the level meeting pi_tol
-    met = None                          # lowest: the ladder met before that search's restart
+    met = None                          # lowest: (levels, good, factor, restarts) of the ladder
+                                        # met before that search's restart: their numbers, and
+                                        # the good levels
     with shared_descent():
         while True:
             R = cls.effective_resolution(R, opts)      # > the last level's: R grew from it
@@ -536,11 +538,13 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 else:
                     sol = solve_at(cls, problem, nodes, opts, R, prev, callback)
                 if good and opts.get("globalization") == "lowest" and sol.converged:
-                    sol, note, _ = _rival_at_level(cls, problem, nodes, opts, R, sol, start,
-                                                   callback)
+                    rival, note = _rival_at_level(cls, problem, nodes, opts, R, sol, start,
+                                                  callback)
                     if note is not None:    # another extremal: the ladder starts again on it
                         good = []
                         restarts.append((R, note))
+                        sol, rival = rival, sol
+                    _count_in(sol, rival)   # the level is one solution: both solves' times
             except InputError as exc:      # the size guards
                 if not levels:
                     raise
@@ -576,17 +580,16 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 if level.estimate <= pi_tol:
                     if not final_searched and _final_search_due(problem, opts):
                         final_searched = True
-                        rival, note, at = _final_search(cls, problem, nodes, opts, R, sol,
-                                                        limit, start, callback)
-                        if note is not None:    # the ladder starts again on the rival
-                            met = (list(levels), list(good), factor, R, list(restarts))
+                        found = _final_search(cls, problem, nodes, opts, R, sol, limit,
+                                              start, callback)
+                        if found is not None:   # the ladder starts again on the rival
+                            rival, note, at = found
+                            met = (len(levels), good, factor, len(restarts))
                             restarts.append((at, note))
-                            R = at
-                            level = _Level(R, rival)
+                            level = _Level(at, rival)
                             level.pi = quadrature_pi(rival)
                             levels.append(level)
-                            good, prev = [level], rival
-                            R = 2 * R
+                            good, prev, R = [level], rival, 2 * at
                             continue
                     return _finish(levels, good, p, pi_tol, limit, key, factor, "",
                                    _finer(cls, problem, nodes, opts, R, level.sol), restarts)
@@ -594,12 +597,13 @@ def solve_to_tolerance(cls, problem: Problem, nodes: int, opts: Mapping, pi_tol:
                 level.estimate = two_level_estimate(good, p)
             R = 2 * R if len(good) < 2 else next_resolution(R, level.estimate, pi_tol, p)
     if met is not None:        # the rival's ladder did not meet pi_tol: the one that met
-        tried = ", ".join(str(lv.resolution) for lv in levels[len(met[0]):])
-        m_levels, m_good, factor, R, m_restarts = met
-        first = levels[len(m_levels)]               # the rival's level
-        sol = _finish(m_levels, m_good, p, pi_tol, limit, key, factor, "",
-                      _finer(cls, problem, nodes, opts, R, m_levels[-1].sol), m_restarts)
-        rival_levels = levels[len(m_levels):]       # the caller waited for them too
+        n, m_good, factor, n_restarts = met
+        rival_levels = levels[n:]                   # the caller waited for them too
+        first = rival_levels[0]                     # the rival's level
+        tried = ", ".join(str(lv.resolution) for lv in rival_levels)
+        sol = _finish(levels[:n], m_good, p, pi_tol, limit, key, factor, "",
+                      _finer(cls, problem, nodes, opts, levels[n - 1].resolution,
+                             levels[n - 1].sol), restarts[:n_restarts])
         sol.solve_time_s += sum(lv.sol.solve_time_s for lv in rival_levels)
         sol.build_time_s += sum(lv.sol.build_time_s for lv in rival_levels)
         sol.message += (f"; lowest: the excursion search at {key} = {first.resolution} found "
@@ -619,57 +623,59 @@ RIVAL_MARGIN = 1e-3
 
 def _rival_at_level(cls, problem: Problem, nodes: int, opts: Mapping, R: int,
                     followed: Solution, start, callback,
-                    final: bool = False) -> tuple[Solution, str | None, Solution]:
+                    final: bool = False) -> tuple[Solution, str | None]:
     """``globalization = "lowest"`` at a level after the first: the searches of the chain run
     again at this level's resolution R (their descents are shared with the earlier levels, so
     only the polishes and the tests are new), from the solve's own ``start``, all but the
     excursion search (:func:`~ocp_toolbox.backends.globalization.without_excursions`); with
     ``final`` (the ladder met pi_tol on ``followed``), the excursion search alone
-    (:func:`~ocp_toolbox.backends.globalization.only_excursions`). A certified minimum lower
-    than ``followed`` by more than :data:`RIVAL_MARGIN` is one the coarser levels could not
-    resolve; it is returned with the note of the restart (the ladder starts again on it),
-    otherwise ``followed`` with None; then the search's own solution. The returned level's
-    times include both solves, but for a ``final`` rival, which becomes a level of its own
-    beside ``followed``'s."""
+    (:func:`~ocp_toolbox.backends.globalization.only_excursions`). (the search's solution, the
+    note of the restart where it is a certified minimum lower than ``followed`` by more than
+    :data:`RIVAL_MARGIN`, one the coarser levels could not resolve, else None); the caller
+    counts the times (:func:`_count_in`)."""
     from .globalization import only_excursions, without_excursions
     with only_excursions() if final else without_excursions():      # (why: their docstrings)
         rival = solve_at(cls, problem, nodes, opts, R, start, callback)
     a = quadrature_pi(followed)
     b = quadrature_pi(rival) if rival.converged else math.nan
-    chosen, other = (rival, followed) if b < a * (1.0 - RIVAL_MARGIN) and \
-        rival.minimality == "local-minimum" else (followed, rival)
-    if not (final and chosen is rival):
-        chosen.solve_time_s += other.solve_time_s
-        chosen.build_time_s += other.build_time_s
-    if chosen is followed:
-        return followed, None, rival
+    if not (b < a * (1.0 - RIVAL_MARGIN) and rival.minimality == "local-minimum"):
+        return rival, None
     search = "the excursion search after the ladder met pi_tol" if final else \
         "this level's search"
     return rival, (f"{resolution_key(cls)} = {R}: {search} found a certified "
                    f"minimum of PI {b:.8g} below the one followed from the coarser levels "
-                   f"({a:.8g}); the ladder starts again on it"), rival
+                   f"({a:.8g}); the ladder starts again on it")
+
+
+def _count_in(sol: Solution, other: Solution) -> None:
+    """Add the times of ``other``, a solve the caller waited for that is no level of its own,
+    to ``sol``'s."""
+    sol.solve_time_s += other.solve_time_s
+    sol.build_time_s += other.build_time_s
 
 
 def _final_search(cls, problem: Problem, nodes: int, opts: Mapping, R: int, met: Solution,
-                  limit: int, start, callback) -> tuple[Solution, str | None, int]:
+                  limit: int, start, callback) -> tuple[Solution, str, int] | None:
     """The excursion search after the ladder met pi_tol on ``met`` at level R
     (:func:`_rival_at_level` with ``final``): at R, and on a Hermite backend where it finds
     nothing lower and the search from one of the joints' leads certified nothing, again at
     twice the resolution, up to the elements of the search's finest mesh
     (:func:`~ocp_toolbox.backends.globalization.excursion_mesh`) and max_nodes: an excursion's
     minimum can be a saddle of the coarser discretizations (ur5_arm3 at 10 s: chfe at 400
-    elements, qhfe at 200, where 800 certify it). (chosen, note, its resolution): the rival and
-    the note of the restart, or ``met`` and None."""
+    elements, qhfe at 200, where 800 certify it: ``tests/test_excursions.py``). (the rival, the
+    note of the restart, its resolution), or None; the searches that found nothing lower count
+    in ``met``'s times."""
     from .globalization import excursion_mesh
     fine = excursion_mesh(problem) if getattr(cls, "caps_descent", False) else R
     while True:
-        chosen, note, rival = _rival_at_level(cls, problem, nodes, opts, R, met, start,
-                                              callback, final=True)
-        if note is not None or not _lead_unresolved(rival):
-            return chosen, note, R
+        rival, note = _rival_at_level(cls, problem, nodes, opts, R, met, start, callback,
+                                      final=True)
+        if note is not None:
+            return rival, note, R
+        _count_in(met, rival)
         finer = cls.effective_resolution(2 * R, opts)
-        if R >= fine or finer > limit:
-            return met, None, R
+        if not _lead_unresolved(rival) or R >= fine or finer > limit:
+            return None
         R = finer
 
 

@@ -411,7 +411,8 @@ def excursion_screen(problem: Problem, N: int, tol: float, max_iterations: int) 
     results/stiffness_limit/cases.csv; the chain from it ends on a minimum of PI 12.73 at qhfe
     N = 800: results/lowest_minimum/excursions.md). The order of the joints' leads is not
     that of their minima (ur5_arm3 at 5 s: the elbow's lead, J_h 31.87 on 13 elements, ends
-    on PI 29.25, the shoulder's, 55.67, on 13.12), so the search follows each joint's."""
+    on PI 29.25, the shoulder's, 55.67, on 13.12 at qhfe N = 400: the stiffness study's
+    messages and ``tests/test_excursions.py``), so the search follows each joint's."""
     mesh = _cubic_mesh(problem, N)
     seen, leads = [], []
     for j in revolute_joints(problem):

@@ -78,8 +78,8 @@ a certified minimum of PI 68.199 and the nonmonotone one on one of 29.248
 (``tests/test_nonmonotone.py``); there the excursion search ends on one of 12.7346 at qhfe
 N = 800 (``tests/test_excursions.py``; at N = 200 its polishes certify none), the lowest of the
 nine distinct certified minima that ``python studies/excursion_starts.py`` finds from its 37
-starts and the cold solves (results/lowest_minimum/excursions.md). The price is every search on every solve (the screen:
-6 coarse descents per joint). The nonmonotone
+starts and the cold solves (results/lowest_minimum/excursions.md). The price is every search
+on every solve (the screen: 6 coarse descents per joint). The nonmonotone
 descent is not auto's own: it crosses curved valleys in fewer steps, but which basin it ends in
 is no more predictable than the monotone one's, and with other windows it ended in poorer ones
 (:data:`LOWEST_WINDOW`), so it is only compared. In a pi_tol solve the levels after the first
@@ -91,35 +91,35 @@ whose lower minimum the first levels are too coarse to certify). The excursion s
 once more, alone (:func:`only_excursions`), at the level that meets pi_tol, and a lower
 certified minimum restarts the ladder there too.
 
-Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per second):
-Newton from the linearized start converges to the lowest minimum known up to T = 5 s with full
-steps and to 8 s with Armijo damping, then diverges; continuation in T follows the minimal branch
-to a fold at 6.36 s and the minimum at 7 s lies on another branch; the λ-homotopy from the
-linearized system to the full one (natural continuation) stalls at a fold too. The descent from
-the boundary cubic ended at the lowest minimum known at every horizon tried (5 … 100 s, and on
-one_link; not on ur5_arm3, whose lower minima from 2 s on, ``results/lowest_minimum/branch.md``
-and ``excursions.md``, it misses), and the polish converges once the descent's mesh resolves the motion: on two_link
-(chfe, the stiffness study's cold rows) from the path of 5 elements per second up to 50 s and of
-10 at 60 … 100 s (5 at 70 s), where the free motion of the arm is chaotic and the basin of the
-minimum narrow. ``message`` and ``info["globalization"]`` say what was tried: its ``steps``
-are the message's notes, its ``events`` the same as records (:data:`EVENT_KEYS`: each attempt's
-resolution, status, steps, time and Jacobi verdict, each mesh's descent), which ``ocp-toolbox
-solve --json`` prints as ``globalization``; every Newton step of every attempt is in
-``history`` with its ``phase``. Within :func:`shared_descent` (the levels of a
-pi_tol solve) the descent of a problem runs once and later solves polish its paths, and a
-Hermite level (``caps_descent``) whose polishes have all failed descends no further than its
-own number of elements: the finer meshes are left to the finer levels, which need them only if
-the coarser paths fail them too. (A level that found an extremal not certified goes on, as a
-single solve does: a finer path can lead its polish to a certified minimum.) This spares a
-failing coarse level the descents on meshes finer than its own, which the converging level may
-not need. For the same reason such a level does not resume a paused descent whose polish
-failed when its next mesh is finer than its own: a finer level polishes the paused path first
-and resumes it only if that polish fails too (two_link at T = 100 s: level 1200 fails to polish
-the paused 1000-element path and leaves it, level 2400 converges from it without a resume;
-``tests/test_descent_pause.py``). Phase 1 too runs once per damping in such a solve:
-an attempt from the backend's own start that did not converge on a coarser level (or its
-probe) is not repeated on the finer ones, for the reason above, and the message says where it
-failed.
+Why this chain, by measurement (two_link, the stiffness study's horizons, 40 elements per
+second): Newton from the linearized start converges to the lowest minimum known up to T = 5 s
+with full steps and to 8 s with Armijo damping, then diverges; continuation in T follows the
+minimal branch to a fold at 6.36 s and the minimum at 7 s lies on another branch; the λ-homotopy
+from the linearized system to the full one (natural continuation) stalls at a fold too. The
+descent from the boundary cubic ended at the lowest minimum known at every horizon tried (5 …
+100 s, and on one_link; not on ur5_arm3, whose lower minima from 2 s on,
+``results/lowest_minimum/branch.md`` and ``excursions.md``, it misses), and the polish converges
+once the descent's mesh resolves the motion: on two_link (chfe, the stiffness study's cold rows)
+from the path of 5 elements per second up to 50 s and of 10 at 60 … 100 s (5 at 70 s), where the
+free motion of the arm is chaotic and the basin of the minimum narrow. ``message`` and
+``info["globalization"]`` say what was tried: its ``steps`` are the message's notes, its
+``events`` the same as records (:data:`EVENT_KEYS`: each attempt's resolution, status, steps,
+time and Jacobi verdict, each mesh's descent), which ``ocp-toolbox solve --json`` prints as
+``globalization``; every Newton step of every attempt is in ``history`` with its ``phase``.
+Within :func:`shared_descent` (the levels of a pi_tol solve) the descent of a problem runs once
+and later solves polish its paths, and a Hermite level (``caps_descent``) whose polishes have
+all failed descends no further than its own number of elements: the finer meshes are left to the
+finer levels, which need them only if the coarser paths fail them too. (A level that found an
+extremal not certified goes on, as a single solve does: a finer path can lead its polish to a
+certified minimum.) This spares a failing coarse level the descents on meshes finer than its
+own, which the converging level may not need. For the same reason such a level does not resume a
+paused descent whose polish failed when its next mesh is finer than its own: a finer level
+polishes the paused path first and resumes it only if that polish fails too (two_link at T = 100
+s: level 1200 fails to polish the paused 1000-element path and leaves it, level 2400 converges
+from it without a resume; ``tests/test_descent_pause.py``). Phase 1 too runs once per damping in
+such a solve: an attempt from the backend's own start that did not converge on a coarser level
+(or its probe) is not repeated on the finer ones, for the reason above, and the message says
+where it failed.
 
 References: E. L. Allgower, K. Böhmer, F. A. Potra, W. C. Rheinboldt, "A mesh-independence
 principle for operator equations and their discretizations," SIAM J. Numer. Anal. 23 (1986),
@@ -147,10 +147,10 @@ from .starts import path_start
 OPTION = Option("globalization", "auto", "'auto': Newton from the start, then a descent on the "
                 "effort polished by Newton, until the Jacobi test certifies a local minimum "
                 "(ocp_toolbox.backends.globalization); 'lowest': as 'auto', but the descent "
-                "runs on every solve, then a second, nonmonotone descent, then one from the "
-                "lowest of the excursion starts (a joint once round and back) where it "
-                "screens below the cubic, and the lowest of the certified minima found is "
-                "returned; 'none': the single Newton iteration (the paper's method)", str,
+                "runs on every solve, then a second, nonmonotone descent, then one from each "
+                "joint's lowest excursion start (the joint once round and back) that screens "
+                "below the cubic, and the lowest of the certified minima found is returned; "
+                "'none': the single Newton iteration (the paper's method)", str,
                 choices=("auto", "lowest", "none"))
 #: the values of OPTION that run :func:`auto`
 AUTO = ("auto", "lowest")
@@ -224,7 +224,7 @@ def only_excursions() -> Iterator[None]:
     solve_to_tolerance`): the ladder's first level screens the excursion starts on a mesh that
     is as fine as the first descent mesh, but polishes their paths only up to its own
     resolution, too coarse for an excursion's swings (the 6-joint UR5 at 2 s: qhfe 6 elements,
-    where 20 certify the excursion's minimum)."""
+    where 40 certify the excursion's minimum: ``tests/test_excursions.py``)."""
     token = _EXCURSIONS.set("only")
     try:
         yield
@@ -244,10 +244,12 @@ def _cubic_descent(problem: Problem, N: int):
                     origin="cubic")[0]
 
 
-def _excursion_due(origin, cubic_J: float) -> bool:
-    """Whether the screen's lowest path (``origin``, or None) is below the cubic's J_h on the
-    first mesh by more than :data:`EXCURSION_MARGIN`: the excursion search runs from it."""
-    return origin is not None and origin.levels[0].J < (1.0 - EXCURSION_MARGIN) * cubic_J
+def _due_leads(screen, cubic_J: float) -> list:
+    """The joints' leads of the ``screen`` (:class:`~ocp_toolbox.backends.descent.Screen`)
+    whose J_h on the first mesh is below the cubic's by more than :data:`EXCURSION_MARGIN`,
+    lowest first: the excursion search runs from each."""
+    return [(o, lb) for o, lb in screen.leads if o.levels[0].J < (1.0 - EXCURSION_MARGIN) *
+            cubic_J]
 
 
 def excursion_mesh(problem: Problem) -> int:
@@ -264,7 +266,7 @@ def excursion_search_due(problem: Problem) -> bool:
     enclosing :func:`shared_descent` where a solve there computed them."""
     N = mesh_sizes(problem.T)[0]
     (screen, _), _ = _screen(problem, N)
-    return _excursion_due(screen.best[0], _cubic_descent(problem, N).levels[0].J)
+    return bool(_due_leads(screen, _cubic_descent(problem, N).levels[0].J))
 
 
 @contextmanager
@@ -513,11 +515,10 @@ def auto(backend, problem: Problem, opts: dict[str, Any], start,
     if lowest and excursions_enabled():
         (screen, spent), reused = _screen(problem, sizes[0])
         cubic = (path or _cubic_descent(problem, sizes[0])).levels[0].J
-        leads = [(o, lb) for o, lb in screen.leads if _excursion_due(o, cubic)]
+        leads = _due_leads(screen, cubic)
         if only and not leads:
             raise RuntimeError("only_excursions() where excursion_search_due() is False")
-        record.screen(sizes[0], screen, cubic, [lb for _, lb in leads],
-                      0.0 if reused else spent, reused)
+        record.screen(sizes[0], screen, cubic, leads, 0.0 if reused else spent, reused)
         for k, (origin, label) in enumerate(leads):     # each joint's lead, lowest first
             key = "excursion descent" + ("" if k == 0 else f" ({label})")
             found[key] = search(AUTO_WINDOW, origin, label)[0]
@@ -639,16 +640,15 @@ class _Record:
                   curvature_steps=level.curvature_steps, saddle=level.saddle,
                   seconds=0.0 if reused else float(seconds), window=level.window)
 
-    def screen(self, N: int, screen, cubic: float, followed: list[str], seconds: float,
+    def screen(self, N: int, screen, cubic: float, followed: list, seconds: float,
                reused: bool) -> None:
         """The note and event of the excursion screen on N elements (a
         :class:`~ocp_toolbox.backends.descent.Screen`): its lowest path against the cubic's
-        J_h there, and the joints' leads the search follows (those below the cubic's by
-        :data:`EXCURSION_MARGIN`)."""
+        J_h there, and the joints' leads (path, label) the search follows
+        (:func:`_due_leads`)."""
         origin, label = screen.best
         J = None if origin is None else float(origin.levels[0].J)
-        leads = ", ".join(f"{lb} (J_h = {o.levels[0].J:.8g})" for o, lb in screen.leads
-                          if lb in followed)
+        leads = ", ".join(f"{lb} (J_h = {o.levels[0].J:.8g})" for o, lb in followed)
         self.note(f"excursion screen on N = {N}: "
                   + ("reused from an earlier level of this solve, " if reused else "")
                   + f"{len(screen.seen)} starts descended"
@@ -657,7 +657,8 @@ class _Record:
                   + f" against the cubic's {cubic:.8g}: "
                   + (f"searched from {leads}" if followed else "not searched"), "screen",
                   N=N, starts=len(screen.seen), best=label, J_h=J, cubic_J_h=float(cubic),
-                  searched=bool(followed), followed=list(followed), seconds=float(seconds))
+                  searched=bool(followed), followed=[lb for _, lb in followed],
+                  seconds=float(seconds))
 
     def attempt(self, backend, problem, opts, start, damping, max_it, label,
                 probe: bool = False) -> Solution:
@@ -708,7 +709,8 @@ class _Record:
     def lowest_of(self, found: dict):
         """With ``globalization = "lowest"``: of the certified minima ``found`` (by source, in
         the order searched: "start" from phase 1, "descent", "nonmonotone descent",
-        "excursion descent" where it ran; None where a search certified none), the one of
+        "excursion descent" and "excursion descent (<label>)" from the joints' leads where it
+        ran; None where a search certified none), the one of
         lowest PI (an earlier one where they are equal to 1e-9, the same minimum), with a note
         and an event ``lowest`` that list every search."""
         pis = {k: None if v is None else float(v[0].metrics["pi"]) for k, v in found.items()}

@@ -92,15 +92,11 @@ def run(args) -> int:
         return _run(args)
 
 
-#: the [solver] keys that are not options of the file's backend
-_SOLVER_KEYS = ("backend", "nodes", "pi_tol", "max_nodes")
-
-
 def _check_solver_overrides(args, backend: str | None, problem) -> None:
     """Refuse ``--set solver.KEY=…`` (an option of the file's backend, config's [solver]) with a
     ``--backend`` other than the file's: the solve would run without it, silently."""
     from ..backends import BACKENDS
-    from ..config import parse_override
+    from ..config import SOLVER_SETTINGS, parse_override
     from ..errors import InputError
     mine = problem.solver.backend
     if backend is None or backend == mine:
@@ -108,7 +104,7 @@ def _check_solver_overrides(args, backend: str | None, problem) -> None:
     for text in args.overrides:
         key, _ = parse_override(text)
         parts = key.split(".")
-        if len(parts) >= 2 and parts[0] == "solver" and parts[1] not in _SOLVER_KEYS and \
+        if len(parts) >= 2 and parts[0] == "solver" and parts[1] not in SOLVER_SETTINGS and \
                 parts[1] not in BACKENDS:
             rest = ".".join(parts[1:])
             raise InputError(f"solver.{rest} is an option of the file's backend ({mine}), not "
